@@ -1,0 +1,1 @@
+"""Subcommands of ``contwrench``; each module has ``add_parser(subparsers)`` and sets ``run``."""

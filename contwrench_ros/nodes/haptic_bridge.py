@@ -1,0 +1,295 @@
+"""ROS 2 node ``haptic_bridge``: estimated wrench -> safe force feedback for a master.
+
+Thin adapter around :class:`contwrench_ros.haptics.HapticBridge` (which holds
+every limit and safe state). Interfaces (relative names, remap as needed):
+
+- subscribes ``wrench`` (geometry_msgs/WrenchStamped, robot base frame) and,
+  when ``use_performance_index`` is true, ``performance_index``
+  (std_msgs/Float64, chi of eq. (23) of Xu & Simaan 2010);
+- publishes ``haptic/feedback`` (geometry_msgs/WrenchStamped, ``frame_id``) at
+  ``output_rate`` whatever the input rate (the CRTK ``servo_cf`` message of
+  dVRK masters and Force Dimension drivers: remap it onto ``.../servo_cf``),
+  optionally ``haptic/feedback_array`` (std_msgs/Float64MultiArray
+  ``[fx, fy, fz, tx, ty, tz]``), and ``diagnostics`` at about 1 Hz;
+- service ``~/enable`` (std_srvs/SetBool): the clutch.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
+                                SetParametersResult)
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
+from std_srvs.srv import SetBool
+
+from contwrench_ros.haptics import BridgeConfig, BridgeState, HapticBridge
+
+_NS_PER_S = 1_000_000_000
+
+# name: (default, description, (min, max) or None, read_only)
+_DOUBLE_PARAMETERS = {
+    'force_scale': (1.0, 'master force per robot force (dimensionless); may be changed live',
+                    (0.0, 100.0), False),
+    'torque_scale': (1.0, 'master torque per robot torque (dimensionless); may be changed live',
+                     (0.0, 100.0), False),
+    'max_force': (3.0, 'saturation of the output force norm [N], direction kept',
+                  (0.0, 100.0), True),
+    'max_torque': (0.1, 'saturation of the output torque norm [N m], direction kept',
+                   (0.0, 10.0), True),
+    'rate_limit_force': (30.0, 'largest rate of change of the output force vector [N/s]',
+                         (0.0, 10000.0), True),
+    'rate_limit_torque': (1.0, 'largest rate of change of the output torque vector [N m/s]',
+                          (0.0, 1000.0), True),
+    'deadband_force': (0.05, 'norm deadband on the robot-side force [N]', (0.0, 10.0), True),
+    'deadband_torque': (0.001, 'norm deadband on the robot-side torque [N m]',
+                        (0.0, 1.0), True),
+    'filter_cutoff': (30.0, 'first-order low-pass cutoff [Hz]; 0 disables the filter',
+                      (0.0, 1000.0), True),
+    'input_timeout': (0.1, 'input older than this [s] sends the output to zero',
+                      (0.001, 10.0), True),
+    'output_rate': (1000.0, 'rate of haptic/feedback [Hz], independent of the input rate',
+                    (1.0, 5000.0), True),
+    'chi_threshold': (2.0, 'performance index chi (eq. 23) above which the output goes to '
+                      'zero', (0.0, 1000.0), True),
+    'diagnostics_period': (1.0, 'period of the diagnostics message [s]', (0.1, 60.0), True),
+}
+_BOOL_PARAMETERS = {
+    'start_enabled': (False, 'clutch state at start-up; ~/enable changes it', True),
+    'use_performance_index': (True, 'subscribe performance_index and gate on chi_threshold '
+                              '(no valid chi within input_timeout also gives zero)', True),
+    'publish_array': (False, 'also publish haptic/feedback_array '
+                      '(Float64MultiArray [fx, fy, fz, tx, ty, tz])', True),
+}
+_LIVE_PARAMETERS = ('force_scale', 'torque_scale')
+
+
+def _time_msg(nanoseconds: int) -> TimeMsg:
+    return TimeMsg(sec=nanoseconds // _NS_PER_S, nanosec=nanoseconds % _NS_PER_S)
+
+
+class HapticBridgeNode(Node):
+    """Runs a HapticBridge on the node's clock and talks to the ROS graph."""
+
+    def __init__(self) -> None:
+        super().__init__('haptic_bridge')
+        for name, (default, description, bounds, read_only) in _DOUBLE_PARAMETERS.items():
+            descriptor = ParameterDescriptor(
+                description=description, type=ParameterType.PARAMETER_DOUBLE,
+                read_only=read_only)
+            if bounds is not None:
+                descriptor.floating_point_range = [
+                    FloatingPointRange(from_value=bounds[0], to_value=bounds[1], step=0.0)]
+            self.declare_parameter(name, default, descriptor)
+        for name, (default, description, read_only) in _BOOL_PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=description, type=ParameterType.PARAMETER_BOOL,
+                read_only=read_only))
+        self.declare_parameter('rotation', [0.0, 0.0, 0.0, 1.0], ParameterDescriptor(
+            description='quaternion [x, y, z, w] of master_R_base: a vector v in the robot '
+                        'base frame is R v in the master frame; must have unit norm',
+            type=ParameterType.PARAMETER_DOUBLE_ARRAY, read_only=True))
+        self.declare_parameter('frame_id', 'master_base', ParameterDescriptor(
+            description='frame_id of haptic/feedback (the master frame)',
+            type=ParameterType.PARAMETER_STRING, read_only=True))
+
+        p = {name: self.get_parameter(name).value
+             for name in (*_DOUBLE_PARAMETERS, *_BOOL_PARAMETERS, 'rotation', 'frame_id')}
+        config = BridgeConfig(
+            force_scale=p['force_scale'], torque_scale=p['torque_scale'],
+            max_force=p['max_force'], max_torque=p['max_torque'],
+            rate_limit_force=p['rate_limit_force'], rate_limit_torque=p['rate_limit_torque'],
+            deadband_force=p['deadband_force'], deadband_torque=p['deadband_torque'],
+            filter_cutoff=p['filter_cutoff'], input_timeout=p['input_timeout'],
+            chi_threshold=p['chi_threshold'],
+            use_performance_index=p['use_performance_index'],
+            rotation=tuple(p['rotation']), start_enabled=p['start_enabled'])
+        self.bridge = HapticBridge(config)
+        self.frame_id: str = p['frame_id']
+        self.publish_array: bool = p['publish_array']
+        # Times handed to the bridge are seconds since this origin, so that
+        # float64 keeps sub-nanosecond resolution (epoch seconds would not).
+        self._origin_ns = self.get_clock().now().nanoseconds
+        self._last_output_ns = self._origin_ns
+        self._output_count = 0
+        self._max_tick_gap_ns = 0
+        self._diagnostics_mark = (self._origin_ns, 0)  # (time, output count)
+        self._last_verdict = 'none'
+
+        self.feedback_pub = self.create_publisher(
+            WrenchStamped, 'haptic/feedback', QoSProfile(depth=10))
+        self.array_pub = (self.create_publisher(
+            Float64MultiArray, 'haptic/feedback_array', QoSProfile(depth=10))
+            if self.publish_array else None)
+        self.diagnostics_pub = self.create_publisher(
+            DiagnosticArray, 'diagnostics', QoSProfile(depth=10))
+        self.create_subscription(
+            WrenchStamped, 'wrench', self._on_wrench, qos_profile_sensor_data)
+        if config.use_performance_index:
+            self.create_subscription(
+                Float64, 'performance_index', self._on_chi, qos_profile_sensor_data)
+        self.create_service(SetBool, '~/enable', self._on_enable)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(1.0 / p['output_rate'], self._on_tick)
+        self.create_timer(p['diagnostics_period'], self._publish_diagnostics)
+        self.get_logger().info(
+            f"haptic bridge at {p['output_rate']:g} Hz, clutch "
+            f"{'enabled' if self.bridge.enabled else 'disabled (call ~/enable)'}, "
+            f"max_force {config.max_force:g} N, max_torque {config.max_torque:g} N m")
+
+    # ------------------------------------------------------------- callbacks
+    def _seconds(self, nanoseconds: int) -> float:
+        return (nanoseconds - self._origin_ns) / _NS_PER_S
+
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _on_wrench(self, msg: WrenchStamped) -> None:
+        now_ns = self._now_ns()
+        stamp_ns = msg.header.stamp.sec * _NS_PER_S + msg.header.stamp.nanosec
+        if stamp_ns == 0:  # unstamped publisher: use the arrival time
+            stamp_ns = now_ns
+        f, t = msg.wrench.force, msg.wrench.torque
+        verdict = self.bridge.update_input(
+            self._seconds(stamp_ns), (f.x, f.y, f.z), (t.x, t.y, t.z),
+            now=self._seconds(now_ns))
+        self._last_verdict = verdict.reason
+        if not verdict.accepted:
+            self.get_logger().warning(
+                f'rejected wrench sample: {verdict.reason}', throttle_duration_sec=1.0)
+
+    def _on_chi(self, msg: Float64) -> None:
+        verdict = self.bridge.update_chi(self._seconds(self._now_ns()), msg.data)
+        if not verdict.accepted:
+            self.get_logger().warning(
+                f'rejected performance_index {msg.data!r}', throttle_duration_sec=1.0)
+
+    def _on_enable(self, request: SetBool.Request, response: SetBool.Response
+                   ) -> SetBool.Response:
+        self.bridge.set_enabled(request.data)
+        response.success = True
+        response.message = ('enabled: output ramps in' if request.data
+                            else 'disabled: output ramps to zero')
+        self.get_logger().info(f'clutch {response.message}')
+        return response
+
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        scales = {}
+        for parameter in parameters:
+            if parameter.name in _LIVE_PARAMETERS:
+                value = parameter.value
+                if not isinstance(value, float) or not math.isfinite(value) or value < 0.0:
+                    return SetParametersResult(
+                        successful=False,
+                        reason=f'{parameter.name} must be a finite number >= 0')
+                scales[parameter.name] = value
+        if scales:
+            self.bridge.set_scales(**scales)
+        return SetParametersResult(successful=True)
+
+    def _on_tick(self) -> None:
+        now_ns = self._now_ns()
+        force, torque, _state = self.bridge.step(self._seconds(now_ns))
+        values = [float(v) for v in (*force, *torque)]
+        if not all(math.isfinite(v) for v in values):  # cannot happen; never publish NaN
+            values = [0.0] * 6
+        msg = WrenchStamped()
+        msg.header.stamp = _time_msg(now_ns)
+        msg.header.frame_id = self.frame_id
+        (msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z,
+         msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z) = values
+        self.feedback_pub.publish(msg)
+        if self.array_pub is not None:
+            array = Float64MultiArray(data=values)
+            array.layout.dim = [MultiArrayDimension(label='fx_fy_fz_tx_ty_tz', size=6,
+                                                    stride=6)]
+            self.array_pub.publish(array)
+        self._output_count += 1
+        self._max_tick_gap_ns = max(self._max_tick_gap_ns, now_ns - self._last_output_ns)
+        self._last_output_ns = now_ns
+
+    def _publish_diagnostics(self) -> None:
+        now_ns = self._now_ns()
+        mark_ns, mark_count = self._diagnostics_mark
+        elapsed = (now_ns - mark_ns) / _NS_PER_S
+        rate = (self._output_count - mark_count) / elapsed if elapsed > 0 else 0.0
+        array = build_diagnostics(self, self.bridge, self._seconds(now_ns), now_ns,
+                                  self._output_count)
+        array.status[0].values += [
+            KeyValue(key='output_rate_hz', value=f'{rate:.1f}'),
+            KeyValue(key='max_output_gap_ms', value=f'{self._max_tick_gap_ns / 1e6:.3f}')]
+        self.diagnostics_pub.publish(array)
+        self._diagnostics_mark = (now_ns, self._output_count)
+        self._max_tick_gap_ns = 0
+
+
+def build_diagnostics(node: Node, bridge: HapticBridge, now: float, now_ns: int,
+                      output_count: int) -> DiagnosticArray:
+    """One DiagnosticStatus with the bridge's state, input age, rejections and norms."""
+    state = bridge.state
+    if state in (BridgeState.ACTIVE, BridgeState.DISABLED):
+        level, message = DiagnosticStatus.OK, state.value
+    elif state is BridgeState.INVALID_INPUT:
+        level, message = DiagnosticStatus.ERROR, f'safe state: {state.value}'
+    else:
+        level, message = DiagnosticStatus.WARN, f'safe state: {state.value}'
+    age = bridge.input_age(now)
+    force, torque = bridge.output
+    values = {
+        'state': state.value,
+        'enabled': str(bridge.enabled).lower(),
+        'input_age_s': 'none' if age is None else f'{age:.6f}',
+        'chi': 'none' if bridge.chi is None else f'{bridge.chi:.6g}',
+        'accepted_inputs': str(bridge.accepted_count),
+        'outputs_published': str(output_count),
+        'clock_jumps': str(bridge.clock_jumps),
+        'force_norm_N': f'{math.sqrt(sum(v * v for v in force)):.6g}',
+        'torque_norm_Nm': f'{math.sqrt(sum(v * v for v in torque)):.6g}',
+    }
+    for reason, count in bridge.rejection_counts.items():
+        values[f'rejected_{reason}'] = str(count)
+    status = DiagnosticStatus(
+        level=level, name=f'{node.get_fully_qualified_name()}: haptic bridge',
+        message=message, hardware_id='haptic_master',
+        values=[KeyValue(key=k, value=v) for k, v in values.items()])
+    array = DiagnosticArray(status=[status])
+    array.header.stamp = _time_msg(now_ns)
+    return array
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``ros2 run contwrench_ros haptic_bridge``."""
+    rclpy.init(args=args)
+    exit_code = 0
+    node = None
+    try:
+        node = HapticBridgeNode()
+        from rclpy.experimental import EventsExecutor
+        executor = EventsExecutor()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, InvalidParameterTypeException, InvalidParameterValueException) as exc:
+        # A bad configuration must not start a bridge: say what is wrong and stop.
+        print(f'haptic_bridge: invalid configuration: {exc}', file=sys.stderr)
+        exit_code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if exit_code:
+        sys.exit(exit_code)
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,210 @@
+"""Integration tests of the haptic_bridge node over real DDS (installed executable).
+
+A test node publishes estimated wrenches (normal samples, 1000 N spikes, NaN)
+and checks every received ``haptic/feedback`` message: finite, inside the
+limits, changing no faster than the rate limit allows between the stamps of
+successive messages, zero after the input stops or turns NaN, and the clutch
+service.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from rclpy.qos import QoSProfile
+from std_msgs.msg import Float64, Float64MultiArray
+from std_srvs.srv import SetBool
+
+MAX_FORCE = 2.0
+MAX_TORQUE = 0.05
+RATE_FORCE = 20.0
+RATE_TORQUE = 0.5
+TIMEOUT = 0.1
+RAMP = max(MAX_FORCE / RATE_FORCE, MAX_TORQUE / RATE_TORQUE)   # 0.1 s
+SLACK = 0.05    # a few output ticks plus scheduling of the node
+EPS = 1e-9
+
+BASE_PARAMETERS = {
+    'max_force': MAX_FORCE, 'max_torque': MAX_TORQUE,
+    'rate_limit_force': RATE_FORCE, 'rate_limit_torque': RATE_TORQUE,
+    'input_timeout': TIMEOUT, 'output_rate': 1000.0, 'filter_cutoff': 50.0,
+    'deadband_force': 0.0, 'deadband_torque': 0.0, 'frame_id': 'mtm_base',
+}
+
+
+def stamp_ns(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def stamp_s(msg) -> float:
+    """Epoch seconds (about 0.2 us resolution: use stamp_ns for differences)."""
+    return stamp_ns(msg) * 1e-9
+
+
+def vectors(msg) -> tuple[np.ndarray, np.ndarray]:
+    f, t = msg.wrench.force, msg.wrench.torque
+    return np.array([f.x, f.y, f.z]), np.array([t.x, t.y, t.z])
+
+
+class WrenchDriver:
+    """Publishes ``wrench`` at 200 Hz from whatever ``self.sample`` says."""
+
+    def __init__(self, node, rate: float = 200.0) -> None:
+        self.node = node
+        self.pub = node.create_publisher(WrenchStamped, 'wrench', 10)
+        self.chi_pub = node.create_publisher(Float64, 'performance_index', 10)
+        self.sample = None      # None: publish nothing; else (force, torque)
+        self.chi = None
+        self.last_publish = None
+        self.count = 0
+        node.create_timer(1.0 / rate, self._tick)
+
+    def now(self) -> float:
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def _tick(self) -> None:
+        if self.chi is not None:
+            self.chi_pub.publish(Float64(data=float(self.chi)))
+        if self.sample is None:
+            return
+        force, torque = self.sample
+        msg = WrenchStamped()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.header.frame_id = 'base'
+        (msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z) = map(float, force)
+        (msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z) = map(float, torque)
+        self.pub.publish(msg)
+        self.last_publish = stamp_s(msg)
+        self.count += 1
+
+
+def check_stream(received) -> None:
+    """Limits, finiteness and the rate limit between successive messages."""
+    assert len(received) > 10
+    previous = None
+    for msg in received:
+        force, torque = vectors(msg)
+        assert np.all(np.isfinite(force)) and np.all(np.isfinite(torque))
+        assert np.linalg.norm(force) <= MAX_FORCE + EPS
+        assert np.linalg.norm(torque) <= MAX_TORQUE + EPS
+        assert msg.header.frame_id == 'mtm_base'
+        if previous is not None:
+            dt = (stamp_ns(msg) - stamp_ns(previous)) * 1e-9
+            assert dt > 0.0, 'output stamps must increase'
+            f0, t0 = vectors(previous)
+            assert np.linalg.norm(force - f0) <= RATE_FORCE * dt + EPS
+            assert np.linalg.norm(torque - t0) <= RATE_TORQUE * dt + EPS
+        previous = msg
+
+
+def in_window(received, start: float, end: float = math.inf):
+    return [m for m in received if start <= stamp_s(m) <= end]
+
+
+def all_zero(messages) -> bool:
+    return bool(messages) and all(
+        not np.any(vectors(m)[0]) and not np.any(vectors(m)[1]) for m in messages)
+
+
+def wait_for_output(ros_node, received, proc, launch_node) -> None:
+    ok = ros_node.spin_until(lambda: len(received) > 20 or proc.poll() is not None, 20.0)
+    assert proc.poll() is None, launch_node.read_log(proc)
+    assert ok, 'no haptic/feedback received'
+
+
+def run_phase(ros_node, driver, sample, seconds: float) -> tuple[float, float]:
+    driver.sample = sample
+    start = driver.now()
+    ros_node.spin_for(seconds)
+    return start, driver.now()
+
+
+def test_limits_rate_limit_spikes_nan_and_stop(launch_node, ros_node):
+    proc = launch_node('haptic_bridge', parameters={
+        **BASE_PARAMETERS, 'start_enabled': True, 'use_performance_index': False,
+        'publish_array': True})
+    received = ros_node.collect('haptic/feedback', WrenchStamped, QoSProfile(depth=100))
+    arrays = ros_node.collect('haptic/feedback_array', Float64MultiArray, QoSProfile(depth=100))
+    diagnostics = ros_node.collect('diagnostics', DiagnosticArray)
+    driver = WrenchDriver(ros_node.node)
+    wait_for_output(ros_node, received, proc, launch_node)
+
+    run_phase(ros_node, driver, ([1.0, -0.5, 0.2], [0.0, 0.01, 0.0]), 0.4)   # normal
+    f_last, _ = vectors(received[-1])
+    np.testing.assert_allclose(f_last, [1.0, -0.5, 0.2], atol=1e-3)          # tracks it
+    run_phase(ros_node, driver, ([1000.0, 0.0, 0.0], [0.0, 0.0, 5.0]), 0.4)  # spike
+    f_last, t_last = vectors(received[-1])
+    assert np.linalg.norm(f_last) == pytest.approx(MAX_FORCE, rel=1e-6)      # saturated
+    np.testing.assert_allclose(f_last / MAX_FORCE, [1.0, 0.0, 0.0], atol=1e-6)
+    assert np.linalg.norm(t_last) == pytest.approx(MAX_TORQUE, rel=1e-6)
+    nan_start, nan_end = run_phase(ros_node, driver, ([math.nan, 0.0, 0.0], [0.0] * 3), 0.5)
+    assert all_zero(in_window(received, nan_start + RAMP + SLACK, nan_end))
+    ok_start, _ = run_phase(ros_node, driver, ([0.0, 1.5, 0.0], [0.0] * 3), 0.4)   # recovers
+    assert np.linalg.norm(vectors(received[-1])[0]) == pytest.approx(1.5, abs=1e-3)
+    driver.sample = None                                                      # input stops
+    stop = driver.last_publish
+    ros_node.spin_for(TIMEOUT + RAMP + 0.4)
+    ros_node.spin_until(lambda: any(
+        s.values and dict((kv.key, kv.value) for kv in s.values).get('state') == 'stale_input'
+        for d in diagnostics for s in d.status), 3.0)
+
+    check_stream(received)
+    after_stop = in_window(received, stop + TIMEOUT + RAMP + SLACK)
+    assert len(after_stop) > 100 and all_zero(after_stop)
+    # it does ramp: the first messages after the timeout are not all zero yet
+    assert not all_zero(in_window(received, stop + TIMEOUT, stop + TIMEOUT + RAMP / 2))
+    # the Float64MultiArray mirror carries the same six numbers
+    assert len(arrays) > 100 and all(len(a.data) == 6 for a in arrays)
+    by_value = {tuple(np.round(np.concatenate(vectors(m)), 12)) for m in received}
+    assert sum(tuple(np.round(a.data, 12)) in by_value for a in arrays) >= 0.9 * len(arrays)
+    # diagnostics count the NaN samples and report the safe state
+    last = dict((kv.key, kv.value) for kv in diagnostics[-1].status[0].values)
+    assert int(last['rejected_non_finite']) >= 50
+    assert last['state'] == 'stale_input'
+    assert proc.poll() is None
+
+
+def test_enable_service_is_the_clutch_and_chi_gates(launch_node, ros_node):
+    proc = launch_node('haptic_bridge', parameters={
+        **BASE_PARAMETERS, 'start_enabled': False, 'use_performance_index': True,
+        'chi_threshold': 1.0})
+    received = ros_node.collect('haptic/feedback', WrenchStamped, QoSProfile(depth=100))
+    driver = WrenchDriver(ros_node.node)
+    driver.chi = 0.5
+    wait_for_output(ros_node, received, proc, launch_node)
+    client = ros_node.node.create_client(SetBool, '/haptic_bridge/enable')
+    assert ros_node.spin_until(client.service_is_ready, 10.0), 'no ~/enable service'
+
+    def call(value: bool):
+        future = client.call_async(SetBool.Request(data=value))
+        assert ros_node.spin_until(future.done, 5.0)
+        return future.result()
+
+    start, end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4)
+    assert all_zero(in_window(received, start, end))            # starts disabled
+    response = call(True)
+    assert response.success and 'enabled' in response.message
+    on_start, on_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4)
+    assert vectors(received[-1])[0][2] == pytest.approx(1.0, abs=1e-3)        # ramped in
+    driver.chi = 3.0                                                          # chi too large
+    gate_start, gate_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4)
+    assert all_zero(in_window(received, gate_start + RAMP + SLACK, gate_end))
+    driver.chi = 0.5
+    run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4)
+    assert vectors(received[-1])[0][2] == pytest.approx(1.0, abs=1e-3)        # back
+    response = call(False)
+    assert response.success
+    off_start, off_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4)
+    assert all_zero(in_window(received, off_start + RAMP + SLACK, off_end))
+    check_stream(received)
+    assert proc.poll() is None
+
+
+def test_bad_rotation_is_refused_at_start(launch_node):
+    proc = launch_node('haptic_bridge', parameters={'rotation': [0.0, 0.0, 1.0, 1.0]})
+    assert proc.wait(timeout=30) == 2
+    assert 'rotation quaternion must have unit norm' in launch_node.read_log(proc)
