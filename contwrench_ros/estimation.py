@@ -27,9 +27,13 @@ from typing import Sequence
 
 import numpy as np
 
-from .kinematics import ConfigurationState, evaluate
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
+
+from .kinematics import THETA_0, _as_batch, evaluate, joint_forces_projection, pose_components
 from .robot import Robot
-from .statics import state_energy_gradient
+from .statics import pose_energy_gradient
 
 __all__ = [
     "PRIORS",
@@ -57,9 +61,10 @@ class WrenchEstimate:
     """Result of :func:`estimate_wrench`; arrays have the caller's batch shape.
 
     ``wrench`` is ``[fx, fy, fz, mx, my, mz]`` in {b1} about the reference
-    point; ``rank`` the numerical rank of J_nx^T; ``cond`` its condition
-    number (largest over smallest of its min(2n, 6) singular values, capped at
-    1e16); ``chi`` the index (23); ``residual`` the norm of the part of (15)
+    point; ``rank`` the numerical rank of J_nx^T; ``cond`` its Frobenius
+    condition number ``||J_nx^T||_F ||(J_nx^T)^+||_F`` with the truncated
+    pseudo-inverse (an upper bound of the 2-norm condition of the part used;
+    capped at 1e16); ``chi`` the index (23); ``residual`` the norm of the part of (15)
     the estimate does not explain; ``valid`` False where the input was
     rejected (``reason`` says why; the wrench is then zero).
     """
@@ -86,45 +91,174 @@ def check_samples(robot: Robot, psi: np.ndarray, tau: np.ndarray | None = None) 
     """Per-sample reasons ('' when usable) for flat arrays psi (N, 2n), tau (N, 3n)."""
     N = psi.shape[0]
     reasons = np.full(N, "", dtype=object)
-    if tau is not None:
-        bad_tau = ~np.isfinite(tau).all(axis=1) | (np.abs(tau) > 1e12).any(axis=1)
-        reasons[bad_tau] = "joint forces tau must be finite numbers (got NaN, inf or a value beyond 1e12 N)"
-    bad_psi = ~np.isfinite(psi).all(axis=1) | (np.abs(psi) > 1e6).any(axis=1)
-    reasons[bad_psi] = "configuration psi must be finite numbers (got NaN, inf or a value beyond 1e6 rad)"
-    ok = ~bad_psi
-    phi = np.pi / 2 - psi[:, 0::2]
-    beyond = ok & (np.abs(phi) > MAX_BENDING_ANGLE).any(axis=1)
-    if beyond.any():
-        for i in np.flatnonzero(beyond):
-            t = int(np.argmax(np.abs(phi[i]) > MAX_BENDING_ANGLE))
-            reasons[i] = (f"configuration out of model range: bending angle of segment {t + 1} "
-                          f"phi = {phi[i, t]:.4g} rad exceeds pi")
+    with np.errstate(invalid="ignore"):
+        if tau is not None:
+            bad_tau = ~(np.abs(tau) <= 1e12).all(axis=1)
+            reasons[bad_tau] = "joint forces tau must be finite numbers (got NaN, inf or a value beyond 1e12 N)"
+        bad_psi = ~(np.abs(psi) <= 1e6).all(axis=1)
+        reasons[bad_psi] = "configuration psi must be finite numbers (got NaN, inf or a value beyond 1e6 rad)"
+        phi = np.pi / 2 - psi[:, 0::2]
+        beyond = ~bad_psi & (np.abs(phi) > MAX_BENDING_ANGLE).any(axis=1)
+    for i in np.flatnonzero(beyond):
+        t = int(np.argmax(np.abs(phi[i]) > MAX_BENDING_ANGLE))
+        reasons[i] = (f"configuration out of model range: bending angle of segment {t + 1} "
+                      f"phi = {phi[i, t]:.4g} rad exceeds pi")
     return reasons
 
 
-def _truncated_pinv_factors(A: np.ndarray, rcond: float):
-    U, s, Vt = np.linalg.svd(A, full_matrices=False)
-    smax = s[:, :1]
-    keep = s > rcond * smax
-    s_inv = np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)
-    return U, s, Vt, s_inv, keep
+def _check_one(psi: list[float], tau: list[float]) -> str:
+    """Scalar twin of :func:`check_samples` for one sample (no array overhead)."""
+    if not all(abs(v) <= 1e12 for v in tau):
+        return "joint forces tau must be finite numbers (got NaN, inf or a value beyond 1e12 N)"
+    if not all(abs(v) <= 1e6 for v in psi):
+        return "configuration psi must be finite numbers (got NaN, inf or a value beyond 1e6 rad)"
+    for t, theta in enumerate(psi[0::2]):
+        phi = math.pi / 2 - theta
+        if abs(phi) > MAX_BENDING_ANGLE:
+            return (f"configuration out of model range: bending angle of segment {t + 1} "
+                    f"phi = {phi:.4g} rad exceeds pi")
+    return ""
 
 
-def _solve(A: np.ndarray, b: np.ndarray, rcond: float) -> np.ndarray:
-    U, _, Vt, s_inv, _ = _truncated_pinv_factors(A, rcond)
-    return np.einsum("nji,nj->ni", Vt, s_inv * np.einsum("nij,ni->nj", U, b))
-
-
-def _flat(values, size: int, state: ConfigurationState, what: str) -> np.ndarray:
+def _flat(values, size: int, batch_shape: tuple, what: str) -> np.ndarray:
     arr = np.asarray(values, dtype=float)
     if arr.ndim == 0 or arr.shape[-1] != size:
         raise ValueError(f"{what}: expected {size} values per sample, got shape {arr.shape}")
+    if arr.shape[:-1] == batch_shape:
+        return arr.reshape(-1, size)
     try:
-        arr = np.broadcast_to(arr, state.batch_shape + (size,))
+        arr = np.broadcast_to(arr, batch_shape + (size,))
     except ValueError:
-        raise ValueError(f"{what}: batch shape {arr.shape[:-1]} does not match psi's "
-                         f"{state.batch_shape}") from None
+        raise ValueError(f"{what}: batch shape {arr.shape[:-1]} does not match psi's {batch_shape}") from None
     return arr.reshape(-1, size)
+
+
+def _pack(components: list, N: int) -> np.ndarray:
+    """Components (floats, or vectors of length N) as an (N, k) array (a transposed view)."""
+    if N == 1:
+        return np.array(components, dtype=float)[None]
+    out = np.empty((len(components), N))
+    for j, comp in enumerate(components):
+        out[j] = comp
+    return out.T
+
+
+def _system(robot: Robot, psi: np.ndarray, tau: np.ndarray, tool_offset):
+    """The linear system (15) of every sample, from the component formulas.
+
+    Returns ``A = J_nx^T`` (N, 2n, 6), ``b = grad E - J_nq^T tau`` (N, 2n),
+    ``S = J_nq^T J_nq`` (N, 2n, 2n) and ``||A||_F^2`` (N,).  One sample runs
+    the formulas on floats, a batch on vectors.  S comes from the block
+    structure of (10): ``S[(k,c),(k',c')] = rho_max(k,k') sum_i C_k[c,i] C_k'[c',i]``
+    with ``C_k = [kappa_k cos(delta_ki); a_k sin(delta_ki)]`` and
+    ``rho_m = sum_{t >= m} r_t^2``.
+    """
+    N = psi.shape[0]
+    n = robot.n_segments
+    vector = N > 1
+    if vector:
+        cols = [np.ascontiguousarray(psi[:, j]) for j in range(2 * n)]
+        taus = [np.ascontiguousarray(tau[:, j]) for j in range(3 * n)]
+    else:
+        cols, taus = psi[0].tolist(), tau[0].tolist()
+    pose = pose_components(robot, cols, tool_offset, vector=vector)
+    grad = pose_energy_gradient(pose)
+    proj = joint_forces_projection(pose, taus)
+    rhs = [g - p for g, p in zip(grad, proj)]
+    entries = [c for col in pose.jx for c in col]
+    rows = []
+    for seg, kappa in zip(pose.segments, robot.kappas):
+        rows += [kappa * c for c in seg.cos_i]
+        rows += [seg.a * s for s in seg.sin_i]
+    A = _pack(entries, N).reshape(N, 2 * n, 6)
+    b = _pack(rhs, N)
+    C = _pack(rows, N).reshape(N, 2 * n, 3)
+    S = (C @ np.swapaxes(C, 1, 2)) * robot.coupling_weights
+    return A, b, S, _frobenius_inner(A, A)
+
+
+def _frobenius_inner(M: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Frobenius inner product of matching matrices of two stacks (N, i, j) -> (N,)."""
+    N = M.shape[0]
+    if N == 1:
+        return np.array([np.vdot(M, P)])
+    return np.einsum("ni,ni->n", M.reshape(N, -1), P.reshape(N, -1))
+
+
+def _pinv_svd(A: np.ndarray, rcond: float):
+    """Truncated pseudo-inverse (N, k, m) of A (N, m, k) through the SVD; also the rank."""
+    U, s, Vt = np.linalg.svd(A, full_matrices=False)
+    keep = s > rcond * s[:, :1]
+    s_inv = np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)
+    X = np.swapaxes(Vt, 1, 2) @ (s_inv[:, :, None] * np.swapaxes(U, 1, 2))
+    return X, keep.sum(axis=1)
+
+
+def _pseudo_inverse(A: np.ndarray, rcond: float, straight: np.ndarray, normA2: np.ndarray):
+    """(J_nx^T)^+ (N, 6, 2n) and the numerical rank of J_nx^T, truncated at ``rcond``.
+
+    Square systems (n = 3) are inverted by LU (``np.linalg.inv``); a sample is
+    kept on that path only when its Frobenius condition number
+    ``||A||_F ||A^-1||_F`` (an upper bound of the 2-norm condition) is below
+    ``1 / rcond``, so the truncation rule cannot apply to it and the result is
+    the SVD's.  Samples with a straight segment (an exactly zero row of A),
+    others above the bound, and every non-square system go through the
+    truncated SVD.
+    """
+    N, m, _ = A.shape
+    if m != 6:
+        return _pinv_svd(A, rcond)
+    rank = np.full(N, 6, dtype=np.int64)
+    fast = ~straight
+    X = None
+    if fast.any():
+        Af = np.ascontiguousarray(A if fast.all() else A[fast])
+        try:
+            Xf = np.linalg.inv(Af)
+        except np.linalg.LinAlgError:  # an exactly singular sample among them: all through the SVD
+            Xf = None
+            fast[:] = False
+        if Xf is not None:
+            nA2 = normA2 if Af is A else normA2[fast]
+            good = np.sqrt(nA2 * _frobenius_inner(Xf, Xf)) * rcond < 1.0
+            if fast.all() and good.all():
+                return Xf, rank
+            X = np.empty((N, 6, 6))
+            idx = np.flatnonzero(fast)
+            X[idx[good]] = Xf[good]
+            fast[idx[~good]] = False
+    if X is None:
+        X = np.empty((N, 6, 6))
+    slow = np.flatnonzero(~fast)
+    X[slow], rank[slow] = _pinv_svd(A[slow], rcond)
+    return X, rank
+
+
+def _estimate_one(A: np.ndarray, b: np.ndarray, S: np.ndarray, normA2: float, rcond: float):
+    """The fast path of :func:`_estimate_flat` for one square, well-conditioned sample.
+
+    Same formulas as the batch path (LU inverse accepted under the same
+    Frobenius-condition rule), without the batch bookkeeping; None when the
+    sample needs the SVD path.
+    """
+    try:
+        X = np.linalg.inv(A)
+    except np.linalg.LinAlgError:
+        return None
+    normX2 = float(np.vdot(X, X))
+    cond = math.sqrt(normA2 * normX2)
+    if not cond * rcond < 1.0:
+        return None
+    W = X @ b
+    r = A @ W - b
+    chi = math.sqrt(max(float(np.vdot(X @ S, X)), 0.0))
+    return (W[None], np.array([chi]), np.array([6]), np.array([min(cond, 1e16)]),
+            np.array([math.sqrt(float(r @ r))]))
+
+
+def _apply(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Matrix-vector product over a stack: (N, i, j) @ (N, j) -> (N, i)."""
+    return (M @ v[:, :, None])[:, :, 0]
 
 
 def estimate_wrench(
@@ -141,72 +275,97 @@ def estimate_wrench(
 
     ``robot.load_cell_offsets`` are subtracted from tau first unless
     ``subtract_offsets`` is False.  ``direction`` (in {b1}) is needed by the
-    ``direction`` prior.  Rows with unusable input get ``valid = False``.
+    ``direction`` prior.  Rows with unusable input get ``valid = False``, a
+    reason and a zero wrench.
     """
     if prior not in PRIORS:
         raise ValueError(f"prior: unknown prior {prior!r}; choose one of {', '.join(PRIORS)}")
     if not rcond > 0.0:
         raise ValueError(f"rcond: must be > 0, got {rcond}")
-    psi_arr = np.asarray(psi, dtype=float)
-    state = evaluate(robot, psi_arr, tool_offset)
-    tau_flat = _flat(tau, robot.n_joints, state, "tau")
-    reasons = check_samples(robot, state.psi, tau_flat)
-    valid = reasons == ""
-    if not valid.all():  # evaluate the rejected rows at a harmless pose, zero them afterwards
-        safe_psi = np.where(valid[:, None], state.psi, np.tile([np.pi / 4, 0.0], robot.n_segments))
-        state = evaluate(robot, safe_psi.reshape(state.batch_shape + (robot.n_config,)), tool_offset)
-        tau_flat = np.where(valid[:, None], tau_flat, 0.0)
-    if subtract_offsets:
-        tau_flat = tau_flat - robot.load_cell_offsets
-
-    Jx = state.jacobian_x
-    JqT = state.jacobian_q.transpose(0, 2, 1)  # (N, 2n, 3n)
-    b = state_energy_gradient(state) - np.einsum("nij,nj->ni", JqT, tau_flat)
-    A = Jx.transpose(0, 2, 1)  # J_nx^T, (N, 2n, 6)
-    U, s, Vt, s_inv, keep = _truncated_pinv_factors(A, rcond)
-    # chi (23): || V S^-1 U^T J_nq^T ||_F = || S^-1 U^T J_nq^T ||_F
-    UtB = np.einsum("nij,nik->njk", U, JqT)
-    chi = np.sqrt(np.sum((s_inv[..., None] * UtB) ** 2, axis=(1, 2)))
-    rank = keep.sum(axis=1)
-    smin = s[:, -1] if A.shape[1] >= 6 else s[:, -1]
-    cond = np.minimum(s[:, 0] / np.maximum(smin, s[:, 0] * 1e-16), 1e16)
-
-    if prior == "min_norm":
-        W = np.einsum("nji,nj->ni", Vt, s_inv * np.einsum("nij,ni->nj", U, b))
-    elif prior == "force":
-        f = _solve(A[:, :, :3], b, rcond)
-        W = np.concatenate([f, np.zeros_like(f)], axis=1)
-    else:
+    u = None
+    if prior == "direction":
         if direction is None:
             raise ValueError("direction: the 'direction' prior needs a force direction")
         u = np.asarray(direction, float).reshape(3)
-        norm = np.linalg.norm(u)
-        if not np.isfinite(norm) or norm == 0.0:
+        norm = float(np.linalg.norm(u))
+        if not math.isfinite(norm) or norm == 0.0:
             raise ValueError(f"direction: must be a finite nonzero vector, got {list(u)}")
         u = u / norm
-        col = A[:, :, :3] @ u  # (N, 2n)
-        denom = np.einsum("ni,ni->n", col, col)
-        mag = np.where(denom > 0, np.einsum("ni,ni->n", col, b) / np.where(denom > 0, denom, 1.0), 0.0)
-        W = np.concatenate([mag[:, None] * u, np.zeros((mag.size, 3))], axis=1)
-    residual = np.linalg.norm(np.einsum("nij,nj->ni", A, W) - b, axis=1)
-    W = np.where(valid[:, None], W, 0.0)
-    residual = np.where(valid, residual, 0.0)
-    restore = state.restore
-    return WrenchEstimate(
-        wrench=restore(W), chi=restore(chi), rank=restore(rank), cond=restore(cond),
-        residual=restore(residual), valid=restore(valid), reason=restore(reasons), prior=prior,
-    )
+    flat, shape = _as_batch(robot, psi, robot.n_config, "psi")
+    tau_flat = _flat(tau, robot.n_joints, shape, "tau")
+    N = flat.shape[0]
+    job = (robot, prior, tool_offset, u, rcond, subtract_offsets)
+    if N >= 2 * CHUNK_SIZE and _workers() > 1:
+        # numpy releases the GIL inside its kernels: chunks run on all cores
+        starts = range(0, N, CHUNK_SIZE)
+        with ThreadPoolExecutor(max_workers=_workers()) as pool:
+            parts = list(pool.map(lambda i: _estimate_flat(flat[i:i + CHUNK_SIZE], tau_flat[i:i + CHUNK_SIZE],
+                                                           *job), starts))
+        fields = [np.concatenate(arrays) for arrays in zip(*parts)]
+    else:
+        fields = _estimate_flat(flat, tau_flat, *job)
+    W, chi, rank, cond, residual, valid, reasons = (f.reshape(shape + f.shape[1:]) for f in fields)
+    return WrenchEstimate(wrench=W, chi=chi, rank=rank, cond=cond, residual=residual,
+                          valid=valid, reason=reasons, prior=prior)
+
+
+CHUNK_SIZE = 16384  # samples per block of a large batch (fits the caches; one block per task)
+
+
+def _workers() -> int:
+    return min(4, os.cpu_count() or 1)
+
+
+def _estimate_flat(flat, tau_flat, robot, prior, tool_offset, u, rcond, subtract_offsets):
+    """Estimation of flat arrays psi (N, 2n), tau (N, 3n); see :func:`estimate_wrench`."""
+    N = flat.shape[0]
+    if N == 1:
+        reasons = np.array([_check_one(flat[0].tolist(), tau_flat[0].tolist())], dtype=object)
+    else:
+        reasons = check_samples(robot, flat, tau_flat)
+    valid = reasons == ""
+    if not valid.all():  # evaluate rejected rows at a harmless pose, zero them afterwards
+        flat = np.where(valid[:, None], flat, np.tile([np.pi / 4, 0.0], robot.n_segments))
+        tau_flat = np.where(valid[:, None], tau_flat, 0.0)
+    if subtract_offsets and robot.load_cell_offsets.any():
+        tau_flat = tau_flat - robot.load_cell_offsets
+
+    A, b, S, normA2 = _system(robot, flat, tau_flat, tool_offset)
+    if N == 1 and prior == "min_norm" and valid[0] and A.shape[1] == 6 and THETA_0 not in flat[0, 0::2]:
+        one = _estimate_one(A[0], b[0], S[0], float(normA2[0]), rcond)
+        if one is not None:
+            return one + (valid, reasons)
+    X, rank = _pseudo_inverse(A, rcond, (flat[:, 0::2] == THETA_0).any(axis=1), normA2)
+    normX2 = _frobenius_inner(X, X)
+    # chi (23): ||X J_nq^T||_F^2 = trace(X S X^T), S = J_nq^T J_nq
+    chi = np.sqrt(np.maximum(_frobenius_inner(X @ S, X), 0.0))
+    cond = np.minimum(np.sqrt(normA2 * normX2), 1e16)
+
+    if prior == "min_norm":
+        W = _apply(X, b)
+    else:
+        Af = A[:, :, :3]  # a pure force at the reference point: W = [f; 0]
+        if prior == "force":
+            f = _apply(_pinv_svd(Af, rcond)[0], b)
+        else:
+            col = Af @ u  # (N, 2n)
+            denom = np.sum(col * col, axis=1)
+            mag = np.sum(col * b, axis=1) / np.where(denom > 0.0, denom, 1.0)
+            f = np.where(denom > 0.0, mag, 0.0)[:, None] * u
+        W = np.concatenate([f, np.zeros_like(f)], axis=1)
+    residual = np.sqrt(np.sum((_apply(A, W) - b) ** 2, axis=1))
+    if not valid.all():
+        W = np.where(valid[:, None], W, 0.0)
+        residual = np.where(valid, residual, 0.0)
+    return W, chi, rank, cond, residual, valid, reasons
 
 
 def performance_index(robot: Robot, psi, tool_offset: Sequence[float] | None = None,
                       rcond: float = DEFAULT_RCOND) -> np.ndarray:
     """chi (23) = ||(J_nx^T)^+ J_nq^T||_F for psi (..., 2n), SI units; smaller senses better."""
-    state = evaluate(robot, psi, tool_offset)
-    A = state.jacobian_x.transpose(0, 2, 1)
-    JqT = state.jacobian_q.transpose(0, 2, 1)
-    U, _, _, s_inv, _ = _truncated_pinv_factors(A, rcond)
-    UtB = np.einsum("nij,nik->njk", U, JqT)
-    return state.restore(np.sqrt(np.sum((s_inv[..., None] * UtB) ** 2, axis=(1, 2))))
+    flat, shape = _as_batch(robot, psi, robot.n_config, "psi")
+    return estimate_wrench(robot, flat, np.zeros((flat.shape[0], robot.n_joints)), tool_offset=tool_offset,
+                           rcond=rcond, subtract_offsets=False).chi.reshape(shape)
 
 
 def error_bound(chi, joint_force_error) -> np.ndarray:

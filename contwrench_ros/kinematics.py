@@ -7,9 +7,14 @@ frame {b_t}; secondary backbone i sits at angle ``(i-1) beta``,
 ``beta = 2 pi / 3``.  Twists are ``[v; w]`` of the distal end disk (or of a
 tool point), both in {b1}.
 
-Every function takes ``psi`` with any leading batch shape ``(..., 2n)`` and
-returns arrays with the same leading shape: one implementation serves a single
-sample and a batch of millions, so the two cannot disagree.
+Public functions take ``psi`` with any leading batch shape ``(..., 2n)`` and
+return arrays with the same leading shape.
+
+Implementation: the formulas are written once, component by component
+(:func:`pose_components`), on values that are either Python floats (one
+sample: no array overhead) or numpy vectors over the samples of a batch (one
+vector operation per formula term, never a Python loop over samples).  The
+single-sample and the batch paths therefore run the same code.
 
 Model correction (25), as read in this package: the ideal backbone length
 ``L_ti = L_t - r cos(delta_ti) phi_t`` (2) becomes
@@ -24,6 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
@@ -32,6 +38,8 @@ from .robot import Robot
 __all__ = [
     "THETA_0",
     "BETA",
+    "PoseComponents",
+    "pose_components",
     "ConfigurationState",
     "evaluate",
     "forward_kinematics",
@@ -49,44 +57,265 @@ BETA = 2.0 * math.pi / 3.0
 _BACKBONE_ANGLES = np.array([0.0, BETA, 2.0 * BETA])
 _COS_B = np.cos(_BACKBONE_ANGLES)
 _SIN_B = np.sin(_BACKBONE_ANGLES)
-_SERIES_LIMIT = 0.1  # |phi| below which Taylor series replace the closed forms
+_H3 = math.sqrt(3.0) / 2.0
+SERIES_LIMIT = 0.05  # |phi| below which Taylor series replace closed forms that lose digits
 
 
-def _series(coefficients: list[float], power0: int):
-    """Taylor series in phi: sum c_k phi^(power0 + 2k), evaluated by Horner."""
-    coeffs = np.array(coefficients[::-1])
+# ----------------------------------------------------------------- backends
+class _Scalar:
+    """Operations on Python floats (one sample)."""
 
-    def evaluate_series(phi: np.ndarray) -> np.ndarray:
-        x2 = phi * phi
-        acc = np.full_like(phi, coeffs[0])
-        for c in coeffs[1:]:
+    sin = staticmethod(math.sin)
+    cos = staticmethod(math.cos)
+    sqrt = staticmethod(math.sqrt)
+    abs = staticmethod(abs)
+
+    @staticmethod
+    def where(cond: bool, a: float, b: float) -> float:
+        return a if cond else b
+
+
+class _Vector:
+    """Operations on numpy vectors (a batch of samples)."""
+
+    sin = staticmethod(np.sin)
+    cos = staticmethod(np.cos)
+    sqrt = staticmethod(np.sqrt)
+    abs = staticmethod(np.abs)
+    where = staticmethod(np.where)
+
+
+def _horner(coefficients: tuple[float, ...]):
+    """Polynomial in x2 = phi^2: sum c_k x2^k."""
+    rev = coefficients[::-1]
+
+    def poly(x2):
+        acc = rev[0]
+        for c in rev[1:]:
             acc = acc * x2 + c
-        return acc * phi**power0 if power0 else acc
+        return acc
 
-    return evaluate_series
-
-
-_K = range(1, 9)
-# f4 = (sin p - p cos p) / p^2,  g1 = (p - sin p) / p^2 and the derivatives of
-# g1 and g2 = (1 - cos p) / p^2; these lose digits near p = 0 in closed form.
-_f4_series = _series([(-1) ** (k + 1) * 2 * k / math.factorial(2 * k + 1) for k in _K], 1)
-_g1_series = _series([(-1) ** (k + 1) / math.factorial(2 * k + 1) for k in _K], 1)
-_dg1_series = _series([(-1) ** (k + 1) * (2 * k - 1) / math.factorial(2 * k + 1) for k in _K], 0)
-_dg2_series = _series([(-1) ** (k + 1) * (2 * k - 2) / math.factorial(2 * k) for k in range(2, 10)], 1)
+    return poly
 
 
-def _sinc(phi: np.ndarray, sp: np.ndarray, small: np.ndarray, safe: np.ndarray):
-    """sin(p)/p, (1-cos p)/p and (1-cos p)/p^2 without cancellation."""
-    half = np.sin(0.5 * phi)
-    one_minus_cos = 2.0 * half * half
-    f3 = np.where(small, 1.0 - phi * phi / 6.0 + phi**4 / 120.0 - phi**6 / 5040.0, sp / safe)
-    f1 = np.where(small, phi * (0.5 - phi * phi / 24.0 + phi**4 / 720.0 - phi**6 / 40320.0),
-                  one_minus_cos / safe)
-    g2 = np.where(small, 0.5 - phi * phi / 24.0 + phi**4 / 720.0 - phi**6 / 40320.0,
-                  one_minus_cos / (safe * safe))
-    return f1, f3, g2, one_minus_cos
+_K = range(1, 7)
+# Series of the arc functions about phi = 0 (enough terms for double precision below SERIES_LIMIT)
+_f3_poly = _horner(tuple((-1) ** k / math.factorial(2 * k + 1) for k in range(0, 6)))        # sin p / p
+_f1_poly = _horner(tuple((-1) ** (k + 1) / math.factorial(2 * k) for k in _K))              # (1-cos p)/p / p
+_g2_poly = _f1_poly                                                                           # (1-cos p)/p^2
+_f4_poly = _horner(tuple((-1) ** (k + 1) * 2 * k / math.factorial(2 * k + 1) for k in _K))  # (sin p - p cos p)/p^2 / p
+_g1_poly = _horner(tuple((-1) ** (k + 1) / math.factorial(2 * k + 1) for k in _K))          # (p - sin p)/p^2 / p
+_dg1_poly = _horner(tuple((-1) ** (k + 1) * (2 * k - 1) / math.factorial(2 * k + 1) for k in _K))
+_dg2_poly = _horner(tuple((-1) ** (k + 1) * (2 * k - 2) / math.factorial(2 * k) for k in range(2, 8)))
 
 
+# ----------------------------------------------------------- small algebra
+def _mv(R, v):
+    """3x3 (row-major 9-tuple) times 3-vector; R None means identity."""
+    if R is None:
+        return v
+    return (R[0] * v[0] + R[1] * v[1] + R[2] * v[2],
+            R[3] * v[0] + R[4] * v[1] + R[5] * v[2],
+            R[6] * v[0] + R[7] * v[1] + R[8] * v[2])
+
+
+def _mtv(R, v):
+    """Transpose of R times v."""
+    if R is None:
+        return v
+    return (R[0] * v[0] + R[3] * v[1] + R[6] * v[2],
+            R[1] * v[0] + R[4] * v[1] + R[7] * v[2],
+            R[2] * v[0] + R[5] * v[1] + R[8] * v[2])
+
+
+def _mm(A, B):
+    """Product of two row-major 3x3 9-tuples; A None means identity."""
+    if A is None:
+        return B
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = A
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = B
+    return (a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7, a0 * b2 + a1 * b5 + a2 * b8,
+            a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
+            a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8)
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _add(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@dataclass(eq=False)
+class SegmentTerms:
+    """Per-segment quantities of one segment (floats or vectors)."""
+
+    phi: Any
+    sd: Any
+    cd: Any
+    sp: Any
+    cp: Any
+    small: Any
+    safe: Any
+    omc: Any          # 1 - cos phi
+    cos_i: tuple      # cos(delta + (i-1) beta), i = 1..3
+    sin_i: tuple
+    a: Any            # kappa phi - theta_c (25)
+    p: tuple          # end disk in {b_t}
+    R: tuple          # b_t R g_t (4), row-major
+    jv: tuple         # (J_v theta column, J_v delta column), each a 3-tuple, {b_t}
+    jw: tuple
+
+
+@dataclass(eq=False)
+class PoseComponents:
+    """Kinematics of one sample or one batch, component by component.
+
+    ``segments[t]`` holds the single-segment terms; ``R_base[t]`` is
+    ``b1 R b_t`` (None for the identity of segment 1), ``P_base[t]`` /
+    ``P_end[t]`` the base / end disk centres in {b1}; ``v_end[t]`` and
+    ``w[t]`` the columns of segment t's twist of its own end disk in {b1};
+    ``jx`` the 2n columns of J_nx (6-tuples) at the reference point.
+    """
+
+    xp: Any
+    robot: Robot
+    segments: list
+    R_base: list
+    P_base: list
+    P_end: list
+    R_tip: tuple
+    P_tip: tuple
+    P_ref: tuple
+    v_end: list
+    w: list
+    jx: list
+
+
+def _arc_closed(phi, sp, cp, omc, safe):
+    """Closed forms: sin p/p, (1-cos p)/p, (1-cos p)/p^2, (sin p - p cos p)/p^2."""
+    safe2 = safe * safe
+    return sp / safe, omc / safe, omc / safe2, (sp - phi * cp) / safe2
+
+
+def _arc_series(phi):
+    """The same four functions by their Taylor series (|phi| < SERIES_LIMIT)."""
+    p2 = phi * phi
+    return _f3_poly(p2), phi * _f1_poly(p2), _g2_poly(p2), phi * _f4_poly(p2)
+
+
+def _arc_functions(vector: bool, phi, sp, cp, omc):
+    """Arc functions of the bending angle and the divisor used (phi, or 1 near 0)."""
+    if not vector:
+        if abs(phi) < SERIES_LIMIT:
+            return _arc_series(phi), 1.0, True
+        return _arc_closed(phi, sp, cp, omc, phi), phi, False
+    small = np.abs(phi) < SERIES_LIMIT
+    if not small.any():
+        return _arc_closed(phi, sp, cp, omc, phi), phi, small
+    safe = np.where(small, 1.0, phi)
+    values = [np.array(v, dtype=float) for v in _arc_closed(phi, sp, cp, omc, safe)]
+    for v, series in zip(values, _arc_series(phi[small])):
+        v[small] = series
+    return tuple(values), safe, small
+
+
+def _segment_terms(xp, vector: bool, theta, delta, L, kappa, theta_c) -> SegmentTerms:
+    phi = THETA_0 - theta
+    sp, cp = xp.sin(phi), xp.cos(phi)
+    sd, cd = xp.sin(delta), xp.cos(delta)
+    h = xp.sin(0.5 * phi)
+    omc = 2.0 * h * h
+    (f3, f1, g2, f4), safe, small = _arc_functions(vector, phi, sp, cp, omc)
+    f2 = g2 - f3
+    zero = 0.0 * phi
+    Lf1 = L * f1
+    p = (Lf1 * cd, -Lf1 * sd, L * f3)
+    cs_omc = cd * sd * omc
+    R = (cd * cd * cp + sd * sd, cs_omc, cd * sp,
+         cs_omc, sd * sd * cp + cd * cd, -sd * sp,
+         -cd * sp, sd * sp, cp)
+    Lf2 = L * f2
+    jv = ((Lf2 * cd, -Lf2 * sd, L * f4), (-Lf1 * sd, -Lf1 * cd, zero))
+    jw = ((-sd, -cd, zero), (cd * sp, -sd * sp, cp - 1.0))
+    hs, hc = _H3 * sd, _H3 * cd
+    cos_i = (cd, -0.5 * cd - hs, -0.5 * cd + hs)
+    sin_i = (sd, -0.5 * sd + hc, -0.5 * sd - hc)
+    a = kappa * phi - theta_c
+    return SegmentTerms(phi, sd, cd, sp, cp, small, safe, omc, cos_i, sin_i, a, p, R, jv, jw)
+
+
+def pose_components(robot: Robot, psi_columns, tool_offset=None, vector: bool | None = None) -> PoseComponents:
+    """Kinematics from the 2n configuration components (floats or equal-length vectors).
+
+    Builds the single-segment terms (1), (3), (4), stacks them (5)-(8): the
+    column block of segment t is ``[R_t (J_tv - (p_t->ref)^ J_tw); R_t J_tw]``
+    with ``R_t = b1 R b_t`` and ``p_t->ref`` from segment t's end disk to the
+    reference point.
+    """
+    if vector is None:
+        vector = isinstance(psi_columns[0], np.ndarray)
+    xp = _Vector if vector else _Scalar
+    L, kap, thc = robot.lengths, robot.kappas, robot.theta_cs
+    segments = []
+    R_base, P_base, P_end, v_end, w = [], [], [], [], []
+    R = None
+    P = (0.0, 0.0, 0.0)
+    for t in range(robot.n_segments):
+        seg = _segment_terms(xp, vector, psi_columns[2 * t], psi_columns[2 * t + 1],
+                             float(L[t]), float(kap[t]), float(thc[t]))
+        segments.append(seg)
+        R_base.append(R)
+        P_base.append(P)
+        P = _add(P, _mv(R, seg.p))
+        P_end.append(P)
+        v_end.append((_mv(R, seg.jv[0]), _mv(R, seg.jv[1])))
+        w.append((_mv(R, seg.jw[0]), _mv(R, seg.jw[1])))
+        R = _mm(R, seg.R)
+    R_tip, P_tip = R, P
+    P_ref = P_tip
+    if tool_offset is not None and any(float(c) != 0.0 for c in tool_offset):
+        P_ref = _add(P_tip, _mv(R_tip, tuple(float(c) for c in tool_offset)))
+    jx = []
+    for t in range(robot.n_segments):
+        arm = _sub(P_ref, P_end[t])
+        for c in range(2):
+            wc = w[t][c]
+            jx.append(_add(v_end[t][c], _cross(wc, arm)) + wc)
+    return PoseComponents(xp, robot, segments, R_base, P_base, P_end, R_tip, P_tip, P_ref, v_end, w, jx)
+
+
+def joint_forces_projection(pose: PoseComponents, tau) -> list:
+    """``J_nq^T tau`` (2n components) using the block structure of (10), (26).
+
+    With ``S_ki = sum_{t >= k} r_t tau_ti``: the theta entry of segment k is
+    ``kappa_k sum_i cos(delta_ki) S_ki`` and the delta entry
+    ``a_k sum_i sin(delta_ki) S_ki``.
+    """
+    robot = pose.robot
+    n = robot.n_segments
+    out = [None] * (2 * n)
+    S = None
+    for k in range(n - 1, -1, -1):
+        r = float(robot.radii[k])
+        own = (r * tau[3 * k], r * tau[3 * k + 1], r * tau[3 * k + 2])
+        S = own if S is None else _add(S, own)
+        seg = pose.segments[k]
+        out[2 * k] = float(robot.kappas[k]) * _dot(seg.cos_i, S)
+        out[2 * k + 1] = seg.a * _dot(seg.sin_i, S)
+    return out
+
+
+# --------------------------------------------------------------- array API
 def skew(v: np.ndarray) -> np.ndarray:
     """Skew-symmetric matrix ``(v)^`` with ``skew(a) @ b == cross(a, b)``."""
     v = np.asarray(v, float)
@@ -105,13 +334,17 @@ def _as_batch(robot: Robot, values, size: int, what: str) -> tuple[np.ndarray, t
     return arr.reshape(-1, size), arr.shape[:-1]
 
 
+def _stack(components, N: int) -> np.ndarray:
+    """Stack vector/scalar components along a new last axis: (N, k)."""
+    return np.stack([np.broadcast_to(np.asarray(c, float), (N,)) for c in components], axis=-1)
+
+
 @dataclass(eq=False)
 class ConfigurationState:
-    """Everything the statics and the estimator need about one batch of poses.
+    """A batch of poses with array views (N, ...) of the kinematic quantities.
 
-    Built once by :func:`evaluate`; the properties are computed on first use.
-    Arrays carry a flat sample axis ``N`` first; ``batch_shape`` restores the
-    caller's shape.
+    ``pose`` holds the component form (vectors over the N samples);
+    ``batch_shape`` restores the caller's shape.
     """
 
     robot: Robot
@@ -119,175 +352,74 @@ class ConfigurationState:
     batch_shape: tuple[int, ...]
     tool_offset: np.ndarray  # (3,) in the distal end-disk frame
 
-    # ---- per-segment terms, shape (N, n)
     @cached_property
-    def _terms(self) -> dict[str, np.ndarray]:
-        theta = self.psi[:, 0::2]
-        delta = self.psi[:, 1::2]
-        phi = THETA_0 - theta
-        small = np.abs(phi) < _SERIES_LIMIT
-        safe = np.where(small, 1.0, phi)
-        sp, cp = np.sin(phi), np.cos(phi)
-        sd, cd = np.sin(delta), np.cos(delta)
-        f1, f3, g2, one_minus_cos = _sinc(phi, sp, small, safe)
-        f4 = np.where(small, _f4_series(phi), (sp - phi * cp) / (safe * safe))
-        return dict(phi=phi, delta=delta, small=small, safe=safe, sp=sp, cp=cp, sd=sd, cd=cd,
-                    f1=f1, f2=g2 - f3, f3=f3, f4=f4, g2=g2, omc=one_minus_cos)
+    def pose(self) -> PoseComponents:
+        cols = [np.ascontiguousarray(self.psi[:, j]) for j in range(self.robot.n_config)]
+        return pose_components(self.robot, cols, self.tool_offset, vector=True)
+
+    @property
+    def N(self) -> int:
+        return self.psi.shape[0]
 
     @property
     def phi(self) -> np.ndarray:
-        """Bending angles ``phi_t = theta_0 - theta_tL``, shape (N, n)."""
-        return self._terms["phi"]
-
-    @cached_property
-    def local_position(self) -> np.ndarray:
-        """End disk of each segment in its base frame {b_t}, (N, n, 3)."""
-        k = self._terms
-        L = self.robot.lengths
-        return np.stack([L * k["cd"] * k["f1"], -L * k["sd"] * k["f1"], L * k["f3"]], axis=-1)
-
-    @cached_property
-    def local_rotation(self) -> np.ndarray:
-        """``b_t R g_t = Rz(-delta) Ry(phi) Rz(delta)`` (4), (N, n, 3, 3)."""
-        k = self._terms
-        c, s, sp, cp = k["cd"], k["sd"], k["sp"], k["cp"]
-        omc = k["omc"]
-        R = np.empty(c.shape + (3, 3))
-        R[..., 0, 0] = c * c * cp + s * s
-        R[..., 0, 1] = c * s * omc
-        R[..., 0, 2] = c * sp
-        R[..., 1, 0] = c * s * omc
-        R[..., 1, 1] = s * s * cp + c * c
-        R[..., 1, 2] = -s * sp
-        R[..., 2, 0] = -c * sp
-        R[..., 2, 1] = s * sp
-        R[..., 2, 2] = cp
-        return R
-
-    @cached_property
-    def local_jacobian(self) -> np.ndarray:
-        """Single-segment J_txpsi (1): rows [v; w] in {b_t}, cols d/d[theta_L, delta]; (N, n, 6, 2)."""
-        k = self._terms
-        L = self.robot.lengths
-        c, s = k["cd"], k["sd"]
-        J = np.zeros(c.shape + (6, 2))
-        J[..., 0, 0] = L * c * k["f2"]
-        J[..., 1, 0] = -L * s * k["f2"]
-        J[..., 2, 0] = L * k["f4"]
-        J[..., 0, 1] = -L * s * k["f1"]
-        J[..., 1, 1] = -L * c * k["f1"]
-        J[..., 3, 0] = -s
-        J[..., 4, 0] = -c
-        J[..., 3, 1] = c * k["sp"]
-        J[..., 4, 1] = -s * k["sp"]
-        J[..., 5, 1] = k["cp"] - 1.0
-        return J
-
-    # ---- chain of segments (5)-(8)
-    @cached_property
-    def _chain(self) -> dict[str, np.ndarray]:
-        n = self.robot.n_segments
-        N = self.psi.shape[0]
-        p_loc, R_loc = self.local_position, self.local_rotation
-        R_base = np.empty((N, n, 3, 3))
-        P_base = np.empty((N, n, 3))
-        R = np.broadcast_to(np.eye(3), (N, 3, 3))
-        P = np.zeros((N, 3))
-        for t in range(n):
-            R_base[:, t], P_base[:, t] = R, P
-            P = P + np.einsum("nij,nj->ni", R, p_loc[:, t])
-            R = R @ R_loc[:, t]
-        P_end = np.concatenate([P_base[:, 1:], P[:, None]], axis=1)
-        return dict(R_base=R_base, P_base=P_base, P_end=P_end, R_tip=R, P_tip=P)
-
-    @property
-    def base_rotations(self) -> np.ndarray:
-        """``b1 R b_t`` for every segment, (N, n, 3, 3)."""
-        return self._chain["R_base"]
-
-    @property
-    def base_positions(self) -> np.ndarray:
-        """Base disk centre of every segment in {b1}, (N, n, 3)."""
-        return self._chain["P_base"]
-
-    @property
-    def end_positions(self) -> np.ndarray:
-        """End disk centre of every segment in {b1}, (N, n, 3)."""
-        return self._chain["P_end"]
-
-    @property
-    def tip_rotation(self) -> np.ndarray:
-        """``b1 R g_n``, orientation of the distal end disk, (N, 3, 3)."""
-        return self._chain["R_tip"]
-
-    @property
-    def tip_position(self) -> np.ndarray:
-        """Distal end-disk centre in {b1}, (N, 3)."""
-        return self._chain["P_tip"]
-
-    @cached_property
-    def reference_point(self) -> np.ndarray:
-        """Point about which wrenches are taken: end disk, or tool point, (N, 3)."""
-        if not np.any(self.tool_offset):
-            return self.tip_position
-        return self.tip_position + self.tip_rotation @ self.tool_offset
+        """Bending angles ``phi_t = theta_0 - theta_tL``, (N, n)."""
+        return _stack([s.phi for s in self.pose.segments], self.N)
 
     @cached_property
     def jacobian_x(self) -> np.ndarray:
         """Stacked J_nx, general form of (6) and (8): (N, 6, 2n), twist in {b1}."""
-        J = self.local_jacobian
-        R_base = self.base_rotations
-        Jv = R_base @ J[..., :3, :]
-        Jw = R_base @ J[..., 3:, :]
-        arm = self.reference_point[:, None, :] - self.end_positions  # (N, n, 3)
-        # (w x arm) = -(arm)^ w : moves the twist from segment end to reference point
-        Jv = Jv + np.cross(Jw, arm[..., :, None], axisa=-2, axisb=-2, axisc=-2)
-        out = np.concatenate([Jv, Jw], axis=-2)  # (N, n, 6, 2)
-        return out.transpose(0, 2, 1, 3).reshape(out.shape[0], 6, -1)
-
-    # ---- joint space (2), (3), (9), (10), (25), (26)
-    @cached_property
-    def _joint_terms(self) -> dict[str, np.ndarray]:
-        k = self._terms
-        robot = self.robot
-        angle = k["delta"][..., None] + _BACKBONE_ANGLES  # (N, n, 3)
-        cos_i, sin_i = np.cos(angle), np.sin(angle)
-        a = robot.kappas * k["phi"] - robot.theta_cs  # corrected bending (25)
-        return dict(cos_i=cos_i, sin_i=sin_i, a=a)
-
-    @property
-    def corrected_bending(self) -> np.ndarray:
-        """``kappa_t phi_t - theta_tc`` of (25), (N, n)."""
-        return self._joint_terms["a"]
-
-    @cached_property
-    def segment_length_changes(self) -> np.ndarray:
-        """``-cos(delta_ti) a_t`` per unit radius for each segment's own angles, (N, n, 3)."""
-        j = self._joint_terms
-        return -j["cos_i"] * j["a"][..., None]
-
-    @cached_property
-    def joint_values(self) -> np.ndarray:
-        """Actuator displacements q (coupled, (10)), (N, 3n), in metres."""
-        # backbone i of segment t shortens in every segment k <= t it runs through
-        cumulative = np.cumsum(self.segment_length_changes, axis=1)  # (N, n, 3)
-        q = self.robot.radii[:, None] * cumulative
-        return q.reshape(q.shape[0], -1)
+        N = self.N
+        return np.stack([_stack(col, N) for col in self.pose.jx], axis=-1)
 
     @cached_property
     def jacobian_q(self) -> np.ndarray:
         """Coupled J_nq (10) from corrected J_tqpsi (26): (N, 3n, 2n)."""
-        j = self._joint_terms
         robot = self.robot
-        n = robot.n_segments
-        block = np.stack([robot.kappas[:, None] * j["cos_i"], j["a"][..., None] * j["sin_i"]], axis=-1)
-        mask = np.tril(np.ones((n, n)))  # block (t, k) present for k <= t
-        scale = robot.radii[:, None] * mask  # (t, k)
-        full = scale[None, :, None, :, None, None] * block[:, None, None, :, :, :]
-        # full: (N, t, 1, k, 3, 2) -> (N, t, 3, k, 2)
-        full = full[:, :, 0].transpose(0, 1, 3, 2, 4)
-        N = full.shape[0]
-        return full.reshape(N, 3 * n, 2 * n)
+        n, N = robot.n_segments, self.N
+        J = np.zeros((N, 3 * n, 2 * n))
+        for k, seg in enumerate(self.pose.segments):
+            theta_col = _stack([robot.kappas[k] * c for c in seg.cos_i], N)
+            delta_col = _stack([seg.a * s for s in seg.sin_i], N)
+            for t in range(k, n):
+                r = robot.radii[t]
+                J[:, 3 * t:3 * t + 3, 2 * k] = r * theta_col
+                J[:, 3 * t:3 * t + 3, 2 * k + 1] = r * delta_col
+        return J
+
+    @cached_property
+    def joint_values(self) -> np.ndarray:
+        """Actuator displacements q (coupled, (10)), (N, 3n), in metres."""
+        robot = self.robot
+        N = self.N
+        q = np.zeros((N, robot.n_joints))
+        shortening = np.zeros((N, 3))
+        for t, seg in enumerate(self.pose.segments):
+            shortening = shortening - _stack(seg.cos_i, N) * np.asarray(seg.a)[..., None]
+            q[:, 3 * t:3 * t + 3] = robot.radii[t] * shortening
+        return q
+
+    @cached_property
+    def tip_position(self) -> np.ndarray:
+        return _stack(self.pose.P_tip, self.N)
+
+    @cached_property
+    def tip_rotation(self) -> np.ndarray:
+        return _stack(self.pose.R_tip, self.N).reshape(self.N, 3, 3)
+
+    @cached_property
+    def reference_point(self) -> np.ndarray:
+        return _stack(self.pose.P_ref, self.N)
+
+    @cached_property
+    def base_positions(self) -> np.ndarray:
+        return np.stack([_stack(p, self.N) for p in self.pose.P_base], axis=1)
+
+    @cached_property
+    def base_rotations(self) -> np.ndarray:
+        eye = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+        mats = [_stack(eye if R is None else R, self.N).reshape(self.N, 3, 3) for R in self.pose.R_base]
+        return np.stack(mats, axis=1)
 
     def restore(self, arr: np.ndarray) -> np.ndarray:
         """Reshape a flat-sample array back to the caller's batch shape."""
@@ -355,10 +487,8 @@ def configuration_from_joint_values(robot: Robot, q, return_common_mode: bool = 
         r = robot.radii[t]
         own = q3[:, t] / r - shortening  # this segment's own -cos(delta_i) a
         common[:, t] = r * own.mean(axis=1)
-        c = own @ _COS_B
-        s = own @ _SIN_B
-        a_cos = -2.0 * c / 3.0
-        a_sin = 2.0 * s / 3.0
+        a_cos = -2.0 * (own @ _COS_B) / 3.0
+        a_sin = 2.0 * (own @ _SIN_B) / 3.0
         a = np.hypot(a_cos, a_sin)
         delta = np.where(a > 0.0, np.arctan2(a_sin, a_cos), 0.0)
         phi = (a + robot.theta_cs[t]) / robot.kappas[t]
@@ -382,16 +512,19 @@ def disk_frames(robot: Robot, psi) -> tuple[np.ndarray, np.ndarray]:
 def backbone_points(robot: Robot, psi, points_per_segment: int = 20) -> np.ndarray:
     """Points along the primary backbone (..., n * points_per_segment + 1, 3), for plots."""
     state = evaluate(robot, psi)
-    k = state._terms
+    N = state.N
     s = np.linspace(0.0, 1.0, points_per_segment + 1)[1:]  # fraction of each segment
-    L = robot.lengths
-    phi_s = k["phi"][..., None] * s  # (N, n, m)
-    small = np.abs(phi_s) < 1e-9
-    safe = np.where(small, 1.0, phi_s)
-    lateral = np.where(small, 0.5 * phi_s, (1.0 - np.cos(phi_s)) / safe) * (L[:, None] * s)
-    axial = np.where(small, 1.0, np.sin(phi_s) / safe) * (L[:, None] * s)
-    local = np.stack([k["cd"][..., None] * lateral, -k["sd"][..., None] * lateral, axial], axis=-1)
-    world = np.einsum("ntij,ntmj->ntmi", state.base_rotations, local) + state.base_positions[:, :, None]
-    N = world.shape[0]
-    pts = np.concatenate([np.zeros((N, 1, 3)), world.reshape(N, -1, 3)], axis=1)
-    return state.restore(pts)
+    parts = [np.zeros((N, 1, 3))]
+    R_base = state.base_rotations
+    P_base = state.base_positions
+    for t, seg in enumerate(state.pose.segments):
+        L = robot.lengths[t]
+        phi_s = np.asarray(seg.phi)[:, None] * s  # (N, m)
+        small = np.abs(phi_s) < 1e-9
+        safe = np.where(small, 1.0, phi_s)
+        lateral = np.where(small, 0.5 * phi_s, (1.0 - np.cos(phi_s)) / safe) * (L * s)
+        axial = np.where(small, 1.0, np.sin(phi_s) / safe) * (L * s)
+        local = np.stack([np.asarray(seg.cd)[:, None] * lateral, -np.asarray(seg.sd)[:, None] * lateral,
+                          axial], axis=-1)
+        parts.append(np.einsum("nij,nmj->nmi", R_base[:, t], local) + P_base[:, t, None])
+    return state.restore(np.concatenate(parts, axis=1))

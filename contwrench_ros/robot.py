@@ -125,6 +125,10 @@ class Robot:
             "ei_secondary": np.array([s.secondary.bending_stiffness for s in seg], float),
             "gammas": np.array([s.mass_per_length for s in seg], float),
         }
+        # weights of the coupled J_nq^T J_nq (10): rho[max(k, k')], rho_m = sum_{t >= m} r_t^2
+        rho = np.cumsum((arrays["radii"] ** 2)[::-1])[::-1]
+        seg_of = np.arange(2 * len(seg)) // 2
+        arrays["coupling_weights"] = rho[np.maximum.outer(seg_of, seg_of)]
         for key, value in arrays.items():
             value.setflags(write=False)
             object.__setattr__(self, key, value)

@@ -22,7 +22,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kinematics import ConfigurationState, _dg1_series, _dg2_series, _g1_series, evaluate
+from .kinematics import (ConfigurationState, PoseComponents, _add, _cross, _dg1_poly, _dg2_poly, _dot,
+                         _g1_poly, _g2_poly, _mtv, _mv, _sub, evaluate)
 from .robot import Robot
 
 __all__ = [
@@ -30,130 +31,150 @@ __all__ = [
     "energy_gradient",
     "numerical_energy_gradient",
     "joint_forces_for_wrench",
-    "state_energy",
+    "pose_energy",
+    "pose_energy_gradient",
     "state_energy_gradient",
 ]
 
 
-def _routing(robot: Robot) -> tuple[np.ndarray, np.ndarray]:
-    """Secondary backbones inside each segment: radii and E I, (n, m) padded with E I = 0."""
-    n = robot.n_segments
-    if not robot.nested_backbone_energy:
-        return robot.radii[:, None], robot.ei_secondary[:, None]
-    radii = np.zeros((n, n))
-    ei = np.zeros((n, n))
-    for k in range(n):
-        for j, t in enumerate(range(k, n)):
-            radii[k, j] = robot.radii[t]
-            ei[k, j] = robot.ei_secondary[t]
-    return radii, ei
+def _backbones_in(robot: Robot, k: int) -> list[tuple[float, float]]:
+    """(radius, E I) of the secondary backbone sets that bend inside segment k."""
+    owners = range(k, robot.n_segments) if robot.nested_backbone_energy else (k,)
+    return [(float(robot.radii[t]), float(robot.ei_secondary[t])) for t in owners]
 
 
-def _elastic_terms(state: ConfigurationState):
-    robot = state.robot
-    k = state._terms
-    j = state._joint_terms
-    phi = k["phi"]  # (N, n)
-    radii, ei = _routing(robot)  # (n, m)
-    # lengths of every secondary backbone in every segment: (N, n, m, 3)
-    a = j["a"][..., None, None]
-    ell = robot.lengths[:, None, None] - radii[..., None] * j["cos_i"][:, :, None, :] * a
-    return phi, radii, ei, ell, j
+def _elastic(pose: PoseComponents, k: int, with_energy: bool):
+    """Energy and (dE/dphi, dE/ddelta) of segment k's backbones (14) with lengths (25)."""
+    robot = pose.robot
+    seg = pose.segments[k]
+    L = float(robot.lengths[k])
+    kappa = float(robot.kappas[k])
+    phi, a = seg.phi, seg.a
+    half_phi2 = 0.5 * phi * phi
+    ei_p = float(robot.ei_primary[k])
+    dphi = ei_p / L * phi
+    ddelta = 0.0 * phi
+    energy = ei_p / L * half_phi2 if with_energy else None
+    for r, ei in _backbones_in(robot, k):
+        if ei == 0.0:
+            continue
+        for c, s in zip(seg.cos_i, seg.sin_i):
+            inv_len = 1.0 / (L - r * c * a)  # 1 / L_ti
+            w = ei * inv_len
+            u = w * inv_len * half_phi2 * r  # -(phi^2/2) (E I / L_ti^2) dL_ti / d(.) / (dL_ti / r ...)
+            dphi = dphi + w * phi + u * c * kappa
+            ddelta = ddelta - u * s * a
+            if with_energy:
+                energy = energy + w * half_phi2
+    return energy, dphi, ddelta
 
 
-def state_energy(state: ConfigurationState) -> np.ndarray:
-    """Potential energy (14) for an evaluated batch, (N,) in joules."""
-    robot = state.robot
-    phi, radii, ei, ell, _ = _elastic_terms(state)
-    phi2 = phi * phi
-    energy = 0.5 * robot.ei_primary * phi2 / robot.lengths
-    energy = energy + 0.5 * phi2 * np.sum(ei[..., None] / ell, axis=(-2, -1))
-    total = energy.sum(axis=1)
-    if robot.has_gravity:
-        total = total - _gravity_moments(state)[0] @ robot.gravity
-    return total
+def _gravity_closed(phi, sp, omc, safe):
+    safe2 = safe * safe
+    return ((phi - sp) / safe2, omc / safe2, (phi * omc - 2.0 * (phi - sp)) / (safe2 * safe),
+            (phi * sp - 2.0 * omc) / (safe2 * safe))
 
 
-def _local_arc_integral(state: ConfigurationState):
-    """``integral_0^L p(s) ds`` in {b_t} and its psi-derivatives, (N, n, 3) and (N, n, 3, 2)."""
-    k = state._terms
-    L2 = state.robot.lengths ** 2
-    phi, safe, small, sp = k["phi"], k["safe"], k["small"], k["sp"]
-    g1 = np.where(small, _g1_series(phi), (phi - sp) / (safe * safe))
-    dg1 = np.where(small, _dg1_series(phi), (phi * k["omc"] - 2.0 * (phi - sp)) / safe**3)
-    dg2 = np.where(small, _dg2_series(phi), (phi * sp - 2.0 * k["omc"]) / safe**3)
-    c, s = k["cd"], k["sd"]
-    integral = np.stack([L2 * c * g1, -L2 * s * g1, L2 * k["g2"]], axis=-1)
-    d = np.zeros(c.shape + (3, 2))
-    d[..., 0, 0], d[..., 1, 0], d[..., 2, 0] = -L2 * c * dg1, L2 * s * dg1, -L2 * dg2  # d/dtheta = -d/dphi
-    d[..., 0, 1], d[..., 1, 1] = -L2 * s * g1, -L2 * c * g1
-    return integral, d
+def _gravity_series(phi):
+    p2 = phi * phi
+    return phi * _g1_poly(p2), _g2_poly(p2), _dg1_poly(p2), phi * _dg2_poly(p2)
 
 
-def _gravity_moments(state: ConfigurationState):
-    """Sum over segments of ``gamma_t integral p ds`` in {b1}, (N, 3), and the per-segment parts."""
-    robot = state.robot
-    local, d_local = _local_arc_integral(state)
-    Q = robot.lengths[:, None] * state.base_positions + np.einsum(
-        "ntij,ntj->nti", state.base_rotations, local
-    )  # integral of the backbone points of each segment, (N, n, 3)
-    weighted = robot.gammas[:, None] * Q
-    return weighted.sum(axis=1), Q, d_local
+def _arc_integral(pose: PoseComponents, k: int):
+    """``integral_0^L p(s) ds`` of segment k in {b_k}, and its theta and delta derivatives.
+
+    ``integral = L^2 [cos d g1, -sin d g1, g2]`` with ``g1 = (phi - sin phi)/phi^2``,
+    ``g2 = (1 - cos phi)/phi^2`` (series near phi = 0).
+    """
+    seg = pose.segments[k]
+    L2 = float(pose.robot.lengths[k]) ** 2
+    phi = seg.phi
+    if isinstance(phi, np.ndarray):
+        values = [np.array(v, dtype=float) for v in _gravity_closed(phi, seg.sp, seg.omc, seg.safe)]
+        if np.any(seg.small):
+            for v, series in zip(values, _gravity_series(phi[seg.small])):
+                v[seg.small] = series
+        g1, g2, dg1, dg2 = values
+    elif seg.small:
+        g1, g2, dg1, dg2 = _gravity_series(phi)
+    else:
+        g1, g2, dg1, dg2 = _gravity_closed(phi, seg.sp, seg.omc, seg.safe)
+    c, s = seg.cd, seg.sd
+    zero = 0.0 * phi
+    integral = (L2 * c * g1, -L2 * s * g1, L2 * g2)
+    d_theta = (-L2 * c * dg1, L2 * s * dg1, -L2 * dg2)  # d/dtheta = -d/dphi
+    d_delta = (-L2 * s * g1, -L2 * c * g1, zero)
+    return integral, (d_theta, d_delta)
 
 
-def state_energy_gradient(state: ConfigurationState) -> np.ndarray:
-    """Analytic ``grad E`` (14) with respect to psi, (N, 2n)."""
-    robot = state.robot
-    phi, radii, ei, ell, j = _elastic_terms(state)
-    kappa = robot.kappas[:, None, None]
-    cos_i = j["cos_i"][:, :, None, :]
-    sin_i = j["sin_i"][:, :, None, :]
-    a = j["a"][..., None, None]
-    p = phi[..., None, None]
-    w = ei[..., None] / ell  # E I / L_ti
-    # dE/dphi and dE/ddelta of the secondary backbones (dL_ti/dphi = -r cos kappa, dL_ti/ddelta = r sin a)
-    dphi_sec = np.sum(w * p + 0.5 * w / ell * p * p * radii[..., None] * cos_i * kappa, axis=(-2, -1))
-    ddelta = np.sum(-0.5 * w / ell * p * p * radii[..., None] * sin_i * a, axis=(-2, -1))
-    dphi = robot.ei_primary * phi / robot.lengths + dphi_sec
-    grad = np.empty((phi.shape[0], 2 * robot.n_segments))
-    grad[:, 0::2] = -dphi  # dphi/dtheta = -1
-    grad[:, 1::2] = ddelta
-    if robot.has_gravity:
-        grad = grad + _gravity_gradient(state)
-    return grad
-
-
-def _gravity_gradient(state: ConfigurationState) -> np.ndarray:
-    """Gradient of ``-sum_t gamma_t g . integral p ds`` (14), (N, 2n).
+def _gravity(pose: PoseComponents, with_gradient: bool):
+    """Gravitational part of (14): energy and gradient (2n components).
 
     Moving psi_k moves every point distal to segment k's end rigidly with the
     twist of that end: ``dx = R_k J_kv dpsi + (R_k J_kw dpsi) x (x - P_k)``.
     """
-    robot = state.robot
-    g = robot.gravity
-    gam = robot.gammas
-    _, Q, d_local = _gravity_moments(state)
-    J = state.local_jacobian
-    R_base = state.base_rotations
-    N, n = Q.shape[:2]
-    weighted = gam[:, None] * Q  # (N, n, 3)
-    # suffix sums over t > k
-    mass_after = np.concatenate([np.cumsum((gam * robot.lengths)[::-1])[::-1][1:], [0.0]])  # (n,)
-    mom_after = np.concatenate([np.cumsum(weighted[:, ::-1], axis=1)[:, ::-1][:, 1:],
-                                np.zeros((N, 1, 3))], axis=1)  # (N, n, 3)
-    M = mom_after - mass_after[None, :, None] * state.end_positions
-    lin = gam[None, :, None, None] * d_local + mass_after[None, :, None, None] * J[..., :3, :]
-    g_local = np.einsum("i,ntij->ntj", g, R_base)  # R^T g per segment
-    term1 = np.einsum("ntj,ntjc->ntc", g_local, lin)
-    mxg_local = np.einsum("nti,ntij->ntj", np.cross(M, g), R_base)
-    term2 = np.einsum("ntj,ntjc->ntc", mxg_local, J[..., 3:, :])
-    return -(term1 + term2).reshape(N, 2 * n)
+    robot = pose.robot
+    n = robot.n_segments
+    g = tuple(float(v) for v in robot.gravity)
+    gam = [float(v) for v in robot.gammas]
+    L = [float(v) for v in robot.lengths]
+    arcs = [_arc_integral(pose, k) for k in range(n)]
+    # Q_t: integral of the backbone points of segment t in {b1}
+    Q = [_add(tuple(L[t] * c for c in pose.P_base[t]), _mv(pose.R_base[t], arcs[t][0])) for t in range(n)]
+    energy = 0.0
+    for t in range(n):
+        energy = energy - gam[t] * _dot(g, Q[t])
+    if not with_gradient:
+        return energy, None
+    grad = [None] * (2 * n)
+    mass_after = 0.0
+    mom_after = (0.0, 0.0, 0.0)
+    for k in range(n - 1, -1, -1):
+        M = _sub(mom_after, tuple(mass_after * c for c in pose.P_end[k]))
+        mxg = _cross(M, g)
+        g_local = _mtv(pose.R_base[k], g)
+        seg = pose.segments[k]
+        for c in range(2):
+            lin = _add(tuple(gam[k] * v for v in arcs[k][1][c]), tuple(mass_after * v for v in seg.jv[c]))
+            grad[2 * k + c] = -(_dot(g_local, lin) + _dot(mxg, pose.w[k][c]))
+        mass_after += gam[k] * L[k]
+        mom_after = _add(mom_after, tuple(gam[k] * v for v in Q[k]))
+    return energy, grad
+
+
+def pose_energy(pose: PoseComponents):
+    """Potential energy (14) [J] of a pose (float or vector)."""
+    robot = pose.robot
+    total = 0.0
+    for k in range(robot.n_segments):
+        total = total + _elastic(pose, k, True)[0]
+    if robot.has_gravity:
+        total = total + _gravity(pose, False)[0]
+    return total
+
+
+def pose_energy_gradient(pose: PoseComponents) -> list:
+    """Analytic grad E (14) w.r.t. psi, 2n components (floats or vectors)."""
+    robot = pose.robot
+    grad = []
+    for k in range(robot.n_segments):
+        _, dphi, ddelta = _elastic(pose, k, False)
+        grad += [-dphi, ddelta]  # dphi/dtheta = -1
+    if robot.has_gravity:
+        gravity = _gravity(pose, True)[1]
+        grad = [a + b for a, b in zip(grad, gravity)]
+    return grad
+
+
+def state_energy_gradient(state: ConfigurationState) -> np.ndarray:
+    """grad E (14) for an evaluated batch, (N, 2n)."""
+    return np.stack([np.broadcast_to(c, (state.N,)) for c in pose_energy_gradient(state.pose)], axis=-1)
 
 
 def potential_energy(robot: Robot, psi) -> np.ndarray:
     """Potential energy E (14) [J] for psi (..., 2n)."""
     state = evaluate(robot, psi)
-    return state.restore(state_energy(state))
+    return state.restore(np.broadcast_to(pose_energy(state.pose), (state.N,)).copy())
 
 
 def energy_gradient(robot: Robot, psi) -> np.ndarray:
@@ -195,8 +216,11 @@ def joint_forces_for_wrench(robot: Robot, psi, wrench, preload=0.0, tool_offset=
     s_inv = np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)
     tau = np.einsum("nji,nj->ni", Vt, s_inv * np.einsum("nij,ni->nj", U, rhs))
     n = robot.n_segments
-    pre = np.broadcast_to(np.asarray(preload, float), state.batch_shape + (n,) if np.ndim(preload) else ())
-    pre = np.broadcast_to(pre, state.batch_shape + (n,)).reshape(-1, n)
+    try:
+        pre = np.broadcast_to(np.asarray(preload, float), state.batch_shape + (n,)).reshape(-1, n)
+    except ValueError:
+        raise ValueError(f"preload: expected a scalar or {n} values per sample, got shape "
+                         f"{np.shape(preload)}") from None
     tau = tau + np.repeat(pre, 3, axis=1)
     out = state.restore(tau)
     if return_residual:
