@@ -295,12 +295,17 @@ def estimate_wrench(
     tau_flat = _flat(tau, robot.n_joints, shape, "tau")
     N = flat.shape[0]
     job = (robot, prior, tool_offset, u, rcond, subtract_offsets)
-    if N >= 2 * CHUNK_SIZE and _workers() > 1:
-        # numpy releases the GIL inside its kernels: chunks run on all cores
+    if N > CHUNK_SIZE:
+        # blocks that stay in the caches; numpy releases the GIL in its kernels, so blocks
+        # run on all cores
         starts = range(0, N, CHUNK_SIZE)
-        with ThreadPoolExecutor(max_workers=_workers()) as pool:
-            parts = list(pool.map(lambda i: _estimate_flat(flat[i:i + CHUNK_SIZE], tau_flat[i:i + CHUNK_SIZE],
-                                                           *job), starts))
+        block = lambda i: _estimate_flat(flat[i:i + CHUNK_SIZE], tau_flat[i:i + CHUNK_SIZE], *job)  # noqa: E731
+        workers = _workers()
+        if workers > 1:
+            with ThreadPoolExecutor(max_workers=workers) as pool:
+                parts = list(pool.map(block, starts))
+        else:
+            parts = [block(i) for i in starts]
         fields = [np.concatenate(arrays) for arrays in zip(*parts)]
     else:
         fields = _estimate_flat(flat, tau_flat, *job)
@@ -309,7 +314,7 @@ def estimate_wrench(
                           valid=valid, reason=reasons, prior=prior)
 
 
-CHUNK_SIZE = 16384  # samples per block of a large batch (fits the caches; one block per task)
+CHUNK_SIZE = 2048  # samples per block of a large batch (its temporaries stay in the caches)
 
 
 def _workers() -> int:

@@ -1,0 +1,154 @@
+#!/usr/bin/env python3
+"""Speed of the mechanics core: single-sample estimate and batch throughput.
+
+Measures, in one run, on the Table II three-segment robot:
+
+* the single-sample estimate (wrench + chi, ``estimate_wrench``) over a set
+  of random well-conditioned poses: median and 90th percentile;
+* a baseline that follows the paper literally on the same inputs: the
+  gradient of E (14) by central differences (4n energy evaluations, the
+  paper's "obtained numerically"), a generic pseudo-inverse
+  (``np.linalg.pinv``, SVD) of J_nx^T, and chi from the product with the
+  explicit J_nq^T.  The baseline uses the package's fastest single-sample
+  building blocks (the float component formulas), so the ratio measures the
+  method, not array overhead;
+* batch throughput for N samples (default 100,000) in one call, best of a
+  few repetitions, plus the same with one worker thread.
+
+Targets (issue 2): single median <= 50 us and >= 10x faster than the
+baseline; batch >= 1,000,000 samples/s.  Prints the figures; exit code 0
+always (a benchmark reports, it does not judge), unless --check is given.
+
+Run: ``python bench/bench_core.py [--samples N] [--repeat K] [--check]``.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+
+import numpy as np
+
+from contwrench_ros import estimation
+from contwrench_ros.estimation import estimate_wrench
+from contwrench_ros.kinematics import THETA_0, pose_components
+from contwrench_ros.robot import load_preset
+from contwrench_ros.statics import joint_forces_for_wrench, pose_energy
+
+
+def random_poses(robot, count: int, rng: np.random.Generator) -> np.ndarray:
+    n = robot.n_segments
+    psi = np.empty((count, 2 * n))
+    psi[:, 0::2] = THETA_0 - rng.uniform(0.3, 1.2, size=(count, n))  # bent, away from singular poses
+    psi[:, 1::2] = rng.uniform(-np.pi, np.pi, size=(count, n))
+    return psi
+
+
+def literal_baseline(robot, psi: np.ndarray, tau: np.ndarray, step: float = 1e-7):
+    """Paper-literal estimate: numerical grad E, generic pinv of J_nx^T, explicit J_nq^T."""
+    cols = psi.tolist()
+    pose = pose_components(robot, cols, vector=False)
+    Jx_T = np.array(pose.jx)  # rows: columns of J_nx
+    n = robot.n_segments
+    JqT = np.zeros((2 * n, 3 * n))
+    for k, seg in enumerate(pose.segments):
+        for t in range(k, n):
+            r = robot.radii[t]
+            JqT[2 * k, 3 * t:3 * t + 3] = [r * robot.kappas[k] * c for c in seg.cos_i]
+            JqT[2 * k + 1, 3 * t:3 * t + 3] = [r * seg.a * s for s in seg.sin_i]
+    grad = np.empty(2 * n)
+    for i in range(2 * n):
+        up, down = list(cols), list(cols)
+        up[i] += step
+        down[i] -= step
+        grad[i] = (pose_energy(pose_components(robot, up, vector=False))
+                   - pose_energy(pose_components(robot, down, vector=False))) / (2 * step)
+    A = np.linalg.pinv(Jx_T)
+    wrench = A @ (grad - JqT @ tau)
+    chi = np.linalg.norm(A @ JqT)
+    return wrench, chi
+
+
+def time_each(fn, inputs, repeat: int) -> list[float]:
+    """Per-call times (s): each input called ``repeat`` times in a row, the best kept."""
+    times = []
+    for args in inputs:
+        best = float("inf")
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            fn(*args)
+            best = min(best, time.perf_counter() - t0)
+        times.append(best)
+    return times
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--samples", type=int, default=100_000, help="batch size N")
+    parser.add_argument("--poses", type=int, default=200, help="poses for the single-sample timing")
+    parser.add_argument("--repeat", type=int, default=20, help="repetitions per pose (best kept)")
+    parser.add_argument("--check", action="store_true", help="exit 1 if a target is missed")
+    args = parser.parse_args(argv)
+
+    robot = load_preset()
+    rng = np.random.default_rng(2010)
+    psi = random_poses(robot, args.poses, rng)
+    wrench = rng.normal(size=(args.poses, 6)) * [0.2, 0.2, 0.2, 0.005, 0.005, 0.005]
+    tau = joint_forces_for_wrench(robot, psi, wrench, preload=1.0)
+
+    # agreement first: the fast path and the literal baseline give the same numbers
+    worst = 0.0
+    for p, t in zip(psi[:20], tau[:20]):
+        est = estimate_wrench(robot, p, t)
+        w_lit, chi_lit = literal_baseline(robot, p, t)
+        worst = max(worst, float(np.max(np.abs(est.wrench - w_lit)) / np.max(np.abs(w_lit))),
+                    abs(float(est.chi) - chi_lit) / chi_lit)
+
+    inputs = list(zip(psi, tau))
+    fast = time_each(lambda p, t: estimate_wrench(robot, p, t), inputs, args.repeat)
+    base = time_each(lambda p, t: literal_baseline(robot, p, t), inputs, max(3, args.repeat // 4))
+    med_fast, med_base = statistics.median(fast), statistics.median(base)
+    p90_fast = float(np.percentile(fast, 90))
+
+    N = args.samples
+    big_psi = random_poses(robot, N, rng)
+    big_tau = rng.normal(scale=0.5, size=(N, robot.n_joints))
+    batch_best = float("inf")
+    for _ in range(5):
+        t0 = time.perf_counter()
+        estimate_wrench(robot, big_psi, big_tau)
+        batch_best = min(batch_best, time.perf_counter() - t0)
+    saved = estimation._workers
+    estimation._workers = lambda: 1
+    try:
+        one_best = float("inf")
+        for _ in range(3):
+            t0 = time.perf_counter()
+            estimate_wrench(robot, big_psi, big_tau)
+            one_best = min(one_best, time.perf_counter() - t0)
+    finally:
+        estimation._workers = saved
+    # batch == single on a sample of rows
+    est_b = estimate_wrench(robot, big_psi[:500], big_tau[:500])
+    est_s = np.array([estimate_wrench(robot, p, t).wrench for p, t in zip(big_psi[:500], big_tau[:500])])
+    batch_single = float(np.max(np.abs(est_b.wrench - est_s)))
+
+    rate = N / batch_best
+    ratio = med_base / med_fast
+    print("contwrench core benchmark (Table II robot, n = 3)")
+    print(f"  agreement fast vs literal baseline (max rel. diff, 20 poses): {worst:.2e}")
+    print(f"  single-sample estimate (wrench + chi): median {med_fast * 1e6:8.1f} us, "
+          f"p90 {p90_fast * 1e6:8.1f} us  [target <= 50 us]")
+    print(f"  literal baseline (numerical grad E, pinv): median {med_base * 1e6:8.1f} us")
+    print(f"  speed-up over the literal baseline: {ratio:6.1f}x  [target >= 10x]")
+    print(f"  batch N = {N}: {batch_best * 1e3:7.1f} ms -> {rate:,.0f} samples/s  [target >= 1,000,000/s]"
+          f"  (one thread: {N / one_best:,.0f} samples/s)")
+    print(f"  batch vs single-sample max abs. wrench difference (500 rows): {batch_single:.2e}")
+    ok = med_fast <= 50e-6 and ratio >= 10.0 and rate >= 1e6
+    print(f"  targets {'met' if ok else 'NOT met'}")
+    return 0 if (ok or not args.check) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
