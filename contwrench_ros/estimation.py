@@ -62,9 +62,8 @@ class WrenchEstimate:
 
     ``wrench`` is ``[fx, fy, fz, mx, my, mz]`` in {b1} about the reference
     point; ``rank`` the numerical rank of J_nx^T; ``cond`` its Frobenius
-    condition number ``||J_nx^T||_F ||(J_nx^T)^+||_F`` with the truncated
-    pseudo-inverse (an upper bound of the 2-norm condition of the part used;
-    capped at 1e16); ``chi`` the index (23); ``residual`` the norm of the part of (15)
+    condition number ``||J_nx^T||_F ||(J_nx^T)^+||_F`` (an upper bound of the
+    2-norm condition), 1e16 where J_nx^T is rank deficient; ``chi`` the index (23); ``residual`` the norm of the part of (15)
     the estimate does not explain; ``valid`` False where the input was
     rejected (``reason`` says why; the wrench is then zero).
     """
@@ -345,6 +344,7 @@ def _estimate_flat(flat, tau_flat, robot, prior, tool_offset, u, rcond, subtract
     # chi (23): ||X J_nq^T||_F^2 = trace(X S X^T), S = J_nq^T J_nq
     chi = np.sqrt(np.maximum(_frobenius_inner(X @ S, X), 0.0))
     cond = np.minimum(np.sqrt(normA2 * normX2), 1e16)
+    cond[rank < min(A.shape[1], 6)] = 1e16  # rank deficient: infinitely ill-conditioned
 
     if prior == "min_norm":
         W = _apply(X, b)

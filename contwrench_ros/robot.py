@@ -132,6 +132,8 @@ class Robot:
         for key, value in arrays.items():
             value.setflags(write=False)
             object.__setattr__(self, key, value)
+        object.__setattr__(self, "_has_gravity",
+                           bool(np.any(self.gravity != 0.0) and np.any(arrays["gammas"] != 0.0)))
 
     @property
     def n_segments(self) -> int:
@@ -149,7 +151,8 @@ class Robot:
 
     @property
     def has_gravity(self) -> bool:
-        return bool(np.any(self.gravity != 0.0) and np.any(self.gammas != 0.0))
+        """True when gravity and some mass per length are both nonzero."""
+        return self._has_gravity
 
     @property
     def joint_names(self) -> list[str]:

@@ -165,6 +165,8 @@ def test_limits_rate_limit_spikes_nan_and_stop(launch_node, ros_node):
     last = dict((kv.key, kv.value) for kv in diagnostics[-1].status[0].values)
     assert int(last['rejected_non_finite']) >= 50
     assert last['state'] == 'stale_input'
+    assert float(last['output_rate_hz']) > 0.0 and float(last['force_norm_N']) == 0.0
+    assert diagnostics[-1].status[0].level == diagnostics[-1].status[0].WARN
     assert proc.poll() is None
 
 

@@ -20,8 +20,7 @@ import math
 import sys
 
 import rclpy
-from builtin_interfaces.msg import Time as TimeMsg
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
@@ -33,6 +32,8 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool
 
 from contwrench_ros.haptics import BridgeConfig, BridgeState, HapticBridge
+from contwrench_ros.nodes.diagnostics import RateMeter, make_array, make_status
+from contwrench_ros.nodes.messages import stamp_to_ns, wrench_from_msg, wrench_to_msg
 
 _NS_PER_S = 1_000_000_000
 
@@ -71,10 +72,6 @@ _BOOL_PARAMETERS = {
                       '(Float64MultiArray [fx, fy, fz, tx, ty, tz])', True),
 }
 _LIVE_PARAMETERS = ('force_scale', 'torque_scale')
-
-
-def _time_msg(nanoseconds: int) -> TimeMsg:
-    return TimeMsg(sec=nanoseconds // _NS_PER_S, nanosec=nanoseconds % _NS_PER_S)
 
 
 class HapticBridgeNode(Node):
@@ -120,9 +117,8 @@ class HapticBridgeNode(Node):
         # float64 keeps sub-nanosecond resolution (epoch seconds would not).
         self._origin_ns = self.get_clock().now().nanoseconds
         self._last_output_ns = self._origin_ns
-        self._output_count = 0
+        self._outputs = RateMeter(self._origin_ns)
         self._max_tick_gap_ns = 0
-        self._diagnostics_mark = (self._origin_ns, 0)  # (time, output count)
         self._last_verdict = 'none'
 
         self.feedback_pub = self.create_publisher(
@@ -155,13 +151,12 @@ class HapticBridgeNode(Node):
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
         now_ns = self._now_ns()
-        stamp_ns = msg.header.stamp.sec * _NS_PER_S + msg.header.stamp.nanosec
+        stamp_ns = stamp_to_ns(msg.header.stamp)
         if stamp_ns == 0:  # unstamped publisher: use the arrival time
             stamp_ns = now_ns
-        f, t = msg.wrench.force, msg.wrench.torque
+        wrench = wrench_from_msg(msg)
         verdict = self.bridge.update_input(
-            self._seconds(stamp_ns), (f.x, f.y, f.z), (t.x, t.y, t.z),
-            now=self._seconds(now_ns))
+            self._seconds(stamp_ns), wrench[:3], wrench[3:], now=self._seconds(now_ns))
         self._last_verdict = verdict.reason
         if not verdict.accepted:
             self.get_logger().warning(
@@ -202,39 +197,30 @@ class HapticBridgeNode(Node):
         values = [float(v) for v in (*force, *torque)]
         if not all(math.isfinite(v) for v in values):  # cannot happen; never publish NaN
             values = [0.0] * 6
-        msg = WrenchStamped()
-        msg.header.stamp = _time_msg(now_ns)
-        msg.header.frame_id = self.frame_id
-        (msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z,
-         msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z) = values
-        self.feedback_pub.publish(msg)
+        self.feedback_pub.publish(wrench_to_msg(values, now_ns, self.frame_id))
         if self.array_pub is not None:
             array = Float64MultiArray(data=values)
             array.layout.dim = [MultiArrayDimension(label='fx_fy_fz_tx_ty_tz', size=6,
                                                     stride=6)]
             self.array_pub.publish(array)
-        self._output_count += 1
+        self._outputs.tick(now_ns)
         self._max_tick_gap_ns = max(self._max_tick_gap_ns, now_ns - self._last_output_ns)
         self._last_output_ns = now_ns
 
     def _publish_diagnostics(self) -> None:
         now_ns = self._now_ns()
-        mark_ns, mark_count = self._diagnostics_mark
-        elapsed = (now_ns - mark_ns) / _NS_PER_S
-        rate = (self._output_count - mark_count) / elapsed if elapsed > 0 else 0.0
-        array = build_diagnostics(self, self.bridge, self._seconds(now_ns), now_ns,
-                                  self._output_count)
-        array.status[0].values += [
-            KeyValue(key='output_rate_hz', value=f'{rate:.1f}'),
-            KeyValue(key='max_output_gap_ms', value=f'{self._max_tick_gap_ns / 1e6:.3f}')]
-        self.diagnostics_pub.publish(array)
-        self._diagnostics_mark = (now_ns, self._output_count)
+        status = bridge_status(self.get_fully_qualified_name(), self.bridge,
+                               self._seconds(now_ns), {
+                                   'outputs_published': self._outputs.total,
+                                   'output_rate_hz': self._outputs.rate(now_ns),
+                                   'max_output_gap_ms': self._max_tick_gap_ns / 1e6})
         self._max_tick_gap_ns = 0
+        self.diagnostics_pub.publish(make_array([status], now_ns))
 
 
-def build_diagnostics(node: Node, bridge: HapticBridge, now: float, now_ns: int,
-                      output_count: int) -> DiagnosticArray:
-    """One DiagnosticStatus with the bridge's state, input age, rejections and norms."""
+def bridge_status(node_name: str, bridge: HapticBridge, now: float,
+                  extra: dict[str, object]) -> DiagnosticStatus:
+    """Status of the bridge: state, input age, chi, rejections by reason, output norms."""
     state = bridge.state
     if state in (BridgeState.ACTIVE, BridgeState.DISABLED):
         level, message = DiagnosticStatus.OK, state.value
@@ -242,28 +228,21 @@ def build_diagnostics(node: Node, bridge: HapticBridge, now: float, now_ns: int,
         level, message = DiagnosticStatus.ERROR, f'safe state: {state.value}'
     else:
         level, message = DiagnosticStatus.WARN, f'safe state: {state.value}'
-    age = bridge.input_age(now)
     force, torque = bridge.output
-    values = {
+    values: dict[str, object] = {
         'state': state.value,
-        'enabled': str(bridge.enabled).lower(),
-        'input_age_s': 'none' if age is None else f'{age:.6f}',
-        'chi': 'none' if bridge.chi is None else f'{bridge.chi:.6g}',
-        'accepted_inputs': str(bridge.accepted_count),
-        'outputs_published': str(output_count),
-        'clock_jumps': str(bridge.clock_jumps),
-        'force_norm_N': f'{math.sqrt(sum(v * v for v in force)):.6g}',
-        'torque_norm_Nm': f'{math.sqrt(sum(v * v for v in torque)):.6g}',
+        'enabled': bridge.enabled,
+        'input_age_s': bridge.input_age(now),
+        'chi': bridge.chi,
+        'accepted_inputs': bridge.accepted_count,
+        'clock_jumps': bridge.clock_jumps,
+        'force_norm_N': math.sqrt(sum(v * v for v in force)),
+        'torque_norm_Nm': math.sqrt(sum(v * v for v in torque)),
+        **{f'rejected_{reason}': n for reason, n in bridge.rejection_counts.items()},
+        **extra,
     }
-    for reason, count in bridge.rejection_counts.items():
-        values[f'rejected_{reason}'] = str(count)
-    status = DiagnosticStatus(
-        level=level, name=f'{node.get_fully_qualified_name()}: haptic bridge',
-        message=message, hardware_id='haptic_master',
-        values=[KeyValue(key=k, value=v) for k, v in values.items()])
-    array = DiagnosticArray(status=[status])
-    array.header.stamp = _time_msg(now_ns)
-    return array
+    return make_status(f'{node_name}: haptic bridge', level, message, values,
+                       hardware_id='haptic_master')
 
 
 def main(args: list[str] | None = None) -> None:
@@ -273,10 +252,7 @@ def main(args: list[str] | None = None) -> None:
     node = None
     try:
         node = HapticBridgeNode()
-        from rclpy.experimental import EventsExecutor
-        executor = EventsExecutor()
-        executor.add_node(node)
-        executor.spin()
+        rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ValueError, InvalidParameterTypeException, InvalidParameterValueException) as exc:

@@ -1,0 +1,310 @@
+"""``contwrench estimate``: tip wrenches from JSON Lines samples (eqs. (15)-(17)).
+
+Input: JSON Lines (standard input by default), one sample per line,
+``{"psi": [2n numbers], "tau": [3n numbers]}``; other keys are ignored.
+Output: JSON Lines (standard output by default), exactly one line per input
+line and in input order::
+
+    {"ok": true, "force": [fx, fy, fz], "torque": [mx, my, mz],
+     "chi": x, "rank": k, "cond": c, "residual": e}
+    {"ok": false, "error": "line 7: tau: expected 9 values, got 8"}
+
+A bad line (malformed JSON, not an object, a missing key, a wrong vector
+length, a non-number, a non-finite number -- the ``NaN``/``Infinity`` tokens
+that Python's json module would accept included --, a configuration outside
+the model range, a blank line) gives an error line naming the line number and
+the problem; it never stops the run and is never dropped.
+
+Lines are read in batches (``--batch-size``, cut short when no more input
+is waiting, so a slow producer is answered line by line); each batch is validated line by
+line and the valid rows go to :func:`contwrench_ros.estimation.estimate_wrench`
+in one vectorized call; the batch's output is written and flushed before the
+next batch is read.  With ``--output FILE`` the output goes to a hidden
+temporary sibling that is renamed to FILE only when the run completes.
+
+Standard error gets ``read N lines: M estimated, K rejected`` (N = M + K).
+Exit code 0 when the run completed, rejected lines or not (``--strict``: 3 if
+any line was rejected); 2 for unusable arguments, input file or robot file.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import select
+import sys
+from pathlib import Path
+from typing import IO, Any, Iterator
+
+import numpy as np
+
+from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+
+NAME = "estimate"
+DEFAULT_BATCH_SIZE = 4096
+EXIT_REJECTED = 3
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``contwrench estimate``."""
+    from ..estimation import PRIORS
+
+    p = subparsers.add_parser(
+        NAME,
+        help="estimate tip wrenches from JSON Lines samples {\"psi\": [...], \"tau\": [...]}",
+        description="Estimate the tip wrench (Xu & Simaan 2010, eqs. (15)-(17)) for every "
+                    "JSON Lines sample {\"psi\": [2n], \"tau\": [3n]} read from --input (default "
+                    "standard input). Writes one JSON line per input line, in order: "
+                    "{\"ok\": true, \"force\", \"torque\", \"chi\", \"rank\", \"cond\", \"residual\"} "
+                    "or {\"ok\": false, \"error\"}. A summary goes to standard error. Exit code 0 "
+                    "when the run completed (3 with --strict if a line was rejected), 2 for "
+                    "unusable arguments.",
+    )
+    add_robot_argument(p)
+    p.add_argument("--input", metavar="FILE", default=None,
+                   help="JSON Lines input (default: standard input; '-' also means standard input)")
+    p.add_argument("--output", metavar="FILE", default=None,
+                   help="JSON Lines output (default: standard output); written to a temporary "
+                        "name and renamed when complete")
+    p.add_argument("--prior", choices=PRIORS, default="min_norm",
+                   help="prior for rank-deficient J_nx^T (16): min_norm (default), force "
+                        "(pure force at the reference point), direction (force along --direction)")
+    add_model_arguments(p)
+    p.add_argument("--direction", metavar="X,Y,Z", default=None,
+                   help="force direction in {b1} for --prior direction")
+    p.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE, metavar="K",
+                   help=f"lines per vectorized batch (default {DEFAULT_BATCH_SIZE})")
+    p.add_argument("--strict", action="store_true",
+                   help="exit with code 3 if any line was rejected")
+    p.set_defaults(run=run)
+    return p
+
+
+def add_model_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--tool-offset X,Y,Z`` and ``--rcond R``, shared with ``contwrench index``."""
+    parser.add_argument("--tool-offset", metavar="X,Y,Z", default=None,
+                        help="tool point in the distal end-disk frame [m], e.g. 0,0,0.025 (the "
+                             "paper's probe); the torque is taken about it")
+    parser.add_argument("--rcond", type=float, default=None,
+                        help="relative singular-value cut-off of the pseudo-inverse (default 1e-6)")
+
+
+def model_options(args: argparse.Namespace) -> dict[str, Any]:
+    """``tool_offset`` and ``rcond`` keyword arguments from :func:`add_model_arguments`."""
+    from ..estimation import DEFAULT_RCOND
+
+    rcond = DEFAULT_RCOND if args.rcond is None else args.rcond
+    if not (math.isfinite(rcond) and 0.0 < rcond < 1.0):
+        raise CommandError(f"--rcond: must lie in (0, 1), got {rcond}")
+    tool = None if args.tool_offset is None else parse_vector(args.tool_offset, 3, "--tool-offset")
+    return {"tool_offset": tool, "rcond": rcond}
+
+
+# --------------------------------------------------------------------------- parsing
+
+
+class LineError(ValueError):
+    """One input line cannot be used; the message names the problem."""
+
+
+def _reject_constant(token: str) -> float:
+    raise LineError(f"non-finite number {token} is not allowed")
+
+
+_NUMBER_TYPES = {int, float}
+_DECODER = json.JSONDecoder(parse_constant=_reject_constant)
+_ENCODER = json.JSONEncoder(allow_nan=False)
+
+
+def _vector(sample: dict, key: str, size: int) -> list[float]:
+    if key not in sample:
+        raise LineError(f"missing key {key!r}")
+    value = sample[key]
+    if not isinstance(value, list):
+        raise LineError(f"{key}: expected a list of {size} numbers, got {type(value).__name__}")
+    if len(value) != size:
+        raise LineError(f"{key}: expected {size} values, got {len(value)}")
+    # fast path: plain numbers with a finite sum (overflow or a bad value falls through to the check)
+    try:
+        if {*map(type, value)} <= _NUMBER_TYPES and math.isfinite(sum(value)):
+            return value
+    except OverflowError:  # an integer beyond the float range
+        pass
+    out = []
+    for i, v in enumerate(value):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise LineError(f"{key}[{i}]: expected a number, got {type(v).__name__} {json.dumps(v)[:40]}")
+        try:
+            f = float(v)
+        except OverflowError:  # an integer literal beyond the float range
+            f = math.inf
+        if not math.isfinite(f):  # e.g. 1e400 overflows to inf
+            raise LineError(f"{key}[{i}]: non-finite number {repr(v)[:40]} is not allowed")
+        out.append(f)
+    return out
+
+
+def parse_line(raw: bytes, n_config: int, n_joints: int) -> tuple[list[float], list[float]]:
+    """``(psi, tau)`` of one JSON Lines sample; :class:`LineError` naming the problem."""
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise LineError(f"not valid UTF-8 ({exc.reason} at byte {exc.start})") from None
+    if not text.strip():
+        raise LineError("blank line (expected a JSON object {\"psi\": [...], \"tau\": [...]})")
+    try:
+        sample = _DECODER.decode(text)
+    except LineError:
+        raise
+    except json.JSONDecodeError as exc:
+        raise LineError(f"malformed JSON: {exc.msg} (column {exc.colno})") from None
+    except RecursionError:
+        raise LineError("malformed JSON: nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer literal beyond Python's digit limit
+        raise LineError(f"malformed JSON: {str(exc).splitlines()[0][:80]}") from None
+    if not isinstance(sample, dict):
+        raise LineError(f"expected a JSON object, got {type(sample).__name__}")
+    return _vector(sample, "psi", n_config), _vector(sample, "tau", n_joints)
+
+
+# --------------------------------------------------------------------------- batches
+
+
+def _batches(stream: IO[bytes], size: int) -> Iterator[list[bytes]]:
+    """Lines of ``stream`` in batches of at most ``size``.
+
+    A batch is also cut short when no more input is waiting (a pipe or a
+    terminal that has gone quiet), so a slow producer gets its answers at once
+    while a file or a fast producer still fills whole vectorized batches.
+    """
+    fd = stream.fileno()
+    pending: list[bytes] = []
+    rest = b""
+    while True:
+        chunk = os.read(fd, 1 << 16)
+        if not chunk:
+            break
+        lines = (rest + chunk).split(b"\n")
+        rest = lines.pop()
+        pending.extend(line.rstrip(b"\r") for line in lines)
+        while len(pending) >= size:
+            yield pending[:size]
+            pending = pending[size:]
+        if pending and not select.select([fd], [], [], 0.0)[0]:
+            yield pending
+            pending = []
+    if rest:
+        pending.append(rest.rstrip(b"\r"))
+    for start in range(0, len(pending), size):
+        yield pending[start:start + size]
+
+
+def _result_line(est, i: int) -> dict[str, Any]:
+    force = [float(v) for v in est.force[i]]
+    torque = [float(v) for v in est.torque[i]]
+    chi, cond, resid = float(est.chi[i]), float(est.cond[i]), float(est.residual[i])
+    if not all(math.isfinite(v) for v in force + torque + [chi, cond, resid]):
+        raise LineError("estimate is not finite (degenerate configuration)")
+    return {"ok": True, "force": force, "torque": torque, "chi": chi, "rank": int(est.rank[i]),
+            "cond": cond, "residual": resid}
+
+
+def process_batch(robot, lines: list[bytes], first_line: int, options: dict) -> list[dict[str, Any]]:
+    """Output records for one batch, in order; one ``estimate_wrench`` call on the valid rows."""
+    from ..estimation import estimate_wrench
+
+    records: list[dict[str, Any] | None] = [None] * len(lines)
+    rows, psis, taus = [], [], []
+    for k, raw in enumerate(lines):
+        try:
+            psi, tau = parse_line(raw, robot.n_config, robot.n_joints)
+        except LineError as exc:
+            records[k] = {"ok": False, "error": f"line {first_line + k}: {exc}"}
+            continue
+        rows.append(k)
+        psis.append(psi)
+        taus.append(tau)
+    if rows:
+        est = estimate_wrench(robot, np.array(psis), np.array(taus), **options)
+        for j, k in enumerate(rows):
+            if not est.valid[j]:
+                records[k] = {"ok": False, "error": f"line {first_line + k}: {est.reason[j]}"}
+                continue
+            try:
+                records[k] = _result_line(est, j)
+            except LineError as exc:
+                records[k] = {"ok": False, "error": f"line {first_line + k}: {exc}"}
+    return records  # type: ignore[return-value]
+
+
+# --------------------------------------------------------------------------- run
+
+
+def _options(args: argparse.Namespace) -> dict[str, Any]:
+    options: dict[str, Any] = {"prior": args.prior, **model_options(args)}
+    if args.prior == "direction":
+        if args.direction is None:
+            raise CommandError("--prior direction needs --direction X,Y,Z")
+        direction = parse_vector(args.direction, 3, "--direction")
+        if not any(direction):
+            raise CommandError("--direction: must be a nonzero vector")
+        options["direction"] = direction
+    elif args.direction is not None:
+        raise CommandError("--direction is only used with --prior direction")
+    if args.batch_size < 1:
+        raise CommandError(f"--batch-size: must be >= 1, got {args.batch_size}")
+    return options
+
+
+def run(args: argparse.Namespace) -> int:
+    """Estimate every line of the input; see the module docstring."""
+    options = _options(args)
+    robot = load_robot_argument(args)
+
+    if args.input is None or args.input == "-":
+        source: IO[bytes] = sys.stdin.buffer
+        close_source = False
+    else:
+        try:
+            source = open(args.input, "rb")
+        except OSError as exc:
+            raise CommandError(f"{args.input}: cannot read input: {exc.strerror or exc}") from None
+        close_source = True
+
+    tmp_path: Path | None = None
+    if args.output is None or args.output == "-":
+        sink: IO[str] = sys.stdout
+    else:
+        target = Path(args.output)
+        if target.is_dir():
+            raise CommandError(f"{target}: is a directory, expected an output file name")
+        tmp_path = target.with_name(f".{target.name}.partial{os.getpid()}")
+        try:
+            sink = open(tmp_path, "w", encoding="utf-8")
+        except OSError as exc:
+            raise CommandError(f"{target}: cannot write output: {exc.strerror or exc}") from None
+
+    n_read = n_ok = 0
+    completed = False
+    try:
+        for batch in _batches(source, args.batch_size):
+            records = process_batch(robot, batch, n_read + 1, options)
+            n_read += len(batch)
+            n_ok += sum(1 for r in records if r["ok"])
+            sink.write("".join(_ENCODER.encode(r) + "\n" for r in records))
+            sink.flush()
+        completed = True
+    finally:
+        if close_source:
+            source.close()
+        if tmp_path is not None:
+            sink.close()
+            if completed:
+                os.replace(tmp_path, args.output)
+            else:
+                tmp_path.unlink(missing_ok=True)
+    n_bad = n_read - n_ok
+    print(f"contwrench estimate: read {n_read} lines: {n_ok} estimated, {n_bad} rejected",
+          file=sys.stderr)
+    return EXIT_REJECTED if (args.strict and n_bad) else 0
