@@ -1,0 +1,284 @@
+"""``contwrench process BAG --out OUT``: estimate the wrench of every sample of a bag.
+
+Reads the whole bag at once (``bags.read_bag``), pairs each joint-force
+sample with the configuration nearest in time (vectorized, ``np.searchsorted``)
+or takes psi from the joint positions q, and runs the estimator (16)/(17) of
+Xu & Simaan (2010) in ONE vectorized call over all samples.  Writes
+``/wrench`` (stamp of the joint-force sample) and ``/performance_index`` (chi
+(23)) to the bag ``OUT``, optionally ``OUT.csv``, and always
+``OUT.summary.json``: the count balance (inputs read = outputs written +
+inputs rejected, rejections by reason) and, when the bag has
+``/wrench_truth``, the error statistics (estimate - truth, paired by stamp).
+
+Nothing is left half-written: the CSV and the summary are written under
+temporary names and renamed after the bag (itself atomic) is in place.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+
+NAME = "process"
+DEFAULT_MAX_TIME_DIFFERENCE = 0.01  # s, as the wrench_estimator node
+DEFAULT_FRAME_ID = "b1"
+_COMPONENTS = ("fx", "fy", "fz", "mx", "my", "mz")
+
+
+def add_parser(subparsers) -> None:
+    """Register ``process`` and its arguments."""
+    from ..estimation import PRIORS
+
+    p = subparsers.add_parser(
+        NAME, help="estimate the tip wrench of every sample of a bag (offline, vectorized)",
+        description="Read /joint_forces and /configuration from a rosbag2 bag, estimate the "
+                    "wrench (eqs. (16)/(17) of Xu & Simaan 2010) and write /wrench and "
+                    "/performance_index to a new bag. With /wrench_truth in the input, "
+                    "prints and saves the estimation error.")
+    p.add_argument("bag", metavar="BAG", help="input bag directory (MCAP or sqlite3)")
+    p.add_argument("--out", metavar="OUT", required=True,
+                   help="output bag directory; OUT.summary.json (and OUT.csv) beside it")
+    add_robot_argument(p)
+    p.add_argument("--prior", choices=PRIORS, default="min_norm",
+                   help="prior for rank-deficient cases (default min_norm)")
+    p.add_argument("--tool-offset", metavar="X,Y,Z", default=None,
+                   help="estimate about this point of the end-disk frame [m] (default: end disk)")
+    p.add_argument("--direction", metavar="X,Y,Z", default=None,
+                   help="force direction in {b1} for --prior direction")
+    p.add_argument("--max-time-difference", type=float, default=DEFAULT_MAX_TIME_DIFFERENCE,
+                   metavar="S", help="largest |stamp difference| of a joint-force/configuration "
+                   f"pair [s] (default {DEFAULT_MAX_TIME_DIFFERENCE})")
+    p.add_argument("--configuration-source", choices=("topic", "joint_positions"), default="topic",
+                   help="psi from /configuration (default) or from the joint positions q "
+                        "of /joint_forces")
+    p.add_argument("--frame-id", default=None,
+                   help=f"frame_id of /wrench (default: that of /wrench_truth, else {DEFAULT_FRAME_ID})")
+    p.add_argument("--csv", action="store_true", help="also write OUT.csv")
+    p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="output storage")
+    p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
+    p.set_defaults(run=run)
+
+
+def pair_nearest(query_ns: np.ndarray, ref_ns: np.ndarray, max_dt_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """Index of the nearest ``ref_ns`` stamp for every ``query_ns`` stamp, and a found mask.
+
+    ``ref_ns`` need not be sorted.  A query without a reference within
+    ``max_dt_ns`` gets ``found = False`` (its index is meaningless).  Ties
+    take the earlier reference.  Vectorized: O((N + M) log M).
+    """
+    query = np.asarray(query_ns, dtype=np.int64)
+    ref = np.asarray(ref_ns, dtype=np.int64)
+    if ref.size == 0:
+        return np.zeros(query.shape, np.intp), np.zeros(query.shape, bool)
+    order = np.argsort(ref, kind="stable")
+    sorted_ref = ref[order]
+    right = np.clip(np.searchsorted(sorted_ref, query, side="left"), 0, ref.size - 1)
+    left = np.clip(right - 1, 0, ref.size - 1)
+    d_left = np.abs(query - sorted_ref[left])
+    d_right = np.abs(sorted_ref[right] - query)
+    pick = np.where(d_left <= d_right, left, right)
+    found = np.minimum(d_left, d_right) <= max_dt_ns
+    return order[pick], found
+
+
+def _columns(series, field: str, names: list[str], what: str) -> np.ndarray:
+    """``series.<field>`` with columns in ``names`` order; CommandError when impossible."""
+    from ..bags import reorder
+
+    values = getattr(series, field)
+    if values is None:
+        raise CommandError(f"{what}: has no '{field}' values")
+    if not series.names:
+        if values.shape[1] != len(names):
+            raise CommandError(f"{what}: '{field}' has {values.shape[1]} values without names, "
+                               f"the robot needs {len(names)}")
+        return values
+    try:
+        return values[:, reorder(series.names, names)]
+    except ValueError as exc:
+        raise CommandError(f"{what}: {exc}") from None
+
+
+def error_statistics(estimate: np.ndarray, truth: np.ndarray) -> dict:
+    """Per-component mean/std/RMS of ``estimate - truth`` (N, 6), and force/torque norm RMS."""
+    err = estimate - truth
+    stats = {
+        "count": int(err.shape[0]),
+        "components": list(_COMPONENTS),
+        "mean": err.mean(axis=0).tolist(),
+        "std": err.std(axis=0).tolist(),
+        "rms": np.sqrt((err ** 2).mean(axis=0)).tolist(),
+        "max_abs": np.abs(err).max(axis=0).tolist(),
+        "force_rms": float(np.sqrt((np.sum(err[:, :3] ** 2, axis=1)).mean())),
+        "torque_rms": float(np.sqrt((np.sum(err[:, 3:] ** 2, axis=1)).mean())),
+    }
+    return stats
+
+
+def _refuse_existing(paths: list[Path], overwrite: bool) -> None:
+    for path in paths:
+        if path.exists() and not overwrite:
+            raise CommandError(f"{path}: exists already; not overwriting (pass --overwrite)")
+
+
+def _write_text_atomic_later(path: Path, text: str) -> Path:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text, encoding="utf-8")
+    return tmp
+
+
+def _csv_text(stamp_ns: np.ndarray, wrench: np.ndarray, chi: np.ndarray, rank: np.ndarray) -> str:
+    header = "stamp_ns,fx,fy,fz,mx,my,mz,chi,rank\n"
+    rows = [f"{s},{w[0]:.9g},{w[1]:.9g},{w[2]:.9g},{w[3]:.9g},{w[4]:.9g},{w[5]:.9g},{c:.9g},{r}"
+            for s, w, c, r in zip(stamp_ns.tolist(), wrench, chi.tolist(), rank.tolist())]
+    return header + "\n".join(rows) + ("\n" if rows else "")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Process the bag; prints the summary; exit 0, or 1/2 with a one-line error."""
+    from ..bags import BagError, ScalarSeries, WrenchSeries, read_bag, write_bag
+    from ..estimation import estimate_wrench
+    from ..kinematics import configuration_from_joint_values
+
+    robot = load_robot_argument(args)
+    tool = None if args.tool_offset is None else parse_vector(args.tool_offset, 3, "--tool-offset")
+    direction = None if args.direction is None else parse_vector(args.direction, 3, "--direction")
+    if args.prior == "direction" and direction is None:
+        raise CommandError("--prior direction needs --direction X,Y,Z")
+    if not (math.isfinite(args.max_time_difference) and args.max_time_difference >= 0):
+        raise CommandError(f"--max-time-difference: must be a finite number >= 0 s, "
+                           f"got {args.max_time_difference}")
+    bag_in = Path(args.bag)
+    out = Path(args.out)
+    csv_path = out.with_name(out.name + ".csv")
+    summary_path = out.with_name(out.name + ".summary.json")
+    if out.resolve() == bag_in.resolve():
+        raise CommandError(f"{out}: is the input bag; choose another --out")
+    _refuse_existing([out, summary_path] + ([csv_path] if args.csv else []), args.overwrite)
+    if out.exists() and not (out / "metadata.yaml").is_file():
+        raise CommandError(f"{out}: exists and is not a bag; refusing to replace it")
+
+    use_topic = args.configuration_source == "topic"
+    require = ["/joint_forces"] + (["/configuration"] if use_topic else [])
+    try:
+        data = read_bag(bag_in, topics=["/joint_forces", "/configuration", "/wrench_truth"],
+                        require=require)
+    except BagError as exc:
+        raise CommandError(str(exc)) from None
+
+    jf = data.joint_forces
+    n_read = int(data.message_counts.get("/joint_forces", 0))
+    reasons = Counter()
+    for item in data.rejected:
+        if item.topic == "/joint_forces":
+            reasons[f"bag: {item.reason}"] += 1
+    if len(jf) == 0:
+        raise CommandError(f"{bag_in}: /joint_forces holds no usable message "
+                           f"({n_read} read, {sum(reasons.values())} rejected)")
+    tau = _columns(jf, "effort", robot.joint_names, f"{bag_in}: /joint_forces")
+    stamp = jf.stamp_ns
+    if use_topic:
+        cfg = data.configuration
+        if len(cfg) == 0:
+            raise CommandError(f"{bag_in}: /configuration holds no usable message")
+        psi_cfg = _columns(cfg, "position", robot.configuration_names, f"{bag_in}: /configuration")
+        index, found = pair_nearest(stamp, cfg.stamp_ns, int(round(args.max_time_difference * 1e9)))
+        psi = psi_cfg[index]
+        reasons["no configuration within max_time_difference"] += int((~found).sum())
+    else:
+        q = _columns(jf, "position", robot.joint_names, f"{bag_in}: /joint_forces (joint positions)")
+        with np.errstate(all="ignore"):
+            psi = configuration_from_joint_values(robot, q)
+        found = np.ones(len(jf), bool)
+
+    rows = np.flatnonzero(found)
+    try:
+        est = estimate_wrench(robot, psi[rows], tau[rows], prior=args.prior, tool_offset=tool,
+                              direction=direction)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    finite = np.isfinite(est.wrench).all(axis=1) & np.isfinite(est.chi)
+    ok = est.valid & finite
+    for reason, count in Counter(est.reason[~est.valid].tolist()).items():
+        reasons[f"estimate: {reason}"] += count
+    reasons["estimate: non-finite result"] += int((est.valid & ~finite).sum())
+    reasons = Counter({k: v for k, v in reasons.items() if v})
+    good = rows[ok]
+    wrench = est.wrench[ok]
+    chi = est.chi[ok]
+    n_written = int(good.size)
+    n_rejected = int(sum(reasons.values()))
+    if n_written == 0:
+        raise CommandError(f"{bag_in}: no sample could be estimated ({n_read} read; rejected: "
+                           + ", ".join(f"{k} {v}" for k, v in reasons.items()) + ")", exit_code=1)
+
+    truth = data.wrench_truth
+    frame_id = args.frame_id if args.frame_id is not None else (
+        truth.frame_id if truth is not None and truth.frame_id else DEFAULT_FRAME_ID)
+    summary: dict = {
+        "input": str(bag_in), "output": str(out), "robot": robot.name, "prior": args.prior,
+        "configuration_source": args.configuration_source,
+        "tool_offset": [0.0, 0.0, 0.0] if tool is None else tool,
+        "inputs_read": n_read, "outputs_written": n_written, "inputs_rejected": n_rejected,
+        "rejected_by_reason": dict(reasons),
+        "balanced": n_read == n_written + n_rejected,
+        "chi": {"min": float(chi.min()), "median": float(np.median(chi)), "max": float(chi.max())},
+    }
+    if truth is not None and len(truth):
+        t_index, t_found = pair_nearest(stamp[good], truth.stamp_ns,
+                                        int(round(args.max_time_difference * 1e9)))
+        truth_w = np.concatenate([truth.force, truth.torque], axis=1)[t_index[t_found]]
+        summary["error"] = error_statistics(wrench[t_found], truth_w)
+        summary["error"]["unpaired_estimates"] = int((~t_found).sum())
+
+    series = {
+        "/wrench": WrenchSeries(stamp_ns=stamp[good], force=wrench[:, :3], torque=wrench[:, 3:],
+                                frame_id=frame_id),
+        "/performance_index": ScalarSeries(stamp_ns=stamp[good], value=chi),
+    }
+    staged: list[tuple[Path, Path]] = []
+    try:
+        staged.append((_write_text_atomic_later(summary_path, json.dumps(summary, indent=2) + "\n"),
+                       summary_path))
+        if args.csv:
+            staged.append((_write_text_atomic_later(
+                csv_path, _csv_text(stamp[good], wrench, chi, est.rank[ok])), csv_path))
+        try:
+            write_bag(out, series, storage=args.storage, overwrite=args.overwrite)
+        except BagError as exc:
+            raise CommandError(str(exc).replace("pass overwrite=True", "pass --overwrite"),
+                               exit_code=1) from None
+        for tmp, final in staged:
+            os.replace(tmp, final)
+        staged = []
+    finally:
+        for tmp, _ in staged:
+            tmp.unlink(missing_ok=True)
+    _print_summary(summary)
+    return 0
+
+
+def _print_summary(summary: dict) -> None:
+    rejected = ", ".join(f"{k}: {v}" for k, v in summary["rejected_by_reason"].items()) or "none"
+    print(f"contwrench process: {summary['input']} -> {summary['output']} "
+          f"(robot {summary['robot']}, prior {summary['prior']})")
+    print(f"  inputs read {summary['inputs_read']} = outputs written {summary['outputs_written']} "
+          f"+ inputs rejected {summary['inputs_rejected']} ({rejected})")
+    c = summary["chi"]
+    print(f"  chi min {c['min']:.4g}  median {c['median']:.4g}  max {c['max']:.4g}")
+    err = summary.get("error")
+    if err:
+        print(f"  error vs /wrench_truth over {err['count']} samples "
+              f"(force [mN], torque [mN m]):")
+        print("    " + " ".join(f"{name:>9}" for name in ("", *_COMPONENTS)))
+        for key in ("mean", "std", "rms"):
+            print("    " + f"{key:>9} " + " ".join(f"{1e3 * v:9.4f}" for v in err[key]))
+        print(f"    |force| RMS {1e3 * err['force_rms']:.4f} mN, "
+              f"|torque| RMS {1e3 * err['torque_rms']:.4f} mN m")

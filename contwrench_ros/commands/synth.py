@@ -1,0 +1,143 @@
+"""``contwrench synth``: write a simulated experiment to a rosbag2 bag.
+
+The scenario (``contwrench_ros.scenarios``) is built exactly as the live
+``load_cell_sim`` node builds it, so the same scenario, settings and seed give
+the same numbers.  Topics: ``/joint_forces`` (effort = measured tau [N],
+position = q [m]), ``/configuration`` (position = psi [rad]) and
+``/wrench_truth`` (the applied wrench, {b1}), all stamped
+``start_time + t``.  The bag is written atomically (``bags.write_bag``).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+import numpy as np
+
+from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+
+NAME = "synth"
+DEFAULT_START_TIME = 1_700_000_000.0  # s; header stamp of the first sample
+DEFAULT_FRAME_ID = "b1"
+
+#: The sample bags shipped in ``bags/`` (``bags/make_samples.sh`` regenerates them):
+#: name -> ``contwrench synth`` arguments (fixed seeds, so the arrays are reproducible).
+SAMPLE_BAGS = {
+    "table3": ["--scenario", "table3", "--rate", "100", "--noise-std", "0.005",
+               "--resolution", "0.0049", "--seed", "1"],
+    "sweep": ["--scenario", "sweep", "--rate", "100", "--noise-std", "0.005", "--seed", "2"],
+}
+
+
+def add_parser(subparsers) -> None:
+    """Register ``synth`` and its arguments."""
+    from ..scenarios import SCENARIOS
+
+    p = subparsers.add_parser(
+        NAME, help="write a simulated experiment (joint forces, configuration, truth) to a bag",
+        description="Simulate a scenario (forward statics (13) of Xu & Simaan 2010 plus a "
+                    "load-cell model) and write /joint_forces, /configuration and "
+                    "/wrench_truth to a rosbag2 bag. Same numbers as the load_cell_sim node "
+                    "for the same scenario and seed.")
+    p.add_argument("--scenario", required=True, choices=sorted(SCENARIOS), help="scenario name")
+    add_robot_argument(p)
+    p.add_argument("--out", metavar="BAG_DIR", default=None,
+                   help="bag directory to create (default: ./<scenario>)")
+    p.add_argument("--rate", type=float, default=1000.0, help="sample rate [Hz] (default 1000)")
+    p.add_argument("--duration", type=float, default=None,
+                   help="length [s] (default: the scenario's own, e.g. 12 for table3)")
+    p.add_argument("--noise-std", type=float, default=0.0, help="load-cell Gaussian noise [N]")
+    p.add_argument("--resolution", type=float, default=0.0,
+                   help="load-cell quantization step [N] (paper: 0.0049 = 0.5 g; 0 = none)")
+    p.add_argument("--friction", type=float, default=0.0,
+                   help="friction-like offset [N], sign of each backbone's last motion")
+    p.add_argument("--bias", metavar="B1,...", default=None,
+                   help="constant load-cell offsets [N], one per backbone (3n values)")
+    p.add_argument("--preload", type=float, default=0.0,
+                   help="common-mode tension per backbone [N] (in the null space of J_nq^T)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the load-cell noise (default 0)")
+    p.add_argument("--tool-offset", metavar="X,Y,Z", default=None,
+                   help="point (end-disk frame) [m] the truth wrench is taken about "
+                        "(default: the end disk)")
+    p.add_argument("--start-time", type=float, default=DEFAULT_START_TIME,
+                   help=f"stamp of the first sample [s] (default {DEFAULT_START_TIME:.0f})")
+    p.add_argument("--frame-id", default=DEFAULT_FRAME_ID,
+                   help=f"frame_id of /wrench_truth (default {DEFAULT_FRAME_ID})")
+    p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing bag")
+    p.set_defaults(run=run)
+
+
+def scenario_series(samples, robot, start_time_ns: int, frame_id: str = DEFAULT_FRAME_ID) -> dict:
+    """Bag series ``{topic: series}`` of a :class:`ScenarioSamples` (also used by tests)."""
+    from ..bags import JointStateSeries, WrenchSeries
+
+    stamp = start_time_ns + np.round(samples.time * 1e9).astype(np.int64)
+    return {
+        "/joint_forces": JointStateSeries(stamp_ns=stamp, names=tuple(robot.joint_names),
+                                          position=samples.q, effort=samples.tau),
+        "/configuration": JointStateSeries(stamp_ns=stamp, names=tuple(robot.configuration_names),
+                                           position=samples.psi),
+        "/wrench_truth": WrenchSeries(stamp_ns=stamp, force=samples.wrench[:, :3],
+                                      torque=samples.wrench[:, 3:], frame_id=frame_id),
+    }
+
+
+def _check_finite(value: float, what: str, minimum: float = 0.0, strict: bool = False) -> None:
+    if not math.isfinite(value) or value < minimum or (strict and value == minimum):
+        sign = ">" if strict else ">="
+        raise CommandError(f"{what}: must be a finite number {sign} {minimum:g}, got {value}")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Build the scenario and write the bag; prints one summary line."""
+    from ..bags import BagError, write_bag
+    from ..scenarios import LoadCellModel, ScenarioError, build_scenario
+
+    robot = load_robot_argument(args)
+    _check_finite(args.rate, "--rate", strict=True)
+    if args.duration is not None:
+        _check_finite(args.duration, "--duration", strict=True)
+    for flag, value in (("--noise-std", args.noise_std), ("--resolution", args.resolution),
+                        ("--friction", args.friction)):
+        _check_finite(value, flag)
+    if not math.isfinite(args.preload):
+        raise CommandError(f"--preload: must be finite, got {args.preload}")
+    if not (0.0 <= args.start_time < 2.0**31 - 3600):
+        raise CommandError(f"--start-time: must lie in [0, 2^31) s, got {args.start_time}")
+    tool = None if args.tool_offset is None else parse_vector(args.tool_offset, 3, "--tool-offset")
+    bias = None if args.bias is None else tuple(parse_vector(args.bias, robot.n_joints, "--bias"))
+    out = Path(args.out if args.out is not None else args.scenario)
+    try:
+        model = LoadCellModel(noise_std=args.noise_std, resolution=args.resolution,
+                              friction=args.friction, bias=bias)
+        samples = build_scenario(args.scenario, robot, rate=args.rate, duration=args.duration,
+                                 load_cell=model, seed=args.seed, preload=args.preload,
+                                 tool_offset=tool)
+    except ScenarioError as exc:
+        raise CommandError(str(exc)) from None
+    series = scenario_series(samples, robot, int(round(args.start_time * 1e9)), args.frame_id)
+    try:
+        write_bag(out, series, storage=args.storage, overwrite=args.overwrite)
+    except BagError as exc:
+        raise CommandError(str(exc).replace("pass overwrite=True", "pass --overwrite")) from None
+    print(f"contwrench synth: wrote {out} ({args.storage}): scenario {args.scenario}, "
+          f"{len(samples)} samples x 3 topics at {args.rate:g} Hz, {len(samples) / args.rate:g} s, "
+          f"seed {args.seed}, robot {robot.name}")
+    return 0
+
+
+
+def make_sample_bags(directory, overwrite: bool = True) -> list[Path]:
+    """(Re)write the :data:`SAMPLE_BAGS` into ``directory``; returns their paths."""
+    from ..cli import main as cli_main
+
+    paths = []
+    for name, arguments in SAMPLE_BAGS.items():
+        path = Path(directory) / name
+        argv = [NAME, *arguments, "--out", str(path)] + (["--overwrite"] if overwrite else [])
+        code = cli_main(argv)
+        if code != 0:
+            raise RuntimeError(f"contwrench synth {' '.join(argv[1:])}: exit code {code}")
+        paths.append(path)
+    return paths

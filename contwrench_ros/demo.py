@@ -1,0 +1,269 @@
+"""Live demo: simulated load cells -> wrench_estimator -> haptic_bridge, printed beside the truth.
+
+``python -m contwrench_ros.demo [--seconds S] [--rate HZ]`` starts the three
+installed nodes (``<prefix>/lib/contwrench_ros/<exe>``, each in its own
+process group, with ``share/contwrench_ros/config/<node>.yaml``): the
+simulator plays the Table III scenario (the paper's 15..45 g loads at the
+25 mm probe tip, three poses), the estimator applies (16)/(17) of Xu & Simaan
+(2010), the bridge turns the estimate into a limited force-feedback command.
+Twice a second one line shows the estimated force [mN] and torque [mN m] beside
+the truth, the error, chi (23) and the haptic output.  After S seconds (or
+Ctrl-C) it prints a summary, stops the children (SIGINT to the group, SIGKILL
+after a timeout) and exits 0 only if wrenches were received.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections import OrderedDict
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+PACKAGE = "contwrench_ros"
+NODES = ("load_cell_sim", "wrench_estimator", "haptic_bridge")
+NS_PER_S = 1_000_000_000
+_TRUTH_MEMORY = 20000  # truth samples kept for pairing by stamp
+
+
+def install_prefix() -> Path:
+    """The install prefix of contwrench_ros (ament index, else $CONTWRENCH_INSTALL_PREFIX)."""
+    override = os.environ.get("CONTWRENCH_INSTALL_PREFIX")
+    if override:
+        return Path(override)
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        return Path(get_package_prefix(PACKAGE))
+    except PackageNotFoundError:
+        raise SystemExit("demo: error: contwrench_ros is not installed in this environment "
+                         "(source install/setup.bash, or run `make demo`)") from None
+
+
+def _node_command(prefix: Path, name: str, extra: Sequence[str]) -> list[str]:
+    exe = prefix / "lib" / PACKAGE / name
+    config = prefix / "share" / PACKAGE / "config" / f"{name}.yaml"
+    if not exe.exists():
+        raise SystemExit(f"demo: error: {exe}: executable not found (build the package first)")
+    cmd = [str(exe), "--ros-args"]
+    if config.is_file():
+        cmd += ["--params-file", str(config)]
+    return cmd + list(extra)
+
+
+def _stop(proc: subprocess.Popen, timeout: float = 5.0) -> int:
+    """SIGINT to the process group, SIGKILL after ``timeout`` s; returns the exit code."""
+    if proc.poll() is None:
+        try:
+            os.killpg(proc.pid, signal.SIGINT)
+        except ProcessLookupError:
+            pass
+        try:
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            proc.wait()
+    return proc.returncode
+
+
+def _tail(path: Path, lines: int = 8) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+    except OSError:
+        return ""
+
+
+class _Monitor:
+    """Subscribes the demo topics in a private rclpy context and keeps running statistics."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from geometry_msgs.msg import WrenchStamped
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import qos_profile_sensor_data
+        from std_msgs.msg import Float64
+
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("contwrench_demo", context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.truth: OrderedDict[int, np.ndarray] = OrderedDict()
+        self.latest_truth: np.ndarray | None = None
+        self.latest_estimate: np.ndarray | None = None
+        self.latest_error: np.ndarray | None = None
+        self.chi: float | None = None
+        self.haptic: np.ndarray | None = None
+        self.counts = {"wrench": 0, "wrench_truth": 0, "performance_index": 0, "haptic/feedback": 0}
+        self.paired = 0
+        self.sq_force = 0.0
+        self.sq_torque = 0.0
+        qos = qos_profile_sensor_data
+        self.node.create_subscription(WrenchStamped, "wrench", self._on_wrench, qos)
+        self.node.create_subscription(WrenchStamped, "wrench_truth", self._on_truth, qos)
+        self.node.create_subscription(Float64, "performance_index", self._on_chi, qos)
+        self.node.create_subscription(WrenchStamped, "haptic/feedback", self._on_haptic, qos)
+
+    @staticmethod
+    def _vec(msg) -> tuple[int, np.ndarray]:
+        f, t = msg.wrench.force, msg.wrench.torque
+        stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+        return stamp, np.array([f.x, f.y, f.z, t.x, t.y, t.z])
+
+    def _on_truth(self, msg) -> None:
+        stamp, w = self._vec(msg)
+        self.counts["wrench_truth"] += 1
+        self.truth[stamp] = w
+        self.latest_truth = w
+        while len(self.truth) > _TRUTH_MEMORY:
+            self.truth.popitem(last=False)
+
+    def _on_wrench(self, msg) -> None:
+        stamp, w = self._vec(msg)
+        self.counts["wrench"] += 1
+        self.latest_estimate = w
+        truth = self.truth.get(stamp)
+        if truth is not None:
+            err = w - truth
+            self.latest_error = err
+            self.paired += 1
+            self.sq_force += float(err[:3] @ err[:3])
+            self.sq_torque += float(err[3:] @ err[3:])
+
+    def _on_chi(self, msg) -> None:
+        self.counts["performance_index"] += 1
+        self.chi = float(msg.data)
+
+    def _on_haptic(self, msg) -> None:
+        self.counts["haptic/feedback"] += 1
+        self.haptic = self._vec(msg)[1]
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while True:
+            left = end - time.monotonic()
+            if left <= 0:
+                return
+            self.executor.spin_once(timeout_sec=min(left, 0.05))
+
+    def close(self) -> None:
+        import rclpy
+
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def _fmt(v: np.ndarray | None, width: int = 6) -> str:
+    """Three values in milli-units (mN or mN m), or dashes."""
+    if v is None:
+        return " ".join(["-".rjust(width)] * 3)
+    return " ".join(f"{1e3 * x:{width}.1f}" for x in v)
+
+
+HEADER = ("  t[s] | force est [mN]     | force truth [mN]   | |df|mN |"
+          " torque est [mN m]  | torque truth [mN m] | |dm|mNm |  chi  | haptic force [mN]")
+
+
+def _line(t: float, m: _Monitor) -> str:
+    est, tru, err = m.latest_estimate, m.latest_truth, m.latest_error
+    df = "-" if err is None else f"{1e3 * math.sqrt(err[:3] @ err[:3]):6.2f}"
+    dm = "-" if err is None else f"{1e3 * math.sqrt(err[3:] @ err[3:]):7.3f}"
+    chi = "-" if m.chi is None else f"{m.chi:5.3f}"
+    part = (lambda v, sl: None if v is None else v[sl])
+    return (f"{t:6.1f} | {_fmt(part(est, slice(0, 3)))} | {_fmt(part(tru, slice(0, 3)))} | {df:>6} | "
+            f"{_fmt(part(est, slice(3, 6)))} | {_fmt(part(tru, slice(3, 6)))}  | {dm:>7} | {chi:>5} | "
+            f"{_fmt(part(m.haptic, slice(0, 3)))}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m contwrench_ros.demo",
+        description="Simulated load cells (Table III scenario) -> wrench_estimator -> "
+                    "haptic_bridge, printed live beside the truth.")
+    parser.add_argument("--seconds", type=float, default=8.0, help="length of the demo [s] (default 8)")
+    parser.add_argument("--rate", type=float, default=None,
+                        help="simulator rate [Hz] (default: the shipped load_cell_sim.yaml, 1000)")
+    parser.add_argument("--noise-std", type=float, default=0.0, help="load-cell noise [N] (default 0)")
+    parser.add_argument("--scenario", default="table3", help="scenario of load_cell_sim (default table3)")
+    args = parser.parse_args(argv)
+    if not (math.isfinite(args.seconds) and args.seconds > 0):
+        parser.error(f"--seconds: must be > 0, got {args.seconds}")
+
+    from rclpy.executors import ExternalShutdownException
+
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    prefix = install_prefix()
+    sim_args = ["-p", "mode:=synthetic", "-p", f"scenario:={args.scenario}",
+                "-p", f"noise_std:={float(args.noise_std)!r}"]
+    if args.rate is not None:
+        sim_args += ["-p", f"rate:={float(args.rate)!r}"]
+    extra = {"load_cell_sim": sim_args, "wrench_estimator": [],
+             "haptic_bridge": ["-p", "start_enabled:=true"]}
+    logdir = Path(tempfile.mkdtemp(prefix="contwrench_demo_"))
+    children: dict[str, tuple[subprocess.Popen, Path]] = {}
+    monitor = None
+    interrupted = False
+    try:
+        monitor = _Monitor()
+        for name in NODES:
+            log = logdir / f"{name}.log"
+            with open(log, "wb") as out:
+                proc = subprocess.Popen(_node_command(prefix, name, extra[name]), stdout=out,
+                                        stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                        start_new_session=True)
+            children[name] = (proc, log)
+        print(f"contwrench demo: {', '.join(NODES)} from {prefix} "
+              f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}, logs in {logdir}); "
+              f"{args.seconds:g} s, scenario {args.scenario}")
+        print(HEADER)
+        start = time.monotonic()
+        while True:
+            elapsed = time.monotonic() - start
+            if elapsed >= args.seconds:
+                break
+            monitor.spin_for(min(0.5, args.seconds - elapsed))
+            print(_line(time.monotonic() - start, monitor), flush=True)
+            dead = [n for n, (p, _) in children.items() if p.poll() is not None]
+            if dead:
+                for name in dead:
+                    proc, log = children[name]
+                    print(f"demo: {name} exited early with code {proc.returncode}:\n{_tail(log)}",
+                          file=sys.stderr)
+                break
+    except (KeyboardInterrupt, ExternalShutdownException):
+        interrupted = True
+        print("\ndemo: interrupted", file=sys.stderr)
+    finally:
+        codes = {name: _stop(proc) for name, (proc, _) in children.items()}
+        received = 0 if monitor is None else monitor.counts["wrench"]
+        if monitor is not None:
+            m = monitor
+            print("summary: received " + ", ".join(f"{k} {v}" for k, v in m.counts.items())
+                  + f"; paired with truth {m.paired}")
+            if m.paired:
+                print(f"summary: RMS error |force| {1e3 * math.sqrt(m.sq_force / m.paired):.4f} mN, "
+                      f"|torque| {1e3 * math.sqrt(m.sq_torque / m.paired):.4f} mN m")
+            try:
+                m.close()
+            except Exception:  # noqa: BLE001 - shutting down anyway
+                pass
+        print("summary: children stopped: " + ", ".join(f"{k} exit {v}" for k, v in codes.items()))
+    if received == 0:
+        print(f"demo: error: no wrench received (logs in {logdir})", file=sys.stderr)
+        return 1
+    return 130 if interrupted else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,456 @@
+"""ROS 2 node ``load_cell_sim``: simulated backbone load cells, or a bag played back.
+
+Publishes (relative names):
+
+- ``joint_forces`` (sensor_msgs/JointState): ``effort`` = tau [N] (push > 0),
+  ``position`` = q [m], ``name`` = ``seg1_b1, seg1_b2, ...``;
+- ``configuration`` (sensor_msgs/JointState): ``position`` = psi [rad],
+  ``name`` = ``theta_1, delta_1, ...``;
+- ``wrench_truth`` (geometry_msgs/WrenchStamped): the applied wrench in {b1};
+- ``diagnostics`` (diagnostic_msgs/DiagnosticArray) about once a second.
+
+``mode: synthetic`` precomputes a scenario of ``contwrench_ros.scenarios``
+(forward statics (13) of Xu & Simaan 2010 plus a load-cell model; the same
+numbers as ``contwrench synth`` for the same settings and seed) and publishes
+sample k at node-clock time ``start + k / rate``, stamped with that time.
+``mode: bag`` plays ``/joint_forces``, ``/configuration`` and, when present,
+``/wrench_truth`` of ``bag_path`` at the recorded timing divided by
+``rate_factor``.  QoS: sensor data (best effort) by default, RELIABLE keep
+last 1000 with ``reliable: true``.  Publishing is by schedule: each timer tick publishes every
+sample whose time has passed, so the average rate is exact even though an
+rclpy timer jitters.  Files named by parameters are only read.
+"""
+from __future__ import annotations
+
+import array
+import math
+import sys
+from typing import Any, Iterator
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+
+NS_PER_S = 1_000_000_000
+MODES = ("synthetic", "bag")
+_MAX_BURST = 2000  # samples per tick at most, so the executor stays responsive
+_MAX_LAG_S = 1.0   # further behind schedule than this: restart the schedule (counted)
+
+# name: (default, type, description, range or None)
+_PARAMETERS: dict[str, tuple[Any, int, str, tuple | None]] = {
+    "mode": ("synthetic", ParameterType.PARAMETER_STRING,
+             "'synthetic' (simulate a scenario) or 'bag' (play bag_path)", None),
+    "bag_path": ("", ParameterType.PARAMETER_STRING,
+                 "rosbag2 directory (MCAP or sqlite3) played in bag mode; only read", None),
+    "rate": (1000.0, ParameterType.PARAMETER_DOUBLE,
+             "synthetic mode: sample rate [Hz] of the three topics", (1.0, 20000.0)),
+    "scenario": ("table3", ParameterType.PARAMETER_STRING,
+                 "synthetic mode: fixed, table3, sweep, zero or palpation", None),
+    "duration": (0.0, ParameterType.PARAMETER_DOUBLE,
+                 "synthetic mode: scenario length [s]; 0 = the scenario's default",
+                 (0.0, 3600.0)),
+    "noise_std": (0.0, ParameterType.PARAMETER_DOUBLE,
+                  "load-cell Gaussian noise [N]", (0.0, 100.0)),
+    "resolution": (0.0, ParameterType.PARAMETER_DOUBLE,
+                   "load-cell quantization step [N] (paper: 0.0049 = 0.5 g); 0 = none",
+                   (0.0, 10.0)),
+    "friction": (0.0, ParameterType.PARAMETER_DOUBLE,
+                 "friction-like load-cell offset [N], sign of each backbone's last motion",
+                 (0.0, 100.0)),
+    "preload": (0.0, ParameterType.PARAMETER_DOUBLE,
+                "common-mode backbone tension [N] (null space of J_nq^T)", (-1000.0, 1000.0)),
+    "seed": (0, ParameterType.PARAMETER_INTEGER,
+             "seed of the load-cell noise", (0, 2**31 - 1)),
+    "tool_offset": ([0.0, 0.0, 0.0], ParameterType.PARAMETER_DOUBLE_ARRAY,
+                    "point of the end-disk frame [m] the truth wrench is taken about "
+                    "(3 values; zeros = the end disk)", None),
+    "robot_file": ("", ParameterType.PARAMETER_STRING,
+                   "robot description YAML; '' = the installed Table II preset; only read", None),
+    "loop": (True, ParameterType.PARAMETER_BOOL,
+             "start again at the end of the scenario or bag", None),
+    "rate_factor": (1.0, ParameterType.PARAMETER_DOUBLE,
+                    "bag mode: playback speed (2 = twice as fast)", (0.01, 100.0)),
+    "restamp": (False, ParameterType.PARAMETER_BOOL,
+                "bag mode: replace header stamps by the node-clock time each message is "
+                "due (always done in synthetic mode)", None),
+    "frame_id": ("b1", ParameterType.PARAMETER_STRING,
+                 "frame_id of wrench_truth (the robot base frame {b1})", None),
+    "wait_for_subscribers": (0, ParameterType.PARAMETER_INTEGER,
+                             "do not start before each of the three topics has this many "
+                             "subscribers (0 = start at once); tests use it so no sample is missed",
+                             (0, 100)),
+    "reliable": (False, ParameterType.PARAMETER_BOOL,
+                 "publish with RELIABLE QoS (keep last 1000) instead of sensor-data QoS "
+                 "(best effort); reliable subscribers then lose nothing", None),
+    "tick_rate": (1000.0, ParameterType.PARAMETER_DOUBLE,
+                  "timer rate [Hz]; each tick publishes every sample that is due",
+                  (10.0, 5000.0)),
+}
+
+
+class ParameterError(ValueError):
+    """A parameter value the node cannot start with; the message names it."""
+
+
+def _time_msg(nanoseconds: int) -> TimeMsg:
+    return TimeMsg(sec=int(nanoseconds // NS_PER_S), nanosec=int(nanoseconds % NS_PER_S))
+
+
+def _doubles(row: np.ndarray) -> array.array:
+    out = array.array("d")
+    out.frombytes(np.ascontiguousarray(row, dtype=np.float64).tobytes())
+    return out
+
+
+class _SyntheticSource:
+    """Precomputed scenario arrays; ``item(k)`` fills the preallocated messages."""
+
+    def __init__(self, node: "LoadCellSimNode", p: dict[str, Any]) -> None:
+        from contwrench_ros.robot import RobotDescriptionError, load_preset, load_robot
+        from contwrench_ros.scenarios import LoadCellModel, ScenarioError, build_scenario
+
+        try:
+            robot = load_preset() if p["robot_file"] == "" else load_robot(p["robot_file"])
+        except RobotDescriptionError as exc:
+            raise ParameterError(f"robot_file: {exc}") from None
+        tool = list(p["tool_offset"])
+        if len(tool) != 3 or not all(math.isfinite(v) for v in tool):
+            raise ParameterError(f"tool_offset: expected 3 finite numbers [m], got {tool}")
+        try:
+            samples = build_scenario(
+                p["scenario"], robot, rate=p["rate"], duration=p["duration"] or None,
+                load_cell=LoadCellModel(noise_std=p["noise_std"], resolution=p["resolution"],
+                                        friction=p["friction"]),
+                seed=p["seed"], preload=p["preload"], tool_offset=tool)
+        except ScenarioError as exc:
+            raise ParameterError(str(exc)) from None
+        self.robot = robot
+        self.samples = samples
+        self.count = len(samples)
+        self.rate = float(p["rate"])
+        self.tau = np.ascontiguousarray(samples.tau)
+        self.q = np.ascontiguousarray(samples.q)
+        self.psi = np.ascontiguousarray(samples.psi)
+        self.wrench = samples.wrench.tolist()
+        self.joint_forces = JointState(name=list(robot.joint_names))
+        self.configuration = JointState(name=list(robot.configuration_names))
+        self.truth = WrenchStamped()
+        self.truth.header.frame_id = p["frame_id"]
+        self.description = (f"scenario {p['scenario']}: {self.count} samples at {self.rate:g} Hz "
+                            f"({self.count / self.rate:g} s), robot {robot.name}, "
+                            f"noise_std {p['noise_std']:g} N, seed {p['seed']}")
+
+    def offset_ns(self, k: int) -> int:
+        """Schedule time of sample k from the start [ns] (k counts over loops)."""
+        return (k * NS_PER_S) // int(self.rate) if self.rate.is_integer() else int(k * NS_PER_S / self.rate)
+
+    def publish(self, node: "LoadCellSimNode", k: int, stamp_ns: int) -> None:
+        i = k % self.count
+        stamp = _time_msg(stamp_ns)
+        jf, cfg, truth = self.joint_forces, self.configuration, self.truth
+        jf.header.stamp = stamp
+        jf.effort = _doubles(self.tau[i])
+        jf.position = _doubles(self.q[i])
+        cfg.header.stamp = stamp
+        cfg.position = _doubles(self.psi[i])
+        truth.header.stamp = stamp
+        f, t = truth.wrench.force, truth.wrench.torque
+        f.x, f.y, f.z, t.x, t.y, t.z = self.wrench[i]
+        node.pub_joint_forces.publish(jf)
+        node.pub_configuration.publish(cfg)
+        node.pub_truth.publish(truth)
+
+
+class _BagSource:
+    """Streams a bag with ``bags.iter_messages``; one pending message at a time."""
+
+    TOPICS = ("joint_forces", "configuration", "wrench_truth")
+
+    def __init__(self, node: "LoadCellSimNode", p: dict[str, Any]) -> None:
+        from contwrench_ros.bags import BagError, read_bag
+
+        self.path = p["bag_path"]
+        if not self.path:
+            raise ParameterError("bag_path: must name a rosbag2 directory in bag mode")
+        try:  # check the bag once and learn its topics and time span
+            info = read_bag(self.path, topics=[])
+        except BagError as exc:
+            raise ParameterError(f"bag_path: {exc}") from None
+        self.topics = {}
+        for topic in info.topics:
+            last = topic.rsplit("/", 1)[-1]
+            if last in self.TOPICS and last not in self.topics.values():
+                self.topics[topic] = last
+        if "joint_forces" not in self.topics.values() or "configuration" not in self.topics.values():
+            raise ParameterError(f"bag_path: {self.path}: needs /joint_forces and /configuration "
+                                 f"(topics in the bag: {sorted(info.topics)})")
+        self.rate_factor = float(p["rate_factor"])
+        self.restamp = bool(p["restamp"])
+        self.messages: Iterator | None = None
+        self.pending: tuple[str, int, Any] | None = None
+        self.first_log_ns: int | None = None
+        self.last_log_ns = 0
+        self.loop_base_ns = 0  # schedule offset of the current pass [ns]
+        self.loops = 0
+        self.count = sum(info.message_counts.get(t, 0) for t in self.topics)
+        self.samples_per_pass = max(info.message_counts.get(t, 0) for t, kind in self.topics.items()
+                                    if kind == "joint_forces")
+        self.description = (f"bag {self.path}: {self.count} messages on "
+                            f"{', '.join(sorted(self.topics))}, rate_factor {self.rate_factor:g}, "
+                            f"restamp {str(self.restamp).lower()}")
+
+    def _open(self) -> None:
+        from contwrench_ros.bags import iter_messages
+
+        self.messages = iter_messages(self.path, list(self.topics))
+
+    def next_due(self, loop: bool) -> int | None:
+        """Schedule offset [ns] of the pending message, reading one if needed; None at the end."""
+        while self.pending is None:
+            if self.messages is None:
+                self._open()
+            try:
+                item = next(self.messages)
+            except StopIteration:
+                self.messages = None
+                if not loop or self.first_log_ns is None:
+                    return None
+                span = self.last_log_ns - self.first_log_ns
+                samples = self.samples_per_pass
+                period = span // (samples - 1) if samples > 1 else NS_PER_S
+                self.loop_base_ns += int((span + max(period, 1)) / self.rate_factor)
+                self.loops += 1
+                self.first_log_ns = None
+                continue
+            topic, log_ns, msg = item
+            if self.first_log_ns is None:
+                self.first_log_ns = log_ns
+            self.last_log_ns = log_ns
+            self.pending = item
+        _, log_ns, _ = self.pending
+        return self.loop_base_ns + int((log_ns - self.first_log_ns) / self.rate_factor)
+
+    def publish(self, node: "LoadCellSimNode", stamp_ns: int) -> None:
+        from contwrench_ros.bags import to_plain
+
+        topic, _log_ns, raw = self.pending
+        self.pending = None
+        kind = self.topics[topic]
+        plain = to_plain(raw)
+        stamp = _time_msg(stamp_ns) if self.restamp else _time_msg(plain["stamp_ns"])
+        if kind == "wrench_truth":
+            msg = WrenchStamped()
+            msg.header.stamp = stamp
+            msg.header.frame_id = plain["frame_id"]
+            f, t = msg.wrench.force, msg.wrench.torque
+            f.x, f.y, f.z = (float(v) for v in plain["force"])
+            t.x, t.y, t.z = (float(v) for v in plain["torque"])
+            node.pub_truth.publish(msg)
+            return
+        msg = JointState(name=list(plain["names"]))
+        msg.header.stamp = stamp
+        msg.header.frame_id = plain["frame_id"]
+        msg.position = _doubles(plain["position"])
+        msg.velocity = _doubles(plain["velocity"])
+        msg.effort = _doubles(plain["effort"])
+        (node.pub_joint_forces if kind == "joint_forces" else node.pub_configuration).publish(msg)
+
+
+class LoadCellSimNode(Node):
+    """Publishes a scenario or a bag on the node clock, by schedule."""
+
+    def __init__(self) -> None:
+        super().__init__("load_cell_sim")
+        for name, (default, ptype, description, bounds) in _PARAMETERS.items():
+            descriptor = ParameterDescriptor(description=description, type=ptype, read_only=True)
+            if bounds is not None and ptype == ParameterType.PARAMETER_DOUBLE:
+                descriptor.floating_point_range = [
+                    FloatingPointRange(from_value=float(bounds[0]), to_value=float(bounds[1]), step=0.0)]
+            elif bounds is not None and ptype == ParameterType.PARAMETER_INTEGER:
+                descriptor.integer_range = [
+                    IntegerRange(from_value=int(bounds[0]), to_value=int(bounds[1]), step=1)]
+            self.declare_parameter(name, default, descriptor)
+        p = {name: self.get_parameter(name).value for name in _PARAMETERS}
+        self.params = p
+        if p["mode"] not in MODES:
+            raise ParameterError(f"mode: must be one of {', '.join(MODES)}, got {p['mode']!r}")
+
+        qos = QoSProfile(depth=1000) if p["reliable"] else qos_profile_sensor_data
+        self.pub_joint_forces = self.create_publisher(JointState, "joint_forces", qos)
+        self.pub_configuration = self.create_publisher(JointState, "configuration", qos)
+        self.pub_truth = self.create_publisher(WrenchStamped, "wrench_truth", qos)
+        self.pub_diagnostics = self.create_publisher(DiagnosticArray, "diagnostics", QoSProfile(depth=10))
+
+        self.loop = bool(p["loop"])
+        if p["mode"] == "synthetic":
+            self.synthetic: _SyntheticSource | None = _SyntheticSource(self, p)
+            self.bag: _BagSource | None = None
+            description = self.synthetic.description
+        else:
+            self.synthetic = None
+            self.bag = _BagSource(self, p)
+            description = self.bag.description
+
+        self.start_ns: int | None = None  # schedule origin on the node clock
+        self.next_index = 0               # synthetic: next sample (counts over loops)
+        self.published = 0
+        self.finished = False
+        self.bag_error = ""
+        self.schedule_restarts = 0
+        self.clock_jumps = 0
+        self.max_lag_ns = 0
+        self._last_now_ns = 0
+        self._diag_mark = (0, 0)
+        self.create_timer(1.0 / p["tick_rate"], self._on_tick)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.get_logger().info(f"load_cell_sim ({p['mode']}): {description}, "
+                               f"loop {str(self.loop).lower()}")
+
+    # ----------------------------------------------------------------- ticks
+    def _on_tick(self) -> None:
+        now_ns = self.get_clock().now().nanoseconds
+        if now_ns <= 0:  # use_sim_time before the first /clock message
+            return
+        if now_ns < self._last_now_ns:  # clock jumped back (a looped /clock): restart
+            self.clock_jumps += 1
+            self.start_ns = None
+        self._last_now_ns = now_ns
+        if self.finished:
+            return
+        if self.start_ns is None:
+            wanted = self.params["wait_for_subscribers"]
+            if wanted and min(pub.get_subscription_count() for pub in
+                              (self.pub_joint_forces, self.pub_configuration, self.pub_truth)) < wanted:
+                return
+            self.start_ns = now_ns - self._offset_of_next()
+        if self.synthetic is not None:
+            self._tick_synthetic(now_ns)
+            return
+        from contwrench_ros.bags import BagError
+
+        try:
+            self._tick_bag(now_ns)
+        except BagError as exc:  # damaged storage met while streaming: stop playing, keep running
+            self.finished = True
+            self.bag_error = str(exc)
+            self.get_logger().error(f"bag playback stopped after {self.published} messages: {exc}")
+
+    def _offset_of_next(self) -> int:
+        if self.synthetic is not None:
+            return self.synthetic.offset_ns(self.next_index)
+        due = self.bag.next_due(self.loop)
+        return 0 if due is None else due
+
+    def _behind(self, now_ns: int, due_ns: int) -> bool:
+        lag = now_ns - due_ns
+        self.max_lag_ns = max(self.max_lag_ns, lag)
+        if lag > _MAX_LAG_S * NS_PER_S:  # stalled (e.g. suspended): do not flood; restart
+            self.schedule_restarts += 1
+            self.start_ns = now_ns - (due_ns - self.start_ns)
+            return True
+        return False
+
+    def _tick_synthetic(self, now_ns: int) -> None:
+        src = self.synthetic
+        burst = 0
+        while burst < _MAX_BURST:
+            k = self.next_index
+            if not self.loop and k >= src.count:
+                self._finish()
+                return
+            due_ns = self.start_ns + src.offset_ns(k)
+            if due_ns > now_ns:
+                return
+            if burst == 0 and self._behind(now_ns, due_ns):
+                due_ns = self.start_ns + src.offset_ns(k)
+            src.publish(self, k, due_ns)
+            self.next_index = k + 1
+            self.published += 1
+            burst += 1
+
+    def _tick_bag(self, now_ns: int) -> None:
+        src = self.bag
+        burst = 0
+        while burst < _MAX_BURST:
+            offset = src.next_due(self.loop)
+            if offset is None:
+                self._finish()
+                return
+            due_ns = self.start_ns + offset
+            if due_ns > now_ns:
+                return
+            if burst == 0 and self._behind(now_ns, due_ns):
+                due_ns = self.start_ns + offset
+            src.publish(self, due_ns)
+            self.published += 1
+            burst += 1
+
+    def _finish(self) -> None:
+        self.finished = True
+        self.get_logger().info(f"end of {'scenario' if self.synthetic else 'bag'} after "
+                               f"{self.published} samples (loop false); idle")
+
+    # ----------------------------------------------------------- diagnostics
+    def _publish_diagnostics(self) -> None:
+        now_ns = self.get_clock().now().nanoseconds
+        mark_ns, mark_count = self._diag_mark
+        elapsed = (now_ns - mark_ns) / NS_PER_S if mark_ns else 0.0
+        rate = (self.published - mark_count) / elapsed if elapsed > 0 else 0.0
+        self._diag_mark = (now_ns, self.published)
+        values = {
+            "mode": self.params["mode"],
+            "published": str(self.published),
+            "publish_rate_hz": f"{rate:.1f}",
+            "finished": str(self.finished).lower(),
+            "max_lag_ms": f"{self.max_lag_ns / 1e6:.3f}",
+            "schedule_restarts": str(self.schedule_restarts),
+            "clock_jumps": str(self.clock_jumps),
+        }
+        if self.synthetic is not None:
+            values["scenario"] = self.params["scenario"]
+            values["loops"] = str(self.next_index // self.synthetic.count)
+        else:
+            values["bag_path"] = self.params["bag_path"]
+            values["loops"] = str(self.bag.loops)
+            if self.bag_error:
+                values["bag_error"] = self.bag_error
+        self.max_lag_ns = 0
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.ERROR if self.bag_error else DiagnosticStatus.OK, name=f"{self.get_name()}: load cells",
+            message="finished" if self.finished else "publishing", hardware_id="load_cell_sim",
+            values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        array_msg = DiagnosticArray(status=[status])
+        array_msg.header.stamp = _time_msg(now_ns)
+        self.pub_diagnostics.publish(array_msg)
+
+
+def main(args=None) -> int:
+    """Entry point of ``load_cell_sim``."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        node = LoadCellSimNode()
+        rclpy.spin(node)
+    except (ParameterError, InvalidParameterTypeException, InvalidParameterValueException) as exc:
+        print(f"load_cell_sim: error: {exc}", file=sys.stderr)
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

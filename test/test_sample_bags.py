@@ -1,0 +1,84 @@
+"""The shipped sample bags (bags/table3, bags/sweep): content, size, reproducibility."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from contwrench_ros.bags import read_bag
+from contwrench_ros.commands.synth import SAMPLE_BAGS, make_sample_bags
+from contwrench_ros.estimation import estimate_wrench
+from contwrench_ros.robot import load_preset
+from contwrench_ros.scenarios import PAPER_LOADS_N, table3_pose
+
+BAGS = Path(__file__).resolve().parents[1] / "bags"
+ROBOT = load_preset("xu_simaan_2010")
+TYPES = {"/joint_forces": "sensor_msgs/msg/JointState",
+         "/configuration": "sensor_msgs/msg/JointState",
+         "/wrench_truth": "geometry_msgs/msg/WrenchStamped"}
+COUNTS = {"table3": 1200, "sweep": 1000}
+
+
+@pytest.mark.parametrize("name", sorted(SAMPLE_BAGS))
+def test_sample_bag_topics_types_counts_and_size(name):
+    bag = BAGS / name
+    size = sum(p.stat().st_size for p in bag.iterdir())
+    assert size < 5 * 2**20
+    data = read_bag(bag)
+    assert data.topics == TYPES and data.storage == "mcap"
+    assert data.rejected == []
+    assert all(data.message_counts[t] == COUNTS[name] for t in TYPES)
+    jf = data.joint_forces
+    assert list(jf.names) == ROBOT.joint_names
+    assert np.all(np.diff(jf.stamp_ns) == 10_000_000)  # 100 Hz
+    assert np.array_equal(data.configuration.stamp_ns, jf.stamp_ns)
+    assert np.array_equal(data.wrench_truth.stamp_ns, jf.stamp_ns)
+
+
+def test_table3_bag_holds_the_papers_loads_on_the_three_poses():
+    data = read_bag(BAGS / "table3")
+    magnitudes = np.linalg.norm(data.wrench_truth.force, axis=1)
+    assert np.allclose(magnitudes, np.tile(np.repeat(PAPER_LOADS_N, 100), 3))
+    grams = magnitudes / 9.80665e-3
+    assert sorted(set(np.round(grams, 6))) == [15.0, 25.0, 35.0, 45.0]
+    psi = data.configuration.position
+    for i in range(3):
+        assert np.allclose(psi[400 * i:400 * (i + 1)], table3_pose(i))
+
+
+@pytest.mark.parametrize("name", sorted(SAMPLE_BAGS))
+def test_sample_bag_estimates_are_within_the_noise_bound(name):
+    data = read_bag(BAGS / name)
+    est = estimate_wrench(ROBOT, data.configuration.position, data.joint_forces.effort)
+    truth = np.hstack([data.wrench_truth.force, data.wrench_truth.torque])
+    err = np.linalg.norm(est.wrench - truth, axis=1)
+    # noise 0.005 N (+ 0.0049 N steps for table3) on 9 channels: ||d tau|| well below 0.05 N
+    assert est.valid.all() and np.all(err <= est.chi * 0.05)
+    assert np.sqrt(np.mean(err ** 2)) > 1e-4  # the load-cell model was applied
+
+
+def test_regenerating_gives_identical_arrays(tmp_path):
+    make_sample_bags(tmp_path)
+    for name in SAMPLE_BAGS:
+        shipped, fresh = read_bag(BAGS / name), read_bag(tmp_path / name)
+        for topic in TYPES:
+            a, b = shipped[topic], fresh[topic]
+            for field in ("stamp_ns", "position", "effort", "force", "torque"):
+                x, y = getattr(a, field, None), getattr(b, field, None)
+                assert (x is None) == (y is None)
+                if x is not None:
+                    assert np.array_equal(x, y), (name, topic, field)
+
+
+def test_make_samples_script_regenerates_into_a_directory(tmp_path):
+    env = dict(os.environ, PYTHON=sys.executable)
+    result = subprocess.run(["bash", str(BAGS / "make_samples.sh"), str(tmp_path)], env=env,
+                            capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    for name in SAMPLE_BAGS:
+        assert np.array_equal(read_bag(tmp_path / name).joint_forces.effort,
+                              read_bag(BAGS / name).joint_forces.effort)
