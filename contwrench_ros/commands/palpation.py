@@ -1,0 +1,151 @@
+"""``contwrench palpation BAG --depth D --out DIR``: Experiment II, a surface-stiffness map.
+
+From a recording of joint forces and configurations made while the probe
+presses a surface by ``D`` at a series of points (``contwrench synth
+--scenario palpation`` makes one), the wrench is estimated at every sample
+(17), each contact is found, and ``stiffness = resistance force / D`` (Xu &
+Simaan 2010, Section V-B).  Writes ``DIR/stiffness.csv`` (x, y, z of the
+probe tip in {b1} [m], stiffness [N/m]) and ``DIR/stiffness.png``.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+
+NAME = "palpation"
+
+
+@dataclass(eq=False)
+class BagSamples:
+    """Joint-force samples of a bag paired with configurations (and truth wrenches, if any)."""
+
+    stamp_ns: np.ndarray
+    psi: np.ndarray
+    tau: np.ndarray
+    wrench_truth: np.ndarray | None
+    read: int
+    rejected: Counter
+
+
+def load_bag_samples(bag: str, robot, *, max_time_difference: float = 0.005,
+                     need_truth: bool = False) -> BagSamples:
+    """Read /joint_forces, /configuration (and /wrench_truth) and pair them by stamp.
+
+    Counts every joint-force message that cannot be used, by reason, so that
+    ``read == used + sum(rejected)``.
+    """
+    from ..bags import BagError, read_bag
+    from .process import _columns, pair_nearest
+
+    topics = ["/joint_forces", "/configuration"] + (["/wrench_truth"] if need_truth else [])
+    try:
+        data = read_bag(bag, topics=topics, require=topics)
+    except BagError as exc:
+        raise CommandError(str(exc)) from None
+    rejected: Counter = Counter()
+    for item in data.rejected:
+        if item.topic == "/joint_forces":
+            rejected[f"bag: {item.reason}"] += 1
+    jf, cfg = data.joint_forces, data.configuration
+    read = len(jf) + sum(rejected.values())
+    if len(jf) == 0 or len(cfg) == 0:
+        raise CommandError(f"{bag}: /joint_forces or /configuration holds no usable message")
+    tau = _columns(jf, "effort", robot.joint_names, f"{bag}: /joint_forces")
+    psi_all = _columns(cfg, "position", robot.configuration_names, f"{bag}: /configuration")
+    max_ns = int(round(max_time_difference * 1e9))
+    index, found = pair_nearest(jf.stamp_ns, cfg.stamp_ns, max_ns)
+    rejected["no configuration within max_time_difference"] += int((~found).sum())
+    keep = found.copy()
+    truth = None
+    if need_truth:
+        wt = data.wrench_truth
+        if wt is None or len(wt) == 0:
+            raise CommandError(f"{bag}: /wrench_truth holds no usable message")
+        w_index, w_found = pair_nearest(jf.stamp_ns, wt.stamp_ns, max_ns)
+        rejected["no /wrench_truth within max_time_difference"] += int((found & ~w_found).sum())
+        keep &= w_found
+        truth = np.concatenate([wt.force, wt.torque], axis=1)[w_index][keep]
+    order = np.argsort(jf.stamp_ns[keep], kind="stable")
+    out_truth = None if truth is None else truth[order]
+    return BagSamples(jf.stamp_ns[keep][order], psi_all[index][keep][order], tau[keep][order], out_truth,
+                      read, rejected)
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``contwrench palpation``."""
+    from ..palpation import DEFAULT_DEPTH
+    from ..scenarios import PROBE_OFFSET
+
+    p = subparsers.add_parser(
+        NAME,
+        help="stiffness map from a palpation bag (Experiment II): stiffness = resistance force / depth",
+        description="Experiment II of Xu & Simaan 2010: from a bag of /joint_forces and /configuration "
+                    "recorded while the probe pressed a surface by DEPTH at a series of points, estimate "
+                    "the wrench (17) at every sample, find each contact (resistance force above "
+                    "--min-force), average its deepest samples and write the stiffness (resistance force "
+                    "over DEPTH) per probed point to DIR/stiffness.csv (x, y, z of the probe tip in {b1} "
+                    "[m], stiffness [N/m]) and DIR/stiffness.png.",
+    )
+    p.add_argument("bag", metavar="BAG", help="rosbag2 directory (e.g. from contwrench synth --scenario palpation)")
+    add_robot_argument(p)
+    p.add_argument("--depth", type=float, default=DEFAULT_DEPTH, metavar="D",
+                   help=f"probing depth [m] (default {DEFAULT_DEPTH:g}, the paper's 0.5 mm)")
+    p.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    p.add_argument("--probe-offset", metavar="X,Y,Z", default=",".join(f"{v:g}" for v in PROBE_OFFSET),
+                   help="probe tip in the distal end-disk frame [m] (default 0,0,0.025: the paper's 25 mm probe)")
+    p.add_argument("--min-force", type=float, default=0.03, metavar="N",
+                   help="resistance force [N] above which a sample is in contact (default 0.03)")
+    p.add_argument("--hold-fraction", type=float, default=0.1,
+                   help="samples within this fraction of D of a contact's deepest tip position are "
+                        "averaged (default 0.1)")
+    p.add_argument("--max-time-difference", type=float, default=0.005, metavar="S",
+                   help="largest joint-force/configuration stamp difference when pairing [s] (default 0.005)")
+    p.set_defaults(run=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    """Compute and write the stiffness map."""
+    from ..palpation import locate_nodule, stiffness_map
+    from ..plots import save_point_map
+
+    for key in ("depth", "min_force", "hold_fraction", "max_time_difference"):
+        value = getattr(args, key)
+        if not (math.isfinite(value) and value > 0):
+            raise CommandError(f"--{key.replace('_', '-')}: must be a finite number > 0, got {value}")
+    probe = parse_vector(args.probe_offset, 3, "--probe-offset")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CommandError(f"--out: {out} exists and is not a directory")
+    robot = load_robot_argument(args)
+    samples = load_bag_samples(args.bag, robot, max_time_difference=args.max_time_difference)
+    result = stiffness_map(robot, samples.psi, samples.tau, args.depth, probe_offset=probe,
+                           min_force=args.min_force, hold_fraction=args.hold_fraction)
+    if result.stiffness.size == 0:
+        raise CommandError(f"{args.bag}: no contact found (no resistance force above --min-force "
+                           f"{args.min_force} N)", 1)
+    pos = result.position
+    columns = {"x": pos[:, 0], "y": pos[:, 1], "z": pos[:, 2], "stiffness": result.stiffness}
+    nodule = locate_nodule(pos, result.stiffness)
+    save_point_map(out / "stiffness", columns, x="x", y="y", value="stiffness", scale=1e3,
+                   xlabel="x in {b1} [mm]", ylabel="y in {b1} [mm]", zlabel="stiffness [N/m]",
+                   title=f"Surface stiffness (resistance force / {args.depth * 1e3:g} mm)")
+    used = samples.psi.shape[0]
+    rejected = sum(samples.rejected.values())
+    print(f"{args.bag}: {samples.read} joint-force samples read = {used} used + {rejected} rejected"
+          + "".join(f"; {n} {why}" for why, n in samples.rejected.items() if n))
+    print(f"estimator rejected {result.rejected} samples; {result.stiffness.size} probed points "
+          f"({result.contacts_dropped} short contacts ignored)")
+    print(f"stiffness [N/m]: min {result.stiffness.min():.1f}, median {np.median(result.stiffness):.1f}, "
+          f"max {result.stiffness.max():.1f}; stiff region centred at x, y = "
+          f"{nodule[0] * 1e3:.1f}, {nodule[1] * 1e3:.1f} mm")
+    print(f"wrote {out / 'stiffness.csv'} and {out / 'stiffness.png'}")
+    return 0
