@@ -26,6 +26,8 @@ DOMAIN := $(shell echo $$(( $$$$ % 100 + 1 )))
 endif
 DEMO_SECONDS ?= 8
 PYTEST_ARGS ?=
+# What pytest collects; narrow it with e.g. TESTS=test/test_launch_file.py
+TESTS ?= test
 
 INSTALL_BASE := install
 BUILD_STAMP := $(INSTALL_BASE)/.contwrench_build_stamp
@@ -49,7 +51,7 @@ export ROS_DOMAIN_ID := $(DOMAIN)
 
 help:
 	@echo "targets: venv build test demo bench list clean distclean"
-	@echo "variables: PYTHON=$(PYTHON) VENV=$(VENV) DOMAIN=<per run> DEMO_SECONDS=$(DEMO_SECONDS) PYTEST_ARGS="
+	@echo "variables: PYTHON=$(PYTHON) VENV=$(VENV) DOMAIN=$(DOMAIN) (per run) DEMO_SECONDS=$(DEMO_SECONDS) TESTS=$(TESTS) PYTEST_ARGS=$(PYTEST_ARGS)"
 
 venv: $(VENV)/.installed
 
@@ -80,7 +82,7 @@ list: $(VENV)/.installed
 test: build
 	@mkdir -p log
 	@echo "pytest with ROS_DOMAIN_ID=$(DOMAIN) ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST"
-	@rc=0; $(RUN_ENV) python -P -m pytest test -q $(PYTEST_ARGS) || rc=$$?; \
+	@rc=0; $(RUN_ENV) python -P -m pytest $(TESTS) -q $(PYTEST_ARGS) || rc=$$?; \
 	echo $$rc > $(PYTEST_RC_FILE); \
 	if [ $$rc -eq 5 ]; then echo "ERROR: pytest collected no tests (exit code 5)" >&2; \
 	elif [ $$rc -ne 0 ]; then echo "ERROR: pytest failed with exit code $$rc (ROS_DOMAIN_ID=$(DOMAIN))" >&2; fi; \
