@@ -3,7 +3,7 @@
 # The limits suit a small desktop master (Force Dimension omega.x, dVRK MTM);
 # check them against your device's data sheet before putting a hand on it.
 # Every value is a double where a double is declared: write 5.0, not 5.
-/**:
+haptic_bridge:
   ros__parameters:
     force_scale: 1.0          # master force per robot force [-] (live)
     torque_scale: 1.0         # master torque per robot torque [-] (live)

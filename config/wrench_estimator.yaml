@@ -1,0 +1,23 @@
+# Parameters of the wrench_estimator node (contwrench_ros); SI units.
+# ros2 run contwrench_ros wrench_estimator --ros-args --params-file config/wrench_estimator.yaml
+wrench_estimator:
+  ros__parameters:
+    robot_file: ''                  # '' = installed Table II preset (xu_simaan_2010.yaml)
+    frame_id: b1                    # {b1}: base disk frame of segment 1
+    joint_names: [seg1_b1, seg1_b2, seg1_b3, seg2_b1, seg2_b2, seg2_b3, seg3_b1, seg3_b2, seg3_b3]
+    configuration_names: [theta_1, delta_1, theta_2, delta_2, theta_3, delta_3]
+    configuration_source: topic     # topic | joint_positions (psi from q in joint_forces)
+    prior: min_norm                 # min_norm | force | direction
+    tool_offset: [0.0, 0.0, 0.0]    # reference point in the end-disk frame [m]; zeros = end disk
+    force_direction: [0.0, 0.0, 1.0]  # for prior 'direction', in {b1}
+    filter_cutoff: 20.0             # wrench_filtered low-pass cutoff [Hz]; 0 = off
+    max_time_difference: 0.01       # pairing window joint_forces <-> configuration [s]
+    configuration_timeout: 0.1      # configuration older than this is stale [s]
+    joint_forces_timeout: 0.5       # diagnostics STALE after this long without joint forces [s]
+    time_jump_threshold: 1.0        # backwards stamp step treated as a time jump [s]
+    chi_warning_threshold: 5.0      # diagnostics WARN above this chi (23)
+    max_wrench_force: 50.0          # estimates above this force norm are not published [N]
+    max_wrench_torque: 5.0          # ... torque norm [N m]
+    rcond: 1.0e-6                   # truncated-SVD cut-off of J_nx^T
+    tare_samples: 100               # estimates averaged by ~/tare
+    diagnostics_period: 1.0         # [s]

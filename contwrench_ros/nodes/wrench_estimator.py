@@ -1,0 +1,456 @@
+"""ROS 2 node ``wrench_estimator``: intrinsic wrench estimation online.
+
+Thin adapter: messages are parsed by :mod:`contwrench_ros.nodes.messages`,
+time pairing, tare and filtering live in :mod:`contwrench_ros.pairing`, the
+wrench is the core's :func:`contwrench_ros.estimation.estimate_wrench`
+(W_s from (15)-(17) of Xu & Simaan 2010, chi from (23)).
+
+Interfaces (relative names):
+
+- subscribes ``joint_forces`` (sensor_msgs/JointState: effort = tau [N],
+  position = q [m]) and, with ``configuration_source: topic``,
+  ``configuration`` (sensor_msgs/JointState: position = psi [rad]);
+- publishes ``wrench`` and ``wrench_filtered`` (geometry_msgs/WrenchStamped,
+  stamp of the joint-force sample), ``performance_index`` (std_msgs/Float64),
+  ``diagnostics`` (diagnostic_msgs/DiagnosticArray) and ``~/tare_offset``
+  (WrenchStamped, transient local);
+- services ``~/tare`` and ``~/clear_tare`` (std_srvs/Trigger).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from contwrench_ros.estimation import PRIORS, estimate_wrench
+from contwrench_ros.kinematics import configuration_from_joint_values
+from contwrench_ros.nodes.diagnostics import (LEVEL_NAMES, DurationStats, RateMeter,
+                                              estimator_level, make_array, make_status)
+from contwrench_ros.nodes.messages import (MessageError, NameOrder, fill_wrench, stamp_to_ns,
+                                           wrench_to_msg)
+from contwrench_ros.pairing import (ACCEPTED, TIME_JUMP, LowPassFilter, Pairing, ReasonCounter,
+                                    TareAverager, wrench_is_plausible)
+from contwrench_ros.robot import load_robot, preset_path
+
+NODE_NAME = 'wrench_estimator'
+CONFIGURATION_SOURCES = ('topic', 'joint_positions')
+# Magnitudes beyond these in an input message are rejected as 'out_of_range'.
+MAX_JOINT_FORCE = 1.0e4       # N
+MAX_JOINT_VALUE = 1.0         # m
+MAX_CONFIGURATION = 100.0     # rad
+WARN_THROTTLE = 1.0           # s
+
+# name: (default, description, (min, max), read_only)
+_DOUBLES = {
+    'filter_cutoff': (20.0, 'cutoff of the first-order low-pass of wrench_filtered [Hz]; '
+                      '0 = no filtering', (0.0, 10000.0), False),
+    'max_time_difference': (0.01, 'largest |stamp difference| between a joint-force sample '
+                            'and the configuration paired with it [s]', (0.0, 10.0), True),
+    'configuration_timeout': (0.1, 'a configuration received longer ago than this is stale '
+                              'and yields no wrench [s]', (0.001, 60.0), True),
+    'joint_forces_timeout': (0.5, 'no joint forces for this long makes the diagnostics '
+                             'STALE [s]', (0.001, 60.0), True),
+    'time_jump_threshold': (1.0, 'a stamp older than the previous one of its topic by more '
+                            'than this is a time jump (looped bag): buffer and filter reset [s]',
+                            (0.001, 1.0e6), True),
+    'chi_warning_threshold': (5.0, 'performance index chi (23) above which diagnostics WARN',
+                              (0.0, 1.0e9), False),
+    'max_wrench_force': (50.0, 'an estimate with a force norm above this is not published '
+                         "(counted as 'implausible') [N]", (0.0, 1.0e6), False),
+    'max_wrench_torque': (5.0, 'an estimate with a torque norm above this is not published '
+                          "(counted as 'implausible') [N m]", (0.0, 1.0e6), False),
+    'rcond': (1e-6, 'relative cut-off of the singular values of J_nx^T (truncated SVD)',
+              (1e-15, 1.0), True),
+    'diagnostics_period': (1.0, 'period of the diagnostics message [s]', (0.05, 60.0), True),
+}
+_LIVE = ('filter_cutoff', 'chi_warning_threshold', 'max_wrench_force', 'max_wrench_torque')
+
+
+def _descriptor(description: str, kind: int, read_only: bool = True,
+                bounds: tuple[float, float] | None = None, integer: bool = False
+                ) -> ParameterDescriptor:
+    d = ParameterDescriptor(description=description, type=kind, read_only=read_only)
+    if bounds is not None:
+        if integer:
+            d.integer_range = [IntegerRange(from_value=bounds[0], to_value=bounds[1], step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=bounds[0],
+                                                         to_value=bounds[1], step=0.0)]
+    return d
+
+
+def _vector_parameter(value, size: int, name: str) -> np.ndarray:
+    arr = np.asarray(list(value), dtype=float)
+    if arr.shape != (size,) or not np.isfinite(arr).all():
+        raise ValueError(f'{name}: expected {size} finite numbers, got {list(value)}')
+    return arr
+
+
+class WrenchEstimatorNode(Node):
+    """Pairs joint forces with configurations and publishes the estimated wrench."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        S, SA, DA = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_STRING_ARRAY,
+                     ParameterType.PARAMETER_DOUBLE_ARRAY)
+        robot_file = self.declare_parameter('robot_file', '', _descriptor(
+            "robot description YAML; '' = the installed Table II preset", S)).value
+        self.robot = load_robot(robot_file or preset_path())
+        p = {}
+        p['frame_id'] = self.declare_parameter('frame_id', 'b1', _descriptor(
+            'frame_id of wrench, wrench_filtered and tare_offset: {b1}, the base disk '
+            'frame of segment 1', S)).value
+        p['joint_names'] = self.declare_parameter(
+            'joint_names', list(self.robot.joint_names), _descriptor(
+                'backbone names in joint_forces, canonical order seg1_b1..', SA)).value
+        p['configuration_names'] = self.declare_parameter(
+            'configuration_names', list(self.robot.configuration_names), _descriptor(
+                'names in configuration, canonical order theta_1, delta_1, ..', SA)).value
+        p['prior'] = self.declare_parameter('prior', 'min_norm', _descriptor(
+            'null-space prior where J_nx^T is rank deficient: ' + ', '.join(PRIORS), S)).value
+        p['tool_offset'] = self.declare_parameter('tool_offset', [0.0, 0.0, 0.0], _descriptor(
+            'wrench reference point in the distal end-disk frame [m]; zeros = end disk',
+            DA)).value
+        p['force_direction'] = self.declare_parameter(
+            'force_direction', [0.0, 0.0, 1.0], _descriptor(
+                "unit force direction in {b1} for prior 'direction'", DA)).value
+        p['configuration_source'] = self.declare_parameter(
+            'configuration_source', 'topic', _descriptor(
+                "'topic': psi from configuration; 'joint_positions': psi from the q in "
+                'joint_forces.position', S)).value
+        p['tare_samples'] = self.declare_parameter('tare_samples', 100, _descriptor(
+            'number of estimates ~/tare averages', ParameterType.PARAMETER_INTEGER,
+            read_only=False, bounds=(1, 100000), integer=True)).value
+        for name, (default, description, bounds, read_only) in _DOUBLES.items():
+            p[name] = self.declare_parameter(name, default, _descriptor(
+                description, ParameterType.PARAMETER_DOUBLE, read_only, bounds)).value
+
+        if p['prior'] not in PRIORS:
+            raise ValueError(f"prior: unknown prior {p['prior']!r}; choose one of "
+                             f"{', '.join(PRIORS)}")
+        if p['configuration_source'] not in CONFIGURATION_SOURCES:
+            raise ValueError(f"configuration_source: {p['configuration_source']!r}; choose "
+                             f"one of {', '.join(CONFIGURATION_SOURCES)}")
+        tool = _vector_parameter(p['tool_offset'], 3, 'tool_offset')
+        self.tool_offset = None if not tool.any() else tool
+        direction = _vector_parameter(p['force_direction'], 3, 'force_direction')
+        if p['prior'] == 'direction' and not np.linalg.norm(direction) > 0:
+            raise ValueError('force_direction: must be nonzero for prior direction')
+        if len(p['joint_names']) != self.robot.n_joints:
+            raise ValueError(f"joint_names: {len(p['joint_names'])} names, the robot has "
+                             f'{self.robot.n_joints} backbones')
+        if len(p['configuration_names']) != self.robot.n_config:
+            raise ValueError(f"configuration_names: {len(p['configuration_names'])} names, "
+                             f'the robot has {self.robot.n_config} configuration variables')
+
+        self.frame_id: str = p['frame_id']
+        self.prior: str = p['prior']
+        self.direction = direction
+        self.rcond: float = p['rcond']
+        self.from_joint_positions = p['configuration_source'] == 'joint_positions'
+        self.tare_samples: int = p['tare_samples']
+        self.max_force: float = p['max_wrench_force']
+        self.max_torque: float = p['max_wrench_torque']
+        self.chi_warning_threshold: float = p['chi_warning_threshold']
+        self.joint_forces_timeout: float = p['joint_forces_timeout']
+        self.configuration_timeout: float = p['configuration_timeout']
+        self.full_rank = min(6, self.robot.n_config)
+
+        self.tau_order = NameOrder(p['joint_names'], 'joint_forces', MAX_JOINT_FORCE)
+        self.q_order = NameOrder(p['joint_names'], 'joint_forces', MAX_JOINT_VALUE)
+        self.psi_order = NameOrder(p['configuration_names'], 'configuration', MAX_CONFIGURATION)
+        self.pairing = Pairing(p['max_time_difference'], p['configuration_timeout'],
+                               p['time_jump_threshold'])
+        self.filter = LowPassFilter(p['filter_cutoff'])
+        self.tare = TareAverager()
+        self.rejected = ReasonCounter()
+        self._reason_loggers: dict = {}
+        self._rejected_at_last_report = 0
+        self.published = 0
+        # A joint-force sample waiting for a configuration at least as new:
+        # (stamp ns, tau); see Pairing.should_wait.
+        self._held: tuple[int, np.ndarray] | None = None
+        self.last_chi: float | None = None
+        self.last_rank: int | None = None
+        self.last_cond: float | None = None
+        self.last_residual: float | None = None
+
+        now = self._now_ns()
+        self.joint_force_meter = RateMeter(now)
+        self.configuration_meter = RateMeter(now)
+        self.wrench_meter = RateMeter(now)
+        self.callback_time = DurationStats()
+        # Reused output messages (publish serializes at once): no allocation per sample.
+        self._wrench_msg = wrench_to_msg(np.zeros(6), 0, self.frame_id)
+        self._filtered_msg = wrench_to_msg(np.zeros(6), 0, self.frame_id)
+        self._chi_msg = Float64()
+
+        self.wrench_pub = self.create_publisher(WrenchStamped, 'wrench', qos_profile_sensor_data)
+        self.filtered_pub = self.create_publisher(WrenchStamped, 'wrench_filtered',
+                                                  qos_profile_sensor_data)
+        self.chi_pub = self.create_publisher(Float64, 'performance_index',
+                                             qos_profile_sensor_data)
+        self.diagnostics_pub = self.create_publisher(
+            # Relative (unlike the usual /diagnostics) so that a namespace moves it
+            # with the other topics, as design/interfaces.md asks.
+            DiagnosticArray, 'diagnostics', QoSProfile(depth=10))
+        latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.tare_pub = self.create_publisher(WrenchStamped, '~/tare_offset', latched)
+        self.create_subscription(JointState, 'joint_forces', self._on_joint_forces,
+                                 qos_profile_sensor_data)
+        if not self.from_joint_positions:
+            self.create_subscription(JointState, 'configuration', self._on_configuration,
+                                     qos_profile_sensor_data)
+        self.create_service(Trigger, '~/tare', self._on_tare)
+        self.create_service(Trigger, '~/clear_tare', self._on_clear_tare)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(p['diagnostics_period'], self._publish_diagnostics)
+        self._publish_tare_offset()
+        self.get_logger().info(
+            f"estimating the wrench of '{self.robot.name}' ({self.robot.n_segments} segments, "
+            f"prior {self.prior}, configuration from {p['configuration_source']}) in frame "
+            f"'{self.frame_id}'")
+
+    # ------------------------------------------------------------------ helpers
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _reject(self, reason: str, detail: str) -> None:
+        count = self.rejected.count(reason)
+        # One child logger per reason: rclpy throttles per logger and call site,
+        # so each kind of bad input gets its own throttled warning.
+        logger = self._reason_loggers.get(reason)
+        if logger is None:
+            logger = self._reason_loggers[reason] = self.get_logger().get_child(reason)
+        logger.warn(f'rejected input ({reason}, {count} so far): {detail}',
+                    throttle_duration_sec=WARN_THROTTLE)
+
+    def _time_jump(self, topic: str) -> None:
+        self.filter.reset()
+        self.get_logger().warn(f'{topic}: time jumped backwards (looped bag?): configuration '
+                               'buffer and filter reset', throttle_duration_sec=WARN_THROTTLE)
+
+    # ---------------------------------------------------------------- callbacks
+    def _on_configuration(self, msg: JointState) -> None:
+        now = self._now_ns()
+        self.configuration_meter.tick(now)
+        try:
+            psi = self.psi_order.values(msg.name, msg.position, 'position')
+        except MessageError as exc:
+            self._reject(exc.reason, exc.detail)
+            return
+        stamp = stamp_to_ns(msg.header.stamp)
+        verdict = self.pairing.add_configuration(stamp, psi, now)
+        if verdict == TIME_JUMP:
+            self._time_jump('configuration')
+        elif verdict != ACCEPTED:
+            self._reject(verdict, f'configuration stamp {stamp} ns')
+        if self._held is not None and not self.pairing.should_wait(self._held[0]):
+            self._release_held(now)
+
+    def _release_held(self, now: int) -> None:
+        stamp, tau = self._held
+        self._held = None
+        self._estimate_paired(stamp, tau, now)
+
+    def _on_joint_forces(self, msg: JointState) -> None:
+        started = time.perf_counter_ns()
+        self._handle_joint_forces(msg)
+        self.callback_time.add(time.perf_counter_ns() - started)
+
+    def _handle_joint_forces(self, msg: JointState) -> None:
+        now = self._now_ns()
+        self.joint_force_meter.tick(now)
+        if self._held is not None:  # no nearer configuration came: use what there is
+            self._release_held(now)
+        try:
+            tau = self.tau_order.values(msg.name, msg.effort, 'effort')
+            if self.from_joint_positions:
+                q = self.q_order.values(msg.name, msg.position, 'position')
+        except MessageError as exc:
+            self._reject(exc.reason, exc.detail)
+            return
+        stamp = stamp_to_ns(msg.header.stamp)
+        verdict = self.pairing.check_joint_forces(stamp)
+        if verdict == TIME_JUMP:
+            self._time_jump('joint_forces')
+        elif verdict != ACCEPTED:
+            self._reject(verdict, f'joint_forces stamp {stamp} ns')
+            return
+        if self.from_joint_positions:
+            self._estimate(stamp, configuration_from_joint_values(self.robot, q), tau, now)
+        elif self.pairing.should_wait(stamp):
+            self._held = (stamp, tau)
+        else:
+            self._estimate_paired(stamp, tau, now)
+
+    def _estimate_paired(self, stamp: int, tau: np.ndarray, now: int) -> None:
+        paired = self.pairing.pair(stamp, now)
+        if not paired.ok:
+            self._reject(paired.reason, f'no usable configuration for joint_forces '
+                         f'stamped {stamp} ns')
+            return
+        self._estimate(stamp, paired.psi, tau, now)
+
+    def _estimate(self, stamp: int, psi: np.ndarray, tau: np.ndarray, now: int) -> None:
+        estimate = estimate_wrench(self.robot, psi, tau, prior=self.prior,
+                                   tool_offset=self.tool_offset, direction=self.direction,
+                                   rcond=self.rcond)
+        self.last_rank = int(estimate.rank)
+        self.last_cond = float(estimate.cond)
+        if not estimate.valid:
+            self._reject('invalid_input', str(estimate.reason))
+            return
+        raw = estimate.wrench
+        chi = float(estimate.chi)
+        if not (wrench_is_plausible(raw, self.max_force, self.max_torque)
+                and math.isfinite(chi)):
+            self._reject('implausible', f'estimate |f| = {np.linalg.norm(raw[:3]):.3g} N, '
+                         f'|m| = {np.linalg.norm(raw[3:]):.3g} N m, chi = {chi:.3g} beyond '
+                         'max_wrench_force / max_wrench_torque')
+            return
+        wrench = self.tare.apply(raw)
+        if not wrench_is_plausible(wrench, self.max_force, self.max_torque):
+            self._reject('implausible', 'tared estimate beyond max_wrench_force / '
+                         'max_wrench_torque')
+            return
+        if self.tare.add(raw):
+            self._publish_tare_offset()
+            self.get_logger().info(f'tare done: offset {np.round(self.tare.offset, 6).tolist()}')
+        self.last_chi = chi
+        self.last_residual = float(estimate.residual)
+        filtered = self.filter.update(stamp, wrench)
+        self.wrench_pub.publish(fill_wrench(self._wrench_msg, wrench.tolist(), stamp))
+        self.filtered_pub.publish(fill_wrench(self._filtered_msg, filtered.tolist(), stamp))
+        self._chi_msg.data = chi
+        self.chi_pub.publish(self._chi_msg)
+        self.published += 1
+        self.wrench_meter.tick(now)
+
+    def _on_tare(self, request: Trigger.Request, response: Trigger.Response
+                 ) -> Trigger.Response:
+        self.tare.start(self.tare_samples)
+        response.success = True
+        response.message = (f'averaging the next {self.tare_samples} estimates; the offset '
+                            'is published on ~/tare_offset when done')
+        self.get_logger().info(f'tare: {response.message}')
+        return response
+
+    def _on_clear_tare(self, request: Trigger.Request, response: Trigger.Response
+                       ) -> Trigger.Response:
+        self.tare.clear()
+        self._publish_tare_offset()
+        response.success = True
+        response.message = 'tare offset cleared'
+        self.get_logger().info(response.message)
+        return response
+
+    def _publish_tare_offset(self) -> None:
+        self.tare_pub.publish(wrench_to_msg(self.tare.offset, self._now_ns(), self.frame_id))
+
+    def _on_set_parameters(self, parameters) -> SetParametersResult:
+        for parameter in parameters:
+            if parameter.name == 'tare_samples':
+                continue  # range checked by the descriptor; read at the next ~/tare
+            if parameter.name in _LIVE:
+                value = parameter.value
+                if not isinstance(value, float) or not math.isfinite(value) or value < 0.0:
+                    return SetParametersResult(successful=False,
+                                               reason=f'{parameter.name}: must be >= 0')
+        for parameter in parameters:
+            name, value = parameter.name, parameter.value
+            if name == 'filter_cutoff':
+                self.filter.cutoff = value
+            elif name == 'chi_warning_threshold':
+                self.chi_warning_threshold = value
+            elif name == 'max_wrench_force':
+                self.max_force = value
+            elif name == 'max_wrench_torque':
+                self.max_torque = value
+            elif name == 'tare_samples':
+                self.tare_samples = int(value)
+        return SetParametersResult(successful=True)
+
+    def _publish_diagnostics(self) -> None:
+        now = self._now_ns()
+        if self._held is not None:  # inputs stopped: do not keep a sample forever
+            self._release_held(now)
+        jf_age = self.joint_force_meter.age(now)
+        config_age = (None if self.from_joint_positions
+                      else self.pairing.configuration_age(now))
+        new_rejections = self.rejected.total - self._rejected_at_last_report
+        self._rejected_at_last_report = self.rejected.total
+        level, message = estimator_level(
+            joint_forces_age=jf_age, joint_forces_timeout=self.joint_forces_timeout,
+            needs_configuration=not self.from_joint_positions, configuration_age=config_age,
+            configuration_timeout=self.configuration_timeout, last_chi=self.last_chi,
+            chi_warning_threshold=self.chi_warning_threshold, last_rank=self.last_rank,
+            full_rank=self.full_rank, new_rejections=new_rejections)
+        count, needed = self.tare.progress
+        values = {
+            'level': LEVEL_NAMES[level],
+            'joint_forces_rate_hz': self.joint_force_meter.rate(now),
+            'configuration_rate_hz': self.configuration_meter.rate(now),
+            'wrench_rate_hz': self.wrench_meter.rate(now),
+            'joint_forces_age_s': jf_age,
+            'configuration_age_s': config_age,
+            'configuration_source': 'joint_positions' if self.from_joint_positions else 'topic',
+            'rank': self.last_rank,
+            'full_rank': self.full_rank,
+            'chi': self.last_chi,
+            'cond': self.last_cond,
+            'residual': self.last_residual,
+            'published': self.published,
+            'time_jumps': self.pairing.time_jumps,
+            'tare': f'collecting {count}/{needed}' if needed else 'idle',
+            'tare_offset': ' '.join(f'{v:.6g}' for v in self.tare.offset),
+            'rejected_total': self.rejected.total,
+        }
+        mean_us, max_us = self.callback_time.read()
+        values['joint_forces_callback_mean_us'] = mean_us
+        values['joint_forces_callback_max_us'] = max_us
+        for reason, n in self.rejected.items():
+            values[f'rejected/{reason}'] = n
+        status = make_status(f'{self.get_fully_qualified_name()}: wrench estimation', level,
+                             message, values, hardware_id=self.robot.name)
+        self.diagnostics_pub.publish(make_array([status], now))
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``ros2 run contwrench_ros wrench_estimator``."""
+    rclpy.init(args=args)
+    exit_code = 0
+    node = None
+    try:
+        node = WrenchEstimatorNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, InvalidParameterTypeException, InvalidParameterValueException) as exc:
+        # A bad configuration must not start an estimator: say what is wrong and stop.
+        print(f'{NODE_NAME}: invalid configuration: {exc}', file=sys.stderr)
+        exit_code = 2
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if exit_code:
+        sys.exit(exit_code)
+
+
+if __name__ == '__main__':
+    main()

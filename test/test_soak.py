@@ -1,0 +1,143 @@
+"""Soak test: simulator -> estimator -> haptic bridge at 1 kHz (issue 6).
+
+CI runs 30 s at 1 kHz (``CONTWRENCH_SOAK_SECONDS`` and ``CONTWRENCH_SOAK_RATE``
+change them); ``bench/bench_soak.py``
+is the long version with memory figures. Asserted:
+
+* no joint-force sample lost between the simulator and the estimator: the
+  simulator plays a bounded scenario (``loop: false``) and reports how many
+  samples it published when it has finished; the estimator's own counters
+  (``published`` + ``rejected_total`` from its diagnostics) must account for
+  every one of them; the only rejections allowed are ``no_configuration`` of
+  the first few samples (the joint forces of the first sample can arrive
+  before any configuration), at most ``STARTUP_REJECTIONS_ALLOWED``;
+* every wrench seen here carries the stamp of a sample, none twice;
+* no crash: the three processes are alive at the end and exit with code 0 on
+  SIGINT (``launch_node.stop`` SIGKILLs after the timeout, giving -9).
+
+The wrench counts seen by this process are printed, not asserted: this test
+process reads best effort too, so what it misses says nothing about the nodes.
+"""
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+NS = 1_000_000_000
+RATE = float(os.environ.get("CONTWRENCH_SOAK_RATE", "1000"))  # Hz; issue 6: 1 kHz
+STARTUP_REJECTIONS_ALLOWED = 20  # samples before the first configuration (20 ms at 1 kHz)
+SOAK_SECONDS = float(os.environ.get("CONTWRENCH_SOAK_SECONDS", "30"))
+
+
+def _level(status) -> int:
+    level = status.level
+    return level[0] if isinstance(level, (bytes, bytearray)) else int(level)
+
+
+def _cdr_stamp_ns(raw: bytes) -> int:
+    """Header stamp of a serialized message starting with std_msgs/Header (CDR)."""
+    order = "little" if raw[1] & 1 else "big"
+    return (int.from_bytes(raw[4:8], order, signed=True) * NS
+            + int.from_bytes(raw[8:12], order))
+
+
+def test_soak_no_drop_no_crash(launch_node, ros_node):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    node = ros_node.node
+    deep_best_effort = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
+                                  reliability=ReliabilityPolicy.BEST_EFFORT)
+    wrench_stamps: list[int] = []
+    feedback: list[float] = []
+    latest: dict[str, dict] = {}
+
+    def on_diagnostics(msg) -> None:
+        for status in msg.status:
+            for name in ("wrench_estimator", "load_cell_sim"):
+                if name in status.name:
+                    latest[name] = dict({kv.key: kv.value for kv in status.values},
+                                        _level=_level(status), _arrival=time.monotonic())
+
+    # raw subscriptions only read the stamp, so this process keeps up at 1 kHz
+    node.create_subscription(WrenchStamped, "wrench",
+                             lambda raw: wrench_stamps.append(_cdr_stamp_ns(raw)),
+                             deep_best_effort, raw=True)
+    node.create_subscription(WrenchStamped, "haptic/feedback",
+                             lambda raw: feedback.append(time.monotonic()),
+                             QoSProfile(depth=5000), raw=True)
+    # load_cell_sim's wait_for_subscribers counts wrench_truth too
+    node.create_subscription(WrenchStamped, "wrench_truth", lambda raw: None,
+                             deep_best_effort, raw=True)
+    node.create_subscription(DiagnosticArray, "diagnostics", on_diagnostics,
+                             QoSProfile(depth=50))
+
+    estimator = launch_node("wrench_estimator")
+    bridge = launch_node("haptic_bridge", parameters={"start_enabled": True})
+    # start the source only once the estimator runs (its first diagnostics)
+    assert ros_node.spin_until(lambda: "wrench_estimator" in latest, timeout=120.0), \
+        "estimator published no diagnostics"
+    samples = int(round(SOAK_SECONDS * RATE))
+    sim = launch_node("load_cell_sim", parameters={
+        "mode": "synthetic", "scenario": "sweep", "rate": RATE, "duration": SOAK_SECONDS,
+        "loop": False, "wait_for_subscribers": 1})
+
+    def sim_finished() -> bool:
+        values = latest.get("load_cell_sim", {})
+        return values.get("finished") == "true"
+
+    assert ros_node.spin_until(sim_finished, timeout=SOAK_SECONDS * 4 + 120.0), \
+        f"simulator did not finish its {SOAK_SECONDS:g} s scenario: {latest.get('load_cell_sim')}"
+    t_done = time.monotonic()
+    # let the estimator report after the last sample (it goes STALE: no more input)
+    assert ros_node.spin_until(
+        lambda: latest["wrench_estimator"]["_arrival"] > t_done + 0.5
+        and latest["wrench_estimator"]["_level"] == 3, timeout=60.0), latest["wrench_estimator"]
+    alive = {p.label: p.poll() is None for p in (sim, estimator, bridge)}
+    sim_values, est_values = latest["load_cell_sim"], latest["wrench_estimator"]
+
+    published_by_sim = int(sim_values["published"])
+    published = int(est_values["published"])
+    rejected = int(est_values["rejected_total"])
+    rejections = {k: v for k, v in est_values.items() if k.startswith("rejected/")}
+    lost = published_by_sim - published - rejected
+
+    stamps = np.asarray(wrench_stamps, dtype=np.int64)
+    first = stamps.min() if stamps.size else 0
+    fb = np.asarray(feedback)
+    print(f"\nsoak {SOAK_SECONDS:g} s at {RATE:g} Hz: sim published {published_by_sim}, "
+          f"estimator published {published}, rejected {rejected} {rejections}, "
+          f"lost before the estimator {lost}; wrenches seen here {stamps.size} "
+          f"({np.unique(stamps).size} distinct); haptic/feedback seen here {fb.size}"
+          + (f" ({(fb.size - 1) / (fb[-1] - fb[0]):.0f} Hz)" if fb.size > 1 else ""))
+
+    # stop first, so that a failed count below still reports how they exit
+    exit_codes = {proc.label: launch_node.stop(proc, timeout=20.0)
+                  for proc in (sim, estimator, bridge)}
+    period = int(NS / RATE)
+    problems = []
+    if not all(alive.values()):
+        problems.append(f"not alive at the end: {alive}")
+    if any(code != 0 for code in exit_codes.values()):
+        problems.append(f"exit codes on SIGINT (-9: killed after 20 s): {exit_codes}")
+    if published_by_sim != samples:
+        problems.append(f"simulator published {published_by_sim} of {samples}: {sim_values}")
+    if lost != 0:
+        problems.append(f"{lost} of {published_by_sim} joint-force samples never reached the "
+                        "estimator (best-effort, depth-5 sensor-data reader)")
+    # The simulator publishes joint_forces before configuration in each tick, so
+    # the very first joint-force samples can reach the estimator before any
+    # configuration: those (and only those) are rejected as no_configuration.
+    if not set(rejections) <= {"rejected/no_configuration"} or \
+            rejected > STARTUP_REJECTIONS_ALLOWED:
+        problems.append(f"rejected by the estimator: {rejections}")
+    if np.unique(stamps).size != stamps.size:
+        problems.append("a sample gave more than one wrench")
+    if not np.all((stamps - first) % period == 0):
+        problems.append("a wrench stamp that is no sample's")
+    if fb.size == 0:
+        problems.append("no haptic/feedback")
+    assert not problems, "; ".join(problems)
