@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Regenerate the sample bags bags/table3 and bags/sweep (fixed seeds: identical arrays
+# Regenerate the sample bags bags/table3, bags/sweep and bags/palpation (fixed seeds: identical arrays
 # every time). The arguments are SAMPLE_BAGS in contwrench_ros/commands/synth.py.
 # Usage: bags/make_samples.sh [OUTPUT_DIR]   (default: the directory of this script)
 # Needs a Python with contwrench_ros importable (e.g. `. install/setup.bash`, or

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -33,6 +32,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from contwrench_ros.processes import stop_process_group
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -151,17 +152,7 @@ def rss_mb(pid: int) -> float:
 
 
 def stop(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGINT)
-            proc.wait(timeout=5.0)
-        except (ProcessLookupError, subprocess.TimeoutExpired):
-            pass
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        pass
-    proc.wait()
+    stop_process_group(proc)
 
 
 def measure(command: list[str], out_topic: str, out_type, seconds: float, rate: float,

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -27,24 +26,11 @@ from typing import Sequence
 
 import numpy as np
 
-PACKAGE = "contwrench_ros"
+from contwrench_ros.processes import PACKAGE, InstallNotFound, install_prefix, stop_process_group
+
 NODES = ("load_cell_sim", "wrench_estimator", "haptic_bridge")
 NS_PER_S = 1_000_000_000
 _TRUTH_MEMORY = 20000  # truth samples kept for pairing by stamp
-
-
-def install_prefix() -> Path:
-    """The install prefix of contwrench_ros (ament index, else $CONTWRENCH_INSTALL_PREFIX)."""
-    override = os.environ.get("CONTWRENCH_INSTALL_PREFIX")
-    if override:
-        return Path(override)
-    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-
-    try:
-        return Path(get_package_prefix(PACKAGE))
-    except PackageNotFoundError:
-        raise SystemExit("demo: error: contwrench_ros is not installed in this environment "
-                         "(source install/setup.bash, or run `make demo`)") from None
 
 
 def _node_command(prefix: Path, name: str, extra: Sequence[str]) -> list[str]:
@@ -56,24 +42,6 @@ def _node_command(prefix: Path, name: str, extra: Sequence[str]) -> list[str]:
     if config.is_file():
         cmd += ["--params-file", str(config)]
     return cmd + list(extra)
-
-
-def _stop(proc: subprocess.Popen, timeout: float = 5.0) -> int:
-    """SIGINT to the process group, SIGKILL after ``timeout`` s; returns the exit code."""
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGINT)
-        except ProcessLookupError:
-            pass
-        try:
-            proc.wait(timeout)
-        except subprocess.TimeoutExpired:
-            try:
-                os.killpg(proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            proc.wait()
-    return proc.returncode
 
 
 def _tail(path: Path, lines: int = 8) -> str:
@@ -203,7 +171,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rclpy.executors import ExternalShutdownException
 
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    prefix = install_prefix()
+    try:
+        prefix = install_prefix()
+    except InstallNotFound as exc:
+        print(f"demo: error: {exc}", file=sys.stderr)
+        return 2
     sim_args = ["-p", "mode:=synthetic", "-p", f"scenario:={args.scenario}",
                 "-p", f"noise_std:={float(args.noise_std)!r}"]
     if args.rate is not None:
@@ -245,7 +217,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         interrupted = True
         print("\ndemo: interrupted", file=sys.stderr)
     finally:
-        codes = {name: _stop(proc) for name, (proc, _) in children.items()}
+        codes = {name: stop_process_group(proc) for name, (proc, _) in children.items()}
         received = 0 if monitor is None else monitor.counts["wrench"]
         if monitor is not None:
             m = monitor

@@ -31,7 +31,7 @@ import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 
-from .kinematics import THETA_0, _as_batch, evaluate, joint_forces_projection, pose_components
+from .kinematics import THETA_0, _as_batch, joint_forces_projection, pose_components
 from .robot import Robot
 from .statics import pose_energy_gradient
 

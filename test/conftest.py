@@ -56,7 +56,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -65,6 +64,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
+from contwrench_ros.processes import stop_process_group
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "contwrench_ros"
@@ -222,20 +223,7 @@ class NodeLauncher:
     @staticmethod
     def stop(proc: subprocess.Popen, timeout: float = 5.0) -> int:
         """SIGINT the process group, then SIGKILL after ``timeout`` s; exit code."""
-        if proc.poll() is None:
-            try:
-                os.killpg(proc.pid, signal.SIGINT)
-            except ProcessLookupError:
-                pass
-            try:
-                proc.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                pass
-        try:  # the leader may be gone while children of it still run
-            os.killpg(proc.pid, signal.SIGKILL)
-        except (ProcessLookupError, PermissionError):
-            pass
-        return proc.wait()
+        return stop_process_group(proc, timeout)
 
     def log_tails(self, lines: int = LOG_TAIL_LINES) -> list[tuple[str, str]]:
         """(title, last lines) of every launched node's log."""

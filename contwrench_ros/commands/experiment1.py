@@ -65,7 +65,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Run the simulated experiment and print the table."""
-    from ..experiments import GRAM_FORCE, run_experiment1, format_table
+    from ..experiments import format_table, run_experiment1
     from ..scenarios import LoadCellModel, ScenarioError
 
     robot = load_robot_argument(args)

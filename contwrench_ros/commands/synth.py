@@ -26,6 +26,8 @@ SAMPLE_BAGS = {
     "table3": ["--scenario", "table3", "--rate", "100", "--noise-std", "0.005",
                "--resolution", "0.0049", "--seed", "1"],
     "sweep": ["--scenario", "sweep", "--rate", "100", "--noise-std", "0.005", "--seed", "2"],
+    "palpation": ["--scenario", "palpation", "--rate", "200", "--noise-std", "0.005",
+                  "--resolution", "0.0049", "--seed", "1"],
 }
 
 

@@ -17,15 +17,11 @@ every limit and safe state). Interfaces (relative names, remap as needed):
 from __future__ import annotations
 
 import math
-import sys
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
@@ -33,6 +29,7 @@ from std_srvs.srv import SetBool
 
 from contwrench_ros.haptics import BridgeConfig, BridgeState, HapticBridge
 from contwrench_ros.nodes.diagnostics import RateMeter, make_array, make_status
+from contwrench_ros.nodes.runner import exit_with, run_node
 from contwrench_ros.nodes.messages import stamp_to_ns, wrench_from_msg, wrench_to_msg
 
 _NS_PER_S = 1_000_000_000
@@ -247,24 +244,8 @@ def bridge_status(node_name: str, bridge: HapticBridge, now: float,
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run contwrench_ros haptic_bridge``."""
-    rclpy.init(args=args)
-    exit_code = 0
-    node = None
-    try:
-        node = HapticBridgeNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, InvalidParameterTypeException, InvalidParameterValueException) as exc:
-        # A bad configuration must not start a bridge: say what is wrong and stop.
-        print(f'haptic_bridge: invalid configuration: {exc}', file=sys.stderr)
-        exit_code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if exit_code:
-        sys.exit(exit_code)
+    # A bad configuration must not start a bridge: say what is wrong and stop (exit code 2).
+    exit_with(run_node(HapticBridgeNode, 'haptic_bridge', args))
 
 
 if __name__ == '__main__':

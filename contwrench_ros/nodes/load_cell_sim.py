@@ -28,16 +28,16 @@ import sys
 from typing import Any, Iterator
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
+
+from contwrench_ros.nodes.runner import run_node
 
 NS_PER_S = 1_000_000_000
 MODES = ("synthetic", "bag")
@@ -433,23 +433,9 @@ class LoadCellSimNode(Node):
 
 
 def main(args=None) -> int:
-    """Entry point of ``load_cell_sim``."""
-    rclpy.init(args=args)
-    node = None
-    code = 0
-    try:
-        node = LoadCellSimNode()
-        rclpy.spin(node)
-    except (ParameterError, InvalidParameterTypeException, InvalidParameterValueException) as exc:
-        print(f"load_cell_sim: error: {exc}", file=sys.stderr)
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    """Entry point of ``load_cell_sim``; exit code 2 for unusable parameters."""
+    return run_node(LoadCellSimNode, "load_cell_sim", args,
+                    (ParameterError, InvalidParameterTypeException, InvalidParameterValueException))
 
 
 if __name__ == "__main__":

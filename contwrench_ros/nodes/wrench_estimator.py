@@ -19,17 +19,13 @@ Interfaces (relative names):
 from __future__ import annotations
 
 import math
-import sys
 import time
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
@@ -40,6 +36,7 @@ from contwrench_ros.estimation import PRIORS, estimate_wrench
 from contwrench_ros.kinematics import configuration_from_joint_values
 from contwrench_ros.nodes.diagnostics import (LEVEL_NAMES, DurationStats, RateMeter,
                                               estimator_level, make_array, make_status)
+from contwrench_ros.nodes.runner import exit_with, run_node
 from contwrench_ros.nodes.messages import (MessageError, NameOrder, fill_wrench, stamp_to_ns,
                                            wrench_to_msg)
 from contwrench_ros.pairing import (ACCEPTED, TIME_JUMP, LowPassFilter, Pairing, ReasonCounter,
@@ -432,24 +429,8 @@ class WrenchEstimatorNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run contwrench_ros wrench_estimator``."""
-    rclpy.init(args=args)
-    exit_code = 0
-    node = None
-    try:
-        node = WrenchEstimatorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, InvalidParameterTypeException, InvalidParameterValueException) as exc:
-        # A bad configuration must not start an estimator: say what is wrong and stop.
-        print(f'{NODE_NAME}: invalid configuration: {exc}', file=sys.stderr)
-        exit_code = 2
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if exit_code:
-        sys.exit(exit_code)
+    # A bad configuration must not start an estimator: say what is wrong and stop (exit code 2).
+    exit_with(run_node(WrenchEstimatorNode, NODE_NAME, args))
 
 
 if __name__ == '__main__':
