@@ -69,6 +69,8 @@ class _Scalar:
     cos = staticmethod(math.cos)
     sqrt = staticmethod(math.sqrt)
     abs = staticmethod(abs)
+    hypot = staticmethod(math.hypot)
+    atan2 = staticmethod(math.atan2)
 
     @staticmethod
     def where(cond: bool, a: float, b: float) -> float:
@@ -82,6 +84,8 @@ class _Vector:
     cos = staticmethod(np.cos)
     sqrt = staticmethod(np.sqrt)
     abs = staticmethod(np.abs)
+    hypot = staticmethod(np.hypot)
+    atan2 = staticmethod(np.arctan2)
     where = staticmethod(np.where)
 
 
@@ -477,28 +481,36 @@ def configuration_from_joint_values(robot: Robot, q, return_common_mode: bool = 
     with ``return_common_mode`` it is returned, (..., n), in metres.
     """
     flat, shape = _as_batch(robot, q, robot.n_joints, "q")
-    n = robot.n_segments
     N = flat.shape[0]
-    q3 = flat.reshape(N, n, 3)
-    psi = np.empty((N, 2 * n))
-    common = np.empty((N, n))
-    shortening = np.zeros((N, 3))  # sum over proximal k of -cos(delta_ki) a_k (per unit radius)
-    for t in range(n):
-        r = robot.radii[t]
-        own = q3[:, t] / r - shortening  # this segment's own -cos(delta_i) a
-        common[:, t] = r * own.mean(axis=1)
-        a_cos = -2.0 * (own @ _COS_B) / 3.0
-        a_sin = 2.0 * (own @ _SIN_B) / 3.0
-        a = np.hypot(a_cos, a_sin)
-        delta = np.where(a > 0.0, np.arctan2(a_sin, a_cos), 0.0)
-        phi = (a + robot.theta_cs[t]) / robot.kappas[t]
-        psi[:, 2 * t] = THETA_0 - phi
-        psi[:, 2 * t + 1] = delta
-        shortening = shortening - np.cos(delta[:, None] + _BACKBONE_ANGLES) * a[:, None]
-    psi = psi.reshape(shape + (2 * n,))
+    if N == 1:
+        psi, common = _configuration_components(robot, flat[0].tolist(), _Scalar)
+        psi, common = np.array(psi, dtype=float)[None], np.array(common, dtype=float)[None]
+    else:
+        psi, common = _configuration_components(robot, [flat[:, j] for j in range(robot.n_joints)], _Vector)
+        psi, common = _stack(psi, N), _stack(common, N)
+    psi = psi.reshape(shape + (robot.n_config,))
     if return_common_mode:
-        return psi, common.reshape(shape + (n,))
+        return psi, common.reshape(shape + (robot.n_segments,))
     return psi
+
+
+def _configuration_components(robot: Robot, q: list, xp) -> tuple[list, list]:
+    """The closed-form inverse map on components (floats or vectors); see above."""
+    psi, common = [], []
+    shortening = (0.0, 0.0, 0.0)  # sum over proximal k of -cos(delta_ki) a_k (per unit radius)
+    for t in range(robot.n_segments):
+        r = float(robot.radii[t])
+        own = [q[3 * t + i] / r - shortening[i] for i in range(3)]  # this segment's -cos(delta_i) a
+        common.append(r * (own[0] + own[1] + own[2]) / 3.0)
+        a_cos = -2.0 * (own[0] - 0.5 * own[1] - 0.5 * own[2]) / 3.0  # sum_i own_i cos((i-1) beta)
+        a_sin = 2.0 * _H3 * (own[1] - own[2]) / 3.0                    # sum_i own_i sin((i-1) beta)
+        a = xp.hypot(a_cos, a_sin)
+        delta = xp.where(a > 0.0, xp.atan2(a_sin, a_cos), 0.0)
+        psi += [THETA_0 - (a + float(robot.theta_cs[t])) / float(robot.kappas[t]), delta]
+        # cos(delta + (i-1) beta) a, from a cos(delta) and a sin(delta)
+        ca = (a_cos, -0.5 * a_cos - _H3 * a_sin, -0.5 * a_cos + _H3 * a_sin)
+        shortening = tuple(shortening[i] - ca[i] for i in range(3))
+    return psi, common
 
 
 def disk_frames(robot: Robot, psi) -> tuple[np.ndarray, np.ndarray]:

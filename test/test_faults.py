@@ -226,13 +226,14 @@ def test_looped_bag_with_sim_time_jumping_back(launch_node, ros_node, looped_bag
 
     # /clock follows the bag's time and jumps back to its start at every loop,
     # as `ros2 bag play --loop --clock` does; the jump is seen in the stamps.
-    clock = {"pass_start": time.monotonic(), "jumps": 0}
+    clock = {"pass_start": time.monotonic(), "jumps": 0, "checked": 1}
 
     def tick() -> None:
-        if len(jf_stamps) >= 2 and jf_stamps[-1] < jf_stamps[-2] and clock.get("seen") != len(jf_stamps):
-            clock["seen"] = len(jf_stamps)
-            clock["pass_start"] = time.monotonic()
-            clock["jumps"] += 1
+        for i in range(clock["checked"], len(jf_stamps)):  # new samples since the last tick
+            if jf_stamps[i] < jf_stamps[i - 1]:  # the bag started again
+                clock["pass_start"] = time.monotonic()
+                clock["jumps"] += 1
+        clock["checked"] = max(len(jf_stamps), 1)
         t = int(stamps[0]) + int((time.monotonic() - clock["pass_start"]) * NS)
         msg = Clock()
         msg.clock.sec, msg.clock.nanosec = divmod(t, NS)
