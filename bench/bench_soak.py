@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import statistics
 import subprocess
 import sys
@@ -50,30 +49,18 @@ from pathlib import Path
 
 import numpy as np
 
-PACKAGE = 'contwrench_ros'
+from contwrench_ros.processes import InstallNotFound, executable, install_prefix, \
+    stop_process_group
+
 NODES = ('load_cell_sim', 'wrench_estimator', 'haptic_bridge')
 NS_PER_S = 1_000_000_000
 MEMORY_BASELINE_S = 30.0       # baseline = median RSS of this long after warm-up
 MEMORY_GROWTH_TARGET_MB = 10.0
 SUBSCRIBER_DEPTH = 5000
-PAGE_KIB = os.sysconf('SC_PAGE_SIZE') // 1024
 CLOCK_TICKS = os.sysconf('SC_CLK_TCK')
 
 
 # ----------------------------------------------------------------- processes
-def install_prefix() -> Path:
-    """``$CONTWRENCH_INSTALL_PREFIX``, else the ament index's prefix of the package."""
-    override = os.environ.get('CONTWRENCH_INSTALL_PREFIX')
-    if override:
-        return Path(override)
-    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-    try:
-        return Path(get_package_prefix(PACKAGE))
-    except PackageNotFoundError:
-        sys.exit(f'bench_soak: error: package {PACKAGE} not found: source install/setup.bash '
-                 'or set CONTWRENCH_INSTALL_PREFIX')
-
-
 def ros_value(value) -> str:
     """``-p name:=<text>`` text of a bool, number or plain string."""
     if isinstance(value, bool):
@@ -81,12 +68,12 @@ def ros_value(value) -> str:
     return repr(value) if isinstance(value, float) else str(value)
 
 
-def start_node(prefix: Path, executable: str, parameters: dict, log_dir: Path
+def start_node(prefix: Path, name: str, parameters: dict, log_dir: Path
                ) -> subprocess.Popen:
-    command = [str(prefix / 'lib' / PACKAGE / executable), '--ros-args']
+    command = [str(executable(name, prefix)), '--ros-args']
     for name, value in parameters.items():
         command += ['-p', f'{name}:={ros_value(value)}']
-    log = open(log_dir / f'{executable}.log', 'wb')
+    log = open(log_dir / f'{name}.log', 'wb')
     proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT,
                             stdin=subprocess.DEVNULL, start_new_session=True,
                             env=dict(os.environ, PYTHONUNBUFFERED='1'))
@@ -95,20 +82,9 @@ def start_node(prefix: Path, executable: str, parameters: dict, log_dir: Path
 
 
 def stop_node(proc: subprocess.Popen, timeout: float) -> tuple[int, bool]:
-    """SIGINT the process group; SIGKILL after ``timeout`` s. (exit code, clean)."""
-    clean = True
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            clean = False
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        pass
-    code = proc.wait()
-    return code, clean and code == 0
+    """SIGINT the process group; SIGKILL after ``timeout`` s (code -9). (exit code, clean)."""
+    code = stop_process_group(proc, timeout)
+    return code, code == 0
 
 
 def _children(pid: int) -> list[int]:
@@ -266,7 +242,8 @@ class SoakFigures:
     wrenches: int               # wrench messages in the window
     dropped: int                # samples in the window without a wrench
     duplicated: int             # samples with more than one wrench
-    unmatched_wrenches: int     # wrench stamps that are no joint-force sample
+    off_grid_wrenches: int      # wrench stamps between sample times (grid of the first sample;
+                                # a sim schedule restart moves the grid: see its diagnostics)
     startup_dropped: int        # samples before the window without a wrench
 
 
@@ -291,7 +268,7 @@ def match_stamps(joint_force_stamps, wrench_stamps, window_start_ns: int,
         wrenches=int(np.sum(counts[wr_window])),
         dropped=int(np.sum(in_window & ~has_wrench)),
         duplicated=int(np.sum(counts[wr_window] > 1)),
-        unmatched_wrenches=int(np.sum(~np.isin(wr, jf))),
+        off_grid_wrenches=int(np.sum((wr - samples[0]) % period_ns != 0)) if samples.size else 0,
         startup_dropped=int(np.sum(before & ~has_wrench)))
 
 
@@ -346,7 +323,13 @@ def main(argv=None) -> int:
     if not os.environ.get('ROS_DOMAIN_ID'):
         print('bench_soak: note: ROS_DOMAIN_ID is not set; using 0', file=sys.stderr)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    prefix = install_prefix()
+    try:
+        prefix = install_prefix()
+        for name in NODES:
+            executable(name, prefix)
+    except InstallNotFound as exc:
+        print(f'bench_soak: error: {exc}', file=sys.stderr)
+        return 2
     log_dir = Path(tempfile.mkdtemp(prefix='bench_soak_'))
     period_ns = int(round(NS_PER_S / args.rate))
     load_start = os.getloadavg()[0]
@@ -421,7 +404,7 @@ def main(argv=None) -> int:
         ('wrench messages received (window)', figures.wrenches),
         ('samples without a wrench (dropped)', figures.dropped),
         ('samples with > 1 wrench (duplicated)', figures.duplicated),
-        ('wrenches matching no sample', figures.unmatched_wrenches),
+        ('wrench stamps off the sample grid', figures.off_grid_wrenches),
         ('start-up samples without a wrench (before window)', figures.startup_dropped),
         ('estimator published / rejected (last diagnostics)',
          f"{est.get('published', '?')} / {est.get('rejected_total', '?')}"),
@@ -455,7 +438,8 @@ def main(argv=None) -> int:
     width = max(len(r[0]) for r in rows)
     for label, value in rows:
         print(f'{label:<{width}}  {value}')
-    ok = figures.dropped == 0 and figures.duplicated == 0 and growth_ok and not crashed
+    ok = (figures.dropped == 0 and figures.duplicated == 0 and figures.off_grid_wrenches == 0
+          and growth_ok and not crashed)
     print(f"targets (none dropped, growth < {MEMORY_GROWTH_TARGET_MB:g} MB, no crash): "
           f"{'met' if ok else 'MISSED'}")
     return 1 if (args.check and not ok) else 0
