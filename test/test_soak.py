@@ -48,6 +48,8 @@ def test_soak_no_drop_no_crash(launch_node, ros_node):
     from geometry_msgs.msg import WrenchStamped
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+    from contwrench_ros.nodes.polling import InputReader
+
     node = ros_node.node
     deep_best_effort = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
                                   reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -62,18 +64,21 @@ def test_soak_no_drop_no_crash(launch_node, ros_node):
                     latest[name] = dict({kv.key: kv.value for kv in status.values},
                                         _level=_level(status), _arrival=time.monotonic())
 
-    # raw subscriptions only read the stamp, so this process keeps up at 1 kHz
-    node.create_subscription(WrenchStamped, "wrench",
-                             lambda raw: wrench_stamps.append(_cdr_stamp_ns(raw)),
-                             deep_best_effort, raw=True)
-    node.create_subscription(WrenchStamped, "haptic/feedback",
-                             lambda raw: feedback.append(time.monotonic()),
-                             QoSProfile(depth=5000), raw=True)
-    # load_cell_sim's wait_for_subscribers counts wrench_truth too
-    node.create_subscription(WrenchStamped, "wrench_truth", lambda raw: None,
-                             deep_best_effort, raw=True)
+    # The 1 kHz topics are read raw (only the stamp) and polled from a companion node
+    # that no executor wakes per message, so this process stays light at 1 kHz.
+    reader = InputReader(node, suffix="soak")
+    wrench_sub = reader.subscribe(WrenchStamped, "wrench", deep_best_effort, raw=True)
+    feedback_sub = reader.subscribe(WrenchStamped, "haptic/feedback", QoSProfile(depth=5000),
+                                    raw=True)
+
+    def drain() -> None:
+        wrench_stamps.extend(_cdr_stamp_ns(raw) for raw in InputReader.take_all(wrench_sub))
+        now = time.monotonic()
+        feedback.extend(now for _ in InputReader.take_all(feedback_sub))
+
     node.create_subscription(DiagnosticArray, "diagnostics", on_diagnostics,
                              QoSProfile(depth=50))
+    node.create_timer(0.05, drain)
 
     estimator = launch_node("wrench_estimator")
     bridge = launch_node("haptic_bridge", parameters={"start_enabled": True})
@@ -97,6 +102,8 @@ def test_soak_no_drop_no_crash(launch_node, ros_node):
         lambda: latest["wrench_estimator"]["_arrival"] > t_done + 0.5
         and latest["wrench_estimator"]["_level"] == 3, timeout=60.0), latest["wrench_estimator"]
     alive = {p.label: p.poll() is None for p in (sim, estimator, bridge)}
+    drain()
+    reader.destroy()
     sim_values, est_values = latest["load_cell_sim"], latest["wrench_estimator"]
 
     published_by_sim = int(sim_values["published"])
@@ -110,7 +117,9 @@ def test_soak_no_drop_no_crash(launch_node, ros_node):
     fb = np.asarray(feedback)
     print(f"\nsoak {SOAK_SECONDS:g} s at {RATE:g} Hz: sim published {published_by_sim}, "
           f"estimator published {published}, rejected {rejected} {rejections}, "
-          f"lost before the estimator {lost}; wrenches seen here {stamps.size} "
+          f"lost before the estimator {lost}; received by the estimator: joint forces "
+          f"{est_values.get('joint_forces_received')}, configurations "
+          f"{est_values.get('configurations_received')}; wrenches seen here {stamps.size} "
           f"({np.unique(stamps).size} distinct); haptic/feedback seen here {fb.size}"
           + (f" ({(fb.size - 1) / (fb[-1] - fb[0]):.0f} Hz)" if fb.size > 1 else ""))
 
@@ -128,9 +137,9 @@ def test_soak_no_drop_no_crash(launch_node, ros_node):
     if lost != 0:
         problems.append(f"{lost} of {published_by_sim} joint-force samples never reached the "
                         "estimator (best-effort, depth-5 sensor-data reader)")
-    # The simulator publishes joint_forces before configuration in each tick, so
-    # the very first joint-force samples can reach the estimator before any
-    # configuration: those (and only those) are rejected as no_configuration.
+    # Only the very first joint-force samples may reach the estimator before any
+    # configuration (discovery completes topic by topic): those (and only those)
+    # are rejected as no_configuration.
     if not set(rejections) <= {"rejected/no_configuration"} or \
             rejected > STARTUP_REJECTIONS_ALLOWED:
         problems.append(f"rejected by the estimator: {rejections}")

@@ -17,6 +17,7 @@ every limit and safe state). Interfaces (relative names, remap as needed):
 from __future__ import annotations
 
 import math
+import threading
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
@@ -29,6 +30,7 @@ from std_srvs.srv import SetBool
 
 from contwrench_ros.haptics import BridgeConfig, BridgeState, HapticBridge
 from contwrench_ros.nodes.diagnostics import RateMeter, make_array, make_status
+from contwrench_ros.nodes.polling import InputReader, LoopThread
 from contwrench_ros.nodes.runner import exit_with, run_node
 from contwrench_ros.nodes.messages import stamp_to_ns, wrench_from_msg, wrench_to_msg
 
@@ -125,15 +127,20 @@ class HapticBridgeNode(Node):
             if self.publish_array else None)
         self.diagnostics_pub = self.create_publisher(
             DiagnosticArray, 'diagnostics', QoSProfile(depth=10))
-        self.create_subscription(
-            WrenchStamped, 'wrench', self._on_wrench, qos_profile_sensor_data)
-        if config.use_performance_index:
-            self.create_subscription(
-                Float64, 'performance_index', self._on_chi, qos_profile_sensor_data)
+        # Inputs polled and output published by a loop thread at output_rate, not by
+        # executor callbacks and a timer (see nodes/polling.py).
+        self._lock = threading.RLock()
+        self._input = InputReader(self)
+        self._wrench_sub = self._input.subscribe(WrenchStamped, 'wrench', qos_profile_sensor_data)
+        self._chi_sub = (self._input.subscribe(Float64, 'performance_index', qos_profile_sensor_data)
+                         if config.use_performance_index else None)
+        self._period_ns = int(round(_NS_PER_S / p['output_rate']))
+        self._next_tick_ns = self._now_ns()
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.create_timer(1.0 / p['output_rate'], self._on_tick)
         self.create_timer(p['diagnostics_period'], self._publish_diagnostics)
+        self._loop = LoopThread(self._loop_step, 'haptic_bridge_output', on_error=self._on_loop_error)
+        self._loop.start()
         self.get_logger().info(
             f"haptic bridge at {p['output_rate']:g} Hz, clutch "
             f"{'enabled' if self.bridge.enabled else 'disabled (call ~/enable)'}, "
@@ -145,6 +152,33 @@ class HapticBridgeNode(Node):
 
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
+
+    def _loop_step(self) -> float:
+        """Take the queued inputs, publish one output when it is due; the pause until the next."""
+        now_ns = self._now_ns()
+        if now_ns < self._next_tick_ns:
+            return (self._next_tick_ns - now_ns) / _NS_PER_S
+        chis = [] if self._chi_sub is None else InputReader.take_all(self._chi_sub)
+        wrenches = InputReader.take_all(self._wrench_sub)
+        with self._lock:
+            for msg in chis:
+                self._on_chi(msg)
+            for msg in wrenches:
+                self._on_wrench(msg)
+            self._on_tick()
+        self._next_tick_ns += self._period_ns
+        if self._next_tick_ns < now_ns:  # late (a stall): keep the rate, do not catch up
+            self._next_tick_ns = now_ns + self._period_ns
+        return max(0.0, (self._next_tick_ns - self._now_ns()) / _NS_PER_S)
+
+    def _on_loop_error(self, exc: BaseException) -> None:
+        self.get_logger().error(f'output loop: {type(exc).__name__}: {exc}',
+                                throttle_duration_sec=1.0)
+
+    def destroy_node(self) -> None:
+        self._loop.stop()
+        self._input.destroy()
+        super().destroy_node()
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
         now_ns = self._now_ns()
@@ -167,7 +201,8 @@ class HapticBridgeNode(Node):
 
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response
                    ) -> SetBool.Response:
-        self.bridge.set_enabled(request.data)
+        with self._lock:
+            self.bridge.set_enabled(request.data)
         response.success = True
         response.message = ('enabled: output ramps in' if request.data
                             else 'disabled: output ramps to zero')
@@ -185,7 +220,8 @@ class HapticBridgeNode(Node):
                         reason=f'{parameter.name} must be a finite number >= 0')
                 scales[parameter.name] = value
         if scales:
-            self.bridge.set_scales(**scales)
+            with self._lock:
+                self.bridge.set_scales(**scales)
         return SetParametersResult(successful=True)
 
     def _on_tick(self) -> None:
@@ -205,6 +241,10 @@ class HapticBridgeNode(Node):
         self._last_output_ns = now_ns
 
     def _publish_diagnostics(self) -> None:
+        with self._lock:
+            self._publish_diagnostics_locked()
+
+    def _publish_diagnostics_locked(self) -> None:
         now_ns = self._now_ns()
         status = bridge_status(self.get_fully_qualified_name(), self.bridge,
                                self._seconds(now_ns), {

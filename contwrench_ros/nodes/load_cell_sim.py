@@ -25,6 +25,7 @@ from __future__ import annotations
 import array
 import math
 import sys
+import threading
 from typing import Any, Iterator
 
 import numpy as np
@@ -37,6 +38,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
+from contwrench_ros.nodes.polling import LoopThread
 from contwrench_ros.nodes.runner import run_node
 
 NS_PER_S = 1_000_000_000
@@ -164,8 +166,10 @@ class _SyntheticSource:
         truth.header.stamp = stamp
         f, t = truth.wrench.force, truth.wrench.torque
         f.x, f.y, f.z, t.x, t.y, t.z = self.wrench[i]
-        node.pub_joint_forces.publish(jf)
+        # the configuration of an instant first: a consumer pairing the joint forces
+        # with it then finds it already there
         node.pub_configuration.publish(cfg)
+        node.pub_joint_forces.publish(jf)
         node.pub_truth.publish(truth)
 
 
@@ -309,12 +313,29 @@ class LoadCellSimNode(Node):
         self.max_lag_ns = 0
         self._last_now_ns = 0
         self._diag_mark = (0, 0)
-        self.create_timer(1.0 / p["tick_rate"], self._on_tick)
+        # Publishing runs in a loop thread at tick_rate rather than on an executor timer,
+        # whose per-tick overhead would cost a large part of a core at 1 kHz (nodes/polling.py).
+        self._lock = threading.RLock()
+        self._tick_period = 1.0 / p["tick_rate"]
         self.create_timer(1.0, self._publish_diagnostics)
+        self._loop = LoopThread(self._loop_step, "load_cell_sim_publisher", on_error=self._on_loop_error)
+        self._loop.start()
         self.get_logger().info(f"load_cell_sim ({p['mode']}): {description}, "
                                f"loop {str(self.loop).lower()}")
 
     # ----------------------------------------------------------------- ticks
+    def _loop_step(self) -> float:
+        with self._lock:
+            self._on_tick()
+        return self._tick_period
+
+    def _on_loop_error(self, exc: BaseException) -> None:
+        self.get_logger().error(f"publisher loop: {type(exc).__name__}: {exc}", throttle_duration_sec=1.0)
+
+    def destroy_node(self) -> None:
+        self._loop.stop()
+        super().destroy_node()
+
     def _on_tick(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
         if now_ns <= 0:  # use_sim_time before the first /clock message
@@ -327,8 +348,9 @@ class LoadCellSimNode(Node):
             return
         if self.start_ns is None:
             wanted = self.params["wait_for_subscribers"]
+            # the topics an estimator reads; wrench_truth is for monitors and is optional
             if wanted and min(pub.get_subscription_count() for pub in
-                              (self.pub_joint_forces, self.pub_configuration, self.pub_truth)) < wanted:
+                              (self.pub_joint_forces, self.pub_configuration)) < wanted:
                 return
             self.start_ns = now_ns - self._offset_of_next()
         if self.synthetic is not None:
@@ -400,6 +422,10 @@ class LoadCellSimNode(Node):
 
     # ----------------------------------------------------------- diagnostics
     def _publish_diagnostics(self) -> None:
+        with self._lock:
+            self._publish_diagnostics_locked()
+
+    def _publish_diagnostics_locked(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
         mark_ns, mark_count = self._diag_mark
         elapsed = (now_ns - mark_ns) / NS_PER_S if mark_ns else 0.0

@@ -19,6 +19,7 @@ Interfaces (relative names):
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 import numpy as np
@@ -27,7 +28,7 @@ from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -36,6 +37,7 @@ from contwrench_ros.estimation import PRIORS, estimate_wrench
 from contwrench_ros.kinematics import configuration_from_joint_values
 from contwrench_ros.nodes.diagnostics import (LEVEL_NAMES, DurationStats, RateMeter,
                                               estimator_level, make_array, make_status)
+from contwrench_ros.nodes.polling import InputReader, LoopThread
 from contwrench_ros.nodes.runner import exit_with, run_node
 from contwrench_ros.nodes.messages import (MessageError, NameOrder, fill_wrench, stamp_to_ns,
                                            wrench_to_msg)
@@ -50,6 +52,8 @@ MAX_JOINT_FORCE = 1.0e4       # N
 MAX_JOINT_VALUE = 1.0         # m
 MAX_CONFIGURATION = 100.0     # rad
 WARN_THROTTLE = 1.0           # s
+INPUT_QUEUE_DEPTH = 1000      # samples each input reader keeps (1 s at 1 kHz) until the loop takes them
+POLL_PERIOD = 0.0002          # s the input loop sleeps when nothing had queued
 
 # name: (default, description, (min, max), read_only)
 _DOUBLES = {
@@ -207,16 +211,23 @@ class WrenchEstimatorNode(Node):
             DiagnosticArray, 'diagnostics', QoSProfile(depth=10))
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.tare_pub = self.create_publisher(WrenchStamped, '~/tare_offset', latched)
-        self.create_subscription(JointState, 'joint_forces', self._on_joint_forces,
-                                 qos_profile_sensor_data)
-        if not self.from_joint_positions:
-            self.create_subscription(JointState, 'configuration', self._on_configuration,
-                                     qos_profile_sensor_data)
+        # High-rate inputs: polled by a loop thread, not called back by the executor
+        # (see nodes/polling.py); best effort like qos_profile_sensor_data, deeper queue.
+        self._lock = threading.RLock()
+        self._input = InputReader(self)
+        input_qos = QoSProfile(depth=INPUT_QUEUE_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT,
+                               durability=DurabilityPolicy.VOLATILE)
+        self._joint_forces_sub = self._input.subscribe(JointState, 'joint_forces', input_qos)
+        self._configuration_sub = (None if self.from_joint_positions else
+                                   self._input.subscribe(JointState, 'configuration', input_qos))
+        self._loop = LoopThread(self._poll_inputs, 'wrench_estimator_input',
+                                on_error=self._on_loop_error)
         self.create_service(Trigger, '~/tare', self._on_tare)
         self.create_service(Trigger, '~/clear_tare', self._on_clear_tare)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(p['diagnostics_period'], self._publish_diagnostics)
         self._publish_tare_offset()
+        self._loop.start()
         self.get_logger().info(
             f"estimating the wrench of '{self.robot.name}' ({self.robot.n_segments} segments, "
             f"prior {self.prior}, configuration from {p['configuration_source']}) in frame "
@@ -241,9 +252,35 @@ class WrenchEstimatorNode(Node):
         self.get_logger().warn(f'{topic}: time jumped backwards (looped bag?): configuration '
                                'buffer and filter reset', throttle_duration_sec=WARN_THROTTLE)
 
+    # ---------------------------------------------------------------- input loop
+    def _poll_inputs(self) -> float:
+        """One pass of the input loop: configurations first, then joint forces; the pause after it."""
+        configurations = ([] if self._configuration_sub is None
+                          else InputReader.take_all(self._configuration_sub))
+        joint_forces = InputReader.take_all(self._joint_forces_sub)
+        if not configurations and not joint_forces:
+            return POLL_PERIOD
+        with self._lock:
+            # one arrival time per pass: a backlog taken in one pass is not "stale"
+            now = self._now_ns()
+            for msg in configurations:
+                self._on_configuration(msg, now)
+            for msg in joint_forces:
+                self._on_joint_forces(msg, now)
+        return 0.0
+
+    def _on_loop_error(self, exc: BaseException) -> None:
+        self.rejected.count('internal_error')
+        self.get_logger().error(f'input loop: {type(exc).__name__}: {exc}',
+                                throttle_duration_sec=WARN_THROTTLE)
+
+    def destroy_node(self) -> None:
+        self._loop.stop()
+        self._input.destroy()
+        super().destroy_node()
+
     # ---------------------------------------------------------------- callbacks
-    def _on_configuration(self, msg: JointState) -> None:
-        now = self._now_ns()
+    def _on_configuration(self, msg: JointState, now: int) -> None:
         self.configuration_meter.tick(now)
         try:
             psi = self.psi_order.values(msg.name, msg.position, 'position')
@@ -264,13 +301,12 @@ class WrenchEstimatorNode(Node):
         self._held = None
         self._estimate_paired(stamp, tau, now)
 
-    def _on_joint_forces(self, msg: JointState) -> None:
+    def _on_joint_forces(self, msg: JointState, now: int) -> None:
         started = time.perf_counter_ns()
-        self._handle_joint_forces(msg)
+        self._handle_joint_forces(msg, now)
         self.callback_time.add(time.perf_counter_ns() - started)
 
-    def _handle_joint_forces(self, msg: JointState) -> None:
-        now = self._now_ns()
+    def _handle_joint_forces(self, msg: JointState, now: int) -> None:
         self.joint_force_meter.tick(now)
         if self._held is not None:  # no nearer configuration came: use what there is
             self._release_held(now)
@@ -340,7 +376,8 @@ class WrenchEstimatorNode(Node):
 
     def _on_tare(self, request: Trigger.Request, response: Trigger.Response
                  ) -> Trigger.Response:
-        self.tare.start(self.tare_samples)
+        with self._lock:
+            self.tare.start(self.tare_samples)
         response.success = True
         response.message = (f'averaging the next {self.tare_samples} estimates; the offset '
                             'is published on ~/tare_offset when done')
@@ -349,8 +386,9 @@ class WrenchEstimatorNode(Node):
 
     def _on_clear_tare(self, request: Trigger.Request, response: Trigger.Response
                        ) -> Trigger.Response:
-        self.tare.clear()
-        self._publish_tare_offset()
+        with self._lock:
+            self.tare.clear()
+            self._publish_tare_offset()
         response.success = True
         response.message = 'tare offset cleared'
         self.get_logger().info(response.message)
@@ -368,6 +406,11 @@ class WrenchEstimatorNode(Node):
                 if not isinstance(value, float) or not math.isfinite(value) or value < 0.0:
                     return SetParametersResult(successful=False,
                                                reason=f'{parameter.name}: must be >= 0')
+        with self._lock:
+            self._apply_parameters(parameters)
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters) -> None:
         for parameter in parameters:
             name, value = parameter.name, parameter.value
             if name == 'filter_cutoff':
@@ -380,9 +423,12 @@ class WrenchEstimatorNode(Node):
                 self.max_torque = value
             elif name == 'tare_samples':
                 self.tare_samples = int(value)
-        return SetParametersResult(successful=True)
 
     def _publish_diagnostics(self) -> None:
+        with self._lock:
+            self._publish_diagnostics_locked()
+
+    def _publish_diagnostics_locked(self) -> None:
         now = self._now_ns()
         if self._held is not None:  # inputs stopped: do not keep a sample forever
             self._release_held(now)
@@ -400,6 +446,8 @@ class WrenchEstimatorNode(Node):
         count, needed = self.tare.progress
         values = {
             'level': LEVEL_NAMES[level],
+            'joint_forces_received': self.joint_force_meter.total,
+            'configurations_received': self.configuration_meter.total,
             'joint_forces_rate_hz': self.joint_force_meter.rate(now),
             'configuration_rate_hz': self.configuration_meter.rate(now),
             'wrench_rate_hz': self.wrench_meter.rate(now),

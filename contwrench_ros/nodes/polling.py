@@ -1,0 +1,112 @@
+"""High-rate message paths that do not wake the executor once per message.
+
+rclpy's executor rebuilds and scans its wait set for every message it hands
+to a callback; at 1 kHz on two topics that overhead alone costs most of a
+core. The package's nodes therefore read their high-rate inputs in a
+dedicated loop thread:
+
+* :class:`InputReader` creates the subscriptions on a small companion node
+  (``<node>_input``, same namespace and clock, no parameter services) that is
+  never added to an executor; the loop takes every queued message straight
+  from the DDS reader (``take_all``), the way the executor itself takes them.
+* :class:`LoopThread` runs ``step()`` until stopped: each pass handles
+  whatever has queued and says how long to sleep before the next pass.
+
+Parameters, services and diagnostics stay on the main node and its
+executor. The loop and the executor's callbacks share the node's state under
+the node's lock.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from typing import Callable
+
+from rclpy.exceptions import InvalidHandle
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+
+__all__ = ["InputReader", "LoopThread"]
+
+
+class InputReader:
+    """Subscriptions on a companion node that no executor spins; messages are taken by polling."""
+
+    def __init__(self, node: Node, suffix: str = "input") -> None:
+        import rclpy
+
+        self._node = rclpy.create_node(
+            f"{node.get_name()}_{suffix}", namespace=node.get_namespace(), context=node.context,
+            start_parameter_services=False, enable_rosout=False)
+        self._subscriptions = {}
+
+    @property
+    def node(self) -> Node:
+        return self._node
+
+    def subscribe(self, msg_type, topic: str, qos: QoSProfile, raw: bool = False):
+        """A subscription whose messages :meth:`take_all` returns (it never calls back).
+
+        With ``raw`` the messages are the serialized CDR bytes.
+        """
+        sub = self._node.create_subscription(msg_type, topic, _never_called, qos, raw=raw)
+        self._subscriptions[topic] = sub
+        return sub
+
+    @staticmethod
+    def take_all(sub, limit: int = 10_000) -> list:
+        """Every message queued on ``sub`` (oldest first), at most ``limit``."""
+        messages = []
+        try:
+            with sub.handle:
+                take = sub.handle.take_message
+                while len(messages) < limit:
+                    taken = take(sub.msg_type, sub.raw)
+                    if taken is None:
+                        break
+                    messages.append(taken[0])
+        except InvalidHandle:  # destroyed during shutdown
+            pass
+        return messages
+
+    def publisher_count(self, topic: str) -> int:
+        sub = self._subscriptions.get(topic)
+        return 0 if sub is None else sub.get_publisher_count()
+
+    def destroy(self) -> None:
+        self._node.destroy_node()
+
+
+def _never_called(_msg) -> None:  # pragma: no cover - the companion node is never spun
+    raise AssertionError("InputReader subscriptions are polled, never called back")
+
+
+class LoopThread:
+    """Calls ``step() -> float`` in a daemon thread until :meth:`stop`, sleeping the seconds it returns."""
+
+    def __init__(self, step: Callable[[], float], name: str, error_pause: float = 0.01,
+                 on_error: Callable[[BaseException], None] | None = None) -> None:
+        self._step = step
+        self._error_pause = float(error_pause)
+        self._stop = threading.Event()
+        self._on_error = on_error
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                pause = self._step()
+            except Exception as exc:  # noqa: BLE001 - a bug must not end the input path silently
+                if self._on_error is not None:
+                    self._on_error(exc)
+                pause = self._error_pause
+            if pause > 0.0:
+                time.sleep(pause)
+
+    def stop(self, timeout: float = 2.0) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
