@@ -148,9 +148,12 @@ def test_limits_rate_limit_spikes_nan_and_stop(launch_node, ros_node):
     driver.sample = None                                                      # input stops
     stop = driver.last_publish
     ros_node.spin_for(TIMEOUT + RAMP + 0.4)
-    ros_node.spin_until(lambda: any(
-        s.values and dict((kv.key, kv.value) for kv in s.values).get('state') == 'stale_input'
-        for d in diagnostics for s in d.status), 3.0)
+    # diagnostics come at 1 Hz: wait for a report made after the ramp-down ended
+    def settled(d) -> bool:
+        values = dict((kv.key, kv.value) for s in d.status for kv in s.values)
+        return values.get('state') == 'stale_input' and float(values.get('force_norm_N', 1)) == 0.0
+
+    ros_node.spin_until(lambda: any(settled(d) for d in diagnostics), 3.0)
 
     check_stream(received)
     after_stop = in_window(received, stop + TIMEOUT + RAMP + SLACK)

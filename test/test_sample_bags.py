@@ -20,7 +20,8 @@ ROBOT = load_preset("xu_simaan_2010")
 TYPES = {"/joint_forces": "sensor_msgs/msg/JointState",
          "/configuration": "sensor_msgs/msg/JointState",
          "/wrench_truth": "geometry_msgs/msg/WrenchStamped"}
-COUNTS = {"table3": 1200, "sweep": 1000}
+COUNTS = {"table3": 1200, "sweep": 1000, "palpation": 3960}
+PERIOD_NS = {"table3": 10_000_000, "sweep": 10_000_000, "palpation": 5_000_000}  # 100, 100, 200 Hz
 
 
 @pytest.mark.parametrize("name", sorted(SAMPLE_BAGS))
@@ -34,7 +35,7 @@ def test_sample_bag_topics_types_counts_and_size(name):
     assert all(data.message_counts[t] == COUNTS[name] for t in TYPES)
     jf = data.joint_forces
     assert list(jf.names) == ROBOT.joint_names
-    assert np.all(np.diff(jf.stamp_ns) == 10_000_000)  # 100 Hz
+    assert np.all(np.diff(jf.stamp_ns) == PERIOD_NS[name])
     assert np.array_equal(data.configuration.stamp_ns, jf.stamp_ns)
     assert np.array_equal(data.wrench_truth.stamp_ns, jf.stamp_ns)
 

@@ -3,8 +3,8 @@
 Initializes rclpy, builds the node, spins until SIGINT or an external
 shutdown, and shuts down cleanly with ``rclpy.try_shutdown()``.  A node that
 raises a configuration error while it is built (a bad parameter) is not
-started: one line on standard error names the problem, and the process
-exits with code 2.
+started: one line on standard error (``<node>: error: invalid configuration:
+...``) names the problem, and the process exits with code 2.
 """
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except configuration_errors as exc:
-        print(f'{name}: invalid configuration: {exc}', file=sys.stderr)
+        print(f'{name}: error: invalid configuration: {exc}', file=sys.stderr)
         exit_code = 2
     finally:
         if node is not None:
