@@ -359,3 +359,25 @@ def wrench_is_plausible(wrench, max_force: float, max_torque: float) -> bool:
     fx, fy, fz, mx, my, mz = (float(v) for v in wrench)
     # hypot does not overflow for finite input; NaN compares False, inf exceeds any limit
     return math.hypot(fx, fy, fz) <= max_force and math.hypot(mx, my, mz) <= max_torque
+
+
+def pair_nearest(query_ns: np.ndarray, ref_ns: np.ndarray, max_dt_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """Index of the nearest ``ref_ns`` stamp for every ``query_ns`` stamp, and a found mask.
+
+    ``ref_ns`` need not be sorted.  A query without a reference within
+    ``max_dt_ns`` gets ``found = False`` (its index is meaningless).  Ties
+    take the earlier reference.  Vectorized: O((N + M) log M).
+    """
+    query = np.asarray(query_ns, dtype=np.int64)
+    ref = np.asarray(ref_ns, dtype=np.int64)
+    if ref.size == 0:
+        return np.zeros(query.shape, np.intp), np.zeros(query.shape, bool)
+    order = np.argsort(ref, kind="stable")
+    sorted_ref = ref[order]
+    right = np.clip(np.searchsorted(sorted_ref, query, side="left"), 0, ref.size - 1)
+    left = np.clip(right - 1, 0, ref.size - 1)
+    d_left = np.abs(query - sorted_ref[left])
+    d_right = np.abs(sorted_ref[right] - query)
+    pick = np.where(d_left <= d_right, left, right)
+    found = np.minimum(d_left, d_right) <= max_dt_ns
+    return order[pick], found

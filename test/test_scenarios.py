@@ -179,13 +179,8 @@ def test_bad_names_and_settings_are_named_in_the_error():
         build_scenario("table3", ROBOT, preload=[1.0, 2.0])
 
 
-def test_palpation_is_delegated_or_reports_a_clear_error():
+def test_palpation_is_delegated_to_the_palpation_module():
     assert "palpation" in SCENARIOS
-    try:
-        import contwrench_ros.palpation  # noqa: F401
-    except ImportError:
-        with pytest.raises(ScenarioError, match="palpation"):
-            build_scenario("palpation", ROBOT, rate=10.0)
-    else:
-        s = build_scenario("palpation", ROBOT, rate=100.0)
-        assert isinstance(s, ScenarioSamples) and len(s) > 0
+    s = build_scenario("palpation", ROBOT, rate=100.0)
+    assert isinstance(s, ScenarioSamples) and len(s) > 0
+    assert s.name == "palpation" and np.all(np.isfinite(s.tau))

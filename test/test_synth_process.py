@@ -10,7 +10,7 @@ import pytest
 
 from contwrench_ros.bags import JointStateSeries, read_bag, write_bag
 from contwrench_ros.cli import main as cli_main
-from contwrench_ros.commands.process import pair_nearest
+from contwrench_ros.pairing import pair_nearest
 from contwrench_ros.robot import load_preset
 from contwrench_ros.scenarios import LoadCellModel, build_scenario
 

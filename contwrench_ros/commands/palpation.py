@@ -43,7 +43,8 @@ def load_bag_samples(bag: str, robot, *, max_time_difference: float = 0.005,
     ``read == used + sum(rejected)``.
     """
     from ..bags import BagError, read_bag
-    from .process import _columns, pair_nearest
+    from ..pairing import pair_nearest
+    from .process import bag_columns
 
     topics = ["/joint_forces", "/configuration"] + (["/wrench_truth"] if need_truth else [])
     try:
@@ -58,8 +59,8 @@ def load_bag_samples(bag: str, robot, *, max_time_difference: float = 0.005,
     read = len(jf) + sum(rejected.values())
     if len(jf) == 0 or len(cfg) == 0:
         raise CommandError(f"{bag}: /joint_forces or /configuration holds no usable message")
-    tau = _columns(jf, "effort", robot.joint_names, f"{bag}: /joint_forces")
-    psi_all = _columns(cfg, "position", robot.configuration_names, f"{bag}: /configuration")
+    tau = bag_columns(jf, "effort", robot.joint_names, f"{bag}: /joint_forces")
+    psi_all = bag_columns(cfg, "position", robot.configuration_names, f"{bag}: /configuration")
     max_ns = int(round(max_time_difference * 1e9))
     index, found = pair_nearest(jf.stamp_ns, cfg.stamp_ns, max_ns)
     rejected["no configuration within max_time_difference"] += int((~found).sum())

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from ..pairing import pair_nearest
 
 NAME = "process"
 DEFAULT_MAX_TIME_DIFFERENCE = 0.01  # s, as the wrench_estimator node
@@ -66,29 +67,7 @@ def add_parser(subparsers) -> None:
     p.set_defaults(run=run)
 
 
-def pair_nearest(query_ns: np.ndarray, ref_ns: np.ndarray, max_dt_ns: int) -> tuple[np.ndarray, np.ndarray]:
-    """Index of the nearest ``ref_ns`` stamp for every ``query_ns`` stamp, and a found mask.
-
-    ``ref_ns`` need not be sorted.  A query without a reference within
-    ``max_dt_ns`` gets ``found = False`` (its index is meaningless).  Ties
-    take the earlier reference.  Vectorized: O((N + M) log M).
-    """
-    query = np.asarray(query_ns, dtype=np.int64)
-    ref = np.asarray(ref_ns, dtype=np.int64)
-    if ref.size == 0:
-        return np.zeros(query.shape, np.intp), np.zeros(query.shape, bool)
-    order = np.argsort(ref, kind="stable")
-    sorted_ref = ref[order]
-    right = np.clip(np.searchsorted(sorted_ref, query, side="left"), 0, ref.size - 1)
-    left = np.clip(right - 1, 0, ref.size - 1)
-    d_left = np.abs(query - sorted_ref[left])
-    d_right = np.abs(sorted_ref[right] - query)
-    pick = np.where(d_left <= d_right, left, right)
-    found = np.minimum(d_left, d_right) <= max_dt_ns
-    return order[pick], found
-
-
-def _columns(series, field: str, names: list[str], what: str) -> np.ndarray:
+def bag_columns(series, field: str, names: list[str], what: str) -> np.ndarray:
     """``series.<field>`` with columns in ``names`` order; CommandError when impossible."""
     from ..bags import reorder
 
@@ -182,18 +161,18 @@ def run(args: argparse.Namespace) -> int:
     if len(jf) == 0:
         raise CommandError(f"{bag_in}: /joint_forces holds no usable message "
                            f"({n_read} read, {sum(reasons.values())} rejected)")
-    tau = _columns(jf, "effort", robot.joint_names, f"{bag_in}: /joint_forces")
+    tau = bag_columns(jf, "effort", robot.joint_names, f"{bag_in}: /joint_forces")
     stamp = jf.stamp_ns
     if use_topic:
         cfg = data.configuration
         if len(cfg) == 0:
             raise CommandError(f"{bag_in}: /configuration holds no usable message")
-        psi_cfg = _columns(cfg, "position", robot.configuration_names, f"{bag_in}: /configuration")
+        psi_cfg = bag_columns(cfg, "position", robot.configuration_names, f"{bag_in}: /configuration")
         index, found = pair_nearest(stamp, cfg.stamp_ns, int(round(args.max_time_difference * 1e9)))
         psi = psi_cfg[index]
         reasons["no configuration within max_time_difference"] += int((~found).sum())
     else:
-        q = _columns(jf, "position", robot.joint_names, f"{bag_in}: /joint_forces (joint positions)")
+        q = bag_columns(jf, "position", robot.joint_names, f"{bag_in}: /joint_forces (joint positions)")
         with np.errstate(all="ignore"):
             psi = configuration_from_joint_values(robot, q)
         found = np.ones(len(jf), bool)
