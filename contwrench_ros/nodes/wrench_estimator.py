@@ -53,7 +53,6 @@ MAX_JOINT_VALUE = 1.0         # m
 MAX_CONFIGURATION = 100.0     # rad
 WARN_THROTTLE = 1.0           # s
 INPUT_QUEUE_DEPTH = 1000      # samples each input reader keeps (1 s at 1 kHz) until the loop takes them
-POLL_PERIOD = 0.0002          # s the input loop sleeps when nothing had queued
 
 # name: (default, description, (min, max), read_only)
 _DOUBLES = {
@@ -77,6 +76,8 @@ _DOUBLES = {
     'rcond': (1e-6, 'relative cut-off of the singular values of J_nx^T (truncated SVD)',
               (1e-15, 1.0), True),
     'diagnostics_period': (1.0, 'period of the diagnostics message [s]', (0.05, 60.0), True),
+    'input_poll_period': (0.0002, 'pause of the input loop when no message had queued [s]: '
+                          'shorter gives less latency for more idle CPU', (1.0e-5, 0.01), True),
 }
 _LIVE = ('filter_cutoff', 'chi_warning_threshold', 'max_wrench_force', 'max_wrench_torque')
 
@@ -214,6 +215,7 @@ class WrenchEstimatorNode(Node):
         # High-rate inputs: polled by a loop thread, not called back by the executor
         # (see nodes/polling.py); best effort like qos_profile_sensor_data, deeper queue.
         self._lock = threading.RLock()
+        self._poll_period = p['input_poll_period']
         self._input = InputReader(self)
         input_qos = QoSProfile(depth=INPUT_QUEUE_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT,
                                durability=DurabilityPolicy.VOLATILE)
@@ -259,7 +261,7 @@ class WrenchEstimatorNode(Node):
                           else InputReader.take_all(self._configuration_sub))
         joint_forces = InputReader.take_all(self._joint_forces_sub)
         if not configurations and not joint_forces:
-            return POLL_PERIOD
+            return self._poll_period
         with self._lock:
             # one arrival time per pass: a backlog taken in one pass is not "stale"
             now = self._now_ns()
