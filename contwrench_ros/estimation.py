@@ -132,6 +132,20 @@ def _flat(values, size: int, batch_shape: tuple, what: str) -> np.ndarray:
     return arr.reshape(-1, size)
 
 
+def _system_components(robot: Robot, cols: list, taus: list, tool_offset, vector: bool):
+    """Components of J_nx^T (row by row), of ``grad E - J_nq^T tau`` and of the C_k rows."""
+    pose = pose_components(robot, cols, tool_offset, vector=vector)
+    grad = pose_energy_gradient(pose)
+    proj = joint_forces_projection(pose, taus)
+    rhs = [g - p for g, p in zip(grad, proj)]
+    entries = [c for col in pose.jx for c in col]
+    rows = []
+    for seg, kappa in zip(pose.segments, robot.kappas):
+        rows += [kappa * c for c in seg.cos_i]
+        rows += [seg.a * s for s in seg.sin_i]
+    return entries, rhs, rows
+
+
 def _pack(components: list, N: int) -> np.ndarray:
     """Components (floats, or vectors of length N) as an (N, k) array (a transposed view)."""
     if N == 1:
@@ -154,21 +168,12 @@ def _system(robot: Robot, psi: np.ndarray, tau: np.ndarray, tool_offset):
     """
     N = psi.shape[0]
     n = robot.n_segments
-    vector = N > 1
-    if vector:
+    if N > 1:
         cols = [np.ascontiguousarray(psi[:, j]) for j in range(2 * n)]
         taus = [np.ascontiguousarray(tau[:, j]) for j in range(3 * n)]
     else:
         cols, taus = psi[0].tolist(), tau[0].tolist()
-    pose = pose_components(robot, cols, tool_offset, vector=vector)
-    grad = pose_energy_gradient(pose)
-    proj = joint_forces_projection(pose, taus)
-    rhs = [g - p for g, p in zip(grad, proj)]
-    entries = [c for col in pose.jx for c in col]
-    rows = []
-    for seg, kappa in zip(pose.segments, robot.kappas):
-        rows += [kappa * c for c in seg.cos_i]
-        rows += [seg.a * s for s in seg.sin_i]
+    entries, rhs, rows = _system_components(robot, cols, taus, tool_offset, vector=N > 1)
     A = _pack(entries, N).reshape(N, 2 * n, 6)
     b = _pack(rhs, N)
     C = _pack(rows, N).reshape(N, 2 * n, 3)
@@ -233,21 +238,31 @@ def _pseudo_inverse(A: np.ndarray, rcond: float, straight: np.ndarray, normA2: n
     return X, rank
 
 
-def _estimate_one(A: np.ndarray, b: np.ndarray, S: np.ndarray, normA2: float, rcond: float):
-    """The fast path of :func:`_estimate_flat` for one square, well-conditioned sample.
+def _estimate_single(psi: list, tau: list, robot: Robot, tool_offset, rcond: float):
+    """The fast path of :func:`_estimate_flat` for one valid sample of a square system.
 
-    Same formulas as the batch path (LU inverse accepted under the same
-    Frobenius-condition rule), without the batch bookkeeping; None when the
-    sample needs the SVD path.
+    The same formulas as the batch path (component formulas, LU inverse
+    accepted under the same Frobenius-condition rule), on floats and 2-D
+    arrays without the batch bookkeeping.  None when the sample needs the
+    general path (not square, a straight segment, or ill-conditioned).
     """
+    n2 = robot.n_config
+    if n2 != 6 or THETA_0 in psi[0::2]:
+        return None
+    entries, rhs, rows = _system_components(robot, psi, tau, tool_offset, vector=False)
+    A = np.array(entries, dtype=float).reshape(6, 6)
     try:
         X = np.linalg.inv(A)
     except np.linalg.LinAlgError:
         return None
+    normA2 = math.fsum(c * c for c in entries)
     normX2 = float(np.vdot(X, X))
     cond = math.sqrt(normA2 * normX2)
     if not cond * rcond < 1.0:
         return None
+    C = np.array(rows, dtype=float).reshape(6, 3)
+    S = (C @ C.T) * robot.coupling_weights
+    b = np.array(rhs, dtype=float)
     W = X @ b
     r = A @ W - b
     chi = math.sqrt(max(float(np.vdot(X @ S, X)), 0.0))
@@ -324,21 +339,25 @@ def _estimate_flat(flat, tau_flat, robot, prior, tool_offset, u, rcond, subtract
     """Estimation of flat arrays psi (N, 2n), tau (N, 3n); see :func:`estimate_wrench`."""
     N = flat.shape[0]
     if N == 1:
-        reasons = np.array([_check_one(flat[0].tolist(), tau_flat[0].tolist())], dtype=object)
+        psi1, tau1 = flat[0].tolist(), tau_flat[0].tolist()
+        reason = _check_one(psi1, tau1)
+        if reason == "" and prior == "min_norm":
+            if subtract_offsets and robot.has_load_cell_offsets:
+                tau1 = [t - o for t, o in zip(tau1, robot.load_cell_offsets.tolist())]
+            one = _estimate_single(psi1, tau1, robot, tool_offset, rcond)
+            if one is not None:
+                return one + (np.array([True]), np.array([""], dtype=object))
+        reasons = np.array([reason], dtype=object)
     else:
         reasons = check_samples(robot, flat, tau_flat)
     valid = reasons == ""
     if not valid.all():  # evaluate rejected rows at a harmless pose, zero them afterwards
         flat = np.where(valid[:, None], flat, np.tile([np.pi / 4, 0.0], robot.n_segments))
         tau_flat = np.where(valid[:, None], tau_flat, 0.0)
-    if subtract_offsets and robot.load_cell_offsets.any():
+    if subtract_offsets and robot.has_load_cell_offsets:
         tau_flat = tau_flat - robot.load_cell_offsets
 
     A, b, S, normA2 = _system(robot, flat, tau_flat, tool_offset)
-    if N == 1 and prior == "min_norm" and valid[0] and A.shape[1] == 6 and THETA_0 not in flat[0, 0::2]:
-        one = _estimate_one(A[0], b[0], S[0], float(normA2[0]), rcond)
-        if one is not None:
-            return one + (valid, reasons)
     X, rank = _pseudo_inverse(A, rcond, (flat[:, 0::2] == THETA_0).any(axis=1), normA2)
     normX2 = _frobenius_inner(X, X)
     # chi (23): ||X J_nq^T||_F^2 = trace(X S X^T), S = J_nq^T J_nq

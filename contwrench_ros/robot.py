@@ -110,7 +110,9 @@ class Robot:
             raise RobotDescriptionError(
                 f"load_cell_offsets: expected {3 * len(self.segments)} values, got {offsets.size}"
             )
+        offsets.setflags(write=False)
         object.__setattr__(self, "load_cell_offsets", offsets)
+        object.__setattr__(self, "_has_offsets", bool(np.any(offsets != 0.0)))
         self._cache_arrays()
 
     # Arrays used by the vectorized kinematics and statics (one entry per segment).
@@ -148,6 +150,11 @@ class Robot:
     def n_joints(self) -> int:
         """Length of tau and q: ``3 n``."""
         return 3 * len(self.segments)
+
+    @property
+    def has_load_cell_offsets(self) -> bool:
+        """True when some load-cell offset is nonzero."""
+        return self._has_offsets
 
     @property
     def has_gravity(self) -> bool:
