@@ -24,17 +24,18 @@ from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool
 
 from contwrench_ros.haptics import BridgeConfig, BridgeState, HapticBridge
 from contwrench_ros.nodes.diagnostics import RateMeter, make_array, make_status
-from contwrench_ros.nodes.polling import InputReader, LoopThread
+from contwrench_ros.nodes.polling import InputReader, LoopThread, sensor_data_qos
 from contwrench_ros.nodes.runner import exit_with, run_node
 from contwrench_ros.nodes.messages import stamp_to_ns, wrench_from_msg, wrench_to_msg
 
 _NS_PER_S = 1_000_000_000
+INPUT_QUEUE_DEPTH = 100  # wrench / performance_index samples kept between two output ticks
 
 # name: (default, description, (min, max) or None, read_only)
 _DOUBLE_PARAMETERS = {
@@ -131,8 +132,8 @@ class HapticBridgeNode(Node):
         # executor callbacks and a timer (see nodes/polling.py).
         self._lock = threading.RLock()
         self._input = InputReader(self)
-        self._wrench_sub = self._input.subscribe(WrenchStamped, 'wrench', qos_profile_sensor_data)
-        self._chi_sub = (self._input.subscribe(Float64, 'performance_index', qos_profile_sensor_data)
+        self._wrench_sub = self._input.subscribe(WrenchStamped, 'wrench', sensor_data_qos(INPUT_QUEUE_DEPTH))
+        self._chi_sub = (self._input.subscribe(Float64, 'performance_index', sensor_data_qos(INPUT_QUEUE_DEPTH))
                          if config.use_performance_index else None)
         self._period_ns = int(round(_NS_PER_S / p['output_rate']))
         self._next_tick_ns = self._now_ns()

@@ -35,10 +35,10 @@ from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
-from contwrench_ros.nodes.polling import LoopThread
+from contwrench_ros.nodes.polling import LoopThread, sensor_data_qos
 from contwrench_ros.nodes.runner import run_node
 
 NS_PER_S = 1_000_000_000
@@ -287,7 +287,7 @@ class LoadCellSimNode(Node):
         if p["mode"] not in MODES:
             raise ParameterError(f"mode: must be one of {', '.join(MODES)}, got {p['mode']!r}")
 
-        qos = QoSProfile(depth=1000) if p["reliable"] else qos_profile_sensor_data
+        qos = QoSProfile(depth=1000) if p["reliable"] else sensor_data_qos(100)
         self.pub_joint_forces = self.create_publisher(JointState, "joint_forces", qos)
         self.pub_configuration = self.create_publisher(JointState, "configuration", qos)
         self.pub_truth = self.create_publisher(WrenchStamped, "wrench_truth", qos)

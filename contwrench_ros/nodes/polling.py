@@ -24,9 +24,20 @@ from typing import Callable
 
 from rclpy.exceptions import InvalidHandle
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-__all__ = ["InputReader", "LoopThread"]
+__all__ = ["InputReader", "LoopThread", "sensor_data_qos"]
+
+
+def sensor_data_qos(depth: int) -> QoSProfile:
+    """``qos_profile_sensor_data`` (best effort, volatile) with a deeper history.
+
+    At 1 kHz the sensor-data depth of 5 holds 5 ms: a writer or reader thread
+    delayed longer than that on a busy machine loses samples. Best effort still
+    matches every sensor-data peer.
+    """
+    return QoSProfile(depth=depth, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
 
 
 class InputReader:

@@ -28,7 +28,7 @@ from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, QoSProfile
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -37,7 +37,7 @@ from contwrench_ros.estimation import PRIORS, estimate_wrench
 from contwrench_ros.kinematics import configuration_from_joint_values
 from contwrench_ros.nodes.diagnostics import (LEVEL_NAMES, DurationStats, RateMeter,
                                               estimator_level, make_array, make_status)
-from contwrench_ros.nodes.polling import InputReader, LoopThread
+from contwrench_ros.nodes.polling import InputReader, LoopThread, sensor_data_qos
 from contwrench_ros.nodes.runner import exit_with, run_node
 from contwrench_ros.nodes.messages import (MessageError, NameOrder, fill_wrench, stamp_to_ns,
                                            wrench_to_msg)
@@ -53,6 +53,7 @@ MAX_JOINT_VALUE = 1.0         # m
 MAX_CONFIGURATION = 100.0     # rad
 WARN_THROTTLE = 1.0           # s
 INPUT_QUEUE_DEPTH = 1000      # samples each input reader keeps (1 s at 1 kHz) until the loop takes them
+OUTPUT_QUEUE_DEPTH = 100      # history of the best-effort output writers (100 ms at 1 kHz)
 
 # name: (default, description, (min, max), read_only)
 _DOUBLES = {
@@ -201,11 +202,10 @@ class WrenchEstimatorNode(Node):
         self._filtered_msg = wrench_to_msg(np.zeros(6), 0, self.frame_id)
         self._chi_msg = Float64()
 
-        self.wrench_pub = self.create_publisher(WrenchStamped, 'wrench', qos_profile_sensor_data)
-        self.filtered_pub = self.create_publisher(WrenchStamped, 'wrench_filtered',
-                                                  qos_profile_sensor_data)
-        self.chi_pub = self.create_publisher(Float64, 'performance_index',
-                                             qos_profile_sensor_data)
+        output_qos = sensor_data_qos(OUTPUT_QUEUE_DEPTH)
+        self.wrench_pub = self.create_publisher(WrenchStamped, 'wrench', output_qos)
+        self.filtered_pub = self.create_publisher(WrenchStamped, 'wrench_filtered', output_qos)
+        self.chi_pub = self.create_publisher(Float64, 'performance_index', output_qos)
         self.diagnostics_pub = self.create_publisher(
             # Relative (unlike the usual /diagnostics) so that a namespace moves it
             # with the other topics, as design/interfaces.md asks.
@@ -217,8 +217,7 @@ class WrenchEstimatorNode(Node):
         self._lock = threading.RLock()
         self._poll_period = p['input_poll_period']
         self._input = InputReader(self)
-        input_qos = QoSProfile(depth=INPUT_QUEUE_DEPTH, reliability=ReliabilityPolicy.BEST_EFFORT,
-                               durability=DurabilityPolicy.VOLATILE)
+        input_qos = sensor_data_qos(INPUT_QUEUE_DEPTH)
         self._joint_forces_sub = self._input.subscribe(JointState, 'joint_forces', input_qos)
         self._configuration_sub = (None if self.from_joint_positions else
                                    self._input.subscribe(JointState, 'configuration', input_qos))
