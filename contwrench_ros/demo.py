@@ -162,7 +162,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=8.0, help="length of the demo [s] (default 8)")
     parser.add_argument("--rate", type=float, default=None,
                         help="simulator rate [Hz] (default: the shipped load_cell_sim.yaml, 1000)")
-    parser.add_argument("--noise-std", type=float, default=0.0, help="load-cell noise [N] (default 0)")
+    parser.add_argument("--noise-std", type=float, default=0.005,
+                        help="load-cell noise [N] (default 0.005 N, about the paper's 0.5 g resolution)")
     parser.add_argument("--scenario", default="table3", help="scenario of load_cell_sim (default table3)")
     args = parser.parse_args(argv)
     if not (math.isfinite(args.seconds) and args.seconds > 0):
