@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from contwrench_ros.nodes.polling import InputReader, sensor_data_qos
 from contwrench_ros.processes import stop_process_group
 
 REPO = Path(__file__).resolve().parents[1]
@@ -159,8 +160,6 @@ def measure(command: list[str], out_topic: str, out_type, seconds: float, rate: 
             warmup: float, label: str, workdir: Path) -> dict:
     """Start ``command``, drive it from a publisher process, time its ``out_topic``."""
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import qos_profile_sensor_data
 
     from contwrench_ros.kinematics import joint_values
     from contwrench_ros.robot import load_preset
@@ -183,17 +182,25 @@ def measure(command: list[str], out_topic: str, out_type, seconds: float, rate: 
     context = rclpy.Context()
     rclpy.init(context=context)
     node = rclpy.create_node(f'bench_latency_{label}', context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
     arrivals: dict[int, int] = {}
+    # The bench's own receiver must not be the bottleneck: a deep best-effort reader,
+    # read by a thread that blocks in a wait set and takes everything queued.
+    reader = InputReader(node, suffix='receiver')
+    sub = reader.subscribe(out_type, out_topic, sensor_data_qos(5000))
+    done = threading.Event()
 
-    def on_output(msg) -> None:
-        now = time.time_ns()
-        stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        arrivals.setdefault(stamp, now)
+    def receive() -> None:
+        while not done.is_set():
+            messages = InputReader.take_all(sub)
+            if not messages:
+                reader.wait(0.05)
+                continue
+            now = time.time_ns()
+            for msg in messages:
+                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                arrivals.setdefault(stamp, now)
 
-    node.create_subscription(out_type, out_topic, on_output, qos_profile_sensor_data)
-    spinner = threading.Thread(target=executor.spin, daemon=True)
+    spinner = threading.Thread(target=receive, daemon=True)
     result = {'label': label}
     publisher = None
     try:
@@ -219,7 +226,10 @@ def measure(command: list[str], out_topic: str, out_type, seconds: float, rate: 
         if publisher is not None:
             stop(publisher)
         stop(proc)
-        executor.shutdown()
+        done.set()
+        if spinner.is_alive():
+            spinner.join(timeout=2.0)
+        reader.destroy()
         node.destroy_node()
         context.try_shutdown()
         log.close()

@@ -21,4 +21,3 @@ wrench_estimator:
     rcond: 1.0e-6                   # truncated-SVD cut-off of J_nx^T
     tare_samples: 100               # estimates averaged by ~/tare
     diagnostics_period: 1.0         # [s]
-    input_poll_period: 0.0002       # pause of the input loop when nothing queued [s]

@@ -7,8 +7,10 @@ dedicated loop thread:
 
 * :class:`InputReader` creates the subscriptions on a small companion node
   (``<node>_input``, same namespace and clock, no parameter services) that is
-  never added to an executor; the loop takes every queued message straight
-  from the DDS reader (``take_all``), the way the executor itself takes them.
+  never added to an executor; the loop blocks in a wait set on just these
+  subscriptions (``wait``, as ``rclpy.wait_for_message`` does) and takes every
+  queued message straight from the DDS reader (``take_all``), the way the
+  executor itself takes them.
 * :class:`LoopThread` runs ``step()`` until stopped: each pass handles
   whatever has queued and says how long to sleep before the next pass.
 
@@ -50,6 +52,7 @@ class InputReader:
             f"{node.get_name()}_{suffix}", namespace=node.get_namespace(), context=node.context,
             start_parameter_services=False, enable_rosout=False)
         self._subscriptions = {}
+        self._wait_set = None
 
     @property
     def node(self) -> Node:
@@ -63,6 +66,26 @@ class InputReader:
         sub = self._node.create_subscription(msg_type, topic, _never_called, qos, raw=raw)
         self._subscriptions[topic] = sub
         return sub
+
+    def wait(self, timeout: float) -> None:
+        """Block until a message is queued on one of the subscriptions, or ``timeout`` s.
+
+        The GIL is released while waiting; spurious returns are harmless (the
+        caller just finds nothing to take).
+        """
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        subs = list(self._subscriptions.values())
+        if self._wait_set is None:
+            self._wait_set = _rclpy.WaitSet(len(subs), 0, 0, 0, 0, 0, self._node.context.handle)
+        wait_set = self._wait_set
+        try:
+            wait_set.clear_entities()
+            for sub in subs:
+                wait_set.add_subscription(sub.handle)
+            wait_set.wait(int(timeout * 1e9))
+        except InvalidHandle:  # destroyed during shutdown
+            time.sleep(timeout)
 
     @staticmethod
     def take_all(sub, limit: int = 10_000) -> list:
@@ -85,6 +108,9 @@ class InputReader:
         return 0 if sub is None else sub.get_publisher_count()
 
     def destroy(self) -> None:
+        if self._wait_set is not None:
+            self._wait_set.destroy_when_not_in_use()
+            self._wait_set = None
         self._node.destroy_node()
 
 

@@ -54,6 +54,7 @@ MAX_CONFIGURATION = 100.0     # rad
 WARN_THROTTLE = 1.0           # s
 INPUT_QUEUE_DEPTH = 1000      # samples each input reader keeps (1 s at 1 kHz) until the loop takes them
 OUTPUT_QUEUE_DEPTH = 100      # history of the best-effort output writers (100 ms at 1 kHz)
+INPUT_WAIT_TIMEOUT = 0.05     # s the input loop blocks at most before it checks for shutdown
 
 # name: (default, description, (min, max), read_only)
 _DOUBLES = {
@@ -77,8 +78,6 @@ _DOUBLES = {
     'rcond': (1e-6, 'relative cut-off of the singular values of J_nx^T (truncated SVD)',
               (1e-15, 1.0), True),
     'diagnostics_period': (1.0, 'period of the diagnostics message [s]', (0.05, 60.0), True),
-    'input_poll_period': (0.0002, 'pause of the input loop when no message had queued [s]: '
-                          'shorter gives less latency for more idle CPU', (1.0e-5, 0.01), True),
 }
 _LIVE = ('filter_cutoff', 'chi_warning_threshold', 'max_wrench_force', 'max_wrench_torque')
 
@@ -178,6 +177,8 @@ class WrenchEstimatorNode(Node):
         self.psi_order = NameOrder(p['configuration_names'], 'configuration', MAX_CONFIGURATION)
         self.pairing = Pairing(p['max_time_difference'], p['configuration_timeout'],
                                p['time_jump_threshold'])
+        self._pending: list = []  # (joint-force message, arrival ns) waiting for its configuration
+        self._hold_ns = int(p['max_time_difference'] * 1e9)
         self.filter = LowPassFilter(p['filter_cutoff'])
         self.tare = TareAverager()
         self.rejected = ReasonCounter()
@@ -215,7 +216,6 @@ class WrenchEstimatorNode(Node):
         # High-rate inputs: polled by a loop thread, not called back by the executor
         # (see nodes/polling.py); best effort like qos_profile_sensor_data, deeper queue.
         self._lock = threading.RLock()
-        self._poll_period = p['input_poll_period']
         self._input = InputReader(self)
         input_qos = sensor_data_qos(INPUT_QUEUE_DEPTH)
         self._joint_forces_sub = self._input.subscribe(JointState, 'joint_forces', input_qos)
@@ -259,16 +259,41 @@ class WrenchEstimatorNode(Node):
         configurations = ([] if self._configuration_sub is None
                           else InputReader.take_all(self._configuration_sub))
         joint_forces = InputReader.take_all(self._joint_forces_sub)
-        if not configurations and not joint_forces:
-            return self._poll_period
+        if not configurations and not joint_forces and not self._pending:
+            self._input.wait(INPUT_WAIT_TIMEOUT)  # until a message is queued
+            return 0.0
         with self._lock:
             # one arrival time per pass: a backlog taken in one pass is not "stale"
             now = self._now_ns()
             for msg in configurations:
                 self._on_configuration(msg, now)
-            for msg in joint_forces:
+            for msg in self._ready_joint_forces(joint_forces, now):
                 self._on_joint_forces(msg, now)
+        if self._pending and not configurations and not joint_forces:
+            self._input.wait(self._hold_ns / 1e9)  # a held sample's configuration may come
         return 0.0
+
+    def _ready_joint_forces(self, joint_forces: list, now: int) -> list:
+        """The joint-force samples whose configuration has been taken, oldest first.
+
+        Joint forces taken after the configurations of the same pass can be newer
+        than every configuration taken (a thread delayed between the two takes):
+        such samples wait for the next pass, for at most ``max_time_difference``
+        (node clock), instead of being paired with an older configuration.
+        """
+        if self._configuration_sub is None:
+            return joint_forces
+        self._pending.extend((msg, now) for msg in joint_forces)
+        newest = self.pairing.buffer.newest_stamp_ns
+        ready = 0
+        for msg, arrived in self._pending:  # stamps increase, so the ready ones are a prefix
+            if not ((newest is not None and stamp_to_ns(msg.header.stamp) <= newest)
+                    or now - arrived > self._hold_ns or len(self._pending) - ready > INPUT_QUEUE_DEPTH):
+                break
+            ready += 1
+        out = [msg for msg, _ in self._pending[:ready]]
+        del self._pending[:ready]
+        return out
 
     def _on_loop_error(self, exc: BaseException) -> None:
         self.rejected.count('internal_error')
