@@ -150,7 +150,9 @@ def test_launch_node_runs_script_with_parameters_over_dds(
         "domain": os.environ["ROS_DOMAIN_ID"], "range": "LOCALHOST",
         "node_name": "fixture_talker",
     }
-    assert "fixture_talker" in ros_node.node.get_node_names()
+    # node names travel on their own discovery topic, which may lag the data
+    assert ros_node.spin_until(lambda: "fixture_talker" in ros_node.node.get_node_names(),
+                               DISCOVERY_TIMEOUT), ros_node.node.get_node_names()
 
 
 def test_launch_node_stop_interrupts_cleanly_and_keeps_log(launch_node, ros_node, talker_script):

@@ -116,11 +116,22 @@ def wait_for_output(ros_node, received, proc, launch_node) -> None:
     assert ok, 'no haptic/feedback received'
 
 
-def run_phase(ros_node, driver, sample, seconds: float) -> tuple[float, float]:
+def run_phase(ros_node, driver, sample, seconds: float, received=None) -> tuple[float, float]:
+    """Drive ``sample`` for ``seconds``; with ``received``, also wait until the outputs
+    published up to the end of the phase have arrived (a loaded test process lags)."""
     driver.sample = sample
     start = driver.now()
     ros_node.spin_for(seconds)
-    return start, driver.now()
+    end = driver.now()
+    if received is not None:
+        assert ros_node.spin_until(lambda: bool(received) and stamp_s(received[-1]) >= end, 10.0), \
+            'haptic/feedback stopped arriving'
+    return start, end
+
+
+def output_at(received, t: float):
+    """The last output stamped at or before ``t``."""
+    return [m for m in received if stamp_s(m) <= t][-1]
 
 
 def test_limits_rate_limit_spikes_nan_and_stop(launch_node, ros_node):
@@ -133,18 +144,19 @@ def test_limits_rate_limit_spikes_nan_and_stop(launch_node, ros_node):
     driver = WrenchDriver(ros_node.node)
     wait_for_output(ros_node, received, proc, launch_node)
 
-    run_phase(ros_node, driver, ([1.0, -0.5, 0.2], [0.0, 0.01, 0.0]), 0.4)   # normal
-    f_last, _ = vectors(received[-1])
+    _, end = run_phase(ros_node, driver, ([1.0, -0.5, 0.2], [0.0, 0.01, 0.0]), 0.4, received)
+    f_last, _ = vectors(output_at(received, end))                           # normal
     np.testing.assert_allclose(f_last, [1.0, -0.5, 0.2], atol=1e-3)          # tracks it
-    run_phase(ros_node, driver, ([1000.0, 0.0, 0.0], [0.0, 0.0, 5.0]), 0.4)  # spike
-    f_last, t_last = vectors(received[-1])
+    _, end = run_phase(ros_node, driver, ([1000.0, 0.0, 0.0], [0.0, 0.0, 5.0]), 0.4, received)
+    f_last, t_last = vectors(output_at(received, end))                      # spike
     assert np.linalg.norm(f_last) == pytest.approx(MAX_FORCE, rel=1e-6)      # saturated
     np.testing.assert_allclose(f_last / MAX_FORCE, [1.0, 0.0, 0.0], atol=1e-6)
     assert np.linalg.norm(t_last) == pytest.approx(MAX_TORQUE, rel=1e-6)
-    nan_start, nan_end = run_phase(ros_node, driver, ([math.nan, 0.0, 0.0], [0.0] * 3), 0.5)
+    nan_start, nan_end = run_phase(ros_node, driver, ([math.nan, 0.0, 0.0], [0.0] * 3), 0.5,
+                                   received)
     assert all_zero(in_window(received, nan_start + RAMP + SLACK, nan_end))
-    ok_start, _ = run_phase(ros_node, driver, ([0.0, 1.5, 0.0], [0.0] * 3), 0.4)   # recovers
-    assert np.linalg.norm(vectors(received[-1])[0]) == pytest.approx(1.5, abs=1e-3)
+    ok_start, ok_end = run_phase(ros_node, driver, ([0.0, 1.5, 0.0], [0.0] * 3), 0.4, received)
+    assert np.linalg.norm(vectors(output_at(received, ok_end))[0]) == pytest.approx(1.5, abs=1e-3)
     driver.sample = None                                                      # input stops
     stop = driver.last_publish
     ros_node.spin_for(TIMEOUT + RAMP + 0.4)
@@ -189,21 +201,21 @@ def test_enable_service_is_the_clutch_and_chi_gates(launch_node, ros_node):
         assert ros_node.spin_until(future.done, 5.0)
         return future.result()
 
-    start, end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4)
+    start, end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4, received)
     assert all_zero(in_window(received, start, end))            # starts disabled
     response = call(True)
     assert response.success and 'enabled' in response.message
-    on_start, on_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4)
-    assert vectors(received[-1])[0][2] == pytest.approx(1.0, abs=1e-3)        # ramped in
+    on_start, on_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4, received)
+    assert vectors(output_at(received, on_end))[0][2] == pytest.approx(1.0, abs=1e-3)  # ramped in
     driver.chi = 3.0                                                          # chi too large
-    gate_start, gate_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4)
+    gate_start, gate_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4, received)
     assert all_zero(in_window(received, gate_start + RAMP + SLACK, gate_end))
     driver.chi = 0.5
-    run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4)
-    assert vectors(received[-1])[0][2] == pytest.approx(1.0, abs=1e-3)        # back
+    _, back_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4, received)
+    assert vectors(output_at(received, back_end))[0][2] == pytest.approx(1.0, abs=1e-3)  # back
     response = call(False)
     assert response.success
-    off_start, off_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4)
+    off_start, off_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4, received)
     assert all_zero(in_window(received, off_start + RAMP + SLACK, off_end))
     check_stream(received)
     assert proc.poll() is None
