@@ -31,7 +31,8 @@ import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 
-from .kinematics import THETA_0, _as_batch, joint_forces_projection, pose_components
+from .kinematics import THETA_0, _as_batch, as_samples, joint_forces_projection, pose_components
+from .linalg import truncated_pinv
 from .robot import Robot
 from .statics import pose_energy_gradient
 
@@ -119,19 +120,6 @@ def _check_one(psi: list[float], tau: list[float]) -> str:
     return ""
 
 
-def _flat(values, size: int, batch_shape: tuple, what: str) -> np.ndarray:
-    arr = np.asarray(values, dtype=float)
-    if arr.ndim == 0 or arr.shape[-1] != size:
-        raise ValueError(f"{what}: expected {size} values per sample, got shape {arr.shape}")
-    if arr.shape[:-1] == batch_shape:
-        return arr.reshape(-1, size)
-    try:
-        arr = np.broadcast_to(arr, batch_shape + (size,))
-    except ValueError:
-        raise ValueError(f"{what}: batch shape {arr.shape[:-1]} does not match psi's {batch_shape}") from None
-    return arr.reshape(-1, size)
-
-
 def _system_components(robot: Robot, cols: list, taus: list, tool_offset, vector: bool):
     """Components of J_nx^T (row by row), of ``grad E - J_nq^T tau`` and of the C_k rows."""
     pose = pose_components(robot, cols, tool_offset, vector=vector)
@@ -189,15 +177,6 @@ def _frobenius_inner(M: np.ndarray, P: np.ndarray) -> np.ndarray:
     return np.einsum("ni,ni->n", M.reshape(N, -1), P.reshape(N, -1))
 
 
-def _pinv_svd(A: np.ndarray, rcond: float):
-    """Truncated pseudo-inverse (N, k, m) of A (N, m, k) through the SVD; also the rank."""
-    U, s, Vt = np.linalg.svd(A, full_matrices=False)
-    keep = s > rcond * s[:, :1]
-    s_inv = np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)
-    X = np.swapaxes(Vt, 1, 2) @ (s_inv[:, :, None] * np.swapaxes(U, 1, 2))
-    return X, keep.sum(axis=1)
-
-
 def _pseudo_inverse(A: np.ndarray, rcond: float, straight: np.ndarray, normA2: np.ndarray):
     """(J_nx^T)^+ (N, 6, 2n) and the numerical rank of J_nx^T, truncated at ``rcond``.
 
@@ -211,7 +190,7 @@ def _pseudo_inverse(A: np.ndarray, rcond: float, straight: np.ndarray, normA2: n
     """
     N, m, _ = A.shape
     if m != 6:
-        return _pinv_svd(A, rcond)
+        return truncated_pinv(A, rcond)
     rank = np.full(N, 6, dtype=np.int64)
     fast = ~straight
     X = None
@@ -234,7 +213,7 @@ def _pseudo_inverse(A: np.ndarray, rcond: float, straight: np.ndarray, normA2: n
     if X is None:
         X = np.empty((N, 6, 6))
     slow = np.flatnonzero(~fast)
-    X[slow], rank[slow] = _pinv_svd(A[slow], rcond)
+    X[slow], rank[slow] = truncated_pinv(A[slow], rcond)
     return X, rank
 
 
@@ -306,7 +285,7 @@ def estimate_wrench(
             raise ValueError(f"direction: must be a finite nonzero vector, got {list(u)}")
         u = u / norm
     flat, shape = _as_batch(robot, psi, robot.n_config, "psi")
-    tau_flat = _flat(tau, robot.n_joints, shape, "tau")
+    tau_flat = as_samples(tau, robot.n_joints, shape, "tau")
     N = flat.shape[0]
     job = (robot, prior, tool_offset, u, rcond, subtract_offsets)
     if N > CHUNK_SIZE:
@@ -370,7 +349,7 @@ def _estimate_flat(flat, tau_flat, robot, prior, tool_offset, u, rcond, subtract
     else:
         Af = A[:, :, :3]  # a pure force at the reference point: W = [f; 0]
         if prior == "force":
-            f = _apply(_pinv_svd(Af, rcond)[0], b)
+            f = _apply(truncated_pinv(Af, rcond)[0], b)
         else:
             col = Af @ u  # (N, 2n)
             denom = np.sum(col * col, axis=1)

@@ -42,6 +42,7 @@ __all__ = [
     "pose_components",
     "ConfigurationState",
     "evaluate",
+    "as_samples",
     "forward_kinematics",
     "jacobian_x",
     "jacobian_q",
@@ -49,7 +50,6 @@ __all__ = [
     "configuration_from_joint_values",
     "disk_frames",
     "backbone_points",
-    "skew",
 ]
 
 THETA_0 = math.pi / 2
@@ -320,22 +320,26 @@ def joint_forces_projection(pose: PoseComponents, tau) -> list:
 
 
 # --------------------------------------------------------------- array API
-def skew(v: np.ndarray) -> np.ndarray:
-    """Skew-symmetric matrix ``(v)^`` with ``skew(a) @ b == cross(a, b)``."""
-    v = np.asarray(v, float)
-    out = np.zeros(v.shape[:-1] + (3, 3))
-    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-    return out
-
-
 def _as_batch(robot: Robot, values, size: int, what: str) -> tuple[np.ndarray, tuple[int, ...]]:
     arr = np.asarray(values, dtype=float)
     if arr.ndim == 0 or arr.shape[-1] != size:
         raise ValueError(f"{what}: expected {size} values per sample for a {robot.n_segments}-segment robot, "
                          f"got shape {arr.shape}")
     return arr.reshape(-1, size), arr.shape[:-1]
+
+
+def as_samples(values, size: int, batch_shape: tuple, what: str) -> np.ndarray:
+    """``values (..., size)`` broadcast to ``batch_shape`` and flattened to (N, size); errors name ``what``."""
+    arr = np.asarray(values, dtype=float)
+    if arr.ndim == 0 or arr.shape[-1] != size:
+        raise ValueError(f"{what}: expected {size} values per sample, got shape {arr.shape}")
+    if arr.shape[:-1] == batch_shape:
+        return arr.reshape(-1, size)
+    try:
+        arr = np.broadcast_to(arr, batch_shape + (size,))
+    except ValueError:
+        raise ValueError(f"{what}: batch shape {arr.shape[:-1]} does not match psi's {batch_shape}") from None
+    return arr.reshape(-1, size)
 
 
 def _stack(components, N: int) -> np.ndarray:

@@ -23,7 +23,8 @@ from __future__ import annotations
 import numpy as np
 
 from .kinematics import (ConfigurationState, PoseComponents, _add, _cross, _dg1_poly, _dg2_poly, _dot,
-                         _g1_poly, _g2_poly, _mtv, _mv, _sub, evaluate)
+                         _g1_poly, _g2_poly, _mtv, _mv, _sub, as_samples, evaluate)
+from .linalg import truncated_pinv
 from .robot import Robot
 
 __all__ = [
@@ -208,13 +209,10 @@ def joint_forces_for_wrench(robot: Robot, psi, wrench, preload=0.0, tool_offset=
     where J_nq^T loses rank (a straight segment) and the wrench cannot be held.
     """
     state = evaluate(robot, psi, tool_offset)
-    W, _ = _as_flat(wrench, 6, state, "wrench")
+    W = as_samples(wrench, 6, state.batch_shape, "wrench")
     rhs = state_energy_gradient(state) - np.einsum("nij,ni->nj", state.jacobian_x, W)
     JqT = state.jacobian_q.transpose(0, 2, 1)
-    U, s, Vt = np.linalg.svd(JqT, full_matrices=False)
-    keep = s > 1e-12 * s[:, :1]
-    s_inv = np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)
-    tau = np.einsum("nji,nj->ni", Vt, s_inv * np.einsum("nij,ni->nj", U, rhs))
+    tau = (truncated_pinv(JqT, 1e-12)[0] @ rhs[:, :, None])[:, :, 0]
     n = robot.n_segments
     try:
         pre = np.broadcast_to(np.asarray(preload, float), state.batch_shape + (n,)).reshape(-1, n)
@@ -227,11 +225,3 @@ def joint_forces_for_wrench(robot: Robot, psi, wrench, preload=0.0, tool_offset=
         resid = np.linalg.norm(np.einsum("nij,nj->ni", JqT, tau) - rhs, axis=1)
         return out, state.restore(resid)
     return out
-
-
-def _as_flat(values, size: int, state: ConfigurationState, what: str):
-    arr = np.asarray(values, float)
-    if arr.shape[-1:] != (size,):
-        raise ValueError(f"{what}: expected {size} values per sample, got shape {arr.shape}")
-    arr = np.broadcast_to(arr, state.batch_shape + (size,)).reshape(-1, size)
-    return arr, state.batch_shape
