@@ -24,7 +24,6 @@ import numpy as np
 
 from .kinematics import (ConfigurationState, PoseComponents, _add, _cross, _dg1_poly, _dg2_poly, _dot,
                          _g1_poly, _g2_poly, _mtv, _mv, _sub, as_samples, evaluate)
-from .linalg import truncated_pinv
 from .robot import Robot
 
 __all__ = [
@@ -212,7 +211,12 @@ def joint_forces_for_wrench(robot: Robot, psi, wrench, preload=0.0, tool_offset=
     W = as_samples(wrench, 6, state.batch_shape, "wrench")
     rhs = state_energy_gradient(state) - np.einsum("nij,ni->nj", state.jacobian_x, W)
     JqT = state.jacobian_q.transpose(0, 2, 1)
-    tau = (truncated_pinv(JqT, 1e-12)[0] @ rhs[:, :, None])[:, :, 0]
+    # solved through the factors (not an explicit pseudo-inverse): the sample bags'
+    # joint forces are reproduced bit for bit by this order of operations
+    U, s, Vt = np.linalg.svd(JqT, full_matrices=False)
+    keep = s > 1e-12 * s[:, :1]
+    s_inv = np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)
+    tau = np.einsum("nji,nj->ni", Vt, s_inv * np.einsum("nij,ni->nj", U, rhs))
     n = robot.n_segments
     try:
         pre = np.broadcast_to(np.asarray(preload, float), state.batch_shape + (n,)).reshape(-1, n)
