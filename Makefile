@@ -92,12 +92,12 @@ demo: build
 	$(RUN_ENV) python -P -m contwrench_ros.demo --seconds $(DEMO_SECONDS)
 
 bench: build
-	@rc=0; found=0; for script in bench/*.py; do \
+	@rc=0; found=0; for script in bench/bench_*.py; do \
 	    [ -e "$$script" ] || continue; found=1; \
 	    echo "== $$script (ROS_DOMAIN_ID=$(DOMAIN))"; \
 	    ( $(RUN_ENV) python "$$script" ) || { echo "FAILED: $$script" >&2; rc=1; }; \
 	done; \
-	[ $$found -eq 1 ] || echo "no bench/*.py scripts found"; \
+	[ $$found -eq 1 ] || echo "no bench/bench_*.py scripts found"; \
 	exit $$rc
 
 clean:

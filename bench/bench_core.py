@@ -5,13 +5,15 @@ Measures, in one run, on the Table II three-segment robot:
 
 * the single-sample estimate (wrench + chi, ``estimate_wrench``) over a set
   of random well-conditioned poses: median and 90th percentile;
-* a baseline that follows the paper literally on the same inputs: the
+* two baselines that follow the paper literally on the same inputs: the
   gradient of E (14) by central differences (4n energy evaluations, the
   paper's "obtained numerically"), a generic pseudo-inverse
   (``np.linalg.pinv``, SVD) of J_nx^T, and chi from the product with the
-  explicit J_nq^T.  The baseline uses the package's fastest single-sample
-  building blocks (the float component formulas), so the ratio measures the
-  method, not array overhead;
+  explicit J_nq^T.  The first ("component-literal") evaluates E through the
+  package's float component formulas, so its ratio measures the method; the
+  second ("numpy-literal", ``bench/paper_literal.py``) is the paper written
+  as small numpy matrices without the package.  The target is judged
+  against the faster of the two;
 * batch throughput for N samples (default 100,000) in one call, best of a
   few repetitions, plus the same with one worker thread.
 
@@ -27,14 +29,18 @@ import argparse
 import statistics
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from contwrench_ros import estimation
-from contwrench_ros.estimation import estimate_wrench
-from contwrench_ros.kinematics import THETA_0, pose_components
-from contwrench_ros.robot import load_preset
-from contwrench_ros.statics import joint_forces_for_wrench, pose_energy
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # paper_literal, also under python -P
+import paper_literal  # noqa: E402
+
+from contwrench_ros import estimation  # noqa: E402
+from contwrench_ros.estimation import estimate_wrench  # noqa: E402
+from contwrench_ros.kinematics import THETA_0, pose_components  # noqa: E402
+from contwrench_ros.robot import load_preset  # noqa: E402
+from contwrench_ros.statics import joint_forces_for_wrench, pose_energy  # noqa: E402
 
 
 def random_poses(robot, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -98,17 +104,24 @@ def main(argv=None) -> int:
     tau = joint_forces_for_wrench(robot, psi, wrench, preload=1.0)
 
     # agreement first: the fast path and the literal baseline give the same numbers
-    worst = 0.0
+    worst = worst_np = 0.0
     for p, t in zip(psi[:20], tau[:20]):
         est = estimate_wrench(robot, p, t)
         w_lit, chi_lit = literal_baseline(robot, p, t)
         worst = max(worst, float(np.max(np.abs(est.wrench - w_lit)) / np.max(np.abs(w_lit))),
                     abs(float(est.chi) - chi_lit) / chi_lit)
 
+        w_np, chi_np = paper_literal.estimate(robot, p, t)
+        worst_np = max(worst_np, float(np.max(np.abs(est.wrench - w_np)) / np.max(np.abs(w_np))),
+                       abs(float(est.chi) - chi_np) / chi_np)
+
     inputs = list(zip(psi, tau))
     fast = time_each(lambda p, t: estimate_wrench(robot, p, t), inputs, args.repeat)
-    base = time_each(lambda p, t: literal_baseline(robot, p, t), inputs, max(3, args.repeat // 4))
-    med_fast, med_base = statistics.median(fast), statistics.median(base)
+    base_rep = max(3, args.repeat // 4)
+    base_c = time_each(lambda p, t: literal_baseline(robot, p, t), inputs, base_rep)
+    base_np = time_each(lambda p, t: paper_literal.estimate(robot, p, t), inputs, base_rep)
+    med_fast, med_c, med_np = statistics.median(fast), statistics.median(base_c), statistics.median(base_np)
+    med_base = min(med_c, med_np)
     p90_fast = float(np.percentile(fast, 90))
 
     N = args.samples
@@ -137,11 +150,13 @@ def main(argv=None) -> int:
     rate = N / batch_best
     ratio = med_base / med_fast
     print("contwrench core benchmark (Table II robot, n = 3)")
-    print(f"  agreement fast vs literal baseline (max rel. diff, 20 poses): {worst:.2e}")
+    print(f"  agreement fast vs literal baselines (max rel. diff, 20 poses): component {worst:.2e}, "
+          f"numpy {worst_np:.2e} (numerical-gradient error)")
     print(f"  single-sample estimate (wrench + chi): median {med_fast * 1e6:8.1f} us, "
           f"p90 {p90_fast * 1e6:8.1f} us  [target <= 50 us]")
-    print(f"  literal baseline (numerical grad E, pinv): median {med_base * 1e6:8.1f} us")
-    print(f"  speed-up over the literal baseline: {ratio:6.1f}x  [target >= 10x]")
+    print(f"  literal baselines (numerical grad E, pinv): component-literal median {med_c * 1e6:8.1f} us "
+          f"({med_c / med_fast:.1f}x), numpy-literal median {med_np * 1e6:8.1f} us ({med_np / med_fast:.1f}x)")
+    print(f"  speed-up over the faster literal baseline: {ratio:6.1f}x  [target >= 10x]")
     print(f"  batch N = {N}: {batch_best * 1e3:7.1f} ms -> {rate:,.0f} samples/s  [target >= 1,000,000/s]"
           f"  (one thread: {N / one_best:,.0f} samples/s)")
     print(f"  batch vs single-sample max abs. wrench difference (500 rows): {batch_single:.2e}")

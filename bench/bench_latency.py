@@ -13,7 +13,15 @@ default), stamped with the publish time, to two processes in turn:
 Latency = arrival time at this process minus the sample's stamp (same host
 clock). Prints sent / received / dropped, median, p99 and max latency of
 both, the ratio of the medians, and the estimator's VmRSS at start and end.
-Targets (issue 6): no drops, median <= 1.5x relay, p99 <= 2 ms, RSS <= 200 MB.
+Targets (issue 3): no drops, median <= 1.5x relay, p99 <= 2 ms, RSS <= 200 MB.
+
+Warm-up: each block publishes ``--warmup`` seconds (default 5) before it
+records.  About 3 s after the publisher's participant joins the graph, Fast
+DDS on this machine holds delivery for 100-350 ms once (every waiting sample
+then arrives in one burst), in roughly a third of the blocks, with the bare
+relay as with the estimator, over shared memory and UDP alike; with the old
+2 s warm-up that burst fell into the recorded window and alone decided the
+99th percentile.  A warm-up past it measures the steady state.
 
 Run after ``make build`` with install/setup.bash sourced, e.g.::
 
@@ -256,7 +264,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seconds', type=float, default=30.0, help='measured time per process')
     parser.add_argument('--rate', type=float, default=1000.0, help='joint-force rate [Hz]')
-    parser.add_argument('--warmup', type=float, default=2.0, help='unmeasured start [s]')
+    parser.add_argument('--warmup', type=float, default=5.0,
+                        help='unmeasured start [s]; longer than the DDS transient about 3 s after the '
+                             'publisher joins (see the module docstring)')
     parser.add_argument('--rounds', type=int, default=3,
                         help='alternate relay and estimator in this many blocks')
     args = parser.parse_args(argv)

@@ -14,6 +14,13 @@ SVD of J_nx^T, truncated at ``rcond`` times its largest singular value:
     equations (least squares for n >= 2, minimum norm for n = 1);
   - ``direction``: a force along a known unit direction (1 unknown).
 
+Square, well-conditioned systems (n = 3, Frobenius condition below
+``1 / rcond``) skip the SVD: a batch inverts its (N, 6, 6) stack by LU
+(numpy), one sample solves ``A [W | X] = [b | I]`` with one LAPACK
+``dgesv`` call on floats, without the batch bookkeeping.  Both are LU with
+partial pivoting, so the two paths agree to rounding times the condition
+number (the tests check ``1e-15 cond``), not bit for bit.
+
 The index chi (23) is ``|| (J_nx^T)^+ J_nq^T ||_F`` with the same truncated
 pseudo-inverse, in SI units; ``||dW|| <= chi ||d tau||`` is the last term of
 the bound (22).  Nothing here returns NaN: non-finite or out-of-range inputs
@@ -22,14 +29,15 @@ are reported per sample in ``reason`` and their wrench is zero with
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Sequence
-
-import numpy as np
-
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from itertools import chain
+from typing import Sequence
+
+import numpy as np
+from scipy.linalg.lapack import dgesv
 
 from .kinematics import THETA_0, _as_batch, as_samples, joint_forces_projection, pose_components
 from .linalg import truncated_pinv
@@ -108,10 +116,12 @@ def check_samples(robot: Robot, psi: np.ndarray, tau: np.ndarray | None = None) 
 
 def _check_one(psi: list[float], tau: list[float]) -> str:
     """Scalar twin of :func:`check_samples` for one sample (no array overhead)."""
-    if not all(abs(v) <= 1e12 for v in tau):
-        return "joint forces tau must be finite numbers (got NaN, inf or a value beyond 1e12 N)"
-    if not all(abs(v) <= 1e6 for v in psi):
-        return "configuration psi must be finite numbers (got NaN, inf or a value beyond 1e6 rad)"
+    for v in tau:  # NaN fails both comparisons
+        if not -1e12 <= v <= 1e12:
+            return "joint forces tau must be finite numbers (got NaN, inf or a value beyond 1e12 N)"
+    for v in psi:
+        if not -1e6 <= v <= 1e6:
+            return "configuration psi must be finite numbers (got NaN, inf or a value beyond 1e6 rad)"
     for t, theta in enumerate(psi[0::2]):
         phi = math.pi / 2 - theta
         if abs(phi) > MAX_BENDING_ANGLE:
@@ -126,11 +136,13 @@ def _system_components(robot: Robot, cols: list, taus: list, tool_offset, vector
     grad = pose_energy_gradient(pose)
     proj = joint_forces_projection(pose, taus)
     rhs = [g - p for g, p in zip(grad, proj)]
-    entries = [c for col in pose.jx for c in col]
+    entries = list(chain.from_iterable(pose.jx))
     rows = []
-    for seg, kappa in zip(pose.segments, robot.kappas):
-        rows += [kappa * c for c in seg.cos_i]
-        rows += [seg.a * s for s in seg.sin_i]
+    for seg, const in zip(pose.segments, robot.segment_constants):
+        kappa, a = const.kappas, seg.a
+        c1, c2, c3 = seg.cos_i
+        s1, s2, s3 = seg.sin_i
+        rows += [kappa * c1, kappa * c2, kappa * c3, a * s1, a * s2, a * s3]
     return entries, rhs, rows
 
 
@@ -217,36 +229,65 @@ def _pseudo_inverse(A: np.ndarray, rcond: float, straight: np.ndarray, normA2: n
     return X, rank
 
 
+_IDENTITY6 = [float(i == j) for i in range(6) for j in range(6)]
+
+
 def _estimate_single(psi: list, tau: list, robot: Robot, tool_offset, rcond: float):
     """The fast path of :func:`_estimate_flat` for one valid sample of a square system.
 
-    The same formulas as the batch path (component formulas, LU inverse
-    accepted under the same Frobenius-condition rule), on floats and 2-D
-    arrays without the batch bookkeeping.  None when the sample needs the
-    general path (not square, a straight segment, or ill-conditioned).
+    The component formulas on floats, then one LAPACK ``dgesv`` (LU with
+    partial pivoting) for ``A [W | X] = [b | I]``: the wrench and the inverse
+    X = (J_nx^T)^-1 at once.  The LU result is accepted under the rule of the
+    batch path (Frobenius condition below ``1 / rcond``); None when the sample
+    needs the general path (not square, a straight segment, ill-conditioned).
     """
-    n2 = robot.n_config
-    if n2 != 6 or THETA_0 in psi[0::2]:
+    if robot.n_config != 6 or THETA_0 in psi[0::2]:
         return None
     entries, rhs, rows = _system_components(robot, psi, tau, tool_offset, vector=False)
-    A = np.array(entries, dtype=float).reshape(6, 6)
-    try:
-        X = np.linalg.inv(A)
-    except np.linalg.LinAlgError:
+    a = np.array(entries)
+    A = a.reshape(6, 6)
+    _, _, x, info = dgesv(A, np.array(rhs + _IDENTITY6).reshape(7, 6).T, overwrite_b=True)
+    if info != 0:
         return None
-    normA2 = math.fsum(c * c for c in entries)
-    normX2 = float(np.vdot(X, X))
-    cond = math.sqrt(normA2 * normX2)
+    X = x[:, 1:]
+    cond = math.sqrt(float(a @ a) * float(np.vdot(X, X)))
     if not cond * rcond < 1.0:
         return None
-    C = np.array(rows, dtype=float).reshape(6, 3)
-    S = (C @ C.T) * robot.coupling_weights
-    b = np.array(rhs, dtype=float)
-    W = X @ b
-    r = A @ W - b
+    C = np.array(rows).reshape(6, 3)
+    S = (C @ C.T) * robot.coupling_weights  # J_nq^T J_nq
+    W = x[:, 0]
+    r = A @ W - rhs
     chi = math.sqrt(max(float(np.vdot(X @ S, X)), 0.0))
-    return (W[None], np.array([chi]), np.array([6]), np.array([min(cond, 1e16)]),
-            np.array([math.sqrt(float(r @ r))]))
+    return W, chi, cond, math.sqrt(float(r @ r))
+
+
+def _fast_single(robot: Robot, psi, tau, tool_offset, rcond: float, subtract_offsets: bool):
+    """:func:`estimate_wrench` of one plain min-norm sample, or None for the general path.
+
+    Skips the batch bookkeeping (shapes, reason arrays, chunking) that costs
+    more than the estimate itself at one sample; any input it does not
+    recognise goes to the general path, which validates and reports it.
+    """
+    try:
+        if len(psi) != robot.n_config or len(tau) != robot.n_joints:  # a batch, or the wrong size
+            return None
+        p = psi.tolist() if isinstance(psi, np.ndarray) else [float(v) for v in psi]
+        t = tau.tolist() if isinstance(tau, np.ndarray) else [float(v) for v in tau]
+    except (TypeError, ValueError):
+        return None
+    if (len(p) != robot.n_config or len(t) != robot.n_joints or not isinstance(p[0], float)
+            or not isinstance(t[0], float) or not rcond > 0.0 or _check_one(p, t)):
+        return None
+    if subtract_offsets and robot.has_load_cell_offsets:
+        t = [v - o for v, o in zip(t, robot.load_cell_offsets.tolist())]
+    one = _estimate_single(p, t, robot, tool_offset, rcond)
+    if one is None:
+        return None
+    W, chi, cond, residual = one
+    # numpy scalars: 0-d like the batch fields of a single sample, cheaper than 0-d arrays
+    return WrenchEstimate(wrench=W, chi=np.float64(chi), rank=np.int64(6), cond=np.float64(min(cond, 1e16)),
+                          residual=np.float64(residual), valid=np.True_, reason=np.str_(""),
+                          prior="min_norm")
 
 
 def _apply(M: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -271,6 +312,10 @@ def estimate_wrench(
     ``direction`` prior.  Rows with unusable input get ``valid = False``, a
     reason and a zero wrench.
     """
+    if prior == "min_norm":
+        one = _fast_single(robot, psi, tau, tool_offset, rcond, subtract_offsets)
+        if one is not None:
+            return one
     if prior not in PRIORS:
         raise ValueError(f"prior: unknown prior {prior!r}; choose one of {', '.join(PRIORS)}")
     if not rcond > 0.0:
@@ -325,7 +370,9 @@ def _estimate_flat(flat, tau_flat, robot, prior, tool_offset, u, rcond, subtract
                 tau1 = [t - o for t, o in zip(tau1, robot.load_cell_offsets.tolist())]
             one = _estimate_single(psi1, tau1, robot, tool_offset, rcond)
             if one is not None:
-                return one + (np.array([True]), np.array([""], dtype=object))
+                W, chi, cond, residual = one
+                return (W[None], np.array([chi]), np.array([6]), np.array([min(cond, 1e16)]),
+                        np.array([residual]), np.array([True]), np.array([""], dtype=object))
         reasons = np.array([reason], dtype=object)
     else:
         reasons = check_samples(robot, flat, tau_flat)
@@ -335,7 +382,15 @@ def _estimate_flat(flat, tau_flat, robot, prior, tool_offset, u, rcond, subtract
         tau_flat = np.where(valid[:, None], tau_flat, 0.0)
     if subtract_offsets and robot.has_load_cell_offsets:
         tau_flat = tau_flat - robot.load_cell_offsets
+    W, chi, rank, cond, residual = _solve_general(flat, tau_flat, robot, prior, tool_offset, u, rcond)
+    if not valid.all():
+        W = np.where(valid[:, None], W, 0.0)
+        residual = np.where(valid, residual, 0.0)
+    return W, chi, rank, cond, residual, valid, reasons
 
+
+def _solve_general(flat, tau_flat, robot, prior, tool_offset, u, rcond):
+    """Any n and prior: the stacked system (15), the truncated pseudo-inverse, the prior (16)."""
     A, b, S, normA2 = _system(robot, flat, tau_flat, tool_offset)
     X, rank = _pseudo_inverse(A, rcond, (flat[:, 0::2] == THETA_0).any(axis=1), normA2)
     normX2 = _frobenius_inner(X, X)
@@ -357,10 +412,7 @@ def _estimate_flat(flat, tau_flat, robot, prior, tool_offset, u, rcond, subtract
             f = np.where(denom > 0.0, mag, 0.0)[:, None] * u
         W = np.concatenate([f, np.zeros_like(f)], axis=1)
     residual = np.sqrt(np.sum((_apply(A, W) - b) ** 2, axis=1))
-    if not valid.all():
-        W = np.where(valid[:, None], W, 0.0)
-        residual = np.where(valid, residual, 0.0)
-    return W, chi, rank, cond, residual, valid, reasons
+    return W, chi, rank, cond, residual
 
 
 def performance_index(robot: Robot, psi, tool_offset: Sequence[float] | None = None,

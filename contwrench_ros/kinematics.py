@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from .linalg import _add, _cross, _dot, _mm, _mtv, _mv, _sub  # noqa: F401 (statics imports them from here)
 from .robot import Robot
 
 __all__ = [
@@ -111,52 +112,6 @@ _f4_poly = _horner(tuple((-1) ** (k + 1) * 2 * k / math.factorial(2 * k + 1) for
 _g1_poly = _horner(tuple((-1) ** (k + 1) / math.factorial(2 * k + 1) for k in _K))          # (p - sin p)/p^2 / p
 _dg1_poly = _horner(tuple((-1) ** (k + 1) * (2 * k - 1) / math.factorial(2 * k + 1) for k in _K))
 _dg2_poly = _horner(tuple((-1) ** (k + 1) * (2 * k - 2) / math.factorial(2 * k) for k in range(2, 8)))
-
-
-# ----------------------------------------------------------- small algebra
-def _mv(R, v):
-    """3x3 (row-major 9-tuple) times 3-vector; R None means identity."""
-    if R is None:
-        return v
-    return (R[0] * v[0] + R[1] * v[1] + R[2] * v[2],
-            R[3] * v[0] + R[4] * v[1] + R[5] * v[2],
-            R[6] * v[0] + R[7] * v[1] + R[8] * v[2])
-
-
-def _mtv(R, v):
-    """Transpose of R times v."""
-    if R is None:
-        return v
-    return (R[0] * v[0] + R[3] * v[1] + R[6] * v[2],
-            R[1] * v[0] + R[4] * v[1] + R[7] * v[2],
-            R[2] * v[0] + R[5] * v[1] + R[8] * v[2])
-
-
-def _mm(A, B):
-    """Product of two row-major 3x3 9-tuples; A None means identity."""
-    if A is None:
-        return B
-    a0, a1, a2, a3, a4, a5, a6, a7, a8 = A
-    b0, b1, b2, b3, b4, b5, b6, b7, b8 = B
-    return (a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7, a0 * b2 + a1 * b5 + a2 * b8,
-            a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
-            a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8)
-
-
-def _cross(a, b):
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
-def _add(a, b):
-    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
-
-
-def _sub(a, b):
-    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
-
-
-def _dot(a, b):
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 @dataclass(eq=False)
@@ -269,32 +224,45 @@ def pose_components(robot: Robot, psi_columns, tool_offset=None, vector: bool | 
     if vector is None:
         vector = isinstance(psi_columns[0], np.ndarray)
     xp = _Vector if vector else _Scalar
-    L, kap, thc = robot.lengths, robot.kappas, robot.theta_cs
     segments = []
     R_base, P_base, P_end, v_end, w = [], [], [], [], []
     R = None
     P = (0.0, 0.0, 0.0)
-    for t in range(robot.n_segments):
+    for t, const in enumerate(robot.segment_constants):
         seg = _segment_terms(xp, vector, psi_columns[2 * t], psi_columns[2 * t + 1],
-                             float(L[t]), float(kap[t]), float(thc[t]))
+                             const.lengths, const.kappas, const.theta_cs)
         segments.append(seg)
         R_base.append(R)
         P_base.append(P)
-        P = _add(P, _mv(R, seg.p))
+        if R is None:  # segment 1: {b1} itself
+            P = _add(P, seg.p)
+            P_end.append(P)
+            v_end.append(seg.jv)
+            w.append(seg.jw)
+            R = seg.R
+            continue
+        # the products of _mv / _mm written out (same order of operations, no calls)
+        r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
+        cols = []
+        for x, y, z in (seg.p, seg.jv[0], seg.jv[1], seg.jw[0], seg.jw[1]):
+            cols.append((r0 * x + r1 * y + r2 * z, r3 * x + r4 * y + r5 * z, r6 * x + r7 * y + r8 * z))
+        P = _add(P, cols[0])
         P_end.append(P)
-        v_end.append((_mv(R, seg.jv[0]), _mv(R, seg.jv[1])))
-        w.append((_mv(R, seg.jw[0]), _mv(R, seg.jw[1])))
+        v_end.append((cols[1], cols[2]))
+        w.append((cols[3], cols[4]))
         R = _mm(R, seg.R)
     R_tip, P_tip = R, P
     P_ref = P_tip
     if tool_offset is not None and any(float(c) != 0.0 for c in tool_offset):
         P_ref = _add(P_tip, _mv(R_tip, tuple(float(c) for c in tool_offset)))
+    px, py, pz = P_ref
     jx = []
     for t in range(robot.n_segments):
-        arm = _sub(P_ref, P_end[t])
-        for c in range(2):
-            wc = w[t][c]
-            jx.append(_add(v_end[t][c], _cross(wc, arm)) + wc)
+        e = P_end[t]
+        a0, a1, a2 = px - e[0], py - e[1], pz - e[2]  # arm from segment t's end disk to the reference
+        for (v0, v1, v2), wc in zip(v_end[t], w[t]):
+            w0, w1, w2 = wc  # v + w x arm, then w
+            jx.append((v0 + (w1 * a2 - w2 * a1), v1 + (w2 * a0 - w0 * a2), v2 + (w0 * a1 - w1 * a0), w0, w1, w2))
     return PoseComponents(xp, robot, segments, R_base, P_base, P_end, R_tip, P_tip, P_ref, v_end, w, jx)
 
 
@@ -310,11 +278,12 @@ def joint_forces_projection(pose: PoseComponents, tau) -> list:
     out = [None] * (2 * n)
     S = None
     for k in range(n - 1, -1, -1):
-        r = float(robot.radii[k])
+        const = robot.segment_constants[k]
+        r = const.radii
         own = (r * tau[3 * k], r * tau[3 * k + 1], r * tau[3 * k + 2])
         S = own if S is None else _add(S, own)
         seg = pose.segments[k]
-        out[2 * k] = float(robot.kappas[k]) * _dot(seg.cos_i, S)
+        out[2 * k] = const.kappas * _dot(seg.cos_i, S)
         out[2 * k + 1] = seg.a * _dot(seg.sin_i, S)
     return out
 

@@ -1,9 +1,62 @@
-"""Small linear algebra shared by the statics and the estimator (numpy only)."""
+"""Small linear algebra shared by the kinematics, the statics and the estimator (numpy only).
+
+Two kinds of helpers:
+
+* component algebra: 3-vectors as 3-tuples and 3x3 matrices as row-major
+  9-tuples whose entries are Python floats (one sample) or numpy vectors
+  over the samples of a batch, so one formula serves both;
+* stacked matrices: the truncated-SVD pseudo-inverse of a stack (N, m, k).
+"""
 from __future__ import annotations
 
 import numpy as np
 
 __all__ = ["truncated_pinv"]
+
+
+def _mv(R, v):
+    """3x3 (row-major 9-tuple) times 3-vector; R None means identity."""
+    if R is None:
+        return v
+    return (R[0] * v[0] + R[1] * v[1] + R[2] * v[2],
+            R[3] * v[0] + R[4] * v[1] + R[5] * v[2],
+            R[6] * v[0] + R[7] * v[1] + R[8] * v[2])
+
+
+def _mtv(R, v):
+    """Transpose of R times v."""
+    if R is None:
+        return v
+    return (R[0] * v[0] + R[3] * v[1] + R[6] * v[2],
+            R[1] * v[0] + R[4] * v[1] + R[7] * v[2],
+            R[2] * v[0] + R[5] * v[1] + R[8] * v[2])
+
+
+def _mm(A, B):
+    """Product of two row-major 3x3 9-tuples; A None means identity."""
+    if A is None:
+        return B
+    a0, a1, a2, a3, a4, a5, a6, a7, a8 = A
+    b0, b1, b2, b3, b4, b5, b6, b7, b8 = B
+    return (a0 * b0 + a1 * b3 + a2 * b6, a0 * b1 + a1 * b4 + a2 * b7, a0 * b2 + a1 * b5 + a2 * b8,
+            a3 * b0 + a4 * b3 + a5 * b6, a3 * b1 + a4 * b4 + a5 * b7, a3 * b2 + a4 * b5 + a5 * b8,
+            a6 * b0 + a7 * b3 + a8 * b6, a6 * b1 + a7 * b4 + a8 * b7, a6 * b2 + a7 * b5 + a8 * b8)
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _add(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
 def truncated_pinv(A: np.ndarray, rcond: float) -> tuple[np.ndarray, np.ndarray]:

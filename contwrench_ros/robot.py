@@ -21,7 +21,7 @@ import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -84,6 +84,18 @@ class Segment:
     theta_c: float = 0.0
 
 
+
+class SegmentConstants(NamedTuple):
+    """One segment's model constants as Python floats (see :class:`Robot` arrays)."""
+
+    lengths: float
+    radii: float
+    kappas: float
+    theta_cs: float
+    ei_primary: float
+    ei_secondary: float
+    gammas: float
+
 @dataclass(frozen=True, eq=False)
 class Robot:
     """An n-segment continuum robot, base frame {b1}.
@@ -136,6 +148,16 @@ class Robot:
             object.__setattr__(self, key, value)
         object.__setattr__(self, "_has_gravity",
                            bool(np.any(self.gravity != 0.0) and np.any(arrays["gammas"] != 0.0)))
+        # the same per segment as Python floats, for the one-sample (float) formulas
+        object.__setattr__(self, "segment_constants", tuple(
+            SegmentConstants(*(float(arrays[k][t]) for k in SegmentConstants._fields))
+            for t in range(len(seg))))
+        backbones = []  # (pitch radius, E I) of the secondary backbones that bend in each segment (14)
+        for k in range(len(seg)):
+            owners = range(k, len(seg)) if self.nested_backbone_energy else (k,)
+            backbones.append(tuple((float(arrays["radii"][t]), float(arrays["ei_secondary"][t]))
+                                   for t in owners if arrays["ei_secondary"][t] != 0.0))
+        object.__setattr__(self, "bending_backbones", tuple(backbones))
 
     @property
     def n_segments(self) -> int:

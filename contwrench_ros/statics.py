@@ -37,27 +37,18 @@ __all__ = [
 ]
 
 
-def _backbones_in(robot: Robot, k: int) -> list[tuple[float, float]]:
-    """(radius, E I) of the secondary backbone sets that bend inside segment k."""
-    owners = range(k, robot.n_segments) if robot.nested_backbone_energy else (k,)
-    return [(float(robot.radii[t]), float(robot.ei_secondary[t])) for t in owners]
-
-
 def _elastic(pose: PoseComponents, k: int, with_energy: bool):
     """Energy and (dE/dphi, dE/ddelta) of segment k's backbones (14) with lengths (25)."""
     robot = pose.robot
     seg = pose.segments[k]
-    L = float(robot.lengths[k])
-    kappa = float(robot.kappas[k])
+    const = robot.segment_constants[k]
+    L, kappa, ei_p = const.lengths, const.kappas, const.ei_primary
     phi, a = seg.phi, seg.a
     half_phi2 = 0.5 * phi * phi
-    ei_p = float(robot.ei_primary[k])
     dphi = ei_p / L * phi
     ddelta = 0.0 * phi
     energy = ei_p / L * half_phi2 if with_energy else None
-    for r, ei in _backbones_in(robot, k):
-        if ei == 0.0:
-            continue
+    for r, ei in robot.bending_backbones[k]:
         for c, s in zip(seg.cos_i, seg.sin_i):
             inv_len = 1.0 / (L - r * c * a)  # 1 / L_ti
             w = ei * inv_len

@@ -12,6 +12,8 @@ from contwrench_ros.estimation import PRIORS, estimate_wrench, performance_index
 from contwrench_ros.kinematics import THETA_0
 from contwrench_ros.robot import robot_from_dict
 from contwrench_ros.statics import joint_forces_for_wrench
+from test_estimation import agreement, chi_agreement
+
 
 pytestmark = pytest.mark.filterwarnings("error")
 
@@ -120,6 +122,6 @@ def test_batch_equals_single_sample(case, data, prior):
     for i in range(psi.shape[0]):
         one = estimate_wrench(robot, psi[i], tau[i], **kw)
         scale = max(float(np.abs(one.wrench).max()), 1e-300)
-        assert np.abs(batch.wrench[i] - one.wrench).max() <= 1e-12 * scale
+        assert np.abs(batch.wrench[i] - one.wrench).max() <= agreement(one) * scale
         assert batch.rank[i] == one.rank and batch.valid[i] == one.valid
-        assert batch.chi[i] == pytest.approx(float(one.chi), rel=1e-12, abs=0)
+        assert batch.chi[i] == pytest.approx(float(one.chi), rel=chi_agreement(one), abs=0)

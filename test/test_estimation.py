@@ -11,6 +11,22 @@ from contwrench_ros.kinematics import THETA_0, jacobian_x
 from contwrench_ros.robot import load_preset, simple_robot
 from contwrench_ros.statics import joint_forces_for_wrench
 
+
+def agreement(one) -> float:
+    """Relative agreement of the batch and single-sample wrench.
+
+    One sample solves ``A [W | X] = [b | I]`` with LAPACK dgesv, a batch
+    inverts its stack with numpy and applies X: both are LU solves with
+    pivoting, so they agree to rounding times the condition number of J_nx^T.
+    """
+    return max(1e-12, 1e-15 * min(float(one.cond), 1e16))
+
+
+def chi_agreement(one) -> float:
+    """The same for chi, a quadratic form in the inverse (looser: both factors carry the error)."""
+    return max(1e-12, 1e-13 * min(float(one.cond), 1e16))
+
+
 # Every numpy warning (divide by zero, invalid value, ...) is a test failure here.
 pytestmark = pytest.mark.filterwarnings("error")
 
@@ -176,7 +192,7 @@ def test_non_finite_and_out_of_range_inputs_are_rejected_with_reason():
         assert np.all(np.isfinite(value))
     # the good row is not disturbed by the bad ones
     alone = estimate_wrench(robot, good_psi, good_tau)
-    np.testing.assert_allclose(est.wrench[0], alone.wrench, rtol=1e-12, atol=0)
+    np.testing.assert_allclose(est.wrench[0], alone.wrench, rtol=0, atol=1e-12 * np.abs(alone.wrench).max())
     np.testing.assert_array_equal(check_samples(robot, psi, tau), est.reason)
 
 
@@ -212,9 +228,9 @@ def test_batch_equals_single_sample(prior):
     for i in range(150):
         one = estimate_wrench(robot, psi[i], tau[i], **kw)
         scale = max(np.abs(one.wrench).max(), 1e-300)
-        assert np.abs(batch.wrench[i] - one.wrench).max() <= 1e-12 * scale, i
+        assert np.abs(batch.wrench[i] - one.wrench).max() <= agreement(one) * scale, i
         assert batch.rank[i] == one.rank
-        assert batch.chi[i] == pytest.approx(float(one.chi), rel=1e-12)
+        assert batch.chi[i] == pytest.approx(float(one.chi), rel=chi_agreement(one), abs=0)
         assert batch.valid[i] == one.valid
 
 
@@ -243,3 +259,25 @@ def test_load_cell_offsets_are_subtracted():
     raw = estimate_wrench(shifted, psi, measured, subtract_offsets=False)
     assert np.abs(raw.wrench - reference.wrench).max() > 1e-3
     np.testing.assert_allclose(raw.wrench, estimate_wrench(robot, psi, measured).wrench, rtol=1e-12, atol=1e-15)
+
+
+def test_single_sample_inputs_of_any_sequence_type_agree():
+    """The one-sample fast path takes arrays, lists and tuples alike, and gives 0-d fields."""
+    robot = load_preset()
+    psi = np.array([1.0, 0.3, 1.2, -1.0, 1.1, 2.0])
+    tau = joint_forces_for_wrench(robot, psi, [0.1, 0.2, -0.1, 0.001, 0.0, 0.002], preload=0.5)
+    ref = estimate_wrench(robot, np.stack([psi, psi]), np.stack([tau, tau]))  # the batch path
+    for p, t in ((psi, tau), (psi.tolist(), tau.tolist()), (tuple(psi), tuple(tau))):
+        one = estimate_wrench(robot, p, t)
+        assert one.wrench.shape == (6,)
+        for name in ("chi", "rank", "cond", "residual", "valid", "reason"):
+            assert np.shape(getattr(one, name)) == (), name
+        assert one.valid and one.reason == "" and int(one.rank) == 6
+        np.testing.assert_allclose(one.wrench, ref.wrench[0], rtol=0,
+                                   atol=agreement(one) * np.abs(one.wrench).max())
+        assert float(one.chi) == pytest.approx(float(ref.chi[0]), rel=chi_agreement(one))
+    # integers are converted; a rejected sample goes to the general path, which names the reason
+    np.testing.assert_allclose(estimate_wrench(robot, [0, 0, 0, 0, 0, 0], [0] * 9).wrench,
+                               estimate_wrench(robot, np.zeros(6), np.zeros(9)).wrench)
+    bad = estimate_wrench(robot, psi, np.full(9, math.nan))
+    assert not bad.valid and "tau" in str(bad.reason)

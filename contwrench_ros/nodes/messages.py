@@ -14,6 +14,7 @@ Only message classes are imported here (no DDS is needed).
 """
 from __future__ import annotations
 
+import math
 from typing import Sequence
 
 import numpy as np
@@ -62,7 +63,7 @@ class NameOrder:
         self.what = what
         self.limit = float(limit)
         self._index = {n: i for i, n in enumerate(names)}
-        self._cache: dict[tuple[str, ...], np.ndarray] = {}
+        self._cache: dict[tuple[str, ...], tuple[np.ndarray, tuple[int, ...]]] = {}
 
     @property
     def size(self) -> int:
@@ -70,12 +71,17 @@ class NameOrder:
 
     def permutation(self, names: Sequence[str]) -> np.ndarray | None:
         """Index array p with ``canonical_values = values[p]``; None for no names."""
+        found = self._lookup(names)
+        return None if found is None else found[0]
+
+    def _lookup(self, names: Sequence[str]) -> tuple[np.ndarray, tuple[int, ...]] | None:
+        """The cached permutation of ``names`` as an array and as a tuple of ints."""
         if len(names) == 0:
             return None
         key = tuple(names)
-        perm = self._cache.get(key)
-        if perm is not None:
-            return perm
+        found = self._cache.get(key)
+        if found is not None:
+            return found
         seen: set[str] = set()
         duplicates = sorted({n for n in key if n in seen or seen.add(n)})
         if duplicates:
@@ -88,34 +94,41 @@ class NameOrder:
         missing = [n for n in self.canonical if n not in seen]
         if missing:
             raise MessageError("missing_name", f"{self.what}: names {missing} missing")
-        perm = np.array([key.index(n) for n in self.canonical], dtype=np.intp)
+        order = tuple(key.index(n) for n in self.canonical)
         if len(self._cache) >= _CACHE_SIZE:
             self._cache.clear()
-        self._cache[key] = perm
-        return perm
+        found = self._cache[key] = (np.array(order, dtype=np.intp), order)
+        return found
 
     def values(self, names: Sequence[str], data, field: str) -> np.ndarray:
-        """Canonical-order float array of ``data`` (a JointState field named ``field``)."""
-        arr = np.asarray(data, dtype=float)
-        if arr.size == 0:
+        """Canonical-order float array of ``data`` (a JointState field named ``field``).
+
+        Works on the message's own sequence (``array.array`` in rclpy) with
+        Python floats: at 1 kHz, a handful of numpy calls per field would cost
+        more than the reordering itself.
+        """
+        size = len(data)
+        if size == 0:
             raise MessageError("empty", f"{self.what}: '{field}' is empty "
                                f"(expected {self.size} values)")
-        perm = self.permutation(names)
-        if perm is None:
-            if arr.size != self.size:
-                raise MessageError("wrong_length", f"{self.what}: '{field}' has {arr.size} "
+        found = self._lookup(names)
+        if found is None:
+            if size != self.size:
+                raise MessageError("wrong_length", f"{self.what}: '{field}' has {size} "
                                    f"values, expected {self.size} (no names given)")
+            values = [float(v) for v in data]
         else:
-            if arr.size != len(names):
-                raise MessageError("wrong_length", f"{self.what}: '{field}' has {arr.size} "
+            if size != len(names):
+                raise MessageError("wrong_length", f"{self.what}: '{field}' has {size} "
                                    f"values for {len(names)} names")
-            arr = arr[perm]
-        if not np.isfinite(arr).all():
-            raise MessageError("non_finite", f"{self.what}: '{field}' contains NaN or inf")
-        if (np.abs(arr) > self.limit).any():
+            values = [float(data[i]) for i in found[1]]
+        limit = self.limit
+        if not all(-limit <= v <= limit for v in values):  # NaN fails every comparison
+            if not all(math.isfinite(v) for v in values):
+                raise MessageError("non_finite", f"{self.what}: '{field}' contains NaN or inf")
             raise MessageError("out_of_range", f"{self.what}: '{field}' has a value beyond "
-                               f"{self.limit:g} (largest |value| {np.abs(arr).max():.3g})")
-        return arr
+                               f"{limit:g} (largest |value| {max(map(abs, values)):.3g})")
+        return np.array(values)
 
 
 def stamp_to_ns(stamp) -> int:

@@ -387,18 +387,19 @@ class WrenchEstimatorNode(Node):
             self._reject('implausible', 'tared estimate beyond max_wrench_force / '
                          'max_wrench_torque')
             return
-        if self.tare.add(raw):
-            self._publish_tare_offset()
-            self.get_logger().info(f'tare done: offset {np.round(self.tare.offset, 6).tolist()}')
+        # the wrench first: it is the latency-critical output; the rest follows
+        self.wrench_pub.publish(fill_wrench(self._wrench_msg, wrench.tolist(), stamp))
         self.last_chi = chi
         self.last_residual = float(estimate.residual)
         filtered = self.filter.update(stamp, wrench)
-        self.wrench_pub.publish(fill_wrench(self._wrench_msg, wrench.tolist(), stamp))
         self.filtered_pub.publish(fill_wrench(self._filtered_msg, filtered.tolist(), stamp))
         self._chi_msg.data = chi
         self.chi_pub.publish(self._chi_msg)
         self.published += 1
         self.wrench_meter.tick(now)
+        if self.tare.add(raw):
+            self._publish_tare_offset()
+            self.get_logger().info(f'tare done: offset {np.round(self.tare.offset, 6).tolist()}')
 
     def _on_tare(self, request: Trigger.Request, response: Trigger.Response
                  ) -> Trigger.Response:
