@@ -42,6 +42,7 @@ from scipy.linalg.lapack import dgesv
 from .kinematics import THETA_0, _as_batch, as_samples, joint_forces_projection, pose_components
 from .linalg import truncated_pinv
 from .robot import Robot
+from .single_sample import system_one
 from .statics import pose_energy_gradient
 
 __all__ = [
@@ -176,8 +177,16 @@ def _system(robot: Robot, psi: np.ndarray, tau: np.ndarray, tool_offset):
     entries, rhs, rows = _system_components(robot, cols, taus, tool_offset, vector=N > 1)
     A = _pack(entries, N).reshape(N, 2 * n, 6)
     b = _pack(rhs, N)
-    C = _pack(rows, N).reshape(N, 2 * n, 3)
-    S = (C @ np.swapaxes(C, 1, 2)) * robot.coupling_weights
+    # S entry by entry on the components (a stacked (N, 6, 3) @ (N, 3, 6) product costs more)
+    m = 2 * n
+    weights = robot.coupling_weights.tolist()
+    R = [rows[3 * j:3 * j + 3] for j in range(m)]  # row j of C_k, j = 2k + c
+    S_entries = [None] * (m * m)
+    for j in range(m):
+        for l in range(j, m):
+            (x0, x1, x2), (y0, y1, y2) = R[j], R[l]
+            S_entries[m * j + l] = S_entries[m * l + j] = weights[j][l] * (x0 * y0 + x1 * y1 + x2 * y2)
+    S = _pack(S_entries, N).reshape(N, m, m)
     return A, b, S, _frobenius_inner(A, A)
 
 
@@ -235,15 +244,17 @@ _IDENTITY6 = [float(i == j) for i in range(6) for j in range(6)]
 def _estimate_single(psi: list, tau: list, robot: Robot, tool_offset, rcond: float):
     """The fast path of :func:`_estimate_flat` for one valid sample of a square system.
 
-    The component formulas on floats, then one LAPACK ``dgesv`` (LU with
-    partial pivoting) for ``A [W | X] = [b | I]``: the wrench and the inverse
-    X = (J_nx^T)^-1 at once.  The LU result is accepted under the rule of the
+    The system (15) on floats (:func:`~contwrench_ros.single_sample.system_one`),
+    then one LAPACK ``dgesv`` (LU with partial pivoting) for
+    ``A [W | X] = [b | I]``: the wrench and the inverse X = (J_nx^T)^-1 at once.  The LU result is accepted under the rule of the
     batch path (Frobenius condition below ``1 / rcond``); None when the sample
     needs the general path (not square, a straight segment, ill-conditioned).
     """
     if robot.n_config != 6 or THETA_0 in psi[0::2]:
         return None
-    entries, rhs, rows = _system_components(robot, psi, tau, tool_offset, vector=False)
+    system = system_one(robot, psi, tau, tool_offset)
+    entries, rhs, rows = (system if system is not None
+                          else _system_components(robot, psi, tau, tool_offset, vector=False))
     a = np.array(entries)
     A = a.reshape(6, 6)
     _, _, x, info = dgesv(A, np.array(rhs + _IDENTITY6).reshape(7, 6).T, overwrite_b=True)
@@ -352,7 +363,7 @@ def estimate_wrench(
                           valid=valid, reason=reasons, prior=prior)
 
 
-CHUNK_SIZE = 2048  # samples per block of a large batch (its temporaries stay in the caches)
+CHUNK_SIZE = 8192  # samples per block of a large batch (fastest here with two threads)
 
 
 def _workers() -> int:
