@@ -471,15 +471,15 @@ def _configuration_components(robot: Robot, q: list, xp) -> tuple[list, list]:
     """The closed-form inverse map on components (floats or vectors); see above."""
     psi, common = [], []
     shortening = (0.0, 0.0, 0.0)  # sum over proximal k of -cos(delta_ki) a_k (per unit radius)
-    for t in range(robot.n_segments):
-        r = float(robot.radii[t])
+    for t, const in enumerate(robot.segment_constants):
+        r = const.radii
         own = [q[3 * t + i] / r - shortening[i] for i in range(3)]  # this segment's -cos(delta_i) a
         common.append(r * (own[0] + own[1] + own[2]) / 3.0)
         a_cos = -2.0 * (own[0] - 0.5 * own[1] - 0.5 * own[2]) / 3.0  # sum_i own_i cos((i-1) beta)
         a_sin = 2.0 * _H3 * (own[1] - own[2]) / 3.0                    # sum_i own_i sin((i-1) beta)
         a = xp.hypot(a_cos, a_sin)
         delta = xp.where(a > 0.0, xp.atan2(a_sin, a_cos), 0.0)
-        psi += [THETA_0 - (a + float(robot.theta_cs[t])) / float(robot.kappas[t]), delta]
+        psi += [THETA_0 - (a + const.theta_cs) / const.kappas, delta]
         # cos(delta + (i-1) beta) a, from a cos(delta) and a sin(delta)
         ca = (a_cos, -0.5 * a_cos - _H3 * a_sin, -0.5 * a_cos + _H3 * a_sin)
         shortening = tuple(shortening[i] - ca[i] for i in range(3))
