@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from .linalg import _add, _cross, _dot, _mm, _mtv, _mv, _sub  # noqa: F401 (statics imports them from here)
+from .linalg import _add, _dot, _mm, _mv
 from .robot import Robot
 
 __all__ = [

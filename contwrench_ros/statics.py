@@ -22,8 +22,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kinematics import (ConfigurationState, PoseComponents, _add, _cross, _dg1_poly, _dg2_poly, _dot,
-                         _g1_poly, _g2_poly, _mtv, _mv, _sub, as_samples, evaluate)
+from .kinematics import (ConfigurationState, PoseComponents, _dg1_poly, _dg2_poly, _g1_poly, _g2_poly,
+                         as_samples, evaluate)
+from .linalg import _add, _cross, _dot, _mtv, _mv, _sub
 from .robot import Robot
 
 __all__ = [
