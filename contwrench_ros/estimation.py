@@ -177,17 +177,26 @@ def _system(robot: Robot, psi: np.ndarray, tau: np.ndarray, tool_offset):
     entries, rhs, rows = _system_components(robot, cols, taus, tool_offset, vector=N > 1)
     A = _pack(entries, N).reshape(N, 2 * n, 6)
     b = _pack(rhs, N)
-    # S entry by entry on the components (a stacked (N, 6, 3) @ (N, 3, 6) product costs more)
-    m = 2 * n
+    S = _pack(_coupling_entries(robot, rows), N).reshape(N, 2 * n, 2 * n)
+    return A, b, S, _frobenius_inner(A, A)
+
+
+def _coupling_entries(robot: Robot, rows: list) -> list:
+    """``S = J_nq^T J_nq`` (2n x 2n, row-major) from the C_k rows, entry by entry (floats or vectors).
+
+    ``S[j, l] = rho_max(k, k') (C_k[c] . C_k'[c'])`` for ``j = 2k + c``, ``l = 2k' + c'``
+    (block structure of (10)); on vectors this is cheaper than a stacked
+    (N, 2n, 3) @ (N, 3, 2n) product.
+    """
+    m = robot.n_config
     weights = robot.coupling_weights.tolist()
-    R = [rows[3 * j:3 * j + 3] for j in range(m)]  # row j of C_k, j = 2k + c
-    S_entries = [None] * (m * m)
+    R = [rows[3 * j:3 * j + 3] for j in range(m)]  # row j of C_k
+    S = [None] * (m * m)
     for j in range(m):
         for l in range(j, m):
             (x0, x1, x2), (y0, y1, y2) = R[j], R[l]
-            S_entries[m * j + l] = S_entries[m * l + j] = weights[j][l] * (x0 * y0 + x1 * y1 + x2 * y2)
-    S = _pack(S_entries, N).reshape(N, m, m)
-    return A, b, S, _frobenius_inner(A, A)
+            S[m * j + l] = S[m * l + j] = weights[j][l] * (x0 * y0 + x1 * y1 + x2 * y2)
+    return S
 
 
 def _frobenius_inner(M: np.ndarray, P: np.ndarray) -> np.ndarray:
@@ -246,9 +255,10 @@ def _estimate_single(psi: list, tau: list, robot: Robot, tool_offset, rcond: flo
 
     The system (15) on floats (:func:`~contwrench_ros.single_sample.system_one`),
     then one LAPACK ``dgesv`` (LU with partial pivoting) for
-    ``A [W | X] = [b | I]``: the wrench and the inverse X = (J_nx^T)^-1 at once.  The LU result is accepted under the rule of the
-    batch path (Frobenius condition below ``1 / rcond``); None when the sample
-    needs the general path (not square, a straight segment, ill-conditioned).
+    ``A [W | X] = [b | I]``: the wrench and the inverse X = (J_nx^T)^-1 at once.
+    The LU result is accepted under the rule of the batch path (Frobenius
+    condition below ``1 / rcond``); None when the sample needs the general
+    path (not square, a straight segment, ill-conditioned).
     """
     if robot.n_config != 6 or THETA_0 in psi[0::2]:
         return None
@@ -265,11 +275,21 @@ def _estimate_single(psi: list, tau: list, robot: Robot, tool_offset, rcond: flo
     if not cond * rcond < 1.0:
         return None
     C = np.array(rows).reshape(6, 3)
-    S = (C @ C.T) * robot.coupling_weights  # J_nq^T J_nq
+    S = (C @ C.T) * robot.coupling_weights  # J_nq^T J_nq; on floats, faster than _coupling_entries
     W = x[:, 0]
     r = A @ W - rhs
     chi = math.sqrt(max(float(np.vdot(X @ S, X)), 0.0))
     return W, chi, cond, math.sqrt(float(r @ r))
+
+
+def _one_sample(p: list, t: list, robot: Robot, tool_offset, rcond: float, subtract_offsets: bool):
+    """Reason ('' when usable) and the fast-path solution of one sample (None: the general path)."""
+    reason = _check_one(p, t)
+    if reason:
+        return reason, None
+    if subtract_offsets and robot.has_load_cell_offsets:
+        t = [v - o for v, o in zip(t, robot.load_cell_offsets.tolist())]
+    return "", _estimate_single(p, t, robot, tool_offset, rcond)
 
 
 def _fast_single(robot: Robot, psi, tau, tool_offset, rcond: float, subtract_offsets: bool):
@@ -286,12 +306,9 @@ def _fast_single(robot: Robot, psi, tau, tool_offset, rcond: float, subtract_off
         t = tau.tolist() if isinstance(tau, np.ndarray) else [float(v) for v in tau]
     except (TypeError, ValueError):
         return None
-    if (len(p) != robot.n_config or len(t) != robot.n_joints or not isinstance(p[0], float)
-            or not isinstance(t[0], float) or not rcond > 0.0 or _check_one(p, t)):
+    if not (isinstance(p[0], float) and isinstance(t[0], float) and rcond > 0.0):
         return None
-    if subtract_offsets and robot.has_load_cell_offsets:
-        t = [v - o for v, o in zip(t, robot.load_cell_offsets.tolist())]
-    one = _estimate_single(p, t, robot, tool_offset, rcond)
+    one = _one_sample(p, t, robot, tool_offset, rcond, subtract_offsets)[1]
     if one is None:
         return None
     W, chi, cond, residual = one
@@ -375,15 +392,14 @@ def _estimate_flat(flat, tau_flat, robot, prior, tool_offset, u, rcond, subtract
     N = flat.shape[0]
     if N == 1:
         psi1, tau1 = flat[0].tolist(), tau_flat[0].tolist()
-        reason = _check_one(psi1, tau1)
-        if reason == "" and prior == "min_norm":
-            if subtract_offsets and robot.has_load_cell_offsets:
-                tau1 = [t - o for t, o in zip(tau1, robot.load_cell_offsets.tolist())]
-            one = _estimate_single(psi1, tau1, robot, tool_offset, rcond)
-            if one is not None:
-                W, chi, cond, residual = one
-                return (W[None], np.array([chi]), np.array([6]), np.array([min(cond, 1e16)]),
-                        np.array([residual]), np.array([True]), np.array([""], dtype=object))
+        if prior == "min_norm":
+            reason, one = _one_sample(psi1, tau1, robot, tool_offset, rcond, subtract_offsets)
+        else:
+            reason, one = _check_one(psi1, tau1), None
+        if one is not None:
+            W, chi, cond, residual = one
+            return (W[None], np.array([chi]), np.array([6]), np.array([min(cond, 1e16)]),
+                    np.array([residual]), np.array([True]), np.array([""], dtype=object))
         reasons = np.array([reason], dtype=object)
     else:
         reasons = check_samples(robot, flat, tau_flat)

@@ -84,7 +84,6 @@ class Segment:
     theta_c: float = 0.0
 
 
-
 class SegmentConstants(NamedTuple):
     """One segment's model constants as Python floats (see :class:`Robot` arrays)."""
 
@@ -95,6 +94,7 @@ class SegmentConstants(NamedTuple):
     ei_primary: float
     ei_secondary: float
     gammas: float
+
 
 @dataclass(frozen=True, eq=False)
 class Robot:

@@ -103,21 +103,13 @@ def _vector_parameter(value, size: int, name: str) -> np.ndarray:
     return arr
 
 
+# Gives the CPU to another runnable thread, if any; a no-op where os.sched_yield is absent.
+# Called right after ``wrench``: measured on the 2-core machine it lowered the median
+# latency seen by a local subscriber from 1.28-1.52 to 1.13-1.36 times a bare relay's,
+# because the subscriber no longer waits for this thread's secondary outputs (filter,
+# ``wrench_filtered``, ``performance_index``). With a core free it returns at once.
+_yield_cpu = getattr(os, "sched_yield", lambda: None)
 
-def _yield_cpu() -> None:
-    """Give the CPU to another runnable thread, if any (``sched_yield``; a no-op where absent).
-
-    Measured on the 2-core machine: yielding right after ``wrench`` lowered
-    the median latency seen by a local subscriber from 1.28-1.52 to
-    1.13-1.36 times a bare relay's, because the subscriber no longer waits
-    for this thread's secondary outputs (filter, ``wrench_filtered``,
-    ``performance_index``). With a core free it returns at once.
-    """
-    if _SCHED_YIELD is not None:
-        _SCHED_YIELD()
-
-
-_SCHED_YIELD = getattr(os, "sched_yield", None)
 
 class WrenchEstimatorNode(Node):
     """Pairs joint forces with configurations and publishes the estimated wrench."""
