@@ -13,9 +13,13 @@ Measures, in one run, on the Table II three-segment robot:
   package's float component formulas, so its ratio measures the method; the
   second ("numpy-literal", ``bench/paper_literal.py``) is the paper written
   as small numpy matrices without the package.  The target is judged
-  against the faster of the two;
+  against the faster of the two.  The three are timed in turn on each pose
+  (best of several calls each), so a slow spell of the machine hits all of
+  them, not one;
 * batch throughput for N samples (default 100,000) in one call, best of a
-  few repetitions, plus the same with one worker thread.
+  few repetitions, with the helper processes of :mod:`contwrench_ros.parallel`
+  (started and ready first; their start-up time is printed apart), and the
+  same in one process (``CONTWRENCH_WORKERS=1``).
 
 Targets (issue 2): single median <= 50 us and >= 10x faster than the
 baseline; batch >= 1,000,000 samples/s.  Prints the figures; exit code 0
@@ -26,6 +30,7 @@ Run: ``python bench/bench_core.py [--samples N] [--repeat K] [--check]``.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -36,7 +41,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # paper_literal, also under python -P
 import paper_literal  # noqa: E402
 
-from contwrench_ros import estimation  # noqa: E402
+from contwrench_ros import parallel  # noqa: E402
 from contwrench_ros.estimation import estimate_wrench  # noqa: E402
 from contwrench_ros.kinematics import THETA_0, pose_components  # noqa: E402
 from contwrench_ros.robot import load_preset  # noqa: E402
@@ -76,16 +81,38 @@ def literal_baseline(robot, psi: np.ndarray, tau: np.ndarray, step: float = 1e-7
     return wrench, chi
 
 
-def time_each(fn, inputs, repeat: int) -> list[float]:
-    """Per-call times (s): each input called ``repeat`` times in a row, the best kept."""
-    times = []
-    for args in inputs:
+def batch_rate(robot, psi, tau, repeat: int, processes: int | None = None) -> float:
+    """Best time (s) of ``repeat`` batch estimates; ``processes`` sets CONTWRENCH_WORKERS for them."""
+    saved = os.environ.get("CONTWRENCH_WORKERS")
+    if processes is not None:
+        os.environ["CONTWRENCH_WORKERS"] = str(processes)
+    try:
         best = float("inf")
         for _ in range(repeat):
             t0 = time.perf_counter()
-            fn(*args)
+            estimate_wrench(robot, psi, tau)
             best = min(best, time.perf_counter() - t0)
-        times.append(best)
+        return best
+    finally:
+        if processes is not None:
+            if saved is None:
+                del os.environ["CONTWRENCH_WORKERS"]
+            else:
+                os.environ["CONTWRENCH_WORKERS"] = saved
+
+
+def time_interleaved(fns_repeats, inputs) -> list[list[float]]:
+    """Per-call times (s) of each (fn, repeat): for every input all fns in turn, each called ``repeat``
+    times in a row, the best kept; interleaved so that the machine's slow spells hit every fn alike."""
+    times = [[] for _ in fns_repeats]
+    for args in inputs:
+        for out, (fn, repeat) in zip(times, fns_repeats):
+            best = float("inf")
+            for _ in range(repeat):
+                t0 = time.perf_counter()
+                fn(*args)
+                best = min(best, time.perf_counter() - t0)
+            out.append(best)
     return times
 
 
@@ -116,10 +143,11 @@ def main(argv=None) -> int:
                        abs(float(est.chi) - chi_np) / chi_np)
 
     inputs = list(zip(psi, tau))
-    fast = time_each(lambda p, t: estimate_wrench(robot, p, t), inputs, args.repeat)
     base_rep = max(3, args.repeat // 4)
-    base_c = time_each(lambda p, t: literal_baseline(robot, p, t), inputs, base_rep)
-    base_np = time_each(lambda p, t: paper_literal.estimate(robot, p, t), inputs, base_rep)
+    fast, base_c, base_np = time_interleaved([
+        (lambda p, t: estimate_wrench(robot, p, t), args.repeat),
+        (lambda p, t: literal_baseline(robot, p, t), base_rep),
+        (lambda p, t: paper_literal.estimate(robot, p, t), base_rep)], inputs)
     med_fast, med_c, med_np = statistics.median(fast), statistics.median(base_c), statistics.median(base_np)
     med_base = min(med_c, med_np)
     p90_fast = float(np.percentile(fast, 90))
@@ -127,21 +155,11 @@ def main(argv=None) -> int:
     N = args.samples
     big_psi = random_poses(robot, N, rng)
     big_tau = rng.normal(scale=0.5, size=(N, robot.n_joints))
-    batch_best = float("inf")
-    for _ in range(5):
-        t0 = time.perf_counter()
-        estimate_wrench(robot, big_psi, big_tau)
-        batch_best = min(batch_best, time.perf_counter() - t0)
-    saved = estimation._workers
-    estimation._workers = lambda: 1
-    try:
-        one_best = float("inf")
-        for _ in range(3):
-            t0 = time.perf_counter()
-            estimate_wrench(robot, big_psi, big_tau)
-            one_best = min(one_best, time.perf_counter() - t0)
-    finally:
-        estimation._workers = saved
+    one_best = batch_rate(robot, big_psi, big_tau, 3, processes=1)
+    t0 = time.perf_counter()
+    ready = parallel.start_helpers(wait=30.0)  # the helper's start-up, measured apart
+    start_up = time.perf_counter() - t0
+    batch_best = batch_rate(robot, big_psi, big_tau, 5)
     # batch == single on a sample of rows
     est_b = estimate_wrench(robot, big_psi[:500], big_tau[:500])
     est_s = np.array([estimate_wrench(robot, p, t).wrench for p, t in zip(big_psi[:500], big_tau[:500])])
@@ -158,7 +176,8 @@ def main(argv=None) -> int:
           f"({med_c / med_fast:.1f}x), numpy-literal median {med_np * 1e6:8.1f} us ({med_np / med_fast:.1f}x)")
     print(f"  speed-up over the faster literal baseline: {ratio:6.1f}x  [target >= 10x]")
     print(f"  batch N = {N}: {batch_best * 1e3:7.1f} ms -> {rate:,.0f} samples/s  [target >= 1,000,000/s]"
-          f"  (one thread: {N / one_best:,.0f} samples/s)")
+          f"  ({parallel.process_count()} processes; one process: {N / one_best:,.0f} samples/s; "
+          f"{ready} helper(s) started in {start_up:.2f} s)")
     print(f"  batch vs single-sample max abs. wrench difference (500 rows): {batch_single:.2e}")
     ok = med_fast <= 50e-6 and ratio >= 10.0 and rate >= 1e6
     print(f"  targets {'met' if ok else 'NOT met'}")

@@ -30,8 +30,6 @@ are reported per sample in ``reason`` and their wrench is zero with
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from itertools import chain
 from typing import Sequence
@@ -39,6 +37,7 @@ from typing import Sequence
 import numpy as np
 from scipy.linalg.lapack import dgesv
 
+from . import parallel
 from .kinematics import THETA_0, _as_batch, as_samples, joint_forces_projection, pose_components
 from .linalg import truncated_pinv
 from .robot import Robot
@@ -225,7 +224,7 @@ def _pseudo_inverse(A: np.ndarray, rcond: float, straight: np.ndarray, normA2: n
     fast = ~straight
     X = None
     if fast.any():
-        Af = np.ascontiguousarray(A if fast.all() else A[fast])
+        Af = A if fast.all() else A[fast]  # inv gathers each matrix itself: no contiguous copy first
         try:
             Xf = np.linalg.inv(Af)
         except np.linalg.LinAlgError:  # an exactly singular sample among them: all through the SVD
@@ -248,6 +247,7 @@ def _pseudo_inverse(A: np.ndarray, rcond: float, straight: np.ndarray, normA2: n
 
 
 _IDENTITY6 = [float(i == j) for i in range(6) for j in range(6)]
+_vdot, _sqrt = np.vdot, math.sqrt
 
 
 def _estimate_single(psi: list, tau: list, robot: Robot, tool_offset, rcond: float):
@@ -255,31 +255,35 @@ def _estimate_single(psi: list, tau: list, robot: Robot, tool_offset, rcond: flo
 
     The system (15) on floats (:func:`~contwrench_ros.single_sample.system_one`),
     then one LAPACK ``dgesv`` (LU with partial pivoting) for
-    ``A [W | X] = [b | I]``: the wrench and the inverse X = (J_nx^T)^-1 at once.
-    The LU result is accepted under the rule of the batch path (Frobenius
-    condition below ``1 / rcond``); None when the sample needs the general
-    path (not square, a straight segment, ill-conditioned).
+    ``A [W | X] = [b | I]``: the wrench and the inverse X = (J_nx^T)^-1 at once;
+    chi (23) as ``||X J_nq^T||_F`` with J_nq^T spread from the C_k rows by
+    ``Robot.coupling_radii``.  Every array comes from one buffer, because at
+    one sample each numpy call costs more than its arithmetic.  The LU
+    result is accepted under the rule of the batch path (Frobenius condition
+    below ``1 / rcond``); None when the sample needs the general path (not
+    square, a straight segment, ill-conditioned).
     """
     if robot.n_config != 6 or THETA_0 in psi[0::2]:
         return None
     system = system_one(robot, psi, tau, tool_offset)
     entries, rhs, rows = (system if system is not None
                           else _system_components(robot, psi, tau, tool_offset, vector=False))
-    a = np.array(entries)
+    buf = np.array(entries + rhs + _IDENTITY6 + rows)
+    a = buf[:36]
     A = a.reshape(6, 6)
-    _, _, x, info = dgesv(A, np.array(rhs + _IDENTITY6).reshape(7, 6).T, overwrite_b=True)
+    B = buf[36:78].reshape(7, 6).T  # [b | I], column-major as LAPACK wants it
+    _, _, x, info = dgesv(A, B)
     if info != 0:
         return None
     X = x[:, 1:]
-    cond = math.sqrt(float(a @ a) * float(np.vdot(X, X)))
+    cond = _sqrt(_vdot(a, a) * _vdot(X, X))
     if not cond * rcond < 1.0:
         return None
-    C = np.array(rows).reshape(6, 3)
-    S = (C @ C.T) * robot.coupling_weights  # J_nq^T J_nq; on floats, faster than _coupling_entries
     W = x[:, 0]
-    r = A @ W - rhs
-    chi = math.sqrt(max(float(np.vdot(X @ S, X)), 0.0))
-    return W, chi, cond, math.sqrt(float(r @ r))
+    Y = X @ (buf[78:].reshape(6, 1, 3) * robot.coupling_radii).reshape(6, 9)  # X J_nq^T
+    r = A @ W
+    r -= B[:, 0]
+    return W, _sqrt(_vdot(Y, Y)), cond, _sqrt(_vdot(r, r))
 
 
 def _one_sample(p: list, t: list, robot: Robot, tool_offset, rcond: float, subtract_offsets: bool):
@@ -312,15 +316,18 @@ def _fast_single(robot: Robot, psi, tau, tool_offset, rcond: float, subtract_off
     if one is None:
         return None
     W, chi, cond, residual = one
-    # numpy scalars: 0-d like the batch fields of a single sample, cheaper than 0-d arrays
-    return WrenchEstimate(wrench=W, chi=np.float64(chi), rank=np.int64(6), cond=np.float64(min(cond, 1e16)),
-                          residual=np.float64(residual), valid=np.True_, reason=np.str_(""),
-                          prior="min_norm")
+    # numpy scalars: 0-d like the batch fields of a single sample, cheaper than 0-d arrays;
+    # positional, in field order (keywords cost more than the estimate's last steps)
+    return WrenchEstimate(W, np.float64(chi), _RANK6, np.float64(min(cond, 1e16)), np.float64(residual),
+                          np.True_, _NO_REASON, "min_norm")
+
+
+_RANK6, _NO_REASON = np.int64(6), np.str_("")  # immutable numpy scalars, shared by every fast result
 
 
 def _apply(M: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Matrix-vector product over a stack: (N, i, j) @ (N, j) -> (N, i)."""
-    return (M @ v[:, :, None])[:, :, 0]
+    """Matrix-vector product over a stack: (N, i, j) @ (N, j) -> (N, i) (einsum: cheaper than matmul here)."""
+    return np.einsum("nij,nj->ni", M, v)
 
 
 def estimate_wrench(
@@ -338,7 +345,9 @@ def estimate_wrench(
     ``robot.load_cell_offsets`` are subtracted from tau first unless
     ``subtract_offsets`` is False.  ``direction`` (in {b1}) is needed by the
     ``direction`` prior.  Rows with unusable input get ``valid = False``, a
-    reason and a zero wrench.
+    reason and a zero wrench.  A batch runs in blocks of CHUNK_SIZE samples;
+    one of ``parallel.MIN_PARALLEL_ROWS`` or more is split between helper
+    processes (:mod:`~contwrench_ros.parallel`), with the same results.
     """
     if prior == "min_norm":
         one = _fast_single(robot, psi, tau, tool_offset, rcond, subtract_offsets)
@@ -361,18 +370,12 @@ def estimate_wrench(
     tau_flat = as_samples(tau, robot.n_joints, shape, "tau")
     N = flat.shape[0]
     job = (robot, prior, tool_offset, u, rcond, subtract_offsets)
-    if N > CHUNK_SIZE:
-        # blocks that stay in the caches; numpy releases the GIL in its kernels, so blocks
-        # run on all cores
-        starts = range(0, N, CHUNK_SIZE)
-        block = lambda i: _estimate_flat(flat[i:i + CHUNK_SIZE], tau_flat[i:i + CHUNK_SIZE], *job)  # noqa: E731
-        workers = _workers()
-        if workers > 1:
-            with ThreadPoolExecutor(max_workers=workers) as pool:
-                parts = list(pool.map(block, starts))
-        else:
-            parts = [block(i) for i in starts]
-        fields = [np.concatenate(arrays) for arrays in zip(*parts)]
+    if N > CHUNK_SIZE:  # blocks that stay in the caches, shared with the helper processes
+        out, why = parallel.map_rows(_estimate_rows, (flat, tau_flat), _ROW_OUTPUTS, job)
+        reasons = np.full(N, "", dtype=object)
+        reasons[list(why)] = list(why.values())
+        fields = (out[:, :6], out[:, 6], out[:, 7].astype(np.int64), out[:, 8], out[:, 9], out[:, 10] != 0.0,
+                  reasons)
     else:
         fields = _estimate_flat(flat, tau_flat, *job)
     W, chi, rank, cond, residual, valid, reasons = (f.reshape(shape + f.shape[1:]) for f in fields)
@@ -380,11 +383,29 @@ def estimate_wrench(
                           valid=valid, reason=reasons, prior=prior)
 
 
-CHUNK_SIZE = 8192  # samples per block of a large batch (fastest here with two threads)
+CHUNK_SIZE = 8192  # samples per block of a large batch (fastest here)
+_ROW_OUTPUTS = 11  # wrench (6), chi, rank, cond, residual, valid
 
 
-def _workers() -> int:
-    return min(4, os.cpu_count() or 1)
+def _estimate_rows(flat: np.ndarray, tau_flat: np.ndarray, robot: Robot, prior, tool_offset, u, rcond,
+                   subtract_offsets):
+    """One share of a large batch, for :func:`~contwrench_ros.parallel.map_rows`.
+
+    Returns the float outputs ``[wrench, chi, rank, cond, residual, valid]``
+    (n, 11) and the reasons of the rejected rows {row: reason}, computed
+    block by block of CHUNK_SIZE samples.
+    """
+    out = np.empty((flat.shape[0], _ROW_OUTPUTS))
+    why = {}
+    for i in range(0, flat.shape[0], CHUNK_SIZE):
+        W, chi, rank, cond, residual, valid, reasons = _estimate_flat(
+            flat[i:i + CHUNK_SIZE], tau_flat[i:i + CHUNK_SIZE], robot, prior, tool_offset, u, rcond,
+            subtract_offsets)
+        o = out[i:i + CHUNK_SIZE]
+        o[:, :6] = W
+        o[:, 6], o[:, 7], o[:, 8], o[:, 9], o[:, 10] = chi, rank, cond, residual, valid
+        why.update((i + int(j), reasons[j]) for j in np.flatnonzero(~valid))
+    return out, why
 
 
 def _estimate_flat(flat, tau_flat, robot, prior, tool_offset, u, rcond, subtract_offsets):

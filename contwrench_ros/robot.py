@@ -143,6 +143,9 @@ class Robot:
         rho = np.cumsum((arrays["radii"] ** 2)[::-1])[::-1]
         seg_of = np.arange(2 * len(seg)) // 2
         arrays["coupling_weights"] = rho[np.maximum.outer(seg_of, seg_of)]
+        # radii of the coupled J_nq^T (10): row (k, c), column block t holds r_t C_k[c] for t >= k
+        arrays["coupling_radii"] = np.where(seg_of[:, None] <= np.arange(len(seg))[None, :],
+                                            arrays["radii"][None, :], 0.0)[:, :, None]
         for key, value in arrays.items():
             value.setflags(write=False)
             object.__setattr__(self, key, value)

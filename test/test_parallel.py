@@ -1,0 +1,160 @@
+"""Large batches split between this process and real helper processes (contwrench_ros.parallel)."""
+from __future__ import annotations
+
+import glob
+import logging
+import math
+import os
+
+import numpy as np
+import pytest
+
+from contwrench_ros import parallel
+from contwrench_ros.estimation import estimate_wrench
+from contwrench_ros.kinematics import THETA_0
+from contwrench_ros.robot import load_preset
+
+N = parallel.MIN_PARALLEL_ROWS + 8_000  # large enough for the helpers, small enough to be quick
+FIELDS = ("wrench", "chi", "rank", "cond", "residual", "valid", "reason")
+
+
+@pytest.fixture(scope="module")
+def batch():
+    rng = np.random.default_rng(77)
+    robot = load_preset()
+    psi = np.empty((N, 6))
+    psi[:, 0::2] = THETA_0 - rng.uniform(0.1, 1.3, (N, 3))
+    psi[:, 1::2] = rng.uniform(-math.pi, math.pi, (N, 3))
+    psi[N // 3, 2] = THETA_0  # a straight segment (the SVD path) in this process's share
+    psi[N - 5, 0] = THETA_0  # and one in the helper's
+    tau = rng.normal(scale=0.5, size=(N, 9))
+    tau[7, 4] = np.nan  # rejected rows in both shares
+    psi[N - 100, 3] = np.inf
+    psi[N - 200, 0] = THETA_0 - 4.0  # bending angle beyond pi
+    return robot, psi, tau
+
+
+@pytest.fixture
+def helpers(monkeypatch):
+    """Two computing processes (two helpers), started and ready; stopped afterwards."""
+    monkeypatch.setenv("CONTWRENCH_WORKERS", "2")
+    parallel.stop_helpers()
+    assert parallel.start_helpers(wait=60.0) == 2, "the helper processes did not become ready"
+    yield parallel._helpers
+    parallel.stop_helpers()
+
+
+def one_process(robot, psi, tau, monkeypatch):
+    with monkeypatch.context() as m:
+        m.setenv("CONTWRENCH_WORKERS", "1")
+        return estimate_wrench(robot, psi, tau)
+
+
+def cpu_ticks(pid: int) -> int:
+    """User + system CPU time of a process, in clock ticks (/proc/<pid>/stat)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return int(fields[11]) + int(fields[12])
+
+
+def assert_same(a, b):
+    for name in FIELDS:
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.shape == y.shape and x.dtype == y.dtype, name
+        assert np.array_equal(x, y), f"{name} differs between one and two processes"
+
+
+def test_split_batch_equals_one_process(batch, helpers, monkeypatch):
+    robot, psi, tau = batch
+    before = [cpu_ticks(h.proc.pid) for h in helpers]
+    two = estimate_wrench(robot, psi, tau)
+    assert all(cpu_ticks(h.proc.pid) > t for h, t in zip(helpers, before)), "a helper did no work"
+    assert_same(two, one_process(robot, psi, tau, monkeypatch))
+    assert not two.valid[7] and "joint forces" in two.reason[7]
+    assert not two.valid[N - 100] and "configuration psi" in two.reason[N - 100]
+    assert not two.valid[N - 200] and "exceeds pi" in two.reason[N - 200]
+    assert two.rank[N // 3] == 5 and two.rank[N - 5] == 5  # straight segments, both shares
+    assert int(two.valid.sum()) == N - 3
+    assert np.isfinite(two.wrench).all()
+
+
+def test_batch_shape_is_kept(batch, helpers):
+    robot, psi, tau = batch
+    est = estimate_wrench(robot, psi.reshape(2, N // 2, 6), tau.reshape(2, N // 2, 9))
+    assert est.wrench.shape == (2, N // 2, 6) and est.reason.shape == (2, N // 2)
+    assert est.reason[0, 7] != "" and est.reason[1, N // 2 - 100] != ""
+
+
+def test_dead_helper_loses_no_rows(batch, helpers, monkeypatch, caplog):
+    robot, psi, tau = batch
+    survivor = helpers[1]
+    helpers[0].proc.kill()
+    helpers[0].proc.wait()
+    before = cpu_ticks(survivor.proc.pid)
+    with caplog.at_level(logging.WARNING, logger="contwrench_ros.parallel"):
+        est = estimate_wrench(robot, psi, tau)  # the survivor and this process share the rows
+    assert "exited" in caplog.text
+    assert cpu_ticks(survivor.proc.pid) > before
+    assert_same(est, one_process(robot, psi, tau, monkeypatch))
+
+
+def test_helper_dying_during_a_job_loses_no_rows(batch, helpers, monkeypatch, caplog):
+    robot, psi, tau = batch
+    send = parallel._Helper.send
+
+    def send_then_die(self, message):  # the helper gets the job, then dies before answering
+        send(self, message)
+        if "rows" in message:
+            self.proc.kill()
+            self.proc.wait()
+
+    monkeypatch.setattr(parallel._Helper, "send", send_then_die)
+    with caplog.at_level(logging.WARNING, logger="contwrench_ros.parallel"):
+        est = estimate_wrench(robot, psi, tau)
+    assert "job failed" in caplog.text
+    assert parallel._helpers == []  # both dropped
+    monkeypatch.setattr(parallel._Helper, "send", send)
+    assert_same(est, one_process(robot, psi, tau, monkeypatch))
+
+
+def test_helper_error_is_reported_and_rows_run_here(batch, helpers, monkeypatch, caplog):
+    robot, psi, tau = batch
+    monkeypatch.setattr(parallel, "_function_name", lambda func: "contwrench_ros.estimation:no_such_function")
+    with caplog.at_level(logging.WARNING, logger="contwrench_ros.parallel"):
+        est = estimate_wrench(robot, psi, tau)
+    assert "AttributeError" in caplog.text and "no_such_function" in caplog.text
+    monkeypatch.undo()
+    assert_same(est, one_process(robot, psi, tau, monkeypatch))
+
+
+def test_no_shared_memory_files_are_left_and_stop_ends_the_helper(batch, helpers):
+    robot, psi, tau = batch
+    estimate_wrench(robot, psi, tau)
+    assert glob.glob("/dev/shm/contwrench-*") == []
+    stopped = list(helpers)
+    parallel.stop_helpers()
+    assert parallel._helpers == [] and [h.proc.returncode for h in stopped] == [0, 0]  # each saw the end of its jobs
+
+
+def test_small_batches_and_one_worker_start_no_helper(batch, monkeypatch):
+    robot, psi, tau = batch
+    parallel.stop_helpers()
+    monkeypatch.setenv("CONTWRENCH_WORKERS", "2")
+    estimate_wrench(robot, psi[:parallel.MIN_PARALLEL_ROWS - 1], tau[:parallel.MIN_PARALLEL_ROWS - 1])
+    assert parallel._helpers == []
+    monkeypatch.setenv("CONTWRENCH_WORKERS", "1")
+    estimate_wrench(robot, psi, tau)
+    assert parallel._helpers == []
+
+
+@pytest.mark.parametrize("value", ["0", "two", "-3", "1.5"])
+def test_bad_worker_count_names_the_variable(batch, monkeypatch, value):
+    robot, psi, tau = batch
+    monkeypatch.setenv("CONTWRENCH_WORKERS", value)
+    with pytest.raises(ValueError, match="CONTWRENCH_WORKERS"):
+        estimate_wrench(robot, psi, tau)
+
+
+def test_only_package_functions_run_in_helpers():
+    with pytest.raises(ValueError, match="module-level function of contwrench_ros"):
+        parallel.map_rows(np.sum, (np.zeros((4, 2)),), 1)
