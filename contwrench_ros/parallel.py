@@ -47,6 +47,7 @@ import json
 import logging
 import os
 import select
+import signal
 import subprocess
 import sys
 import tempfile
@@ -363,14 +364,22 @@ def _serve(stdin, stdout) -> None:
 
 
 def _main(modules: Sequence[str]) -> None:
-    """Helper entry point: import the modules, say ready, serve; stray prints go to stderr."""
+    """Helper entry point: import the modules, say ready, serve; stray prints go to stderr.
+
+    Ctrl-C reaches the whole process group: the helper ignores it and ends
+    with its parent (end of stdin), or quietly when the parent is gone.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     channel = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)
     for module in modules:
         importlib.import_module(module)
     channel.write(_READY)
     channel.flush()
-    _serve(sys.stdin.buffer, channel)
+    try:
+        _serve(sys.stdin.buffer, channel)
+    except BrokenPipeError:  # the parent died during a job
+        os._exit(0)  # nothing to flush to
 
 
 if __name__ == "__main__":

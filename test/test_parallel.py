@@ -5,6 +5,12 @@ import glob
 import logging
 import math
 import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import os
 
 import numpy as np
 import pytest
@@ -158,3 +164,45 @@ def test_bad_worker_count_names_the_variable(batch, monkeypatch, value):
 def test_only_package_functions_run_in_helpers():
     with pytest.raises(ValueError, match="module-level function of contwrench_ros"):
         parallel.map_rows(np.sum, (np.zeros((4, 2)),), 1)
+
+
+@pytest.mark.parametrize("how", ["parent killed", "ctrl-c to the group"])
+def test_helpers_end_with_their_parent(tmp_path, how):
+    """No helper outlives its parent: killed outright (no atexit) or by Ctrl-C, which helpers ignore."""
+    script = tmp_path / "parent.py"
+    script.write_text(textwrap.dedent("""
+        import os, sys, time
+        os.environ["CONTWRENCH_WORKERS"] = "2"
+        from contwrench_ros import parallel
+        assert parallel.start_helpers(wait=60.0) == 2
+        print(" ".join(str(h.proc.pid) for h in parallel._helpers), flush=True)
+        time.sleep(120)
+    """))
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True, start_new_session=True)
+    try:
+        pids = [int(p) for p in parent.stdout.readline().split()]
+        assert len(pids) == 2 and all(_alive(pid) for pid in pids)
+        if how == "parent killed":
+            parent.kill()
+        else:
+            os.killpg(parent.pid, signal.SIGINT)
+        stderr = parent.communicate(timeout=30)[1]
+        deadline = time.monotonic() + 30
+        while any(_alive(pid) for pid in pids) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(_alive(pid) for pid in pids), "a helper outlived its parent"
+        assert stderr.count("Traceback") <= (how != "parent killed"), stderr  # the parent's own KeyboardInterrupt only
+    finally:
+        if parent.poll() is None:
+            os.killpg(parent.pid, signal.SIGKILL)
+            parent.wait()
+
+
+def _alive(pid: int) -> bool:
+    """True while the process exists and is not a zombie."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
