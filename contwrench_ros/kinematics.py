@@ -152,12 +152,17 @@ class PoseComponents:
     R_base: list
     P_base: list
     P_end: list
-    R_tip: tuple
     P_tip: tuple
     P_ref: tuple
     v_end: list
     w: list
     jx: list
+
+    @cached_property
+    def R_tip(self) -> tuple:
+        """``b1 R g_n``, the distal end disk's rotation: composed on first use (the estimator needs it
+        only with a tool offset)."""
+        return _mm(self.R_base[-1], self.segments[-1].R)
 
 
 def _arc_closed(phi, sp, cp, omc, safe):
@@ -250,20 +255,20 @@ def pose_components(robot: Robot, psi_columns, tool_offset=None, vector: bool | 
         P_end.append(P)
         v_end.append((cols[1], cols[2]))
         w.append((cols[3], cols[4]))
-        R = _mm(R, seg.R)
-    R_tip, P_tip = R, P
-    P_ref = P_tip
+        if t + 1 < robot.n_segments:  # the tip's own rotation is composed on demand (R_tip)
+            R = _mm(R, seg.R)
+    pose = PoseComponents(xp, robot, segments, R_base, P_base, P_end, P, P, v_end, w, [])
     if tool_offset is not None and any(float(c) != 0.0 for c in tool_offset):
-        P_ref = _add(P_tip, _mv(R_tip, tuple(float(c) for c in tool_offset)))
-    px, py, pz = P_ref
-    jx = []
+        pose.P_ref = _add(P, _mv(pose.R_tip, tuple(float(c) for c in tool_offset)))
+    px, py, pz = pose.P_ref
     for t in range(robot.n_segments):
         e = P_end[t]
         a0, a1, a2 = px - e[0], py - e[1], pz - e[2]  # arm from segment t's end disk to the reference
         for (v0, v1, v2), wc in zip(v_end[t], w[t]):
             w0, w1, w2 = wc  # v + w x arm, then w
-            jx.append((v0 + (w1 * a2 - w2 * a1), v1 + (w2 * a0 - w0 * a2), v2 + (w0 * a1 - w1 * a0), w0, w1, w2))
-    return PoseComponents(xp, robot, segments, R_base, P_base, P_end, R_tip, P_tip, P_ref, v_end, w, jx)
+            pose.jx.append((v0 + (w1 * a2 - w2 * a1), v1 + (w2 * a0 - w0 * a2), v2 + (w0 * a1 - w1 * a0),
+                            w0, w1, w2))
+    return pose
 
 
 def joint_forces_projection(pose: PoseComponents, tau) -> list:

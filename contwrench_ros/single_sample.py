@@ -38,6 +38,7 @@ def system_one(robot: Robot, psi: Sequence[float], tau: Sequence[float],
     rhs: list = [0.0] * (2 * n)
     rows: list = []
     ends, twists, cos_sin = [], [], []
+    tool = tool_offset is not None and any(float(c) != 0.0 for c in tool_offset)
     R = None
     px = py = pz = 0.0
     for t, const in enumerate(robot.segment_constants):
@@ -67,22 +68,26 @@ def system_one(robot: Robot, psi: Sequence[float], tau: Sequence[float],
         vectors = ((Lf1 * cd, -Lf1 * sd, L * f3),
                    (Lf2 * cd, -Lf2 * sd, L * f4), (-Lf1 * sd, -Lf1 * cd, zero),
                    (-sd, -cd, zero), (cd * sp, -sd * sp, cp - 1.0))
-        cs_omc = cd * sd * omc
-        Rt = (cd * cd * cp + sd * sd, cs_omc, cd * sp,
-              cs_omc, sd * sd * cp + cd * cd, -sd * sp,
-              -cd * sp, sd * sp, cp)
+        rotate = t + 1 < n or tool  # b1 R b_t+1: the last segment's only for a tool offset
+        if rotate:
+            cs_omc = cd * sd * omc
+            Rt = (cd * cd * cp + sd * sd, cs_omc, cd * sp,
+                  cs_omc, sd * sd * cp + cd * cd, -sd * sp,
+                  -cd * sp, sd * sp, cp)
         if R is None:  # segment 1: {b1} itself
             (qx, qy, qz), v0, v1, w0, w1 = vectors
-            R = Rt
+            if rotate:
+                R = Rt
         else:  # into {b1}: b1 R b_t times each vector, then b1 R b_t+1
             r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
             (qx, qy, qz), v0, v1, w0, w1 = [
                 (r0 * x + r1 * y + r2 * z, r3 * x + r4 * y + r5 * z, r6 * x + r7 * y + r8 * z)
                 for x, y, z in vectors]
-            b0, b1, b2, b3, b4, b5, b6, b7, b8 = Rt
-            R = (r0 * b0 + r1 * b3 + r2 * b6, r0 * b1 + r1 * b4 + r2 * b7, r0 * b2 + r1 * b5 + r2 * b8,
-                 r3 * b0 + r4 * b3 + r5 * b6, r3 * b1 + r4 * b4 + r5 * b7, r3 * b2 + r4 * b5 + r5 * b8,
-                 r6 * b0 + r7 * b3 + r8 * b6, r6 * b1 + r7 * b4 + r8 * b7, r6 * b2 + r7 * b5 + r8 * b8)
+            if rotate:
+                b0, b1, b2, b3, b4, b5, b6, b7, b8 = Rt
+                R = (r0 * b0 + r1 * b3 + r2 * b6, r0 * b1 + r1 * b4 + r2 * b7, r0 * b2 + r1 * b5 + r2 * b8,
+                     r3 * b0 + r4 * b3 + r5 * b6, r3 * b1 + r4 * b4 + r5 * b7, r3 * b2 + r4 * b5 + r5 * b8,
+                     r6 * b0 + r7 * b3 + r8 * b6, r6 * b1 + r7 * b4 + r8 * b7, r6 * b2 + r7 * b5 + r8 * b8)
         px, py, pz = px + qx, py + qy, pz + qz
         ends.append((px, py, pz))
         twists.append(((v0, w0), (v1, w1)))
@@ -100,7 +105,7 @@ def system_one(robot: Robot, psi: Sequence[float], tau: Sequence[float],
                 ddelta = ddelta - u * s * a
         rhs[2 * t] = -dphi
         rhs[2 * t + 1] = ddelta
-    if tool_offset is not None and any(float(c) != 0.0 for c in tool_offset):
+    if tool:
         ox, oy, oz = (float(c) for c in tool_offset)
         r0, r1, r2, r3, r4, r5, r6, r7, r8 = R
         px, py, pz = (px + (r0 * ox + r1 * oy + r2 * oz), py + (r3 * ox + r4 * oy + r5 * oz),
