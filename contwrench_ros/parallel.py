@@ -19,9 +19,12 @@ helper processes, one per CPU:
   the speed each process showed on the previous batch was tried, and on
   this noisy machine it chased the noise and finished later;
 * a helper's rows travel through a buffer in shared memory (a file in
-  ``/dev/shm``, mapped by both processes and unlinked at once), grown when a
-  larger share needs it: the helper evaluates its rows in place and writes
-  its outputs next to them;
+  ``/dev/shm``, allocated, mapped by both processes and unlinked at once),
+  grown when a larger share needs it: the helper evaluates its rows in place
+  and writes its outputs next to them.  A batch of more than
+  ROUND_ROWS_PER_HELPER rows per helper goes in rounds, so a buffer stays
+  near 14 MB; where shared memory is short (a container's 64 MB
+  ``/dev/shm``), that share runs in the calling process;
 * a helper that fails or dies is dropped and its rows are evaluated here, so
   a batch never loses rows (a bug in the evaluated function then raises
   here, with its own traceback); a helper is restarted at most once.
@@ -61,9 +64,12 @@ import numpy as np
 
 from .robot import Backbone, Robot, Segment
 
-__all__ = ["MIN_PARALLEL_ROWS", "process_count", "map_rows", "start_helpers", "stop_helpers"]
+__all__ = ["MIN_PARALLEL_ROWS", "ROUND_ROWS_PER_HELPER", "NoSharedMemory", "HelperFailed", "process_count", "map_rows",
+           "start_helpers", "stop_helpers"]
 
 MIN_PARALLEL_ROWS = 32_768  # below this a batch takes ~60 ms here: not worth a helper's start-up
+ROUND_ROWS_PER_HELPER = 65_536  # a larger batch goes in rounds: a helper's buffer stays at 14 MB for 26 floats a row
+SHARED_MEMORY_DIR = "/dev/shm" if os.path.isdir("/dev/shm") else None  # None: the temporary directory
 MAX_PROCESSES = 4
 HELPER_MALLOC = "glibc.malloc.trim_threshold=268435456:glibc.malloc.mmap_threshold=33554432"
 _READY = b"R"
@@ -96,6 +102,10 @@ def process_count() -> int:
 
 class HelperFailed(RuntimeError):
     """A helper reported an exception; the message is its traceback."""
+
+
+class NoSharedMemory(OSError):
+    """No room for a share's rows in shared memory: that share runs in the calling process."""
 
 
 class _Helper:
@@ -134,17 +144,28 @@ class _Helper:
         return reply["ok"]
 
     def reserve(self, size: int) -> np.ndarray:
-        """The shared buffer, grown to at least ``size`` floats (a new file, mapped by both, unlinked)."""
+        """The shared buffer, grown to at least ``size`` floats (a new file, mapped by both, unlinked).
+
+        The file's space is allocated before it is mapped, so a full ``/dev/shm``
+        (64 MB in a default container) is an OSError here (:class:`NoSharedMemory`),
+        not a SIGBUS on the first write.
+        """
         if self.buffer.size < size:
-            size = max(size, 2 * self.buffer.size)
-            directory = "/dev/shm" if os.path.isdir("/dev/shm") else None
-            fd, path = tempfile.mkstemp(prefix="contwrench-", suffix=".rows", dir=directory)
-            os.close(fd)
             try:
-                buffer = np.memmap(path, dtype=float, mode="w+", shape=(size,))
+                fd, path = tempfile.mkstemp(prefix="contwrench-", suffix=".rows", dir=SHARED_MEMORY_DIR)
+            except OSError as exc:
+                raise NoSharedMemory(f"no file for shared rows in {SHARED_MEMORY_DIR}: {exc}") from exc
+            try:
+                try:
+                    os.posix_fallocate(fd, 0, size * 8)
+                except OSError as exc:
+                    raise NoSharedMemory(f"{size * 8 / 1e6:.0f} MB of shared memory in {SHARED_MEMORY_DIR}: "
+                                         f"{exc}") from exc
+                buffer = np.memmap(path, dtype=float, mode="r+", shape=(size,))
                 self.send({"map": path, "size": size})
                 self.receive()
             finally:
+                os.close(fd)
                 os.unlink(path)  # both mappings outlive the name
             self.buffer = buffer
         return self.buffer
@@ -235,7 +256,15 @@ def map_rows(func: RowFunction, inputs: Sequence[np.ndarray], n_out: int,
     if not helpers:
         return func(*inputs, *args)
     try:
-        return _split(func, name, inputs, n_out, args, helpers)
+        step = ROUND_ROWS_PER_HELPER * len(helpers)
+        if N <= step:
+            return _split(func, name, inputs, n_out, args, helpers)
+        out, extras = np.empty((N, n_out)), {}
+        for start in range(0, N, step):
+            part, more = _split(func, name, [x[start:start + step] for x in inputs], n_out, args, helpers)
+            out[start:start + step] = part
+            extras.update((start + row, value) for row, value in more.items())
+        return out, extras
     finally:
         for h in helpers:
             h.lock.release()
@@ -254,6 +283,9 @@ def _split(func, name, inputs, n_out, args, helpers) -> tuple[np.ndarray, dict]:
                 view[...] = x[lo:hi]
             h.send({"rows": hi - lo, "widths": widths, "n_out": n_out, "function": name, "args": _encode(args)})
             jobs.append((h, lo, hi, result))
+        except NoSharedMemory as exc:  # the helper is fine: only this share runs here
+            _log.warning("contwrench: %s; those rows run in this process", exc)
+            jobs.append((None, lo, hi, None))
         except (*_FAILURES, HelperFailed) as exc:
             _drop(h, f"job not sent ({exc})")
             jobs.append((None, lo, hi, None))

@@ -9,9 +9,9 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from contwrench_ros.estimation import PRIORS, estimate_wrench, performance_index
-from contwrench_ros.kinematics import THETA_0
+from contwrench_ros.kinematics import THETA_0, jacobian_q, jacobian_x
 from contwrench_ros.robot import robot_from_dict
-from contwrench_ros.statics import joint_forces_for_wrench
+from contwrench_ros.statics import energy_gradient, joint_forces_for_wrench
 from test_estimation import agreement, chi_agreement
 
 
@@ -74,8 +74,15 @@ def test_estimate_inverts_forward_statics_where_full_rank(case, wrench, tool):
     est = estimate_wrench(robot, psi, tau, tool_offset=tool)
     good = est.valid & (est.rank == 6) & (est.cond < 1e4)
     assume(good.any())
-    err = np.linalg.norm(est.wrench[good] - W, axis=1) / np.linalg.norm(W)
-    assert err.max() < 1e-8, (err.max(), est.cond[good])
+    # b = grad E - J_nq^T tau (15) is computed from terms that can be far larger than J_nx^T W (a stiff
+    # robot, a tiny wrench): their rounding, eps (||grad E|| + ||J_nq^T tau||), reaches the wrench through
+    # ||(J_nx^T)^-1|| = cond / ||J_nx^T||_F.  Relative error 1e-8 where the wrench dominates, that bound else.
+    terms = (np.linalg.norm(energy_gradient(robot, psi), axis=1)
+             + np.linalg.norm(np.einsum("nji,nj->ni", jacobian_q(robot, psi), tau), axis=1))
+    inverse_norm = est.cond / np.linalg.norm(jacobian_x(robot, psi, tool_offset=tool), axis=(1, 2))
+    allowed = 1e-8 * np.linalg.norm(W) + 50 * np.finfo(float).eps * inverse_norm * terms
+    err = np.linalg.norm(est.wrench - W, axis=1)
+    assert (err[good] <= allowed[good]).all(), (err[good] / np.linalg.norm(W), est.cond[good])
 
 
 @SETTINGS

@@ -206,3 +206,23 @@ def _alive(pid: int) -> bool:
             return f.read().rsplit(")", 1)[1].split()[0] != "Z"
     except FileNotFoundError:
         return False
+
+
+def test_a_large_batch_goes_in_rounds(batch, helpers, monkeypatch):
+    robot, psi, tau = batch
+    monkeypatch.setattr(parallel, "ROUND_ROWS_PER_HELPER", 6_000)  # three rounds of 12,000 rows and a rest
+    est = estimate_wrench(robot, psi, tau)
+    assert all(h.buffer.size <= 6_000 * (6 + 9 + 11) for h in helpers)  # the buffers stay at one round's share
+    assert_same(est, one_process(robot, psi, tau, monkeypatch))
+
+
+def test_no_shared_memory_runs_the_share_here(batch, helpers, monkeypatch, tmp_path, caplog):
+    robot, psi, tau = batch
+    for h in helpers:
+        h.buffer = np.empty(0)  # force a new buffer
+    monkeypatch.setattr(parallel, "SHARED_MEMORY_DIR", str(tmp_path / "missing"))
+    with caplog.at_level(logging.WARNING, logger="contwrench_ros.parallel"):
+        est = estimate_wrench(robot, psi, tau)
+    assert "no file for shared rows" in caplog.text
+    assert parallel._helpers == helpers and len(helpers) == 2  # the helpers are kept
+    assert_same(est, one_process(robot, psi, tau, monkeypatch))
