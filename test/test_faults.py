@@ -169,11 +169,17 @@ def test_no_wrench_after_configuration_timeout(launch_node, ros_node):
     stop_ns = state["last_cfg_ns"]
     ros_node.spin_until(lambda: state["last_jf_ns"] - stop_ns > 3 * NS, timeout=60.0)
     assert graph.wait_level(ERROR, t_stop, timeout=30.0), graph.reports_since(t_stop)[-2:]
+
+    # joint forces newer than every configuration wait up to max_time_difference (5 s here) for
+    # one, then count as stale: wait for the count (reading the report of the moment raced the hold)
+    def stale_count() -> int:
+        reports = graph.reports_since(t_stop)
+        return int(reports[-1][2].get("rejected/stale_configuration", "0")) if reports else 0
+
+    assert ros_node.spin_until(lambda: stale_count() > 0, timeout=30.0), graph.reports_since(t_stop)[-1:]
     late = [m for m in graph.wrenches_since(t_stop)
             if _stamp(m) > stop_ns + int((config_timeout + 1.0) * NS)]
     assert late == [], f"{len(late)} wrenches long after the configuration stopped"
-    values = graph.reports_since(t_stop)[-1][2]
-    assert int(values.get("rejected/stale_configuration", "0")) > 0, values
     assert estimator.poll() is None
 
     state["configuration"] = True

@@ -10,6 +10,7 @@ service.
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import pytest
@@ -110,10 +111,16 @@ def all_zero(messages) -> bool:
         not np.any(vectors(m)[0]) and not np.any(vectors(m)[1]) for m in messages)
 
 
+DDS_SETTLE = 4.0  # s after a node starts: Fast DDS here holds delivery for 100-350 ms once about 3 s
+                  # after a participant joins (docs/wrench_estimator.md); timed phases come after it
+
+
 def wait_for_output(ros_node, received, proc, launch_node) -> None:
+    started = time.monotonic()
     ok = ros_node.spin_until(lambda: len(received) > 20 or proc.poll() is not None, 20.0)
     assert proc.poll() is None, launch_node.read_log(proc)
     assert ok, 'no haptic/feedback received'
+    ros_node.spin_for(max(0.0, DDS_SETTLE - (time.monotonic() - started)))
 
 
 def run_phase(ros_node, driver, sample, seconds: float, received=None) -> tuple[float, float]:
