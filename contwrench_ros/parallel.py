@@ -116,9 +116,10 @@ class _Helper:
         env["PYTHONPATH"] = os.pathsep.join(p for p in (_ROOT, env.get("PYTHONPATH")) if p)
         env["OPENBLAS_NUM_THREADS"] = env["OMP_NUM_THREADS"] = "1"  # one core per process
         env["GLIBC_TUNABLES"] = ":".join(p for p in (env.get("GLIBC_TUNABLES"), HELPER_MALLOC) if p)
+        # cwd: ``-m`` puts the working directory first on sys.path, and a source tree there
+        # must not shadow the package this process imported
         self.proc = subprocess.Popen([sys.executable, "-m", __name__, *modules], stdin=subprocess.PIPE,
                                      stdout=subprocess.PIPE, env=env, cwd=_ROOT)
-        self.modules = set(modules)
         self.ready = False
         self.lock = threading.Lock()
         self.buffer = np.empty(0)
@@ -271,6 +272,7 @@ def map_rows(func: RowFunction, inputs: Sequence[np.ndarray], n_out: int,
 
 
 def _split(func, name, inputs, n_out, args, helpers) -> tuple[np.ndarray, dict]:
+    helpers = [h for h in helpers if h in _helpers]  # one dropped in an earlier round stays out
     N = inputs[0].shape[0]
     widths = [x.shape[1] for x in inputs]
     here = len(helpers) < process_count()  # with a helper per CPU this process only hands out and collects

@@ -226,3 +226,27 @@ def test_no_shared_memory_runs_the_share_here(batch, helpers, monkeypatch, tmp_p
     assert "no file for shared rows" in caplog.text
     assert parallel._helpers == helpers and len(helpers) == 2  # the helpers are kept
     assert_same(est, one_process(robot, psi, tau, monkeypatch))
+
+
+def test_a_helper_dying_in_the_first_round_is_left_out_of_the_next(batch, helpers, monkeypatch, caplog):
+    robot, psi, tau = batch
+    monkeypatch.setattr(parallel, "ROUND_ROWS_PER_HELPER", 6_000)
+    victim, survivor = helpers
+    send = parallel._Helper.send
+    sent = []
+
+    def counting_send(self, message):
+        if "rows" in message:
+            sent.append(self)
+            if self is victim:
+                self.proc.kill()
+                self.proc.wait()
+        send(self, message)
+
+    monkeypatch.setattr(parallel._Helper, "send", counting_send)
+    with caplog.at_level(logging.WARNING, logger="contwrench_ros.parallel"):
+        est = estimate_wrench(robot, psi, tau)
+    assert sent.count(victim) == 1 and sent.count(survivor) == 4  # four rounds; the victim only in the first
+    assert caplog.text.count(f"process {victim.proc.pid}") == 1
+    monkeypatch.setattr(parallel._Helper, "send", send)
+    assert_same(est, one_process(robot, psi, tau, monkeypatch))
