@@ -81,17 +81,19 @@ def literal_baseline(robot, psi: np.ndarray, tau: np.ndarray, step: float = 1e-7
     return wrench, chi
 
 
-def batch_rate(robot, psi, tau, repeat: int, processes: int | None = None) -> float:
-    """Best time (s) of ``repeat`` batch estimates; ``processes`` sets CONTWRENCH_WORKERS for them."""
+def best_batch_time(robot, psi, tau, repeat: int, processes: int | None = None, seconds: float = 0.0) -> float:
+    """Best time (s) of at least ``repeat`` batch estimates, repeated for ``seconds`` if given;
+    ``processes`` sets CONTWRENCH_WORKERS for them."""
     saved = os.environ.get("CONTWRENCH_WORKERS")
     if processes is not None:
         os.environ["CONTWRENCH_WORKERS"] = str(processes)
     try:
-        best = float("inf")
-        for _ in range(repeat):
+        best, runs, t_end = float("inf"), 0, time.perf_counter() + seconds
+        while runs < repeat or time.perf_counter() < t_end:
             t0 = time.perf_counter()
             estimate_wrench(robot, psi, tau)
             best = min(best, time.perf_counter() - t0)
+            runs += 1
         return best
     finally:
         if processes is not None:
@@ -155,11 +157,11 @@ def main(argv=None) -> int:
     N = args.samples
     big_psi = random_poses(robot, N, rng)
     big_tau = rng.normal(scale=0.5, size=(N, robot.n_joints))
-    one_best = batch_rate(robot, big_psi, big_tau, 3, processes=1)
+    one_best = best_batch_time(robot, big_psi, big_tau, 3, processes=1)
     t0 = time.perf_counter()
     ready = parallel.start_helpers(wait=30.0)  # the helper's start-up, measured apart
     start_up = time.perf_counter() - t0
-    batch_best = batch_rate(robot, big_psi, big_tau, 5)
+    batch_best = best_batch_time(robot, big_psi, big_tau, 5)
     # batch == single on a sample of rows
     est_b = estimate_wrench(robot, big_psi[:500], big_tau[:500])
     est_s = np.array([estimate_wrench(robot, p, t).wrench for p, t in zip(big_psi[:500], big_tau[:500])])

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import statistics
 import subprocess
 import sys
@@ -39,7 +38,7 @@ import numpy as np
 from scipy.linalg.lapack import dgesv
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench_core, also under python -P
-from bench_core import random_poses  # noqa: E402
+from bench_core import best_batch_time, random_poses  # noqa: E402
 
 from contwrench_ros.estimation import estimate_wrench  # noqa: E402
 from contwrench_ros.robot import load_preset  # noqa: E402
@@ -55,18 +54,11 @@ def per_call(stmt: str, namespace: dict, number: int) -> float:
 
 def batch_rate(samples: int, seconds: float = 0.0) -> float:
     """Samples/s of batch estimates of the Table II robot in this process alone (best of 3, or of ``seconds``)."""
-    os.environ["CONTWRENCH_WORKERS"] = "1"
     robot = load_preset()
     rng = np.random.default_rng(7)
     psi = random_poses(robot, samples, rng)
     tau = rng.normal(scale=0.5, size=(samples, robot.n_joints))
-    best, t_end, runs = float("inf"), time.perf_counter() + seconds, 0
-    while runs < 3 or time.perf_counter() < t_end:
-        t0 = time.perf_counter()
-        estimate_wrench(robot, psi, tau)
-        best = min(best, time.perf_counter() - t0)
-        runs += 1
-    return samples / best
+    return samples / best_batch_time(robot, psi, tau, 3, processes=1, seconds=seconds)
 
 
 def two_processes(samples: int) -> list[float]:
