@@ -36,7 +36,7 @@ setup(
         ('share/ament_index/resource_index/packages',
             ['resource/' + PACKAGE_NAME]),
         (SHARE, ['package.xml']),
-        (os.path.join(SHARE, 'config'), sorted(glob('config/*.yaml'))),
+        (os.path.join(SHARE, 'config'), sorted(glob('config/*.yaml') + glob('config/*.rviz'))),
         (os.path.join(SHARE, 'launch'), sorted(glob('launch/*.launch.py'))),
         # A launcher on <prefix>/bin, which install/setup.bash puts on PATH;
         # the console scripts themselves live in lib/contwrench_ros.

@@ -342,6 +342,9 @@ def run(args: argparse.Namespace) -> int:
     if snapshots:
         _save_png(_shape_figure(robot, snapshots, tool, title), paths[2])
     progress.step("done")
+    print(f"contwrench plot: {args.bag}: {est.source}, {est.stamp.size} estimates, "
+          f"{est.rejected_stamps.size} joint-force samples without one, "
+          f"{len(snapshots)} shape snapshots")
     for path in paths[:2] + (paths[2:] if snapshots else []):
         print(path)
     if not snapshots:
