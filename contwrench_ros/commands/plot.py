@@ -18,7 +18,8 @@ process`` does (its pairing and the core's vectorized ``estimate_wrench``);
 (or, with ``--configuration-source joint_positions``, the joint positions
 in ``/joint_forces``).  Lines of more than :data:`MAX_LINE_POINTS` samples
 are thinned for drawing by keeping each bucket's minimum and maximum, so
-spikes stay visible.
+spikes stay visible; lines are broken where samples are missing (a step
+longer than :data:`GAP_FACTOR` times the median step).
 
 A progress bar goes to standard error when it is a terminal (``--no-progress``
 turns it off).  PNGs are written atomically (``plots``' writer).
@@ -37,6 +38,7 @@ from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_v
 NAME = "plot"
 OUTPUTS = ("wrench.png", "quality.png", "shape.png")
 MAX_LINE_POINTS = 4000
+GAP_FACTOR = 5.0  # a step this many times the median step breaks a line
 DEFAULT_SNAPSHOTS = 4
 _AXES = ("x", "y", "z")
 
@@ -93,6 +95,26 @@ class Progress:
 
 
 def _thin(t: np.ndarray, y: np.ndarray, limit: int = MAX_LINE_POINTS) -> tuple[np.ndarray, np.ndarray]:
+    """(t, y) for drawing: broken (a NaN) where samples are missing, thinned to about ``limit`` points.
+
+    A gap is a step longer than :data:`GAP_FACTOR` times the median step; each
+    run between gaps is thinned on its own (:func:`_thin_run`).
+    """
+    if t.size < 3:
+        return t, y
+    steps = np.diff(t)
+    breaks = np.flatnonzero(steps > GAP_FACTOR * max(float(np.median(steps)), 1e-12)) + 1
+    if breaks.size == 0:
+        return _thin_run(t, y, limit)
+    ts, ys = [], []
+    for a, b in zip(np.concatenate([[0], breaks]), np.concatenate([breaks, [t.size]])):
+        u, v = _thin_run(t[a:b], y[a:b], max(2, limit * (b - a) // t.size))
+        ts += [u, [np.nan]]
+        ys += [v, [np.nan]]
+    return np.concatenate(ts[:-1]), np.concatenate(ys[:-1])
+
+
+def _thin_run(t: np.ndarray, y: np.ndarray, limit: int) -> tuple[np.ndarray, np.ndarray]:
     """At most about ``limit`` points of (t, y): each bucket's min and max, in time order."""
     if t.size <= limit:
         return t, y
