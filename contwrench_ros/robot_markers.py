@@ -151,7 +151,8 @@ def _arrow(start: np.ndarray, value: np.ndarray, scale: float) -> Arrow:
 
 def _finite(values: np.ndarray, what: str) -> np.ndarray:
     if not np.isfinite(values).all():
-        raise ValueError(f"{what}: must be finite, got {np.asarray(values).tolist()}")
+        shown = values.tolist() if values.size <= 6 else f"{int((~np.isfinite(values)).sum())} non-finite values"
+        raise ValueError(f"{what}: must be finite, got {shown}")
     return values
 
 

@@ -268,8 +268,9 @@ def _shape_figure(robot, snapshots, tool, title: str):
     axes = [fig.add_subplot(1, 3, k + 1) for k in range(3)]
     planes = ((0, 2), (1, 2), (0, 1))
     length = float(np.sum(robot.lengths))
-    f_max = max([float(np.linalg.norm(w[:3])) for _, _, w in snapshots] + [1e-12])
-    scale = 0.3 * length / f_max  # the largest force drawn at 30 % of the robot's length
+    f_max = max(float(np.linalg.norm(w[:3])) for _, _, w in snapshots)
+    # the largest force drawn at 30 % of the robot's length; below 1 uN nothing is drawn
+    scale = 0.3 * length / max(f_max, 1e-6)
     cmap = __import__("matplotlib").colormaps["viridis"]
     for k, (t, psi, w) in enumerate(snapshots):
         g = robot_markers(robot, psi, w, force_scale=scale, tool_offset=tool)
@@ -379,9 +380,10 @@ def _snapshots(args, est: _Estimates, psi, found, jf, t0: int) -> list:
     """(time [s], psi, wrench) at up to ``--snapshots`` instants, as different as possible.
 
     Candidates are spread evenly over the estimates; from the first one on,
-    the candidate farthest (in psi) from those already taken is added, until
-    ``--snapshots`` are taken or the rest repeat a configuration (within
-    1 mrad); the picks are drawn in time order.
+    the candidate farthest from those already taken is added (distance of
+    psi [rad] and of the force over the largest force), until
+    ``--snapshots`` are taken or the rest repeat one (within 1e-3); the
+    picks are drawn in time order.
     """
     if psi is None or jf is None:
         return []
@@ -391,7 +393,10 @@ def _snapshots(args, est: _Estimates, psi, found, jf, t0: int) -> list:
     if not rows:
         return []
     candidates = np.unique(np.linspace(0, len(rows) - 1, 16 * args.snapshots).round().astype(int))
-    shapes = np.array([psi[rows[c][1]] for c in candidates])
+    forces = np.array([est.wrench[rows[c][0], :3] for c in candidates])
+    force_unit = max(float(np.linalg.norm(forces, axis=1).max()), 1e-6)
+    shapes = np.array([np.concatenate([psi[rows[c][1]], forces[k] / force_unit])
+                       for k, c in enumerate(candidates)])
     taken = [0]
     distance = np.linalg.norm(shapes - shapes[0], axis=1)
     while len(taken) < args.snapshots and distance.max() > 1e-3:
