@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import csv
 import os
-import tempfile
+import secrets
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -27,10 +27,31 @@ def _named(stem: Path, suffix: str) -> Path:
     return stem.with_name(stem.name + suffix)
 
 
+def _create_sibling(path: Path) -> str:
+    """Create an empty, unique hidden sibling of ``path`` and return its name.
+
+    It is opened with mode 0o666, so the user's umask applies (0644 under
+    umask 022), as for any file ``open(..., "w")`` creates.
+    ``tempfile.mkstemp`` would give 0600, which the rename would keep.
+    """
+    for _ in range(100):
+        tmp = str(path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"))
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+            return tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"{path}: no free temporary name next to it")
+
+
 def _replace_atomically(path: Path, write) -> None:
+    """Call ``write(tmp)`` on a hidden sibling of ``path``, then rename it to ``path``.
+
+    The one atomic-write helper of the research outputs (CSV and PNG); the
+    result has the mode a plain ``open`` would give (it follows the umask).
+    """
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    tmp = _create_sibling(path)
     try:
         write(tmp)
         os.replace(tmp, path)
