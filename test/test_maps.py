@@ -63,3 +63,41 @@ def test_map_command_rejects_bad_ratio(tmp_path):
     p = subprocess.run([sys.executable, "-m", "contwrench_ros", "map", "--out", str(tmp_path),
                         "--ratios", "0,5"], capture_output=True, text=True)
     assert p.returncode == 2 and "--ratios" in p.stderr
+
+
+def test_map_in_mm_does_not_compare_with_the_papers_si_span(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "contwrench_ros", "map", "--out", str(tmp_path),
+                          "--resolution", "5", "--scan-grid", "3,2", "--ik-solutions", "1", "--length-unit", "mm"],
+                         capture_output=True, text=True, check=True).stdout
+    assert "not compared with the paper's 0.21 .. 0.76" in out and "% within" not in out
+
+
+def test_contour_labels_have_enough_decimals_to_differ():
+    from contwrench_ros.plots import _contour_format
+
+    for levels in ([0.0040, 0.0042, 0.0044], [0.16, 0.17, 0.18], [10.0, 20.0], [0.5, 1.0]):
+        labels = [_contour_format(levels) % v for v in levels]
+        assert len(set(labels)) == len(levels), labels
+    assert _contour_format([0.0040, 0.0042]) == "%.4f"
+
+
+def test_log_axis_only_for_data_spanning_more_than_a_factor_of_20():
+    from contwrench_ros.plots import _wants_log
+
+    theta, curves = ratio_curves(load_preset(), [5, 30], 9)  # SI: chi 0.004 .. 0.006
+    assert not _wants_log(list(curves.values()))
+    assert _wants_log([np.array([1.0, 300.0])]) and not _wants_log([np.array([-1.0, 300.0])])
+
+
+def test_bar_panels_hold_one_unit_each_with_a_legend():
+    from contwrench_ros.plots import bars_figure
+
+    series = {"fx [g]": np.ones(3), "fy [g]": -np.ones(3), "mx [mN m]": 2 * np.ones(3)}
+    fig = bars_figure(["c1 15g", "c1 25g", "c2 15g"], series, ylabel="sensed - actual", title="sim",
+                      compare={k: v / 2 for k, v in series.items()}, compare_title="paper", xlabel="case")
+    assert len(fig.axes) == 4  # rows g and mN m, columns simulated and paper
+    for ax in fig.axes:
+        unit = ax.get_ylabel().rsplit("[", 1)[1].rstrip("]")
+        names = [t.get_text() for t in ax.get_legend().get_texts()]
+        assert names and all(n.endswith(f"[{unit}]") for n in names), (ax.get_ylabel(), names)
+    assert {ax.get_ylabel() for ax in fig.axes} == {"sensed - actual [g]", "sensed - actual [mN m]"}

@@ -125,9 +125,14 @@ def run(args: argparse.Namespace) -> int:
 
     chi = performance_index(result.robot, samples.psi[pick], tool_offset=tool)
     stem = out.with_name(out.stem + ".residuals")
-    save_scatter(stem, chi, {"before the fit": result.whitened_before, "after the fit": result.whitened_after},
-                 xlabel="performance index chi of the sample's pose", x_name="chi",
-                 ylabel="|whitened residual| (units of sigma)", logx=True, logy=True,
-                 title=f"calibration residuals ({pick.size} samples)")
+    per_row = np.sqrt(2 * len(robot.segments))  # |W_k r_k| over 2n rows -> the sample's RMS (1 = noise model)
+    save_scatter(stem, chi, {"before the fit": result.whitened_before / per_row,
+                             "after the fit": result.whitened_after / per_row},
+                 xlabel="performance index chi of the sample's pose (SI)", x_name="chi",
+                 ylabel="RMS of the sample's whitened residual [sigma]", logx=True, logy=None,
+                 reference=(1.0, "noise model (1 sigma)"),
+                 note=f"whitened residual RMS over all samples: {result.rms_before:.4g} before, "
+                      f"{result.rms_after:.4g} after the fit",
+                 title=f"calibration residuals per sample ({pick.size} samples)")
     print(f"wrote {out} and {stem}.png, {stem}.csv")
     return 0 if result.success else 1

@@ -111,7 +111,7 @@ def _write_outputs(out: Path, result) -> None:
     err = sensed - actual
     paper = TABLE3_SENSED.reshape(-1, 6) - actual
     save_bars(out / "errors", labels, {k: err[:, i] for i, k in enumerate(keys)},
-              ylabel="sensed - actual (g, mN m)",
-              title="Experiment I, simulated: estimation error per wrench",
+              ylabel="sensed - actual", xlabel="Table III case: c1..c3 = configuration, then the load [g]",
+              title="simulated (first trial): sensed - actual",
               compare={k: paper[:, i] for i, k in enumerate(keys)},
-              compare_title="Experiment I, paper (Table III): sensed - actual")
+              compare_title="paper (Table III): sensed - actual")

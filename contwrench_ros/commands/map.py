@@ -129,6 +129,14 @@ def palpation_index(robot, grid: tuple[int, int], probe, index_point: str = "end
     return pts, np.where(ok, best, 0.0), ok
 
 
+def _paper_span(chi: np.ndarray, length_unit: str) -> str:
+    """How many scan points lie within the paper's Fig. 3 span 0.21 .. 0.76 (an SI number)."""
+    if length_unit != "m":
+        return (f"not compared with the paper's 0.21 .. 0.76 (that span is chi in SI units; "
+                f"this chart is in {length_unit})")
+    return f"{np.mean((chi >= 0.21) & (chi <= 0.76)):.0%} within the paper's 0.21 .. 0.76"
+
+
 def run(args: argparse.Namespace) -> int:
     """Compute and draw the charts."""
     from ..plots import save_curves, save_grid_map, save_point_map
@@ -150,7 +158,8 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--ik-solutions: must be >= 1, got {args.ik_solutions}")
 
     unit = 1000.0 if args.length_unit == "mm" else 1.0
-    chi_label = f"chi ({args.length_unit})"
+    # chi mixes force rows (no unit) and moment rows (a length): it is a number that depends on the length unit
+    chi_label = f"chi, lengths in {args.length_unit}"
     theta, delta, chi = one_segment_grid(scale_lengths(robot, unit), args.resolution)
     save_grid_map(out / "chi_one_segment", np.degrees(theta), np.degrees(delta), chi,
                   xlabel="theta_1L [deg] (90 = straight)", ylabel="delta_1 [deg]", zlabel=chi_label,
@@ -161,9 +170,13 @@ def run(args: argparse.Namespace) -> int:
     print(f"chi_one_segment: chi {chi.min():.3f} .. {chi.max():.3f}; largest relative change over delta_1 "
           f"at fixed theta_1L {spread.max():.2%}")
     theta, curves = ratio_curves(scale_lengths(robot, unit), ratios, args.resolution)
+    stacked = np.stack(list(curves.values()))
+    coincide = float(np.max(np.ptp(stacked, axis=0) / np.mean(stacked, axis=0)))
+    note = (f"all {len(curves)} curves coincide within {coincide:.1%}: with lengths in {args.length_unit}\n"
+            f"the moment rows of J_1x dominate (see --length-unit mm)" if coincide < 0.01 else "")
     save_curves(out / "chi_ratio", np.degrees(theta), {f"L/r = {k:g}": v for k, v in curves.items()},
-                xlabel="theta_1L [deg] (delta_1 = 0)", ylabel=chi_label, x_name="theta_1L_deg",
-                title=f"chi for one segment as L_1/r varies (r = {robot.radii[0] * 1e3:g} mm)", logy=True)
+                xlabel="theta_1L [deg] (delta_1 = 0; 90 = straight)", ylabel=chi_label, x_name="theta_1L_deg",
+                title=f"chi for one segment as L_1/r varies (r = {robot.radii[0] * 1e3:g} mm)", note=note)
     mid = len(theta) // 2
     print("chi_ratio: chi at theta_1L = %.0f deg: " % np.degrees(theta[mid])
           + ", ".join(f"L/r {k:g}: {v[mid]:.3f}" for k, v in curves.items()))
@@ -182,12 +195,11 @@ def run(args: argparse.Namespace) -> int:
                            zlabel=chi_label + ("" if clip is None else ", colours clipped at the 95th percentile"),
                            title=f"chi, 50 x 40 mm palpation scan ({args.index_point}, "
                                  f"best of {args.ik_solutions} IK)",
-                           clip=clip)
+                           clip=clip, points_label="scan point (probe tip on the surface)")
             c = chi_p[ok]
-            inside = np.mean((c >= 0.21) & (c <= 0.76))
             q = np.percentile(c, [5, 25, 50, 75, 95])
             print(f"chi_palpation: {int(ok.sum())} of {ok.size} scan points reachable; chi min {c.min():.3f}, "
                   f"percentiles 5/25/50/75/95: {' / '.join(f'{v:.3f}' for v in q)}, max {c.max():.3g}; "
-                  f"{inside:.0%} within the paper's 0.21 .. 0.76")
+                  + _paper_span(c, args.length_unit))
     print(f"wrote charts to {out}")
     return 0
