@@ -52,20 +52,29 @@ def _tail(path: Path, lines: int = 8) -> str:
 
 
 class _Monitor:
-    """Subscribes the demo topics in a private rclpy context and keeps running statistics."""
+    """Reads the demo topics in a private rclpy context and keeps running statistics.
+
+    The four topics arrive at about 1 kHz each. An executor that calls back
+    once per message cannot keep up with that on a busy machine (its queues
+    overflow and what it shows lags by seconds), so the monitor reads them the
+    way the package's nodes read their inputs (:mod:`contwrench_ros.nodes.polling`):
+    deep best-effort queues, emptied with ``take_all`` in one loop.
+    """
+
+    QUEUE_DEPTH = 2000  # 2 s at 1 kHz per topic
 
     def __init__(self) -> None:
         import rclpy
         from geometry_msgs.msg import WrenchStamped
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import qos_profile_sensor_data
         from std_msgs.msg import Float64
+
+        from contwrench_ros.nodes.polling import InputReader, sensor_data_qos
 
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node("contwrench_demo", context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
+        self.reader = InputReader(self.node, "listener")
+        self.start = time.monotonic()
         self.truth: OrderedDict[int, np.ndarray] = OrderedDict()
         self.latest_truth: np.ndarray | None = None
         self.latest_estimate: np.ndarray | None = None
@@ -73,14 +82,22 @@ class _Monitor:
         self.chi: float | None = None
         self.haptic: np.ndarray | None = None
         self.counts = {"wrench": 0, "wrench_truth": 0, "performance_index": 0, "haptic/feedback": 0}
+        self.first_seen: dict[str, float] = {}
+        self.wrench_span: tuple[int, int] | None = None  # first and last stamp of /wrench [ns]
         self.paired = 0
         self.sq_force = 0.0
         self.sq_torque = 0.0
-        qos = qos_profile_sensor_data
-        self.node.create_subscription(WrenchStamped, "wrench", self._on_wrench, qos)
-        self.node.create_subscription(WrenchStamped, "wrench_truth", self._on_truth, qos)
-        self.node.create_subscription(Float64, "performance_index", self._on_chi, qos)
-        self.node.create_subscription(WrenchStamped, "haptic/feedback", self._on_haptic, qos)
+        qos = sensor_data_qos(self.QUEUE_DEPTH)
+        # truth first: an estimate is paired with the truth of the same stamp. Every truth and estimate
+        # is decoded (for the error statistics); of chi and the haptic output only the latest is, the
+        # rest are counted as raw bytes, which keeps the monitor's share of the CPU small.
+        self._float64, self._wrench_type = Float64, WrenchStamped
+        self._topics = [(self.reader.subscribe(WrenchStamped, "wrench_truth", qos), self._on_truth, None),
+                        (self.reader.subscribe(WrenchStamped, "wrench", qos), self._on_wrench, None),
+                        (self.reader.subscribe(Float64, "performance_index", qos, raw=True), self._on_chi,
+                         "performance_index"),
+                        (self.reader.subscribe(WrenchStamped, "haptic/feedback", qos, raw=True), self._on_haptic,
+                         "haptic/feedback")]
 
     @staticmethod
     def _vec(msg) -> tuple[int, np.ndarray]:
@@ -88,9 +105,14 @@ class _Monitor:
         stamp = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
         return stamp, np.array([f.x, f.y, f.z, t.x, t.y, t.z])
 
+    def _seen(self, topic: str) -> None:
+        self.counts[topic] += 1
+        if topic not in self.first_seen:
+            self.first_seen[topic] = time.monotonic() - self.start
+
     def _on_truth(self, msg) -> None:
         stamp, w = self._vec(msg)
-        self.counts["wrench_truth"] += 1
+        self._seen("wrench_truth")
         self.truth[stamp] = w
         self.latest_truth = w
         while len(self.truth) > _TRUTH_MEMORY:
@@ -98,7 +120,8 @@ class _Monitor:
 
     def _on_wrench(self, msg) -> None:
         stamp, w = self._vec(msg)
-        self.counts["wrench"] += 1
+        self._seen("wrench")
+        self.wrench_span = (stamp if self.wrench_span is None else self.wrench_span[0], stamp)
         self.latest_estimate = w
         truth = self.truth.get(stamp)
         if truth is not None:
@@ -108,26 +131,59 @@ class _Monitor:
             self.sq_force += float(err[:3] @ err[:3])
             self.sq_torque += float(err[3:] @ err[3:])
 
-    def _on_chi(self, msg) -> None:
-        self.counts["performance_index"] += 1
-        self.chi = float(msg.data)
+    def _on_chi(self, raw: bytes) -> None:
+        from rclpy.serialization import deserialize_message
 
-    def _on_haptic(self, msg) -> None:
-        self.counts["haptic/feedback"] += 1
-        self.haptic = self._vec(msg)[1]
+        self.chi = float(deserialize_message(raw, self._float64).data)
+
+    def _on_haptic(self, raw: bytes) -> None:
+        from rclpy.serialization import deserialize_message
+
+        self.haptic = self._vec(deserialize_message(raw, self._wrench_type))[1]
+
+    def lag(self) -> float | None:
+        """How far the latest estimate's stamp is behind the latest truth's [s] (None before both)."""
+        if self.wrench_span is None or not self.truth:
+            return None
+        return (next(reversed(self.truth)) - self.wrench_span[1]) / NS_PER_S
 
     def spin_for(self, seconds: float) -> None:
+        """Take and handle every queued message until ``seconds`` have passed."""
         end = time.monotonic() + seconds
         while True:
+            for sub, handle, counted in self._topics:
+                messages = self.reader.take_all(sub)
+                if counted is None:
+                    for msg in messages:
+                        handle(msg)
+                elif messages:
+                    self._seen(counted)
+                    self.counts[counted] += len(messages) - 1
+                    handle(messages[-1])
             left = end - time.monotonic()
             if left <= 0:
                 return
-            self.executor.spin_once(timeout_sec=min(left, 0.05))
+            self.reader.wait(min(left, 0.02))
+
+    def expected_wrenches(self) -> int | None:
+        """Estimates stamped between the first and last one received, one per sample period.
+
+        The period is the median spacing of the truth stamps (the simulator
+        stamps one truth per joint-force sample); None before there is one.
+        """
+        stamps = np.fromiter(self.truth, dtype=np.int64)
+        if self.wrench_span is None or stamps.size < 2:
+            return None
+        steps = np.diff(np.sort(stamps))
+        period = float(np.median(steps[steps > 0])) if np.any(steps > 0) else 0.0
+        if period <= 0:
+            return None
+        return int(round((self.wrench_span[1] - self.wrench_span[0]) / period)) + 1
 
     def close(self) -> None:
         import rclpy
 
-        self.executor.shutdown()
+        self.reader.destroy()
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
 
@@ -199,8 +255,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"contwrench demo: {', '.join(NODES)} from {prefix} "
               f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}, logs in {logdir}); "
               f"{args.seconds:g} s, scenario {args.scenario}")
+        print("'-': nothing received on that topic yet (the nodes need a few seconds to start, and the "
+              "estimator publishes from its first paired joint-force and configuration sample); each line "
+              "shows the latest message of each topic")
         print(HEADER)
-        start = time.monotonic()
+        start = monitor.start = time.monotonic()
         while True:
             elapsed = time.monotonic() - start
             if elapsed >= args.seconds:
@@ -224,6 +283,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             m = monitor
             print("summary: received " + ", ".join(f"{k} {v}" for k, v in m.counts.items())
                   + f"; paired with truth {m.paired}")
+            print("summary: first message after " + ", ".join(
+                f"{k} {m.first_seen[k]:.1f} s" if k in m.first_seen else f"{k} never" for k in m.counts))
+            lag = m.lag()
+            if lag is not None:
+                print(f"summary: at the end the latest estimate was {lag:.3f} s behind the latest truth"
+                      + (" (the estimator cannot keep up with this rate on this machine now; try a lower "
+                         "--rate)" if lag > 0.1 else ""))
+            expected = m.expected_wrenches()
+            if expected:
+                print(f"summary: wrench: received {m.counts['wrench']} of the {expected} estimates stamped "
+                      f"between the first and the last one received ({m.counts['wrench'] / expected:.1%})")
             if m.paired:
                 print(f"summary: RMS error |force| {1e3 * math.sqrt(m.sq_force / m.paired):.4f} mN, "
                       f"|torque| {1e3 * math.sqrt(m.sq_torque / m.paired):.4f} mN m")

@@ -23,3 +23,24 @@ def test_demo_runs_the_graph_and_ends_by_itself(install_prefix, tmp_path):
     rms = re.search(r"RMS error \|force\| ([0-9.]+) mN, \|torque\| ([0-9.]+) mN m", out)
     assert rms and 0.0 < float(rms.group(1)) < 50.0, out
     assert "load_cell_sim exit 0, wrench_estimator exit 0, haptic_bridge exit 0" in out, out
+    # the summary says what the listener saw against what was stamped, and how far the estimate lagged
+    said = re.search(r"wrench: received (\d+) of the (\d+) estimates stamped", out)
+    assert said and 0 < int(said.group(1)) <= int(said.group(2)), out
+    assert int(said.group(1)) == int(received.group(1)) and paired <= int(said.group(1)), out
+    assert re.search(r"first message after wrench [0-9.]+ s, wrench_truth [0-9.]+ s", out), out
+    assert re.search(r"latest estimate was -?[0-9.]+ s behind the latest truth", out), out
+    assert "'-': nothing received on that topic yet" in out, out
+
+
+def test_demo_listener_keeps_up_at_a_rate_the_estimator_sustains(install_prefix, tmp_path):
+    """At 100 Hz the estimator keeps up even on a busy machine: the listener must then see every estimate."""
+    env = dict(os.environ, CONTWRENCH_INSTALL_PREFIX=str(install_prefix), PYTHONUNBUFFERED="1")
+    result = subprocess.run(
+        [sys.executable, "-P", "-m", "contwrench_ros.demo", "--seconds", "6", "--rate", "100"],
+        capture_output=True, text=True, timeout=180, env=env, cwd=tmp_path,
+        stdin=subprocess.DEVNULL, start_new_session=True)
+    out = result.stdout + result.stderr
+    assert result.returncode == 0, out
+    said = re.search(r"wrench: received (\d+) of the (\d+) estimates stamped", out)
+    assert said and int(said.group(2)) > 50, out
+    assert int(said.group(1)) >= 0.95 * int(said.group(2)), out
