@@ -2,6 +2,8 @@
 #
 #   make demo    build, then run the live demo (simulated load cells -> estimator)
 #   make test    build, then run the test suite against the installed package
+#   make bench   build, then every bench/bench_*.py (the soak for SOAK_SECONDS, default 60 s;
+#                the 10-minute soak of issue 6: make bench SOAK_SECONDS=600)
 #
 # Everything runs inside a local virtualenv ($(VENV)) created from the pinned
 # requirements.txt; no system ROS installation is needed. See docs/build.md.
@@ -25,6 +27,12 @@ ifeq ($(origin DOMAIN),undefined)
 DOMAIN := $(shell echo $$(( $$$$ % 100 + 1 )))
 endif
 DEMO_SECONDS ?= 8
+# Simulator rate of `make demo` [Hz]; empty = the shipped load_cell_sim.yaml (1000 Hz)
+DEMO_RATE ?=
+# Length of bench/bench_soak.py in `make bench` [s]; 600 is the full soak of issue 6
+SOAK_SECONDS ?= 60
+# Which benchmarks `make bench` runs
+BENCH ?= bench/bench_*.py
 PYTEST_ARGS ?=
 # What pytest collects; narrow it with e.g. TESTS=test/test_launch_file.py
 TESTS ?= test
@@ -51,7 +59,7 @@ export ROS_DOMAIN_ID := $(DOMAIN)
 
 help:
 	@echo "targets: venv build test demo bench list clean distclean"
-	@echo "variables: PYTHON=$(PYTHON) VENV=$(VENV) DOMAIN=$(DOMAIN) (per run) DEMO_SECONDS=$(DEMO_SECONDS) TESTS=$(TESTS) PYTEST_ARGS=$(PYTEST_ARGS)"
+	@echo "variables: PYTHON=$(PYTHON) VENV=$(VENV) DOMAIN=$(DOMAIN) (per run) DEMO_SECONDS=$(DEMO_SECONDS) DEMO_RATE=$(DEMO_RATE) TESTS=$(TESTS) PYTEST_ARGS=$(PYTEST_ARGS) SOAK_SECONDS=$(SOAK_SECONDS) BENCH=$(BENCH)"
 
 venv: $(VENV)/.installed
 
@@ -89,13 +97,14 @@ test: build
 	exit $$rc
 
 demo: build
-	$(RUN_ENV) python -P -m contwrench_ros.demo --seconds $(DEMO_SECONDS)
+	$(RUN_ENV) python -P -m contwrench_ros.demo --seconds $(DEMO_SECONDS) $(if $(DEMO_RATE),--rate $(DEMO_RATE))
 
 bench: build
-	@rc=0; found=0; for script in bench/bench_*.py; do \
+	@rc=0; found=0; for script in $(BENCH); do \
 	    [ -e "$$script" ] || continue; found=1; \
-	    echo "== $$script (ROS_DOMAIN_ID=$(DOMAIN))"; \
-	    ( $(RUN_ENV) python "$$script" ) || { echo "FAILED: $$script" >&2; rc=1; }; \
+	    args=""; [ "$$(basename "$$script")" = bench_soak.py ] && args="--seconds $(SOAK_SECONDS)"; \
+	    echo "== python -P $$script $$args (ROS_DOMAIN_ID=$(DOMAIN))"; \
+	    ( $(RUN_ENV) python -P "$$script" $$args ) || { echo "FAILED: $$script" >&2; rc=1; }; \
 	done; \
 	[ $$found -eq 1 ] || echo "no bench/bench_*.py scripts found"; \
 	exit $$rc
