@@ -88,3 +88,32 @@ def test_docs_build_lists_every_makefile_variable():
     variables = set(re.findall(r"^([A-Z_]+) \?=", make, re.M)) | {"PYTHON", "DOMAIN"}
     missing = [v for v in sorted(variables) if f"| `{v}` |" not in doc]
     assert not missing, f"docs/build.md variables table lacks {missing}"
+
+
+def test_research_map_figures_are_what_map_prints(tmp_path):
+    doc = (REPO / "docs" / "research.md").read_text()
+    si = subprocess.run(CLI + ["map", "--out", str(tmp_path / "si"), "--resolution", "9"], capture_output=True,
+                        text=True, check=True).stdout
+    assert "357 of 357 scan points reachable; chi min 0.094" in si and "83% within the paper's" in si, si
+    assert "percentiles 5/25/50/75/95: 0.099 / 0.267 / 0.303 / 0.376 / 0.561, max 0.677" in si, si
+    assert "all 357 points are reachable" in doc and "0.094 to 0.677, with a median of 0.303" in doc
+    mm = subprocess.run(CLI + ["map", "--out", str(tmp_path / "mm"), "--length-unit", "mm", "--skip-palpation"],
+                        capture_output=True, text=True, check=True).stdout
+    quoted = re.search(r"L/r 5: ([0-9.]+), 10: ([0-9.]+), 15: ([0-9.]+), 20: ([0-9.]+), 30: ([0-9.]+)", doc)
+    printed = re.search(r"L/r 5: ([0-9.]+), L/r 10: ([0-9.]+), L/r 15: ([0-9.]+), L/r 20: ([0-9.]+), "
+                        r"L/r 30: ([0-9.]+)", mm)
+    assert quoted and printed and quoted.groups() == printed.groups(), (quoted, mm)
+    k1 = subprocess.run(CLI + ["map", "--out", str(tmp_path / "k1"), "--resolution", "5", "--ik-solutions", "1"],
+                        capture_output=True, text=True, check=True)
+    chi = np.genfromtxt(tmp_path / "k1" / "chi_palpation.csv", delimiter=",", names=True)["chi"]
+    assert re.search(r"--ik-solutions 1` \(the first IK solution found\), 7 %\s+of the\s+points", doc)
+    assert round(100 * np.mean(chi > 100)) == 7, k1.stdout
+
+
+def test_research_experiment1_statistics_are_what_the_command_prints():
+    doc = (REPO / "docs" / "research.md").read_text()
+    out = subprocess.run(CLI + ["experiment1"], capture_output=True, text=True, check=True).stdout
+    sim = re.search(r"^simulation +(\S+) +(\S+) +(\S+) +(\S+)$", out, re.M).groups()
+    assert f"| simulation (defaults) | {' | '.join(sim)} |" in doc, sim
+    chis = re.findall(r"\(chi = ([0-9.]+)\)", out)
+    assert f"`chi` for the three configurations: {', '.join(chis)}." in doc, chis
