@@ -194,19 +194,17 @@ def calibrate(robot: Robot, psi, tau, wrench=None, *, sigma: float = 0.01, tool_
         out[free] = z
         return out
 
-    def residual(z, W):
+    def residual(z, W=None):
         trial = apply_parameters(base, full(z))
-        r = _generalized_residual(trial, psi, tau, wrench, tool_offset)
-        return np.einsum("nij,nj->ni", W, r).ravel()
+        r, Wt, _ = _whitened_terms(trial, psi, tau, wrench, sigma, tool_offset)
+        return np.einsum("nij,nj->ni", Wt if W is None else W, r).ravel()
 
     W, used = _whiteners(apply_parameters(base, x), psi, sigma, tool_offset)
     r0 = residual(x[free], W).reshape(N, -1)
     rms_before = float(np.sqrt(np.mean(r0**2)))
     sol = None
-    for _ in range(max(passes, 1)):
-        W, used = _whiteners(apply_parameters(base, x), psi, sigma, tool_offset)
-        sol = least_squares(residual, x[free], args=(W,), x_scale="jac", method="trf")
-        x = full(sol.x)
+    sol = least_squares(residual, x[free], x_scale="jac", method="trf")
+    x = full(sol.x)
     J = sol.jac
     m = J.shape[0]
     dof = max(used - free.size, 1)
@@ -241,3 +239,16 @@ def calibrate(robot: Robot, psi, tau, wrench=None, *, sigma: float = 0.01, tool_
     return CalibrationResult(final, names, x, x0, unc, ident, rel, weak_dirs, rms_before, rms_after,
                              np.linalg.norm(r_after, axis=1), np.linalg.norm(r0, axis=1),
                              np.linalg.norm(r1, axis=1), N, used, bool(sol.success), str(sol.message))
+
+
+def _whitened_terms(robot: Robot, psi, tau, wrench, sigma, tool_offset):
+    """Residual r_k and whiteners L_k^-1 with L_k L_k^T = sigma_k^2 J_nq^T J_nq (Cholesky: smooth in the parameters)."""
+    state = evaluate(robot, psi, tool_offset)
+    Jq = state.jacobian_q
+    r = (np.einsum("nji,nj->ni", Jq, tau - robot.load_cell_offsets)
+         + np.einsum("nij,ni->nj", state.jacobian_x, wrench) - state_energy_gradient(state))
+    sig = np.broadcast_to(np.asarray(sigma, float), (psi.shape[0],))
+    cov = np.einsum("nij,nik->njk", Jq, Jq) * (sig**2)[:, None, None]
+    cov = cov + 1e-12 * np.trace(cov, axis1=1, axis2=2)[:, None, None] * np.eye(cov.shape[1])
+    L = np.linalg.cholesky(cov)
+    return r, np.linalg.inv(L), cov.shape[1] * psi.shape[0]

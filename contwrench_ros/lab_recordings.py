@@ -1,0 +1,204 @@
+"""Recordings as a lab makes them, for testing calibration and palpation (simulation floor).
+
+The scenarios of :mod:`contwrench_ros.scenarios` are made by the same model
+and parameters that then estimate.  A lab's recordings differ in ways that
+matter to the research tools, and this module makes such recordings from a
+*truth robot that is not the one being fitted or used*:
+
+Calibration (:func:`lab_truth`, :func:`lab_calibration_recording`)
+    The truth robot is the nominal description with its own corrections
+    kappa_t (25) uniform in ``kappa_range`` and theta_tc in ``theta_c_range``;
+    every load cell has its own bias (Gaussian, ``bias_std``, tens of mN);
+    the actuation's internal preload is a common-mode force per segment
+    that changes from pose to pose (uniform in +-``preload_max`` N, not
+    controlled); noise is Gaussian (``noise_std``, a few mN).  A pose is held
+    while ``samples_per_pose`` samples are recorded (the same preload for
+    all of them).  Unloaded recordings have a zero wrench; loaded ones a
+    known force at the probe tip (a weight on a string in a random
+    direction), the truth written as /wrench_truth about the end disk.
+
+Palpation (:func:`lab_palpation_recording`)
+    Three forms of the same raster over a phantom: ``"approach"`` (move,
+    press along the normal, hold, release: what the scenario of
+    :mod:`contwrench_ros.palpation` makes), ``"pressed"`` (only the pressed
+    samples are kept, ``samples_per_point`` per point, back to back, so the
+    force never drops between points) and ``"sliding"`` (the probe stays
+    pressed at ``depth`` while it slides along the raster rows, a sample
+    every ``step`` metres).  The phantom is passed in (any object with the
+    :class:`~contwrench_ros.palpation.Phantom` surface methods), so this
+    module imports nothing from the research modules.
+
+Every function returns a :class:`~contwrench_ros.scenarios.ScenarioSamples`
+(``contwrench_ros.commands.synth.scenario_series`` turns it into bag series).
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Sequence
+
+import numpy as np
+
+from .kinematics import evaluate
+from .robot import Robot
+from .scenarios import PROBE_OFFSET, LoadCellModel, ScenarioError, ScenarioSamples, probe_tip_wrench, \
+    samples_from_truth
+
+__all__ = ["lab_truth", "lab_calibration_recording", "lab_palpation_recording", "PALPATION_FORMS"]
+
+PALPATION_FORMS = ("approach", "pressed", "sliding")
+
+
+def lab_truth(nominal: Robot, seed: int = 0, *, kappa_range: tuple[float, float] = (1.03, 1.15),
+              theta_c_range: tuple[float, float] = (0.05, 0.25), bias_std: float = 0.03,
+              stiffness_scale: float = 1.0) -> tuple[Robot, np.ndarray]:
+    """A truth robot (nominal with drawn kappa_t, theta_tc) and its load-cell biases (3n,) [N].
+
+    ``stiffness_scale`` multiplies every backbone's bending stiffness of the
+    truth (1: the nominal stiffness is right).  The truth robot's own
+    ``load_cell_offsets`` are zero; the biases are a load-cell property.
+    """
+    rng = np.random.default_rng(seed)
+    n = nominal.n_segments
+    kappa = rng.uniform(*kappa_range, n)
+    theta_c = rng.uniform(*theta_c_range, n)
+    segments = []
+    for t, seg in enumerate(nominal.segments):
+        changes = dict(kappa=float(kappa[t]), theta_c=float(theta_c[t]))
+        if stiffness_scale != 1.0:
+            changes["primary"] = dataclasses.replace(
+                seg.primary, bending_stiffness=seg.primary.bending_stiffness * stiffness_scale)
+            changes["secondary"] = dataclasses.replace(
+                seg.secondary, bending_stiffness=seg.secondary.bending_stiffness * stiffness_scale)
+        segments.append(dataclasses.replace(seg, **changes))
+    truth = nominal.replace(name=nominal.name + "_lab_truth", segments=tuple(segments),
+                            load_cell_offsets=np.zeros(3 * n))
+    return truth, rng.normal(0.0, bias_std, 3 * n)
+
+
+def _random_poses(rng: np.random.Generator, count: int, n: int, bending_range) -> np.ndarray:
+    psi = np.empty((count, 2 * n))
+    psi[:, 0::2] = np.pi / 2 - rng.uniform(*bending_range, size=(count, n))
+    psi[:, 1::2] = rng.uniform(-np.pi, np.pi, size=(count, n))
+    return psi
+
+
+def lab_calibration_recording(truth: Robot, bias: Sequence[float], *, poses: int = 60, samples_per_pose: int = 5,
+                              loaded: bool = False, noise_std: float = 0.003, preload_max: float = 1.0,
+                              force_range: tuple[float, float] = (0.1, 0.5), resolution: float = 0.0,
+                              bending_range: tuple[float, float] = (0.2, 1.2), rate: float = 10.0,
+                              probe_offset: Sequence[float] = PROBE_OFFSET, seed: int = 0) -> ScenarioSamples:
+    """Static poses held for ``samples_per_pose`` samples each, measured by biased noisy load cells.
+
+    Preload: per pose and segment uniform in +-``preload_max`` [N] on each of
+    the segment's backbones.  ``loaded``: a force of magnitude uniform in
+    ``force_range`` [N], random direction, at ``probe_offset`` (end-disk
+    frame); the truth wrench is about the end disk.  Samples are ``1/rate``
+    s apart.
+    """
+    if poses < 1 or samples_per_pose < 1:
+        raise ScenarioError(f"poses, samples_per_pose: need >= 1, got {poses}, {samples_per_pose}")
+    rng = np.random.default_rng(seed)
+    n = truth.n_segments
+    pose_psi = _random_poses(rng, poses, n, bending_range)
+    preload = rng.uniform(-preload_max, preload_max, (poses, n))
+    if loaded:
+        d = rng.normal(size=(poses, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        force = d * rng.uniform(*force_range, (poses, 1))
+        pose_wrench = probe_tip_wrench(truth, pose_psi, force, probe_offset=probe_offset)
+    else:
+        pose_wrench = np.zeros((poses, 6))
+    rep = np.repeat(np.arange(poses), samples_per_pose)
+    time = np.arange(rep.size) / rate
+    cell = LoadCellModel(noise_std=noise_std, resolution=resolution, bias=tuple(np.asarray(bias, float)))
+    return samples_from_truth("lab_calibration_" + ("loaded" if loaded else "unloaded"), truth, time,
+                              pose_psi[rep], pose_wrench[rep], load_cell=cell, seed=seed + 1,
+                              preload=preload[rep])
+
+
+def _ik_chain(robot: Robot, points: np.ndarray, normals: np.ndarray, probe_offset) -> np.ndarray:
+    """psi (M, 2n) with the probe tip at ``points`` along ``normals``, each solve started from the previous."""
+    from .inverse_kinematics import solve_ik
+
+    rows = []
+    for k in range(points.shape[0]):
+        res = solve_ik(robot, points[k:k + 1], normals[k:k + 1], tool_offset=probe_offset,
+                       psi0=None if not rows else rows[-1])
+        if not res.converged[0] and rows:
+            res = solve_ik(robot, points[k:k + 1], normals[k:k + 1], tool_offset=probe_offset)
+        if not res.converged[0]:
+            raise ScenarioError(f"lab palpation: point {points[k, :2]} is out of reach with the probe "
+                                f"along the normal")
+        rows.append(res.psi)
+    return np.concatenate(rows)
+
+
+def _raster(phantom, grid: tuple[int, int], step: float | None) -> np.ndarray:
+    """x, y (M, 2) of the raster; with ``step`` the rows are sampled every ``step`` m (boustrophedon)."""
+    xy = phantom.scan_points(grid)
+    if step is None:
+        return xy
+    nx, ny = grid
+    rows = []
+    for j in range(ny):
+        a, b = xy[j * nx], xy[j * nx + nx - 1]
+        count = max(int(np.ceil(np.linalg.norm(b - a) / step)), 1) + 1
+        rows.append(a + np.linspace(0.0, 1.0, count)[:, None] * (b - a))
+    return np.concatenate(rows)
+
+
+def lab_palpation_recording(robot: Robot, phantom, form: str = "pressed", *, grid: tuple[int, int] = (11, 9),
+                            depth: float = 0.5e-3, samples_per_point: int = 1, step: float = 0.5e-3,
+                            clearance: float = 2e-3, samples_per_phase: int = 5, noise_std: float = 0.005,
+                            resolution: float = 0.0, rate: float = 200.0,
+                            probe_offset: Sequence[float] = PROBE_OFFSET, seed: int = 0) -> ScenarioSamples:
+    """A palpation recording of ``phantom`` in one of :data:`PALPATION_FORMS` (see the module docstring).
+
+    ``robot`` makes the data (forward statics (13) of the tissue's reaction at
+    the probe tip).  ``"approach"``: ``samples_per_phase`` samples in each of
+    move / press / hold / release per raster point; ``"pressed"``:
+    ``samples_per_point`` samples at each pressed point; ``"sliding"``: one
+    sample every ``step`` [m] along the rows at ``depth``, the probe lifted
+    to ``clearance`` and put down again between rows.
+    """
+    if form not in PALPATION_FORMS:
+        raise ScenarioError(f"form: {form!r} is not one of {', '.join(PALPATION_FORMS)}")
+    probe = np.asarray(probe_offset, float)
+    xy = _raster(phantom, grid, step if form == "sliding" else None)
+    z = phantom.surface_z(xy[:, 0], xy[:, 1])
+    surface = np.column_stack([xy, z])
+    normal = phantom.inward_normal(xy[:, 0], xy[:, 1])
+    pressed = _ik_chain(robot, surface + depth * normal, normal, probe)
+    if form == "pressed":
+        psi = np.repeat(pressed, samples_per_point, axis=0)
+    elif form == "sliding":
+        nx, ny = grid
+        row = np.repeat(np.arange(ny), [len(r) for r in np.array_split(np.arange(xy.shape[0]), ny)])
+        lifted = _ik_chain(robot, surface - clearance * normal, normal, probe)
+        parts = []
+        for j in range(ny):
+            idx = np.flatnonzero(row == j)
+            a, b = idx[0], idx[-1]
+            s = np.linspace(0.0, 1.0, samples_per_phase)[:, None]
+            parts += [lifted[a] + s * (pressed[a] - lifted[a]), pressed[idx],
+                      pressed[b] + s * (lifted[b] - pressed[b])]
+        psi = np.concatenate(parts)
+    else:  # approach, press, hold, release
+        lifted = _ik_chain(robot, surface - clearance * normal, normal, probe)
+        s = np.linspace(0.0, 1.0, samples_per_phase, endpoint=False)[:, None]
+        ramp = s * s * (3.0 - 2.0 * s)
+        parts = []
+        for k in range(xy.shape[0]):
+            prev = lifted[max(k - 1, 0)]
+            parts += [prev + ramp * (lifted[k] - prev), lifted[k] + ramp * (pressed[k] - lifted[k]),
+                      np.repeat(pressed[k:k + 1], samples_per_phase, axis=0),
+                      pressed[k] + ramp * (lifted[k] - pressed[k])]
+        psi = np.concatenate(parts)
+    state = evaluate(robot, psi, probe)
+    tip = state.reference_point
+    pen = phantom.penetration(tip)
+    force = -(phantom.stiffness(tip[:, 0], tip[:, 1]) * pen)[:, None] * phantom.inward_normal(tip[:, 0], tip[:, 1])
+    wrench = probe_tip_wrench(robot, psi, force, probe_offset=probe)
+    time = np.arange(psi.shape[0]) / rate
+    cell = LoadCellModel(noise_std=noise_std, resolution=resolution)
+    return samples_from_truth("lab_palpation_" + form, robot, time, psi, wrench, load_cell=cell, seed=seed)
