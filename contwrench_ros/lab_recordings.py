@@ -117,7 +117,8 @@ def lab_calibration_recording(truth: Robot, bias: Sequence[float], *, poses: int
 
 
 def _ik_chain(robot: Robot, points: np.ndarray, normals: np.ndarray, probe_offset) -> np.ndarray:
-    """psi (M, 2n) with the probe tip at ``points`` along ``normals``, each solve started from the previous."""
+    """psi (M, 2n) with the probe tip at ``points`` along ``normals``, each solve started from the previous
+    (so that neighbours share the IK branch)."""
     from .inverse_kinematics import solve_ik
 
     rows = []
@@ -131,6 +132,16 @@ def _ik_chain(robot: Robot, points: np.ndarray, normals: np.ndarray, probe_offse
                                 f"along the normal")
         rows.append(res.psi)
     return np.concatenate(rows)
+
+
+def _lifted(robot: Robot, points, normals, probe_offset, pressed: np.ndarray) -> np.ndarray:
+    """Lifted keyframes solved from the pressed ones, so that pressing and lifting stay on one IK branch."""
+    from .inverse_kinematics import solve_ik
+
+    res = solve_ik(robot, points, normals, tool_offset=probe_offset, psi0=pressed)
+    if not res.converged.all():
+        raise ScenarioError(f"lab palpation: {int((~res.converged).sum())} lifted keyframes are out of reach")
+    return res.psi
 
 
 def _raster(phantom, grid: tuple[int, int], step: float | None) -> np.ndarray:
@@ -174,7 +185,7 @@ def lab_palpation_recording(robot: Robot, phantom, form: str = "pressed", *, gri
     elif form == "sliding":
         nx, ny = grid
         row = np.repeat(np.arange(ny), [len(r) for r in np.array_split(np.arange(xy.shape[0]), ny)])
-        lifted = _ik_chain(robot, surface - clearance * normal, normal, probe)
+        lifted = _lifted(robot, surface - clearance * normal, normal, probe, pressed)
         parts = []
         for j in range(ny):
             idx = np.flatnonzero(row == j)
@@ -184,7 +195,7 @@ def lab_palpation_recording(robot: Robot, phantom, form: str = "pressed", *, gri
                       pressed[b] + s * (lifted[b] - pressed[b])]
         psi = np.concatenate(parts)
     else:  # approach, press, hold, release
-        lifted = _ik_chain(robot, surface - clearance * normal, normal, probe)
+        lifted = _lifted(robot, surface - clearance * normal, normal, probe, pressed)
         s = np.linspace(0.0, 1.0, samples_per_phase, endpoint=False)[:, None]
         ramp = s * s * (3.0 - 2.0 * s)
         parts = []

@@ -239,53 +239,108 @@ def palpation_scenario(robot: Robot, *, rate: float = 200.0, duration: float | N
 
 @dataclass(eq=False)
 class StiffnessMap:
-    """Probed points of a recording: tip position (M, 3) in {b1}, stiffness (M,) N/m."""
+    """Probed points of a recording: tip position (M, 3) in {b1}, stiffness (M,) N/m, and what was assumed."""
 
     position: np.ndarray
     stiffness: np.ndarray
     force: np.ndarray        # (M,) mean resistance force [N]
     samples: np.ndarray      # (M,) hold samples averaged
     rejected: int            # samples the estimator rejected (invalid input)
-    contacts_dropped: int    # runs above min_force that had too few hold samples
+    contacts_dropped: int    # candidate points with fewer than min_samples hold samples
+    contacts: int = 0        # runs of consecutive contact samples
+    contact_samples: int = 0  # samples above min_force
+    min_samples: int = 1     # hold samples a point needed (given, or chosen from the recording)
+    noise: float = float("nan")  # estimated std of the resistance force of one sample [N]
+    noise_source: str = "not estimated"
+
+    @property
+    def points_per_contact(self) -> float:
+        """Mean probed points per contact run (1: approach and release; more: pressed back to back or sliding)."""
+        return self.stiffness.size / self.contacts if self.contacts else 0.0
+
+
+def _split_points(tip: np.ndarray, axis: np.ndarray, a: int, b: int, radius: float) -> list[tuple[int, int]]:
+    """Split the contact run [a, b) into points: a new point starts where the tip is more than ``radius``
+    from the point's first sample, measured across the probe axis (pressing along the axis keeps a point)."""
+    out = []
+    start = a
+    for k in range(a + 1, b):
+        d = tip[k] - tip[start]
+        u = axis[start]
+        if np.linalg.norm(d - (d @ u) * u) > radius:
+            out.append((start, k))
+            start = k
+    out.append((start, b))
+    return out
+
+
+def _robust_std(x: np.ndarray) -> float:
+    return float(1.4826 * np.median(np.abs(x - np.median(x))))
 
 
 def stiffness_map(robot: Robot, psi: np.ndarray, tau: np.ndarray, depth: float, *,
                   probe_offset: Sequence[float] = PROBE_OFFSET, min_force: float = 0.03,
-                  hold_fraction: float = 0.1, min_samples: int = 3) -> StiffnessMap:
+                  hold_fraction: float = 0.1, min_samples: int | None = None,
+                  radius: float = 1e-3) -> StiffnessMap:
     """Stiffness at each probed point = resistance force / ``depth`` (Section V-B).
 
     ``psi`` (N, 2n) and ``tau`` (N, 3n) are paired samples in time order.
+    The wrench (17) is estimated at every sample; the resistance is the force
+    against the probe axis.  Contact samples (resistance above ``min_force``)
+    are grouped into points by time *and* tip position: a run of consecutive
+    contact samples is cut wherever the tip leaves a ``radius`` [m] (across
+    the probe axis) around the point's first sample, so that approach /
+    release recordings, recordings of pressed samples only (force never
+    dropping between points) and sliding scans all give one point per
+    probed place.  A point's hold samples are those within
+    ``hold_fraction * depth`` of its deepest tip position along the mean
+    force direction (the surface normal); points with fewer than
+    ``min_samples`` hold samples are dropped (None: half the median count,
+    at least 1, so that grazes during moves go and single pressed samples
+    stay).  The noise of the resistance is estimated from the samples out
+    of contact (robust std), else from the scatter within points.
     """
     if not (np.isfinite(depth) and depth > 0):
         raise ValueError(f"depth: must be a finite number > 0 m, got {depth!r}")
+    if not (np.isfinite(radius) and radius > 0):
+        raise ValueError(f"radius: must be a finite number > 0 m, got {radius!r}")
     psi = np.asarray(psi, float)
     tau = np.asarray(tau, float)
     est = estimate_wrench(robot, psi, tau, tool_offset=probe_offset)
     state = evaluate(robot, np.where(est.valid[:, None], psi, np.pi / 4), probe_offset)
     tip = state.reference_point
     axis = state.tip_rotation[:, :, 2]
-    resistance = np.where(est.valid, -np.einsum("ni,ni->n", est.force, axis), 0.0)
-    contact = resistance > min_force
-    # runs of consecutive contact samples
+    force = np.where(est.valid[:, None], est.force, 0.0)
+    resistance = -np.einsum("ni,ni->n", force, axis)
+    contact = est.valid & (resistance > min_force)
     edges = np.diff(np.concatenate([[0], contact.astype(np.int8), [0]]))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
-    positions, values, forces, counts = [], [], [], []
-    dropped = 0
+    candidates = []
     for a, b in zip(starts, stops):
-        u = axis[a:b].mean(axis=0)
-        u /= np.linalg.norm(u)
-        advance = tip[a:b] @ u
-        hold = advance >= advance.max() - hold_fraction * depth
-        if hold.sum() < min_samples:
-            dropped += 1
-            continue
-        positions.append(tip[a:b][hold].mean(axis=0))
-        f = resistance[a:b][hold].mean()
-        forces.append(f)
-        values.append(f / depth)
-        counts.append(int(hold.sum()))
-    return StiffnessMap(np.reshape(positions, (-1, 3)), np.asarray(values, float), np.asarray(forces, float),
-                        np.asarray(counts, int), int((~est.valid).sum()), dropped)
+        for p, q in _split_points(tip, axis, a, b, radius):
+            idx = np.arange(p, q)
+            u = -force[idx].sum(axis=0)
+            u = u / np.linalg.norm(u) if np.linalg.norm(u) > 0 else axis[idx].mean(axis=0)
+            advance = tip[idx] @ u
+            candidates.append(idx[advance >= advance.max() - hold_fraction * depth])
+    counts = np.array([c.size for c in candidates], int)
+    if min_samples is None:
+        min_samples = max(1, int(np.ceil(0.5 * np.median(counts)))) if counts.size else 1
+    kept = [c for c in candidates if c.size >= min_samples]
+    free = est.valid & (resistance <= min_force) & (resistance > -min_force)
+    noise, source = float("nan"), "not estimated (too few samples out of contact or repeated within points)"
+    spread = [resistance[c] - resistance[c].mean() for c in kept if c.size >= 2]
+    if free.sum() >= 10:
+        noise, source = _robust_std(resistance[free]), f"{int(free.sum())} samples out of contact"
+    elif spread:
+        dev = np.concatenate(spread)
+        dof = dev.size - len(spread)
+        noise, source = float(np.sqrt(np.sum(dev**2) / dof)), f"scatter within {len(spread)} points"
+    forces = np.array([resistance[c].mean() for c in kept], float)
+    positions = np.reshape([tip[c].mean(axis=0) for c in kept], (-1, 3))
+    return StiffnessMap(positions, forces / depth, forces, np.array([c.size for c in kept], int),
+                        int((~est.valid).sum()), len(candidates) - len(kept), int(starts.size),
+                        int(contact.sum()), int(min_samples), noise, source)
 
 
 def locate_nodule(position: np.ndarray, stiffness: np.ndarray) -> np.ndarray:
