@@ -40,7 +40,7 @@ from .robot import Backbone, Robot
 from .statics import state_energy_gradient
 
 __all__ = ["CalibrationResult", "calibrate", "parameter_names", "apply_parameters", "nominal_parameters",
-           "calibration_scenario", "COMMON_MODE_NOTE"]
+           "calibration_scenario", "group_poses", "validation_errors", "COMMON_MODE_NOTE"]
 
 # orthonormal basis of the differential (non common-mode) bias of one segment's three channels
 _DIFF_BASIS = np.array([[1.0, -1.0, 0.0], [1.0, 1.0, -2.0]]).T / np.array([np.sqrt(2.0), np.sqrt(6.0)])
@@ -118,51 +118,68 @@ class CalibrationResult:
     names: list[str]
     values: np.ndarray
     initial: np.ndarray
-    uncertainty: np.ndarray       # 1-sigma, NaN where not identifiable
+    uncertainty: np.ndarray       # 1-sigma (with the priors), NaN where not identifiable, 0 where fixed
     identifiable: np.ndarray      # bool per parameter
     singular_values: np.ndarray   # of the column-normalized whitened Jacobian, relative to the largest
     weak_directions: list[dict]   # {"singular_value", "parameters": [(name, weight), ...]}
     rms_before: float             # whitened residual RMS (units of sigma)
     rms_after: float
-    residual_generalized: np.ndarray  # (N,) |r_k| after the fit, unwhitened [N m / rad]
-    whitened_before: np.ndarray       # (N,) |W_k r_k| at the initial parameters (units of sigma)
-    whitened_after: np.ndarray        # (N,) |W_k r_k| after the fit
+    residual_generalized: np.ndarray  # (P,) |r_k| after the fit, unwhitened [N m / rad], one per pose
+    whitened_before: np.ndarray       # (P,) |W_k r_k| at the initial parameters (units of sigma)
+    whitened_after: np.ndarray        # (P,) |W_k r_k| after the fit
     samples: int
     used_dimensions: int
     success: bool
     message: str
+    poses: int = 0                    # distinct static poses (consecutive samples with equal psi and wrench)
+    pose_first: np.ndarray | None = None  # (P,) index of each pose's first sample
+    sigma: float = float("nan")       # joint-force noise per channel used for the weights [N]
+    noise_within_poses: float = float("nan")  # std of tau about each pose's mean [N] (NaN: one sample per pose)
+    correlations: list = dataclasses.field(default_factory=list)  # (name, name, corr) with |corr| > 0.9
+    priors: dict = dataclasses.field(default_factory=dict)        # parameter name -> prior std
 
 
-def _whiteners(robot: Robot, psi: np.ndarray, sigma: float, tool_offset) -> np.ndarray:
-    """(N, 2n, 2n) matrices W_k with W_k cov_k W_k^T = I on the directions the noise reaches."""
+def group_poses(psi: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+    """Pose index (N,) of each sample: a new pose starts wherever psi or the wrench changes."""
+    change = np.ones(psi.shape[0], bool)
+    change[1:] = np.any(psi[1:] != psi[:-1], axis=1) | np.any(wrench[1:] != wrench[:-1], axis=1)
+    return np.cumsum(change) - 1
+
+
+def _whitened_terms(robot: Robot, psi, tau, wrench, sigma, tool_offset):
+    """Residual r_k (13) and whiteners L_k^-1, L_k L_k^T = sigma_k^2 J_nq^T J_nq (Cholesky: smooth in the parameters)."""
     state = evaluate(robot, psi, tool_offset)
-    Jq = state.jacobian_q  # (N, 3n, 2n)
-    cov = sigma**2 * np.einsum("nij,nik->njk", Jq, Jq)
-    lam, U = np.linalg.eigh(cov)
-    keep = lam > 1e-9 * lam[:, -1:]
-    inv_sqrt = np.where(keep, 1.0 / np.sqrt(np.where(keep, lam, 1.0)), 0.0)
-    return inv_sqrt[:, :, None] * U.transpose(0, 2, 1), int(keep.sum())
+    Jq = state.jacobian_q
+    r = (np.einsum("nji,nj->ni", Jq, tau - robot.load_cell_offsets)
+         + np.einsum("nij,ni->nj", state.jacobian_x, wrench) - state_energy_gradient(state))
+    sig = np.broadcast_to(np.asarray(sigma, float), (psi.shape[0],))
+    cov = np.einsum("nij,nik->njk", Jq, Jq) * (sig**2)[:, None, None]
+    cov = cov + 1e-12 * np.trace(cov, axis1=1, axis2=2)[:, None, None] * np.eye(cov.shape[1])
+    return r, np.linalg.inv(np.linalg.cholesky(cov))
 
 
-def _generalized_residual(robot: Robot, psi: np.ndarray, tau: np.ndarray, wrench: np.ndarray,
-                          tool_offset) -> np.ndarray:
-    state = evaluate(robot, psi, tool_offset)
-    JqT = state.jacobian_q.transpose(0, 2, 1)
-    Jx = state.jacobian_x
-    return (np.einsum("nij,nj->ni", JqT, tau - robot.load_cell_offsets)
-            + np.einsum("nij,ni->nj", Jx, wrench) - state_energy_gradient(state))
-
-
-def calibrate(robot: Robot, psi, tau, wrench=None, *, sigma: float = 0.01, tool_offset: Sequence[float] | None = None,
-              fit: Sequence[str] = ("kappa", "theta_c", "stiffness_scale", "bias"),
-              identifiability_tolerance: float = 1e-3, passes: int = 2) -> CalibrationResult:
+def calibrate(robot: Robot, psi, tau, wrench=None, *, sigma: float | None = None,
+              tool_offset: Sequence[float] | None = None, fit: Sequence[str] = ("kappa", "theta_c", "bias"),
+              priors: dict[str, float] | None = None, identifiability_tolerance: float = 1e-3) -> CalibrationResult:
     """Fit the parameters of ``robot`` to samples psi (N, 2n), tau (N, 3n), wrench (N, 6) or None (zero).
 
-    ``sigma`` [N] is the joint-force noise per channel (it scales the
-    uncertainties only through the reduced chi-square).  ``fit`` selects
-    parameter groups; the others stay at the robot's values.  The whitening
-    is computed at the start of each of ``passes`` passes from the current
-    parameters.
+    Model: ``tau = tau_true + b + noise``, with ``J_nq^T tau_true = grad E -
+    J_nx^T W`` (13) and the part of tau_true in the null space of J_nq^T
+    (each segment's common mode: the actuation's preload, free per pose)
+    unknown.  Eliminating tau_true leaves per pose the residual r_k of the
+    module docstring with covariance ``sigma_k^2 J_nq^T J_nq`` *at the trial
+    parameters*; the fit minimizes ``sum_k r_k^T C_k^-1 r_k`` (maximum
+    likelihood for Gaussian load-cell noise).  Weights frozen at earlier
+    parameters bias theta_c: they reward shrinking J_nq^T.  Samples of one
+    static pose are averaged first (``sigma_k = sigma / sqrt(m_k)``).
+
+    ``sigma`` [N]: noise per channel; None estimates it from the scatter
+    within poses (0.01 if every pose has one sample).  ``fit`` selects the
+    groups (kappa, theta_c, stiffness_scale, bias); the others stay at the
+    robot's values.  The stiffness scale is not fitted by default: with zero
+    wrench only the ratio of stiffness to kappa is seen.  ``priors`` maps a
+    group or parameter name to a Gaussian prior std around the robot's
+    value (e.g. ``{"stiffness_scale": 0.05}``), added as residual rows.
     """
     from scipy.optimize import least_squares
 
@@ -183,35 +200,58 @@ def calibrate(robot: Robot, psi, tau, wrench=None, *, sigma: float = 0.01, tool_
     unknown = set(fit) - set(groups)
     if unknown:
         raise ValueError(f"fit: unknown parameter groups {sorted(unknown)}; choose from {list(groups)}")
-    free = np.array(sorted(i for g in fit for i in groups[g]), dtype=int)
     names = parameter_names(n)
+    prior_std = np.full(len(names), np.inf)
+    for key, std in (priors or {}).items():
+        idx = list(groups[key]) if key in groups else [names.index(key)] if key in names else None
+        if idx is None:
+            raise ValueError(f"priors: unknown parameter {key!r}; choose a group {list(groups)} or a name")
+        if not (np.isfinite(std) and std > 0):
+            raise ValueError(f"priors: {key}: std must be a finite number > 0, got {std!r}")
+        prior_std[idx] = float(std)
+    free = np.array(sorted({i for g in fit for i in groups[g]} | set(np.flatnonzero(np.isfinite(prior_std)))),
+                    dtype=int)
+    # one row per static pose: the mean joint forces of its samples
+    pose = group_poses(psi, wrench)
+    P = int(pose[-1]) + 1
+    count = np.bincount(pose, minlength=P).astype(float)
+    first = np.flatnonzero(np.r_[True, pose[1:] != pose[:-1]])
+    tau_mean = np.zeros((P, tau.shape[1]))
+    np.add.at(tau_mean, pose, tau)
+    tau_mean /= count[:, None]
+    dof_within = int(N - P) * tau.shape[1]
+    within = float(np.sqrt(np.sum((tau - tau_mean[pose]) ** 2) / dof_within)) if dof_within > 0 else float("nan")
+    if sigma is None:
+        sigma = within if np.isfinite(within) and within > 0 else 0.01
+    psi_p, wrench_p = psi[first], wrench[first]
+    sig_p = float(sigma) / np.sqrt(count)
     x0 = nominal_parameters(robot)
-    x = x0.copy()
-    base = robot
+    prior_rows = np.isfinite(prior_std[free])
 
     def full(z):
-        out = x.copy()
+        out = x0.copy()
         out[free] = z
         return out
 
-    def residual(z, W=None):
-        trial = apply_parameters(base, full(z))
-        r, Wt, _ = _whitened_terms(trial, psi, tau, wrench, sigma, tool_offset)
-        return np.einsum("nij,nj->ni", Wt if W is None else W, r).ravel()
+    def whitened(z):
+        r, Linv = _whitened_terms(apply_parameters(robot, full(z)), psi_p, tau_mean, wrench_p, sig_p, tool_offset)
+        return np.einsum("nij,nj->ni", Linv, r), r
 
-    W, used = _whiteners(apply_parameters(base, x), psi, sigma, tool_offset)
-    r0 = residual(x[free], W).reshape(N, -1)
-    rms_before = float(np.sqrt(np.mean(r0**2)))
-    sol = None
-    sol = least_squares(residual, x[free], x_scale="jac", method="trf")
+    def residual(z):
+        w = whitened(z)[0].ravel()
+        return np.concatenate([w, (z - x0[free])[prior_rows] / prior_std[free][prior_rows]])
+
+    w0 = whitened(x0[free])[0]
+    scale = np.array([0.05] * n + [0.1] * n + [0.05] + [0.02] * (2 * n))[free]
+    sol = least_squares(residual, x0[free], x_scale=scale, method="trf")
     x = full(sol.x)
     J = sol.jac
-    m = J.shape[0]
-    dof = max(used - free.size, 1)
+    used = w0.size
+    dof = max(used - free.size + int(prior_rows.sum()), 1)
     s2 = 2.0 * sol.cost / dof
     norms = np.linalg.norm(J, axis=0)
     norms = np.where(norms > 0, norms, 1.0)
-    U, sv, Vt = np.linalg.svd(J / norms, full_matrices=False)
+    _, sv, Vt = np.linalg.svd(J / norms, full_matrices=False)
     rel = sv / sv[0] if sv[0] > 0 else np.zeros_like(sv)
     weak = rel < identifiability_tolerance
     ident = np.ones(len(names), bool)
@@ -224,31 +264,35 @@ def calibrate(robot: Robot, psi, tau, wrench=None, *, sigma: float = 0.01, tool_
         for i in order:
             if abs(v[i]) > 0.2:
                 ident[free[i]] = False
-    # covariance on the identifiable subspace (pseudo-inverse), back to parameter units
     keep = ~weak
     cov_n = (Vt[keep].T / sv[keep] ** 2) @ Vt[keep]
     unc = np.full(len(names), np.nan)
     unc_free = np.sqrt(np.maximum(np.diag(cov_n) * s2, 0.0)) / norms
     unc[free] = np.where(ident[free], unc_free, np.nan)
-    fixed = np.setdiff1d(np.arange(len(names)), free)
-    unc[fixed] = 0.0
-    final = apply_parameters(base, x)
-    r_after = _generalized_residual(final, psi, tau, wrench, tool_offset)
-    rms_after = float(np.sqrt(2.0 * sol.cost / m))
-    r1 = residual(sol.x, W).reshape(N, -1)
-    return CalibrationResult(final, names, x, x0, unc, ident, rel, weak_dirs, rms_before, rms_after,
-                             np.linalg.norm(r_after, axis=1), np.linalg.norm(r0, axis=1),
-                             np.linalg.norm(r1, axis=1), N, used, bool(sol.success), str(sol.message))
+    unc[np.setdiff1d(np.arange(len(names)), free)] = 0.0
+    d = np.sqrt(np.maximum(np.diag(cov_n), 1e-300))
+    corr = cov_n / np.outer(d, d)
+    pairs = [(names[free[i]], names[free[j]], float(corr[i, j])) for i in range(free.size)
+             for j in range(i + 1, free.size) if abs(corr[i, j]) > 0.9]
+    final = apply_parameters(robot, x)
+    w1, r1 = whitened(sol.x)
+    return CalibrationResult(final, names, x, x0, unc, ident, rel, weak_dirs, float(np.sqrt(np.mean(w0**2))),
+                             float(np.sqrt(np.mean(w1**2))), np.linalg.norm(r1, axis=1),
+                             np.linalg.norm(w0, axis=1), np.linalg.norm(w1, axis=1), N, used, bool(sol.success),
+                             str(sol.message), P, first, float(sigma), within, pairs,
+                             {names[i]: float(prior_std[i]) for i in np.flatnonzero(np.isfinite(prior_std))})
 
 
-def _whitened_terms(robot: Robot, psi, tau, wrench, sigma, tool_offset):
-    """Residual r_k and whiteners L_k^-1 with L_k L_k^T = sigma_k^2 J_nq^T J_nq (Cholesky: smooth in the parameters)."""
-    state = evaluate(robot, psi, tool_offset)
-    Jq = state.jacobian_q
-    r = (np.einsum("nji,nj->ni", Jq, tau - robot.load_cell_offsets)
-         + np.einsum("nij,ni->nj", state.jacobian_x, wrench) - state_energy_gradient(state))
-    sig = np.broadcast_to(np.asarray(sigma, float), (psi.shape[0],))
-    cov = np.einsum("nij,nik->njk", Jq, Jq) * (sig**2)[:, None, None]
-    cov = cov + 1e-12 * np.trace(cov, axis1=1, axis2=2)[:, None, None] * np.eye(cov.shape[1])
-    L = np.linalg.cholesky(cov)
-    return r, np.linalg.inv(L), cov.shape[1] * psi.shape[0]
+def validation_errors(robot: Robot, psi, tau, wrench, tool_offset: Sequence[float] | None = None) -> dict:
+    """Force [N] and moment [N m] errors of the wrench (17) estimated with ``robot`` against the truth.
+
+    Returns ``{"force": (N,), "moment": (N,), "valid": (N,) bool}``; samples the
+    estimator rejects get NaN.
+    """
+    from .estimation import estimate_wrench
+
+    est = estimate_wrench(robot, psi, tau, tool_offset=tool_offset)
+    wrench = np.asarray(wrench, float)
+    f = np.linalg.norm(est.force - wrench[:, :3], axis=1)
+    m = np.linalg.norm(est.torque - wrench[:, 3:], axis=1)
+    return {"force": np.where(est.valid, f, np.nan), "moment": np.where(est.valid, m, np.nan), "valid": est.valid}

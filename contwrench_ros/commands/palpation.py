@@ -89,9 +89,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
         NAME,
         help="stiffness map from a palpation bag (Experiment II): stiffness = resistance force / depth",
         description="Experiment II of Xu & Simaan 2010: from a bag of /joint_forces and /configuration "
-                    "recorded while the probe pressed a surface by DEPTH at a series of points, estimate "
-                    "the wrench (17) at every sample, find each contact (resistance force above "
-                    "--min-force), average its deepest samples and write the stiffness (resistance force "
+                    "recorded while the probe pressed a surface by DEPTH at a series of points (with approach "
+                    "and release, pressed samples only, or sliding), estimate the wrench (17) at every sample, "
+                    "find the contact samples (resistance force above --min-force), group them into probed "
+                    "points by time and tip position (--radius), average each point's deepest samples and write the stiffness (resistance force "
                     "over DEPTH) per probed point to DIR/stiffness.csv (x, y, z of the probe tip in {b1} "
                     "[m], stiffness [N/m]) and DIR/stiffness.png.",
     )
@@ -107,6 +108,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--hold-fraction", type=float, default=0.1,
                    help="samples within this fraction of D of a contact's deepest tip position are "
                         "averaged (default 0.1)")
+    p.add_argument("--radius", type=float, default=1e-3, metavar="M",
+                   help="a probed point is the contact samples within this distance [m] of its first one, "
+                        "across the probe axis (default 0.001); separates points pressed back to back and "
+                        "cuts sliding scans")
+    p.add_argument("--min-samples", type=int, default=None, metavar="K",
+                   help="hold samples a point needs (default: half the median count, at least 1)")
     p.add_argument("--max-time-difference", type=float, default=0.005, metavar="S",
                    help="largest joint-force/configuration stamp difference when pairing [s] (default 0.005)")
     p.set_defaults(run=run)
@@ -118,10 +125,12 @@ def run(args: argparse.Namespace) -> int:
     from ..palpation import locate_nodule, stiffness_map
     from ..plots import save_point_map
 
-    for key in ("depth", "min_force", "hold_fraction", "max_time_difference"):
+    for key in ("depth", "min_force", "hold_fraction", "radius", "max_time_difference"):
         value = getattr(args, key)
         if not (math.isfinite(value) and value > 0):
             raise CommandError(f"--{key.replace('_', '-')}: must be a finite number > 0, got {value}")
+    if args.min_samples is not None and args.min_samples < 1:
+        raise CommandError(f"--min-samples: must be >= 1, got {args.min_samples}")
     probe = parse_vector(args.probe_offset, 3, "--probe-offset")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
@@ -129,7 +138,8 @@ def run(args: argparse.Namespace) -> int:
     robot = load_robot_argument(args)
     samples = load_bag_samples(args.bag, robot, max_time_difference=args.max_time_difference)
     result = stiffness_map(robot, samples.psi, samples.tau, args.depth, probe_offset=probe,
-                           min_force=args.min_force, hold_fraction=args.hold_fraction)
+                           min_force=args.min_force, hold_fraction=args.hold_fraction,
+                           min_samples=args.min_samples, radius=args.radius)
     if result.stiffness.size == 0:
         raise CommandError(f"{args.bag}: no contact found (no resistance force above --min-force "
                            f"{args.min_force} N)", 1)
@@ -143,8 +153,16 @@ def run(args: argparse.Namespace) -> int:
     rejected = sum(samples.rejected.values())
     print(f"{args.bag}: {samples.read} joint-force samples read = {used} used + {rejected} rejected"
           + "".join(f"; {n} {why}" for why, n in samples.rejected.items() if n))
-    print(f"estimator rejected {result.rejected} samples; {result.stiffness.size} probed points "
-          f"({result.contacts_dropped} short contacts ignored)")
+    per = result.points_per_contact
+    form = ("each contact is one probed point (approach and release)" if per <= 1.5 else
+            "contacts hold several probed points (pressed back to back or sliding)")
+    print(f"assumed: {result.contact_samples} contact samples (resistance > {args.min_force:g} N) in "
+          f"{result.contacts} contacts -> {result.stiffness.size} probed points ({per:.3g} per contact: {form}); "
+          f"a point = contact samples within {args.radius * 1e3:g} mm, at least {result.min_samples} hold "
+          f"samples ({result.contacts_dropped} shorter ones ignored); estimator rejected {result.rejected} samples")
+    noise = "not estimated" if not np.isfinite(result.noise) else f"{result.noise * 1e3:.3g} mN"
+    print(f"assumed: resistance-force noise {noise} per sample ({result.noise_source}); probing depth "
+          f"{args.depth * 1e3:g} mm")
     print(f"stiffness [N/m]: min {result.stiffness.min():.1f}, median {np.median(result.stiffness):.1f}, "
           f"max {result.stiffness.max():.1f}; stiff region centred at x, y = "
           f"{nodule[0] * 1e3:.1f}, {nodule[1] * 1e3:.1f} mm")
