@@ -12,6 +12,7 @@ from contwrench_ros.robot import load_preset, load_robot, save_robot
 from contwrench_ros.statics import joint_forces_for_wrench
 
 SIGMA = 0.005
+ALL = ("kappa", "theta_c", "stiffness_scale", "bias")
 
 
 def _nominal():
@@ -44,7 +45,7 @@ def test_recovers_known_parameters_with_near_singular_poses():
     truth = apply_parameters(nominal, x_true)
     psi, tau, W = _data(truth, np.random.default_rng(0))
     assert performance_index(truth, psi).max() > 10  # the data holds near-singular poses
-    res = calibrate(nominal, psi, tau, W, sigma=SIGMA)
+    res = calibrate(nominal, psi, tau, W, sigma=SIGMA, fit=ALL)
     assert res.success and res.identifiable.all() and not res.weak_directions
     z = (res.values - x_true) / res.uncertainty
     assert np.all(np.abs(z) < 4.5)
@@ -63,7 +64,7 @@ def test_zero_wrench_data_cannot_separate_kappa_and_stiffness_scale():
     nominal = _nominal()
     truth = apply_parameters(nominal, _truth_parameters(nominal))
     psi, tau, _ = _data(truth, np.random.default_rng(1), loaded=False)
-    res = calibrate(nominal, psi, tau, None, sigma=SIGMA)
+    res = calibrate(nominal, psi, tau, None, sigma=SIGMA, fit=ALL)
     flagged = {name for d in res.weak_directions for name, _ in d["parameters"]}
     assert "stiffness_scale" in flagged and not res.identifiable[6]
 
@@ -86,7 +87,8 @@ def test_calibrate_command_on_a_synth_bag(tmp_path):
     subprocess.run(cmd + ["synth", "--scenario", "sweep", "--robot", str(tmp_path / "truth.yaml"), "--out",
                           str(bag), "--rate", "50", "--noise-std", str(SIGMA)], check=True, capture_output=True)
     out = subprocess.run(cmd + ["calibrate", str(bag), "--robot", str(tmp_path / "nominal.yaml"), "--out",
-                                str(tmp_path / "cal.yaml"), "--sigma", str(SIGMA)],
+                                str(tmp_path / "cal.yaml"), "--sigma", str(SIGMA),
+                                "--fit", ",".join(ALL)],
                          check=True, capture_output=True, text=True).stdout
     assert "500 joint-force samples read = 500 paired + 0 rejected" in out
     assert "not identifiable: the bias common" in out
@@ -114,3 +116,81 @@ def test_calibrate_command_errors(tmp_path):
     p = subprocess.run(cmd + [str(tmp_path), "--out", str(tmp_path / "r.yaml"), "--sigma", "0"],
                        capture_output=True, text=True)
     assert p.returncode == 2 and "--sigma" in p.stderr
+
+
+def _lab(seed, poses=150, samples=3):
+    from contwrench_ros.lab_recordings import lab_calibration_recording, lab_truth
+
+    nominal = _nominal()
+    truth, bias = lab_truth(nominal, seed)  # the data come from this robot, not from the one fitted
+    cal = lab_calibration_recording(truth, bias, poses=poses, samples_per_pose=samples, seed=seed)
+    val = lab_calibration_recording(truth, bias, poses=80, samples_per_pose=1, loaded=True, seed=seed + 100)
+    return nominal, truth, bias, cal, val
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_lab_unloaded_recording_with_per_pose_preload(seed):
+    from contwrench_ros.calibration import validation_errors
+
+    nominal, truth, bias, cal, val = _lab(seed)
+    res = calibrate(nominal, cal.psi, cal.tau, None)  # sigma estimated, stiffness scale fixed
+    assert res.poses == 150 and res.noise_within_poses == pytest.approx(0.003, rel=0.1)
+    assert res.rms_after == pytest.approx(1.0, abs=0.1)
+    z = (res.values[3:6] - truth.theta_cs) / res.uncertainty[3:6]
+    assert np.all(np.abs(z) < 4)                                     # theta_c unbiased
+    assert np.abs(res.values[:3] - truth.kappas).max() < 5e-3
+    nominal_err = np.nanmedian(validation_errors(nominal, val.psi, val.tau, val.wrench)["force"])
+    fitted_err = np.nanmedian(validation_errors(res.robot, val.psi, val.tau, val.wrench)["force"])
+    assert fitted_err < nominal_err / 10 and fitted_err < 0.05
+
+
+def test_frozen_weights_would_bias_theta_c():
+    """The weights are computed at the trial parameters; frozen at the start they pull theta_c away."""
+    from contwrench_ros.calibration import _whitened_terms
+
+    nominal, truth, bias, cal, _ = _lab(0, poses=100)
+    res = calibrate(nominal, cal.psi, cal.tau, None, sigma=0.003)
+    x_true = nominal_parameters(truth.replace(load_cell_offsets=bias))
+
+    def cost(x, frozen=None):
+        r, L = _whitened_terms(apply_parameters(nominal, x), cal.psi, cal.tau, np.zeros((len(cal.psi), 6)), 0.003, None)
+        return float(np.sum(np.einsum("nij,nj->ni", L if frozen is None else frozen, r) ** 2))
+
+    assert cost(res.values) <= cost(x_true) + 1e-6  # the fit found the likelihood's minimum
+    shifted = x_true.copy()
+    shifted[3:6] += 0.05
+    _, L_true = _whitened_terms(apply_parameters(nominal, x_true), cal.psi, cal.tau, np.zeros((len(cal.psi), 6)),
+                                0.003, None)
+    _, L_shift = _whitened_terms(apply_parameters(nominal, shifted), cal.psi, cal.tau,
+                                 np.zeros((len(cal.psi), 6)), 0.003, None)
+    # with frozen weights a shifted theta_c can look as good; with proper weights it does not
+    assert cost(shifted) > cost(x_true) + 25
+
+
+def test_scale_prior_and_bad_priors():
+    nominal, truth, bias, cal, _ = _lab(2, poses=60)
+    res = calibrate(nominal, cal.psi, cal.tau, None, priors={"stiffness_scale": 0.05})
+    assert res.priors == {"stiffness_scale": 0.05}
+    assert abs(res.values[6] - 1.0) < 3 * 0.05       # held near the nominal by the prior
+    assert not res.identifiable[6]                   # zero-wrench data alone cannot fix it: reported
+    with pytest.raises(ValueError, match="priors"):
+        calibrate(nominal, cal.psi, cal.tau, None, priors={"stiffness": 0.05})
+
+
+def test_calibrate_command_validate_on_lab_bags(tmp_path):
+    from contwrench_ros.bags import write_bag
+    from contwrench_ros.commands.synth import scenario_series
+
+    nominal, truth, bias, cal, val = _lab(3, poses=120)
+    save_robot(nominal, tmp_path / "nominal.yaml")
+    write_bag(str(tmp_path / "unloaded"), scenario_series(cal, truth, 1_000_000_000))
+    write_bag(str(tmp_path / "loaded"), scenario_series(val, truth, 1_000_000_000))
+    out = subprocess.run([sys.executable, "-m", "contwrench_ros", "calibrate", str(tmp_path / "unloaded"),
+                          "--wrench", "zero", "--robot", str(tmp_path / "nominal.yaml"), "--out",
+                          str(tmp_path / "cal.yaml"), "--validate", str(tmp_path / "loaded")],
+                         check=True, capture_output=True, text=True).stdout
+    assert "assumed: 120 static poses" in out and "scatter within poses" in out
+    assert "stiffness_scale fixed" in out and "identifiability: relative singular values" in out
+    lines = {k: line for line in out.splitlines() for k in ("nominal", "fitted") if f"validation {k}" in line}
+    med = {k: float(v.split("median ")[1].split(" mN")[0]) for k, v in lines.items()}
+    assert med["fitted"] < med["nominal"] / 10

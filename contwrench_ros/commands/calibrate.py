@@ -1,8 +1,8 @@
 """``contwrench calibrate BAG --out ROBOT.yaml``: fit the model corrections to recorded data.
 
 Section IV of Xu & Simaan (2010) as a tool (see :mod:`contwrench_ros.calibration`):
-fits kappa_t, theta_tc, a bending-stiffness scale and the load-cell biases
-by weighted least squares in the generalized-force space of (13), prints
+fits kappa_t, theta_tc, the load-cell biases (and, on request, a
+bending-stiffness scale) by maximum-likelihood weighted least squares in the generalized-force space of (13), prints
 each parameter with its 1-sigma uncertainty, the residuals and the
 parameters the data cannot identify, and writes a robot description (with
 ``load_cell_offsets``) that the estimator loads, and beside it
@@ -44,10 +44,18 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="applied wrench: /wrench_truth (truth), zero, or truth when present (auto, default)")
     p.add_argument("--tool-offset", metavar="X,Y,Z", default=None,
                    help="point in the end-disk frame that /wrench_truth is taken about [m] (default end disk)")
-    p.add_argument("--sigma", type=float, default=0.01, metavar="N",
-                   help="joint-force noise per channel [N] used for weighting (default 0.01)")
-    p.add_argument("--fit", default="kappa,theta_c,stiffness_scale,bias",
-                   help="parameter groups to fit (default kappa,theta_c,stiffness_scale,bias)")
+    p.add_argument("--sigma", type=float, default=None, metavar="N",
+                   help="joint-force noise per channel [N] used for weighting (default: estimated from the "
+                        "scatter within static poses, 0.01 if every pose has one sample)")
+    p.add_argument("--fit", default="kappa,theta_c,bias",
+                   help="parameter groups to fit (default kappa,theta_c,bias; add stiffness_scale only with "
+                        "loaded data: with zero wrench it trades with kappa)")
+    p.add_argument("--scale-prior", type=float, default=None, metavar="STD",
+                   help="fit the common stiffness scale with a Gaussian prior of this std around the input "
+                        "robot's (e.g. 0.05)")
+    p.add_argument("--validate", metavar="BAG", default=None,
+                   help="loaded recording with /wrench_truth: print the force and moment errors of the wrench "
+                        "estimated with the input and the fitted robot")
     p.add_argument("--max-samples", type=int, default=2000,
                    help="use at most this many samples, evenly spaced (default 2000)")
     p.add_argument("--max-time-difference", type=float, default=0.005, metavar="S",
@@ -64,9 +72,9 @@ def run(args: argparse.Namespace) -> int:
     from ..robot import save_robot
     from .palpation import load_bag_samples
 
-    for key in ("sigma", "max_time_difference"):
+    for key in ("sigma", "max_time_difference", "scale_prior"):
         value = getattr(args, key)
-        if not (math.isfinite(value) and value > 0):
+        if value is not None and not (math.isfinite(value) and value > 0):
             raise CommandError(f"--{key.replace('_', '-')}: must be a finite number > 0, got {value}")
     if args.max_samples < 1:
         raise CommandError(f"--max-samples: must be >= 1, got {args.max_samples}")
@@ -96,7 +104,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         result = calibrate(robot, samples.psi[pick], samples.tau[pick],
                            None if samples.wrench_truth is None else samples.wrench_truth[pick],
-                           sigma=args.sigma, tool_offset=tool, fit=groups)
+                           sigma=args.sigma, tool_offset=tool, fit=groups,
+                           priors=None if args.scale_prior is None else {"stiffness_scale": args.scale_prior})
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     rejected = sum(samples.rejected.values())
@@ -107,9 +116,23 @@ def run(args: argparse.Namespace) -> int:
                                   result.identifiable):
         unc = "not identifiable" if not ok else f"{u:10.3g}"
         print(f"{name:18} {x0:12.6g} {x:12.6g} {unc:>10}")
+    noise = ("not estimated (one sample per pose)" if not math.isfinite(result.noise_within_poses)
+             else f"{result.noise_within_poses * 1e3:.3g} mN per channel (scatter within poses)")
+    print(f"assumed: {result.poses} static poses ({pick.size / result.poses:.3g} samples each on average); "
+          f"noise {noise}; weights use sigma {result.sigma * 1e3:.3g} mN; residual RMS after the fit x sigma = "
+          f"{result.rms_after * result.sigma * 1e3:.3g} mN; per-pose preload and the common-mode bias are in "
+          f"the null space of J_nq^T and are not fitted")
+    if "stiffness_scale" not in groups and args.scale_prior is None:
+        print("assumed: stiffness_scale fixed at the input robot's (not fitted; --scale-prior or --fit to change)")
+    for name, std in result.priors.items():
+        print(f"prior: {name} ~ N({result.initial[result.names.index(name)]:g}, {std:g})")
     print(f"whitened residual RMS: {result.rms_before:.4g} before, {result.rms_after:.4g} after "
-          f"(1 = the noise model with sigma {args.sigma:g} N); generalized-force residual median "
+          f"(1 = the noise model); generalized-force residual per pose median "
           f"{np.median(result.residual_generalized):.3g}, max {result.residual_generalized.max():.3g}")
+    print("identifiability: relative singular values of the whitened Jacobian "
+          + " ".join(f"{v:.2g}" for v in result.singular_values))
+    for a, b, c in result.correlations:
+        print(f"identifiability: {a} and {b} correlated {c:+.3f}")
     print(f"not identifiable: {COMMON_MODE_NOTE}")
     for weak in result.weak_directions:
         print("not identifiable: direction " + " ".join(f"{w:+.2f} {n}" for n, w in weak["parameters"])
@@ -123,11 +146,36 @@ def run(args: argparse.Namespace) -> int:
     from ..estimation import performance_index
     from ..plots import save_scatter
 
-    chi = performance_index(result.robot, samples.psi[pick], tool_offset=tool)
+    chi = performance_index(result.robot, samples.psi[pick][result.pose_first], tool_offset=tool)  # one per pose
     stem = out.with_name(out.stem + ".residuals")
     save_scatter(stem, chi, {"before the fit": result.whitened_before, "after the fit": result.whitened_after},
                  xlabel="performance index chi of the sample's pose", x_name="chi",
                  ylabel="|whitened residual| (units of sigma)", logx=True, logy=True,
-                 title=f"calibration residuals ({pick.size} samples)")
+                 title=f"calibration residuals ({result.poses} poses, {pick.size} samples)")
     print(f"wrote {out} and {stem}.png, {stem}.csv")
+    if args.validate is not None:
+        _validate(args, robot, result.robot, tool)
     return 0 if result.success else 1
+
+
+def _validate(args: argparse.Namespace, nominal, fitted, tool) -> None:
+    """Print the wrench errors of the input and the fitted robot on a loaded recording."""
+    from ..calibration import validation_errors
+    from .palpation import load_bag_samples
+
+    samples = load_bag_samples(args.validate, nominal, max_time_difference=args.max_time_difference,
+                               need_truth=True)
+    print(f"validation on {args.validate}: {samples.psi.shape[0]} samples with /wrench_truth "
+          f"(estimated about {'the end disk' if tool is None else 'the tool offset'})")
+    rows = {}
+    for label, rob in (("nominal", nominal), ("fitted", fitted)):
+        e = validation_errors(rob, samples.psi, samples.tau, samples.wrench_truth, tool_offset=tool)
+        f, m = e["force"][e["valid"]], e["moment"][e["valid"]]
+        if f.size == 0:
+            raise CommandError(f"{args.validate}: the estimator rejected every sample", 1)
+        rows[label] = float(np.median(f))
+        print(f"validation {label:8}: force error median {np.median(f) * 1e3:.3g} mN, 95th percentile "
+              f"{np.percentile(f, 95) * 1e3:.3g} mN; moment error median {np.median(m) * 1e3:.3g} mN m "
+              f"({int((~e['valid']).sum())} rejected)")
+    print(f"validation: fitted force error median is {rows['nominal'] / max(rows['fitted'], 1e-300):.3g}x "
+          f"smaller than nominal")
