@@ -128,43 +128,44 @@ def _lab(seed, poses=150, samples=3):
     return nominal, truth, bias, cal, val
 
 
-@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("seed", [0, 1, 2])
 def test_lab_unloaded_recording_with_per_pose_preload(seed):
+    """Target of issue 16: held-out loaded force error median <= 25 mN and >= 10x better than nominal.
+
+    Data: lab_truth robot (kappa 1.03-1.15, theta_c 0.05-0.25 rad, biases ~30 mN), per-pose preload
+    +-1 N per segment, 3 mN noise, 400 poses x 10 samples; fitted from kappa = 1, theta_c = 0.
+    """
     from contwrench_ros.calibration import validation_errors
 
-    nominal, truth, bias, cal, val = _lab(seed)
+    nominal, truth, bias, cal, val = _lab(seed, poses=400, samples=10)
     res = calibrate(nominal, cal.psi, cal.tau, None)  # sigma estimated, stiffness scale fixed
-    assert res.poses == 150 and res.noise_within_poses == pytest.approx(0.003, rel=0.1)
+    assert res.poses == 400 and res.noise_within_poses == pytest.approx(0.003, rel=0.05)
     assert res.rms_after == pytest.approx(1.0, abs=0.1)
     z = (res.values[3:6] - truth.theta_cs) / res.uncertainty[3:6]
     assert np.all(np.abs(z) < 4)                                     # theta_c unbiased
-    assert np.abs(res.values[:3] - truth.kappas).max() < 5e-3
+    assert np.abs(res.values[:3] - truth.kappas).max() < 2e-3
     nominal_err = np.nanmedian(validation_errors(nominal, val.psi, val.tau, val.wrench)["force"])
     fitted_err = np.nanmedian(validation_errors(res.robot, val.psi, val.tau, val.wrench)["force"])
-    assert fitted_err < nominal_err / 10 and fitted_err < 0.05
+    assert fitted_err <= 0.025 and fitted_err < nominal_err / 10
 
 
-def test_frozen_weights_would_bias_theta_c():
-    """The weights are computed at the trial parameters; frozen at the start they pull theta_c away."""
+def test_fit_reaches_the_likelihood_minimum_and_theta_c_is_seen():
+    """The weights follow the trial parameters (Cholesky of sigma^2 J_nq^T J_nq at each trial)."""
     from contwrench_ros.calibration import _whitened_terms
 
     nominal, truth, bias, cal, _ = _lab(0, poses=100)
     res = calibrate(nominal, cal.psi, cal.tau, None, sigma=0.003)
     x_true = nominal_parameters(truth.replace(load_cell_offsets=bias))
+    zero = np.zeros((len(cal.psi), 6))
 
-    def cost(x, frozen=None):
-        r, L = _whitened_terms(apply_parameters(nominal, x), cal.psi, cal.tau, np.zeros((len(cal.psi), 6)), 0.003, None)
-        return float(np.sum(np.einsum("nij,nj->ni", L if frozen is None else frozen, r) ** 2))
+    def cost(x):
+        r, L = _whitened_terms(apply_parameters(nominal, x), cal.psi, cal.tau, zero, 0.003, None)
+        return float(np.sum(np.einsum("nij,nj->ni", L, r) ** 2))
 
-    assert cost(res.values) <= cost(x_true) + 1e-6  # the fit found the likelihood's minimum
+    assert cost(res.values) <= cost(x_true) + 1e-6  # no worse than the truth: the minimum was found
     shifted = x_true.copy()
     shifted[3:6] += 0.05
-    _, L_true = _whitened_terms(apply_parameters(nominal, x_true), cal.psi, cal.tau, np.zeros((len(cal.psi), 6)),
-                                0.003, None)
-    _, L_shift = _whitened_terms(apply_parameters(nominal, shifted), cal.psi, cal.tau,
-                                 np.zeros((len(cal.psi), 6)), 0.003, None)
-    # with frozen weights a shifted theta_c can look as good; with proper weights it does not
-    assert cost(shifted) > cost(x_true) + 25
+    assert cost(shifted) > cost(x_true) + 25        # the data do see theta_c, with the biases known
 
 
 def test_scale_prior_and_bad_priors():
@@ -181,7 +182,7 @@ def test_calibrate_command_validate_on_lab_bags(tmp_path):
     from contwrench_ros.bags import write_bag
     from contwrench_ros.commands.synth import scenario_series
 
-    nominal, truth, bias, cal, val = _lab(3, poses=120)
+    nominal, truth, bias, cal, val = _lab(3, poses=300, samples=5)
     save_robot(nominal, tmp_path / "nominal.yaml")
     write_bag(str(tmp_path / "unloaded"), scenario_series(cal, truth, 1_000_000_000))
     write_bag(str(tmp_path / "loaded"), scenario_series(val, truth, 1_000_000_000))
@@ -189,7 +190,7 @@ def test_calibrate_command_validate_on_lab_bags(tmp_path):
                           "--wrench", "zero", "--robot", str(tmp_path / "nominal.yaml"), "--out",
                           str(tmp_path / "cal.yaml"), "--validate", str(tmp_path / "loaded")],
                          check=True, capture_output=True, text=True).stdout
-    assert "assumed: 120 static poses" in out and "scatter within poses" in out
+    assert "assumed: 300 static poses" in out and "scatter within poses" in out
     assert "stiffness_scale fixed" in out and "identifiability: relative singular values" in out
     lines = {k: line for line in out.splitlines() for k in ("nominal", "fitted") if f"validation {k}" in line}
     med = {k: float(v.split("median ")[1].split(" mN")[0]) for k, v in lines.items()}

@@ -56,8 +56,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--validate", metavar="BAG", default=None,
                    help="loaded recording with /wrench_truth: print the force and moment errors of the wrench "
                         "estimated with the input and the fitted robot")
-    p.add_argument("--max-samples", type=int, default=2000,
-                   help="use at most this many samples, evenly spaced (default 2000)")
+    p.add_argument("--max-samples", type=int, default=100000,
+                   help="use at most this many samples, evenly spaced (default 100000; the samples of one "
+                        "static pose are averaged, so the fit's cost grows with the poses, not the samples)")
     p.add_argument("--max-time-difference", type=float, default=0.005, metavar="S",
                    help="largest stamp difference when pairing topics [s] (default 0.005)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
