@@ -44,7 +44,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .estimation import estimate_wrench
+from .estimation import estimate_wrench, performance_index
 from .inverse_kinematics import solve_ik
 from .kinematics import evaluate
 from .robot import Robot
@@ -252,6 +252,7 @@ class StiffnessMap:
     min_samples: int = 1     # hold samples a point needed (given, or chosen from the recording)
     noise: float = float("nan")  # estimated std of the resistance force of one sample [N]
     noise_source: str = "not estimated"
+    near_singular: int = 0   # samples left out because their chi exceeded max_chi
 
     @property
     def points_per_contact(self) -> float:
@@ -281,7 +282,7 @@ def _robust_std(x: np.ndarray) -> float:
 def stiffness_map(robot: Robot, psi: np.ndarray, tau: np.ndarray, depth: float, *,
                   probe_offset: Sequence[float] = PROBE_OFFSET, min_force: float = 0.03,
                   hold_fraction: float = 0.1, min_samples: int | None = None,
-                  radius: float = 1e-3) -> StiffnessMap:
+                  radius: float = 1e-3, max_chi: float = 10.0) -> StiffnessMap:
     """Stiffness at each probed point = resistance force / ``depth`` (Section V-B).
 
     ``psi`` (N, 2n) and ``tau`` (N, 3n) are paired samples in time order.
@@ -297,8 +298,11 @@ def stiffness_map(robot: Robot, psi: np.ndarray, tau: np.ndarray, depth: float, 
     force direction (the surface normal); points with fewer than
     ``min_samples`` hold samples are dropped (None: half the median count,
     at least 1, so that grazes during moves go and single pressed samples
-    stay).  The noise of the resistance is estimated from the samples out
-    of contact (robust std), else from the scatter within points.
+    stay).  Samples whose performance index chi (at the probe tip) exceeds
+    ``max_chi`` lie near a singular surface of J_nx, where (17) amplifies the
+    joint-force noise; they are left out of the points (counted in
+    ``near_singular``).  The noise of the resistance is estimated from the
+    samples out of contact (robust std), else from the scatter within points.
     """
     if not (np.isfinite(depth) and depth > 0):
         raise ValueError(f"depth: must be a finite number > 0 m, got {depth!r}")
@@ -312,7 +316,9 @@ def stiffness_map(robot: Robot, psi: np.ndarray, tau: np.ndarray, depth: float, 
     axis = state.tip_rotation[:, :, 2]
     force = np.where(est.valid[:, None], est.force, 0.0)
     resistance = -np.einsum("ni,ni->n", force, axis)
-    contact = est.valid & (resistance > min_force)
+    chi = performance_index(robot, np.where(est.valid[:, None], psi, np.pi / 4), tool_offset=probe_offset)
+    singular = est.valid & ~(chi <= max_chi)
+    contact = est.valid & ~singular & (resistance > min_force)
     edges = np.diff(np.concatenate([[0], contact.astype(np.int8), [0]]))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     candidates = []
@@ -327,7 +333,7 @@ def stiffness_map(robot: Robot, psi: np.ndarray, tau: np.ndarray, depth: float, 
     if min_samples is None:
         min_samples = max(1, int(np.ceil(0.5 * np.median(counts)))) if counts.size else 1
     kept = [c for c in candidates if c.size >= min_samples]
-    free = est.valid & (resistance <= min_force) & (resistance > -min_force)
+    free = est.valid & ~singular & (resistance <= min_force) & (resistance > -min_force)
     noise, source = float("nan"), "not estimated (too few samples out of contact or repeated within points)"
     spread = [resistance[c] - resistance[c].mean() for c in kept if c.size >= 2]
     if free.sum() >= 10:
@@ -340,7 +346,7 @@ def stiffness_map(robot: Robot, psi: np.ndarray, tau: np.ndarray, depth: float, 
     positions = np.reshape([tip[c].mean(axis=0) for c in kept], (-1, 3))
     return StiffnessMap(positions, forces / depth, forces, np.array([c.size for c in kept], int),
                         int((~est.valid).sum()), len(candidates) - len(kept), int(starts.size),
-                        int(contact.sum()), int(min_samples), noise, source)
+                        int(contact.sum()), int(min_samples), noise, source, int(singular.sum()))
 
 
 def locate_nodule(position: np.ndarray, stiffness: np.ndarray) -> np.ndarray:

@@ -86,3 +86,62 @@ def test_sample_bag_gives_the_documented_map(tmp_path):
     assert m.stiffness.size == 99
     assert np.linalg.norm(locate_nodule(m.position, m.stiffness) - Phantom().nodule_position) < 1e-3
     assert np.median(m.stiffness) == pytest.approx(300.0, rel=0.01)
+
+
+@pytest.fixture(scope="module")
+def lab_forms():
+    """The three forms of a lab recording of the default phantom, made by the Table II robot.
+
+    The stiffness map is judged against the phantom's own stiffness, which the estimator never sees.
+    """
+    from contwrench_ros.lab_recordings import lab_palpation_recording
+
+    robot, ph = load_preset(), Phantom()
+    return {"approach": lab_palpation_recording(robot, ph, "approach", seed=3),
+            "pressed": lab_palpation_recording(robot, ph, "pressed", samples_per_point=2, seed=4),
+            "sliding": lab_palpation_recording(robot, ph, "sliding", step=1.5e-3, seed=5)}
+
+
+@pytest.mark.parametrize("form", ["approach", "pressed", "sliding"])
+def test_every_recording_form_maps_the_phantom(lab_forms, form):
+    ph = Phantom()
+    rec = lab_forms[form]
+    m = stiffness_map(load_preset(), rec.psi, rec.tau, 0.5e-3)
+    if form == "sliding":
+        # one contact per row (a near-singular sample left out splits one), cut into points
+        assert 9 <= m.contacts <= 9 + m.near_singular and m.stiffness.size > 200
+    else:
+        assert m.stiffness.size == 99                        # one point per pressed place
+        assert m.contacts == 1 if form == "pressed" else m.contacts >= 99  # + grazes during moves
+    assert np.linalg.norm(locate_nodule(m.position, m.stiffness) - ph.nodule_position) < 3e-3
+    truth = ph.stiffness(m.position[:, 0], m.position[:, 1])
+    assert np.median(np.abs(m.stiffness / truth - 1)) < 0.03
+    assert np.all(np.abs(m.stiffness / truth - 1) < 0.1)
+    i = np.argmax(m.stiffness)
+    assert m.stiffness[i] == pytest.approx(truth[i], rel=0.05)  # the peak's stiffness
+    if form == "pressed":
+        assert np.isfinite(m.noise) and "within" in m.noise_source  # no free samples: scatter within points
+    else:
+        assert 0 < m.noise < 0.01 and "out of contact" in m.noise_source
+
+
+def test_pressed_points_back_to_back_are_not_one_point(lab_forms):
+    rec = lab_forms["pressed"]
+    res = stiffness_map(load_preset(), rec.psi, rec.tau, 0.5e-3)
+    contact = res.contact_samples
+    assert contact == len(rec) and res.contacts == 1    # the force never drops between points
+    big = stiffness_map(load_preset(), rec.psi, rec.tau, 0.5e-3, radius=0.5)
+    assert big.stiffness.size == 1                       # a radius beyond the scan merges them all
+
+
+def test_palpation_command_prints_what_it_assumed(tmp_path, lab_forms):
+    from contwrench_ros.bags import write_bag
+    from contwrench_ros.commands.synth import scenario_series
+
+    write_bag(str(tmp_path / "bag"), scenario_series(lab_forms["pressed"], load_preset(), 1_000_000_000))
+    out = subprocess.run([sys.executable, "-m", "contwrench_ros", "palpation", str(tmp_path / "bag"),
+                          "--out", str(tmp_path / "o")], check=True, capture_output=True, text=True).stdout
+    assert "in 1 contacts -> 99 probed points" in out and "pressed back to back or sliding" in out
+    assert "resistance-force noise" in out and "scatter within 99 points" in out
+    data = np.genfromtxt(tmp_path / "o" / "stiffness.csv", delimiter=",", names=True)
+    assert data.size == 99

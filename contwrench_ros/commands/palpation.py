@@ -112,6 +112,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="a probed point is the contact samples within this distance [m] of its first one, "
                         "across the probe axis (default 0.001); separates points pressed back to back and "
                         "cuts sliding scans")
+    p.add_argument("--max-chi", type=float, default=10.0, metavar="CHI",
+                   help="leave out samples whose performance index chi at the probe tip exceeds this "
+                        "(near-singular poses amplify the joint-force noise; default 10)")
     p.add_argument("--min-samples", type=int, default=None, metavar="K",
                    help="hold samples a point needs (default: half the median count, at least 1)")
     p.add_argument("--max-time-difference", type=float, default=0.005, metavar="S",
@@ -125,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     from ..palpation import locate_nodule, stiffness_map
     from ..plots import save_point_map
 
-    for key in ("depth", "min_force", "hold_fraction", "radius", "max_time_difference"):
+    for key in ("depth", "min_force", "hold_fraction", "radius", "max_chi", "max_time_difference"):
         value = getattr(args, key)
         if not (math.isfinite(value) and value > 0):
             raise CommandError(f"--{key.replace('_', '-')}: must be a finite number > 0, got {value}")
@@ -139,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
     samples = load_bag_samples(args.bag, robot, max_time_difference=args.max_time_difference)
     result = stiffness_map(robot, samples.psi, samples.tau, args.depth, probe_offset=probe,
                            min_force=args.min_force, hold_fraction=args.hold_fraction,
-                           min_samples=args.min_samples, radius=args.radius)
+                           min_samples=args.min_samples, radius=args.radius, max_chi=args.max_chi)
     if result.stiffness.size == 0:
         raise CommandError(f"{args.bag}: no contact found (no resistance force above --min-force "
                            f"{args.min_force} N)", 1)
@@ -159,7 +162,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"assumed: {result.contact_samples} contact samples (resistance > {args.min_force:g} N) in "
           f"{result.contacts} contacts -> {result.stiffness.size} probed points ({per:.3g} per contact: {form}); "
           f"a point = contact samples within {args.radius * 1e3:g} mm, at least {result.min_samples} hold "
-          f"samples ({result.contacts_dropped} shorter ones ignored); estimator rejected {result.rejected} samples")
+          f"samples ({result.contacts_dropped} shorter ones ignored); estimator rejected {result.rejected} samples; "
+          f"{result.near_singular} near-singular samples (chi > {args.max_chi:g}) left out")
     noise = "not estimated" if not np.isfinite(result.noise) else f"{result.noise * 1e3:.3g} mN"
     print(f"assumed: resistance-force noise {noise} per sample ({result.noise_source}); probing depth "
           f"{args.depth * 1e3:g} mm")
