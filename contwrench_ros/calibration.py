@@ -1,31 +1,44 @@
-"""Model calibration from data (Xu & Simaan 2010, Section IV, as a least-squares fit).
+"""Model calibration from data (Xu & Simaan 2010, Section IV, as a maximum-likelihood fit).
 
-Fitted parameters: per segment the corrections ``kappa_t`` and ``theta_tc``
-of (25)/(26), one scale ``s`` of every backbone's bending stiffness, and a
-bias per load-cell channel.  Data: samples (psi_k, tau_k) with a known
-applied wrench W_k (zero, or the truth of a bag's /wrench_truth).
+Parameters: per segment the corrections ``kappa_t`` and ``theta_tc`` of
+(25)/(26), one scale ``s`` of every backbone's bending stiffness (fixed at
+the input robot's unless asked for), and the differential bias of each
+segment's load cells.  Data: samples (psi_k, tau_k) with a known applied
+wrench W_k (zero, or a bag's /wrench_truth).  Consecutive samples with the
+same psi and wrench form one static pose and are averaged.
 
-Residual per sample, in the 2n-dimensional generalized-force space of (13):
+Residual per pose, in the 2n-dimensional generalized-force space of (13):
 
     r_k = J_nq^T (tau_k - b) + J_nx^T W_k - grad E(psi_k)
 
-with J_nq (26) and grad E (14) of the trial robot.  Joint-force noise of
-std ``sigma`` per channel gives r_k the covariance ``sigma^2 J_nq^T J_nq``;
-each r_k is whitened by it (eigen-decomposition; directions the joint
-forces do not reach, eigenvalue below ``1e-9`` of the largest, are dropped),
-so every sample counts with its own noise model.  Poses where J_nx^T is
-nearly singular, whose wrench estimates are hugely amplified noise, are no
-worse than any other here: nothing is inverted through J_nx.
+with J_nq (26) and grad E (14) of the trial robot.  Load-cell noise of std
+``sigma`` per channel gives r_k the covariance ``C_k = sigma_k^2 J_nq^T
+J_nq``, and ``sum_k r_k^T C_k^-1 r_k`` (C_k at the *trial* parameters, by a
+Cholesky factor that is smooth in them) is the negative log-likelihood once
+the unobserved part of tau (below) is eliminated.  Freezing C_k at earlier
+parameters, as a reweighting loop does, biases theta_c by several sigma:
+the frozen weights reward a smaller J_nq^T.
 
-Identifiability: a bias common to the three backbones of a segment lies in
-the null space of J_nq^T (it does no work), so it is removed from the fit a
-priori: each segment's bias is parameterized by 2 differential coordinates
-and the written offsets keep the input robot's common mode.  The remaining
-directions are checked with the SVD of the whitened Jacobian (columns
+What the data cannot see:
+
+* A force common to the three backbones of a segment does no work (null
+  space of J_nq^T).  The actuation's preload, different at every pose, and
+  the common-mode part of the biases live there; they drop out of r_k, so
+  the preload needs no parameter, and the written offsets keep the input
+  robot's common mode.
+* With zero wrench, kappa_t and the stiffness scale trade almost exactly
+  (the theta rows of J_nq^T scale with kappa, grad E with s), so the scale
+  is not fitted by default; ``priors={"stiffness_scale": std}`` fits it
+  with a Gaussian prior around the input robot's value.
+* theta_c enters unloaded data only through the second-order dependence of
+  the backbone lengths (25) in the energy (14), so it needs many poses: its
+  uncertainty, and the correlation with kappa_t, are reported.
+
+Identifiability is checked with the SVD of the whitened Jacobian (columns
 scaled to unit norm): singular values below ``identifiability_tolerance`` of
-the largest mark directions the data cannot fix, and the parameters with the
-largest weight in them are reported.  Uncertainties are the square roots of
-the diagonal of ``s2 (J^T J)^+``, ``s2`` the reduced chi-square.
+the largest mark directions the data cannot fix.  Uncertainties are the
+square roots of the diagonal of ``s2 (J^T J)^+``, ``s2`` the reduced
+chi-square; pairs of parameters correlated beyond 0.9 are listed.
 """
 from __future__ import annotations
 

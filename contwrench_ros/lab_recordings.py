@@ -213,3 +213,68 @@ def lab_palpation_recording(robot: Robot, phantom, form: str = "pressed", *, gri
     time = np.arange(psi.shape[0]) / rate
     cell = LoadCellModel(noise_std=noise_std, resolution=resolution)
     return samples_from_truth("lab_palpation_" + form, robot, time, psi, wrench, load_cell=cell, seed=seed)
+
+
+def _series(samples: ScenarioSamples, robot: Robot, start_ns: int = 1_700_000_000_000_000_000) -> dict:
+    from .bags import JointStateSeries, WrenchSeries
+
+    stamp = start_ns + np.round(samples.time * 1e9).astype(np.int64)
+    return {"/joint_forces": JointStateSeries(stamp_ns=stamp, names=tuple(robot.joint_names), position=samples.q,
+                                              effort=samples.tau),
+            "/configuration": JointStateSeries(stamp_ns=stamp, names=tuple(robot.configuration_names),
+                                               position=samples.psi),
+            "/wrench_truth": WrenchSeries(stamp_ns=stamp, force=samples.wrench[:, :3], torque=samples.wrench[:, 3:],
+                                          frame_id="b1")}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m contwrench_ros.lab_recordings calibration --out DIR``: write a lab-like calibration set.
+
+    calibration: DIR/nominal.yaml (the robot given, kappa = 1 and theta_c = 0),
+    DIR/truth.yaml (drawn corrections; its header lists the load-cell biases),
+    DIR/unloaded (zero wrench, per-pose preload) and DIR/loaded (held-out
+    poses with /wrench_truth).  (Palpation recordings need a phantom object:
+    call :func:`lab_palpation_recording`.)
+    """
+    import argparse
+    from pathlib import Path
+
+    from .bags import write_bag
+    from .robot import load_preset, load_robot, save_robot
+
+    p = argparse.ArgumentParser(prog="python -m contwrench_ros.lab_recordings", description=main.__doc__)
+    p.add_argument("kind", choices=("calibration",))
+    p.add_argument("--out", required=True, help="directory to create")
+    p.add_argument("--robot", default=None, help="robot description (default: the Table II preset)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--poses", type=int, default=400, help="calibration: unloaded poses (default 400)")
+    p.add_argument("--samples-per-pose", type=int, default=10, help="calibration: samples per pose (default 10)")
+    p.add_argument("--loaded-poses", type=int, default=200, help="calibration: held-out loaded poses (default 200)")
+    p.add_argument("--noise-std", type=float, default=0.003, help="load-cell noise [N] (default 0.003)")
+    args = p.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    base = load_preset() if args.robot is None else load_robot(args.robot)
+    if args.kind == "calibration":
+        nominal = base.replace(segments=tuple(dataclasses.replace(s, kappa=1.0, theta_c=0.0) for s in base.segments),
+                               load_cell_offsets=np.zeros(base.n_joints))
+        truth, bias = lab_truth(nominal, args.seed)
+        noise = args.noise_std
+        save_robot(nominal, out / "nominal.yaml", header="Nominal robot of a lab calibration recording "
+                   "(kappa = 1, theta_c = 0, no load-cell offsets).")
+        save_robot(truth.replace(load_cell_offsets=bias), out / "truth.yaml",
+                   header=f"Truth of the lab calibration recording (seed {args.seed}): drawn kappa and "
+                          f"theta_c; load_cell_offsets = the load cells' biases. Not used by the fit.")
+        cal = lab_calibration_recording(truth, bias, poses=args.poses, samples_per_pose=args.samples_per_pose,
+                                        noise_std=noise, seed=args.seed)
+        val = lab_calibration_recording(truth, bias, poses=args.loaded_poses, samples_per_pose=1, loaded=True,
+                                        noise_std=noise, seed=args.seed + 100)
+        write_bag(str(out / "unloaded"), _series(cal, truth))
+        write_bag(str(out / "loaded"), _series(val, truth))
+        print(f"wrote {out}/nominal.yaml, truth.yaml, unloaded ({len(cal)} samples, {args.poses} poses), "
+              f"loaded ({len(val)} samples)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
