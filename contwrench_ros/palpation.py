@@ -252,7 +252,8 @@ class StiffnessMap:
     min_samples: int = 1     # hold samples a point needed (given, or chosen from the recording)
     noise: float = float("nan")  # estimated std of the resistance force of one sample [N]
     noise_source: str = "not estimated"
-    near_singular: int = 0   # samples left out because their chi exceeded max_chi
+    near_singular: int = 0   # samples left out because their chi exceeded chi_limit
+    chi_limit: float = float("inf")  # max(max_chi, 30 x median chi) used
 
     @property
     def points_per_contact(self) -> float:
@@ -299,9 +300,10 @@ def stiffness_map(robot: Robot, psi: np.ndarray, tau: np.ndarray, depth: float, 
     ``min_samples`` hold samples are dropped (None: half the median count,
     at least 1, so that grazes during moves go and single pressed samples
     stay).  Samples whose performance index chi (at the probe tip) exceeds
-    ``max_chi`` lie near a singular surface of J_nx, where (17) amplifies the
-    joint-force noise; they are left out of the points (counted in
-    ``near_singular``).  The noise of the resistance is estimated from the
+    ``max(max_chi, 30 x the recording's median chi)`` lie near a singular
+    surface of J_nx, where (17) amplifies the joint-force noise; they are
+    left out of the points (counted in ``near_singular``; the limit used is
+    ``chi_limit``).  The noise of the resistance is estimated from the
     samples out of contact (robust std), else from the scatter within points.
     """
     if not (np.isfinite(depth) and depth > 0):
@@ -317,7 +319,9 @@ def stiffness_map(robot: Robot, psi: np.ndarray, tau: np.ndarray, depth: float, 
     force = np.where(est.valid[:, None], est.force, 0.0)
     resistance = -np.einsum("ni,ni->n", force, axis)
     chi = performance_index(robot, np.where(est.valid[:, None], psi, np.pi / 4), tool_offset=probe_offset)
-    singular = est.valid & ~(chi <= max_chi)
+    finite_chi = chi[est.valid & np.isfinite(chi)]
+    chi_limit = max(float(max_chi), 30.0 * float(np.median(finite_chi))) if finite_chi.size else float(max_chi)
+    singular = est.valid & ~(chi <= chi_limit)
     contact = est.valid & ~singular & (resistance > min_force)
     edges = np.diff(np.concatenate([[0], contact.astype(np.int8), [0]]))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
@@ -346,7 +350,7 @@ def stiffness_map(robot: Robot, psi: np.ndarray, tau: np.ndarray, depth: float, 
     positions = np.reshape([tip[c].mean(axis=0) for c in kept], (-1, 3))
     return StiffnessMap(positions, forces / depth, forces, np.array([c.size for c in kept], int),
                         int((~est.valid).sum()), len(candidates) - len(kept), int(starts.size),
-                        int(contact.sum()), int(min_samples), noise, source, int(singular.sum()))
+                        int(contact.sum()), int(min_samples), noise, source, int(singular.sum()), chi_limit)
 
 
 def locate_nodule(position: np.ndarray, stiffness: np.ndarray) -> np.ndarray:

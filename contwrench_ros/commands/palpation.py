@@ -113,8 +113,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                         "across the probe axis (default 0.001); separates points pressed back to back and "
                         "cuts sliding scans")
     p.add_argument("--max-chi", type=float, default=10.0, metavar="CHI",
-                   help="leave out samples whose performance index chi at the probe tip exceeds this "
-                        "(near-singular poses amplify the joint-force noise; default 10)")
+                   help="leave out samples whose performance index chi at the probe tip exceeds this, or 30 x "
+                        "the recording's median chi if larger (near-singular poses amplify the joint-force "
+                        "noise; default 10)")
     p.add_argument("--min-samples", type=int, default=None, metavar="K",
                    help="hold samples a point needs (default: half the median count, at least 1)")
     p.add_argument("--max-time-difference", type=float, default=0.005, metavar="S",
@@ -163,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
           f"{result.contacts} contacts -> {result.stiffness.size} probed points ({per:.3g} per contact: {form}); "
           f"a point = contact samples within {args.radius * 1e3:g} mm, at least {result.min_samples} hold "
           f"samples ({result.contacts_dropped} shorter ones ignored); estimator rejected {result.rejected} samples; "
-          f"{result.near_singular} near-singular samples (chi > {args.max_chi:g}) left out")
+          f"{result.near_singular} near-singular samples (chi > {result.chi_limit:.3g}) left out")
     noise = "not estimated" if not np.isfinite(result.noise) else f"{result.noise * 1e3:.3g} mN"
     print(f"assumed: resistance-force noise {noise} per sample ({result.noise_source}); probing depth "
           f"{args.depth * 1e3:g} mm")
