@@ -138,6 +138,8 @@ def test_lab_unloaded_recording_with_per_pose_preload(seed):
     from contwrench_ros.calibration import validation_errors
 
     nominal, truth, bias, cal, val = _lab(seed, poses=400, samples=10)
+    common = cal.tau_true.reshape(-1, 3, 3).mean(axis=2)            # per sample and segment
+    assert np.ptp(common, axis=0).min() > 1.0                         # the preload changes from pose to pose
     res = calibrate(nominal, cal.psi, cal.tau, None)  # sigma estimated, stiffness scale fixed
     assert res.poses == 400 and res.noise_within_poses == pytest.approx(0.003, rel=0.05)
     assert res.rms_after == pytest.approx(1.0, abs=0.1)
@@ -195,3 +197,15 @@ def test_calibrate_command_validate_on_lab_bags(tmp_path):
     lines = {k: line for line in out.splitlines() for k in ("nominal", "fitted") if f"validation {k}" in line}
     med = {k: float(v.split("median ")[1].split(" mN")[0]) for k, v in lines.items()}
     assert med["fitted"] < med["nominal"] / 10
+
+
+def test_lab_recordings_command_writes_a_calibration_set(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "contwrench_ros.lab_recordings", "calibration", "--out",
+                          str(tmp_path), "--poses", "40", "--samples-per-pose", "3", "--loaded-poses", "20"],
+                         check=True, capture_output=True, text=True).stdout
+    assert "unloaded (120 samples, 40 poses)" in out
+    nominal, truth = load_robot(tmp_path / "nominal.yaml"), load_robot(tmp_path / "truth.yaml")
+    assert np.all(nominal.kappas == 1.0) and np.all(nominal.theta_cs == 0.0)
+    assert np.all((truth.kappas >= 1.03) & (truth.kappas <= 1.15))
+    assert np.all((truth.theta_cs >= 0.05) & (truth.theta_cs <= 0.25)) and truth.has_load_cell_offsets
+    assert (tmp_path / "unloaded" / "metadata.yaml").exists() and (tmp_path / "loaded" / "metadata.yaml").exists()
