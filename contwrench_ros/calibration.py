@@ -160,7 +160,11 @@ def group_poses(psi: np.ndarray, wrench: np.ndarray) -> np.ndarray:
 
 
 def _whitened_terms(robot: Robot, psi, tau, wrench, sigma, tool_offset):
-    """Residual r_k (13) and whiteners L_k^-1, L_k L_k^T = sigma_k^2 J_nq^T J_nq (Cholesky: smooth in the parameters)."""
+    """Residual r_k (13) and whiteners L_k^-1, L_k L_k^T = sigma_k^2 J_nq^T J_nq.
+
+    A Cholesky factor, unlike an eigenvector basis, is smooth in the parameters
+    (eigenvectors can flip sign between two finite-difference steps).
+    """
     state = evaluate(robot, psi, tool_offset)
     Jq = state.jacobian_q
     r = (np.einsum("nji,nj->ni", Jq, tau - robot.load_cell_offsets)

@@ -32,10 +32,18 @@ Stiffness map
 -------------
 :func:`stiffness_map` takes the configurations and joint forces of a
 recording, estimates the wrench (17) at every sample (one vectorized call),
-finds each contact as a run of samples whose resistance force (minus the
-sensed force along the probe) exceeds ``min_force``, keeps the samples of the
-run within ``hold_fraction * depth`` of its deepest probe-tip position, and
-reports their mean tip position and ``stiffness = mean resistance / depth``.
+leaves out near-singular samples (large performance index chi), takes the
+samples whose resistance force (minus the sensed force along the probe)
+exceeds ``min_force`` as contact samples, and groups them into probed points
+by time and tip position: a run of consecutive contact samples is cut where
+the tip leaves a small radius (across the probe axis) around the point's
+first sample.  So a recording with approach and release, one with pressed
+samples only (back to back, the force never dropping between points) and a
+sliding scan all give one point per probed place.  Each point's samples
+within ``hold_fraction * depth`` of its deepest tip position (along the
+mean force direction) give its mean tip position and ``stiffness = mean
+resistance / depth``.  The map also says what it assumed: contacts, points,
+the hold-sample threshold and the noise of the resistance force.
 """
 from __future__ import annotations
 

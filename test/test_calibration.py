@@ -116,6 +116,9 @@ def test_calibrate_command_errors(tmp_path):
     p = subprocess.run(cmd + [str(tmp_path), "--out", str(tmp_path / "r.yaml"), "--sigma", "0"],
                        capture_output=True, text=True)
     assert p.returncode == 2 and "--sigma" in p.stderr
+    p = subprocess.run(cmd + [str(tmp_path), "--out", str(tmp_path / "r.yaml"), "--scale-prior", "-1"],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and "--scale-prior" in p.stderr
 
 
 def _lab(seed, poses=150, samples=3):

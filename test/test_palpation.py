@@ -71,6 +71,10 @@ def test_palpation_command_rejects_bad_depth(tmp_path):
     p = subprocess.run([sys.executable, "-m", "contwrench_ros", "palpation", str(tmp_path), "--depth", "-1",
                         "--out", str(tmp_path / "o")], capture_output=True, text=True)
     assert p.returncode == 2 and "--depth" in p.stderr
+    for flag, value in (("--radius", "0"), ("--max-chi", "nan"), ("--min-samples", "0")):
+        p = subprocess.run([sys.executable, "-m", "contwrench_ros", "palpation", str(tmp_path), flag, value,
+                            "--out", str(tmp_path / "o")], capture_output=True, text=True)
+        assert p.returncode == 2 and flag in p.stderr
 
 
 def test_sample_bag_gives_the_documented_map(tmp_path):

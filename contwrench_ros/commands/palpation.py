@@ -92,7 +92,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                     "recorded while the probe pressed a surface by DEPTH at a series of points (with approach "
                     "and release, pressed samples only, or sliding), estimate the wrench (17) at every sample, "
                     "find the contact samples (resistance force above --min-force), group them into probed "
-                    "points by time and tip position (--radius), average each point's deepest samples and write the stiffness (resistance force "
+                    "points by time and tip position (--radius), average each point's deepest samples and "
+                    "write the stiffness (resistance force "
                     "over DEPTH) per probed point to DIR/stiffness.csv (x, y, z of the probe tip in {b1} "
                     "[m], stiffness [N/m]) and DIR/stiffness.png.",
     )
