@@ -131,8 +131,8 @@ class CalibrationResult:
     names: list[str]
     values: np.ndarray
     initial: np.ndarray
-    uncertainty: np.ndarray       # 1-sigma (with the priors), NaN where not identifiable, 0 where fixed
-    identifiable: np.ndarray      # bool per parameter
+    uncertainty: np.ndarray       # 1-sigma (data and priors), NaN where neither fixes it, 0 where fixed
+    identifiable: np.ndarray      # bool per parameter: fixed by the data alone
     singular_values: np.ndarray   # of the column-normalized whitened Jacobian, relative to the largest
     weak_directions: list[dict]   # {"singular_value", "parameters": [(name, weight), ...]}
     rms_before: float             # whitened residual RMS (units of sigma)
@@ -266,9 +266,11 @@ def calibrate(robot: Robot, psi, tau, wrench=None, *, sigma: float | None = None
     used = w0.size
     dof = max(used - free.size + int(prior_rows.sum()), 1)
     s2 = 2.0 * sol.cost / dof
-    norms = np.linalg.norm(J, axis=0)
-    norms = np.where(norms > 0, norms, 1.0)
-    _, sv, Vt = np.linalg.svd(J / norms, full_matrices=False)
+    # identifiability from the data rows alone (a prior can hold a parameter the data do not fix)
+    Jd = J[:used]
+    norms_d = np.linalg.norm(Jd, axis=0)
+    norms_d = np.where(norms_d > 0, norms_d, 1.0)
+    _, sv, Vt = np.linalg.svd(Jd / norms_d, full_matrices=False)
     rel = sv / sv[0] if sv[0] > 0 else np.zeros_like(sv)
     weak = rel < identifiability_tolerance
     ident = np.ones(len(names), bool)
@@ -281,11 +283,16 @@ def calibrate(robot: Robot, psi, tau, wrench=None, *, sigma: float | None = None
         for i in order:
             if abs(v[i]) > 0.2:
                 ident[free[i]] = False
-    keep = ~weak
-    cov_n = (Vt[keep].T / sv[keep] ** 2) @ Vt[keep]
+    # uncertainties from data and priors together, on the directions they fix (pseudo-inverse)
+    norms = np.linalg.norm(J, axis=0)
+    norms = np.where(norms > 0, norms, 1.0)
+    _, sv_f, Vt_f = np.linalg.svd(J / norms, full_matrices=False)
+    floor = 1e-12 if prior_rows.any() else identifiability_tolerance  # priors make J^T J invertible
+    keep = sv_f >= floor * sv_f[0] if sv_f[0] > 0 else np.zeros(sv_f.shape, bool)
+    cov_n = (Vt_f[keep].T / sv_f[keep] ** 2) @ Vt_f[keep]
     unc = np.full(len(names), np.nan)
     unc_free = np.sqrt(np.maximum(np.diag(cov_n) * s2, 0.0)) / norms
-    unc[free] = np.where(ident[free], unc_free, np.nan)
+    unc[free] = np.where(ident[free] | prior_rows.any(), unc_free, np.nan)
     unc[np.setdiff1d(np.arange(len(names)), free)] = 0.0
     d = np.sqrt(np.maximum(np.diag(cov_n), 1e-300))
     corr = cov_n / np.outer(d, d)

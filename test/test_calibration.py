@@ -179,6 +179,7 @@ def test_scale_prior_and_bad_priors():
     assert res.priors == {"stiffness_scale": 0.05}
     assert abs(res.values[6] - 1.0) < 3 * 0.05       # held near the nominal by the prior
     assert not res.identifiable[6]                   # zero-wrench data alone cannot fix it: reported
+    assert 0 < res.uncertainty[6] <= 0.05 * 1.1      # the posterior std, bounded by the prior
     with pytest.raises(ValueError, match="priors"):
         calibrate(nominal, cal.psi, cal.tau, None, priors={"stiffness": 0.05})
 

@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"{'parameter':18} {'initial':>12} {'fitted':>12} {'1-sigma':>10}")
     for name, x0, x, u, ok in zip(result.names, result.initial, result.values, result.uncertainty,
                                   result.identifiable):
-        unc = "not identifiable" if not ok else f"{u:10.3g}"
+        unc = f"{u:10.3g}" if ok else (f"{u:.3g} with the prior" if math.isfinite(u) else "not identifiable")
         print(f"{name:18} {x0:12.6g} {x:12.6g} {unc:>10}")
     noise = ("not estimated (one sample per pose)" if not math.isfinite(result.noise_within_poses)
              else f"{result.noise_within_poses * 1e3:.3g} mN per channel (scatter within poses)")
