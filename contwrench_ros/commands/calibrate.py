@@ -2,13 +2,16 @@
 
 Section IV of Xu & Simaan (2010) as a tool (see :mod:`contwrench_ros.calibration`):
 fits kappa_t, theta_tc, the load-cell biases (and, on request, a
-bending-stiffness scale) by maximum-likelihood weighted least squares in the generalized-force space of (13), prints
-each parameter with its 1-sigma uncertainty, the residuals and the
+bending-stiffness scale) by maximum-likelihood weighted least squares in
+the generalized-force space of (13), prints what it assumed about the
+recording (static poses, noise), each parameter with its 1-sigma uncertainty, the residuals and the
 parameters the data cannot identify, and writes a robot description (with
 ``load_cell_offsets``) that the estimator loads, and beside it
 ``<ROBOT>.residuals.png`` / ``.csv``: each sample's whitened residual before
 and after the fit against the sample's performance index chi (near-singular
-poses have a large chi but, weighed by their noise model, no larger residual).
+poses have a large chi but, weighed by their noise model, no larger residual),
+one point per static pose.  ``--validate LOADED_BAG`` prints the wrench
+errors of the input and the fitted robot on a recording with /wrench_truth.
 """
 from __future__ import annotations
 
@@ -97,6 +100,8 @@ def run(args: argparse.Namespace) -> int:
         use_truth = truth is not None and len(truth) > 0
     samples = load_bag_samples(args.bag, robot, max_time_difference=args.max_time_difference,
                                need_truth=use_truth)
+    validation = None if args.validate is None else load_bag_samples(
+        args.validate, robot, max_time_difference=args.max_time_difference, need_truth=True)  # fail early
     N = samples.psi.shape[0]
     if N < 3:
         raise CommandError(f"{args.bag}: only {N} usable samples; a fit needs more")
@@ -154,26 +159,23 @@ def run(args: argparse.Namespace) -> int:
                  ylabel="|whitened residual| (units of sigma)", logx=True, logy=True,
                  title=f"calibration residuals ({result.poses} poses, {pick.size} samples)")
     print(f"wrote {out} and {stem}.png, {stem}.csv")
-    if args.validate is not None:
-        _validate(args, robot, result.robot, tool)
+    if validation is not None:
+        _validate(args.validate, validation, robot, result.robot, tool)
     return 0 if result.success else 1
 
 
-def _validate(args: argparse.Namespace, nominal, fitted, tool) -> None:
+def _validate(bag: str, samples, nominal, fitted, tool) -> None:
     """Print the wrench errors of the input and the fitted robot on a loaded recording."""
     from ..calibration import validation_errors
-    from .palpation import load_bag_samples
 
-    samples = load_bag_samples(args.validate, nominal, max_time_difference=args.max_time_difference,
-                               need_truth=True)
-    print(f"validation on {args.validate}: {samples.psi.shape[0]} samples with /wrench_truth "
+    print(f"validation on {bag}: {samples.psi.shape[0]} samples with /wrench_truth "
           f"(estimated about {'the end disk' if tool is None else 'the tool offset'})")
     rows = {}
     for label, rob in (("nominal", nominal), ("fitted", fitted)):
         e = validation_errors(rob, samples.psi, samples.tau, samples.wrench_truth, tool_offset=tool)
         f, m = e["force"][e["valid"]], e["moment"][e["valid"]]
         if f.size == 0:
-            raise CommandError(f"{args.validate}: the estimator rejected every sample", 1)
+            raise CommandError(f"{bag}: the estimator rejected every sample", 1)
         rows[label] = float(np.median(f))
         print(f"validation {label:8}: force error median {np.median(f) * 1e3:.3g} mN, 95th percentile "
               f"{np.percentile(f, 95) * 1e3:.3g} mN; moment error median {np.median(m) * 1e3:.3g} mN m "
