@@ -16,14 +16,15 @@ def bag_data_files(root: str = 'bags') -> Iterator[Tuple[str, List[str]]]:
     A rosbag2 bag is a directory (metadata.yaml plus .mcap/.db3 files); each
     directory below ``bags/`` is installed to ``share/contwrench_ros/<same
     relative path>`` so bag directories keep their layout. Hidden files and
-    directories are skipped. Yields nothing when ``root`` is missing or empty.
+    directories are skipped, and so are scripts (``make_samples.sh``
+    regenerates the bags in a source tree; it is not installed). Yields nothing when ``root`` is missing or empty.
     """
     if not os.path.isdir(root):
         return
     for directory, subdirs, files in sorted(os.walk(root)):
         subdirs[:] = sorted(d for d in subdirs if not d.startswith('.'))
         paths = sorted(os.path.join(directory, name) for name in files
-                       if not name.startswith('.'))
+                       if not name.startswith('.') and not name.endswith('.sh'))
         if paths:
             yield os.path.join(SHARE, directory), paths
 

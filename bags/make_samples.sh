@@ -7,6 +7,7 @@
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 out="${1:-$here}"
+mkdir -p -- "$out"
 if ! "${PYTHON:-python3}" -c 'import contwrench_ros' 2>/dev/null; then
   export PYTHONPATH="$(dirname "$here")${PYTHONPATH:+:$PYTHONPATH}"
 fi

@@ -193,7 +193,7 @@ def measure(command: list[str], out_topic: str, out_type, seconds: float, rate: 
     arrivals: dict[int, int] = {}
     # The bench's own receiver must not be the bottleneck: a deep best-effort reader,
     # read by a thread that blocks in a wait set and takes everything queued.
-    reader = InputReader(node, suffix='receiver')
+    reader = InputReader(node)
     sub = reader.subscribe(out_type, out_topic, sensor_data_qos(5000))
     done = threading.Event()
 

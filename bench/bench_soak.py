@@ -70,9 +70,10 @@ def ros_value(value) -> str:
 
 def start_node(prefix: Path, name: str, parameters: dict, log_dir: Path
                ) -> subprocess.Popen:
+    """Start node ``name`` with ``-p`` ``parameters``; its output goes to ``<log_dir>/<name>.log``."""
     command = [str(executable(name, prefix)), '--ros-args']
-    for name, value in parameters.items():
-        command += ['-p', f'{name}:={ros_value(value)}']
+    for parameter, value in parameters.items():
+        command += ['-p', f'{parameter}:={ros_value(value)}']
     log = open(log_dir / f'{name}.log', 'wb')
     proc = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT,
                             stdin=subprocess.DEVNULL, start_new_session=True,

@@ -3,7 +3,9 @@
 # The limits suit a small desktop master (Force Dimension omega.x, dVRK MTM);
 # check them against your device's data sheet before putting a hand on it.
 # Every value is a double where a double is declared: write 5.0, not 5.
-haptic_bridge:
+# The key /** applies the file to the node under any name and namespace;
+# an unknown parameter or a value of the wrong type stops it with exit code 2.
+/**:
   ros__parameters:
     force_scale: 1.0          # master force per robot force [-] (live)
     torque_scale: 1.0         # master torque per robot torque [-] (live)

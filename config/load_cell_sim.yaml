@@ -1,7 +1,9 @@
 # Parameters of the load_cell_sim node (SI units). Load with
 #   ros2 run contwrench_ros load_cell_sim --ros-args --params-file config/load_cell_sim.yaml
 # Every parameter is read-only (read at start-up). Write doubles as doubles (1.0, not 1).
-load_cell_sim:
+# The key /** applies the file to the node under any name and namespace;
+# an unknown parameter or a value of the wrong type stops it with exit code 2.
+/**:
   ros__parameters:
     mode: synthetic        # 'synthetic' (simulate a scenario) or 'bag' (play bag_path)
     bag_path: ''           # bag mode: rosbag2 directory (MCAP or sqlite3), only read

@@ -1,11 +1,14 @@
 # Parameters of the wrench_estimator node (contwrench_ros); SI units.
 # ros2 run contwrench_ros wrench_estimator --ros-args --params-file config/wrench_estimator.yaml
-wrench_estimator:
+# The key /** applies the file to the node under any name and namespace
+# (-r __node:=..., -r __ns:=..., launch's namespace); a parameter the node
+# does not know, or a value of the wrong type, stops it with exit code 2.
+/**:
   ros__parameters:
     robot_file: ''                  # '' = installed Table II preset (xu_simaan_2010.yaml)
     frame_id: b1                    # {b1}: base disk frame of segment 1
-    joint_names: [seg1_b1, seg1_b2, seg1_b3, seg2_b1, seg2_b2, seg2_b3, seg3_b1, seg3_b2, seg3_b3]
-    configuration_names: [theta_1, delta_1, theta_2, delta_2, theta_3, delta_3]
+    joint_names: []                 # [] = the robot's names (Table II: seg1_b1 .. seg3_b3)
+    configuration_names: []         # [] = the robot's names (theta_1, delta_1, ..)
     configuration_source: topic     # topic | joint_positions (psi from q in joint_forces)
     prior: min_norm                 # min_norm | force | direction
     tool_offset: [0.0, 0.0, 0.0]    # reference point in the end-disk frame [m]; zeros = end disk

@@ -75,11 +75,13 @@ def test_regenerating_gives_identical_arrays(tmp_path):
                     assert np.array_equal(x, y), (name, topic, field)
 
 
-def test_make_samples_script_regenerates_into_a_directory(tmp_path):
+def test_make_samples_script_regenerates_into_a_new_directory(tmp_path):
+    out = tmp_path / "not" / "there"  # neither exists yet
     env = dict(os.environ, PYTHON=sys.executable)
-    result = subprocess.run(["bash", str(BAGS / "make_samples.sh"), str(tmp_path)], env=env,
+    result = subprocess.run(["bash", str(BAGS / "make_samples.sh"), str(out)], env=env,
                             capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr
     for name in SAMPLE_BAGS:
-        assert np.array_equal(read_bag(tmp_path / name).joint_forces.effort,
+        assert np.array_equal(read_bag(out / name).joint_forces.effort,
                               read_bag(BAGS / name).joint_forces.effort)

@@ -64,9 +64,9 @@ def test_soak_no_drop_no_crash(launch_node, ros_node):
                     latest[name] = dict({kv.key: kv.value for kv in status.values},
                                         _level=_level(status), _arrival=time.monotonic())
 
-    # The 1 kHz topics are read raw (only the stamp) and polled from a companion node
-    # that no executor wakes per message, so this process stays light at 1 kHz.
-    reader = InputReader(node, suffix="soak")
+    # The 1 kHz topics are read raw (only the stamp) and polled outside the executor,
+    # which would otherwise wake per message, so this process stays light at 1 kHz.
+    reader = InputReader(node)
     wrench_sub = reader.subscribe(WrenchStamped, "wrench", deep_best_effort, raw=True)
     feedback_sub = reader.subscribe(WrenchStamped, "haptic/feedback", QoSProfile(depth=5000),
                                     raw=True)

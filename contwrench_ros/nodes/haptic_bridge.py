@@ -140,7 +140,8 @@ class HapticBridgeNode(Node):
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(p['diagnostics_period'], self._publish_diagnostics)
-        self._loop = LoopThread(self._loop_step, 'haptic_bridge_output', on_error=self._on_loop_error)
+        self._loop = LoopThread(self._loop_step, 'haptic_bridge_output',
+                                on_error=self._on_loop_error, context=self.context)
         self._loop.start()
         self.get_logger().info(
             f"haptic bridge at {p['output_rate']:g} Hz, clutch "

@@ -318,7 +318,8 @@ class LoadCellSimNode(Node):
         self._lock = threading.RLock()
         self._tick_period = 1.0 / p["tick_rate"]
         self.create_timer(1.0, self._publish_diagnostics)
-        self._loop = LoopThread(self._loop_step, "load_cell_sim_publisher", on_error=self._on_loop_error)
+        self._loop = LoopThread(self._loop_step, "load_cell_sim_publisher",
+                                on_error=self._on_loop_error, context=self.context)
         self._loop.start()
         self.get_logger().info(f"load_cell_sim ({p['mode']}): {description}, "
                                f"loop {str(self.loop).lower()}")

@@ -125,12 +125,16 @@ class WrenchEstimatorNode(Node):
         p['frame_id'] = self.declare_parameter('frame_id', 'b1', _descriptor(
             'frame_id of wrench, wrench_filtered and tare_offset: {b1}, the base disk '
             'frame of segment 1', S)).value
-        p['joint_names'] = self.declare_parameter(
+        # An empty list (``[]`` in a parameter file, read by rcl as "not set") means
+        # the robot's own names, so one file serves every robot description.
+        p['joint_names'] = list(self.declare_parameter(
             'joint_names', list(self.robot.joint_names), _descriptor(
-                'backbone names in joint_forces, canonical order seg1_b1..', SA)).value
-        p['configuration_names'] = self.declare_parameter(
+                'backbone names in joint_forces, canonical order seg1_b1..; '
+                "[] = the robot's names", SA)).value or []) or list(self.robot.joint_names)
+        p['configuration_names'] = list(self.declare_parameter(
             'configuration_names', list(self.robot.configuration_names), _descriptor(
-                'names in configuration, canonical order theta_1, delta_1, ..', SA)).value
+                'names in configuration, canonical order theta_1, delta_1, ..; '
+                "[] = the robot's names", SA)).value or []) or list(self.robot.configuration_names)
         p['prior'] = self.declare_parameter('prior', 'min_norm', _descriptor(
             'null-space prior where J_nx^T is rank deficient: ' + ', '.join(PRIORS), S)).value
         p['tool_offset'] = self.declare_parameter('tool_offset', [0.0, 0.0, 0.0], _descriptor(
@@ -231,7 +235,7 @@ class WrenchEstimatorNode(Node):
         self._configuration_sub = (None if self.from_joint_positions else
                                    self._input.subscribe(JointState, 'configuration', input_qos))
         self._loop = LoopThread(self._poll_inputs, 'wrench_estimator_input',
-                                on_error=self._on_loop_error)
+                                on_error=self._on_loop_error, context=self.context)
         self.create_service(Trigger, '~/tare', self._on_tare)
         self.create_service(Trigger, '~/clear_tare', self._on_clear_tare)
         self.add_on_set_parameters_callback(self._on_set_parameters)
