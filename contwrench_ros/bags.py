@@ -32,6 +32,7 @@ import os
 import shutil
 import struct
 import tempfile
+from io import BytesIO
 from collections import Counter
 from collections.abc import Collection, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -40,11 +41,17 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                QosTime)
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel
+from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 from rosbags.typesys import Stores, get_typestore
 
 __all__ = [
     'BAG_VERSION',
+    'OFFERED_QOS',
+    'ROS_DISTRO',
     'EXPECTED_TYPES',
     'JOINT_STATE',
     'WRENCH_STAMPED',
@@ -65,6 +72,17 @@ __all__ = [
 
 #: rosbag2 metadata version written (the one ROS 2 Jazzy writes).
 BAG_VERSION = 9
+#: ``ros_distro`` written into metadata.yaml and the storage's own metadata.
+ROS_DISTRO = 'jazzy'
+
+_INFINITE = QosTime(sec=9223372036, nsec=854775807)  # RMW_DURATION_INFINITE, as the graph reports it
+#: The offered QoS recorded for every topic: what ``ros2 bag record`` on Jazzy stores for a
+#: publisher with the simulator's sensor-data profile (best effort, volatile). The graph does
+#: not carry a writer's history, so rosbag2 records it as ``unknown`` with depth 0.
+OFFERED_QOS = Qos(history=QosHistory.UNKNOWN, depth=0, reliability=QosReliability.BEST_EFFORT,
+                  durability=QosDurability.VOLATILE, deadline=_INFINITE, lifespan=_INFINITE,
+                  liveliness=QosLiveliness.AUTOMATIC, liveliness_lease_duration=_INFINITE,
+                  avoid_ros_namespace_conventions=False)
 
 JOINT_STATE = 'sensor_msgs/msg/JointState'
 WRENCH_STAMPED = 'geometry_msgs/msg/WrenchStamped'
@@ -550,18 +568,36 @@ def _absolute(topic: str) -> str:
     return topic if topic.startswith('/') else '/' + topic
 
 
-def _check_bag_dir(path: Path) -> None:
+def _storage_file(path: Path) -> Path | None:
+    """The single storage file of a bag directory that has no ``metadata.yaml``, if any."""
+    files = sorted(p for p in path.iterdir() if p.suffix in ('.mcap', '.db3') and p.is_file())
+    return files[0] if len(files) == 1 and files[0].suffix == '.mcap' else None
+
+
+def _reader_target(path: Path) -> Path:
+    """What rosbags opens: the bag directory, or its MCAP file when ``metadata.yaml`` is missing.
+
+    rosbag2 can play an MCAP file on its own (the file holds the topics, their
+    types and QoS, and a summary with the message counts), so a bag directory
+    whose ``metadata.yaml`` was lost, or a bare ``.mcap`` file, is read as well.
+    """
     if not path.exists():
         raise BagError(f'{path}: no such bag (path does not exist)')
-    if not path.is_dir():
-        raise BagError(f'{path}: not a rosbag2 bag (expected a directory with metadata.yaml)')
-    if not (path / 'metadata.yaml').is_file():
-        raise BagError(f'{path}: not a rosbag2 bag (no metadata.yaml)')
+    if path.is_file():
+        if path.suffix == '.mcap':
+            return path
+        raise BagError(f'{path}: not a rosbag2 bag (expected a directory with metadata.yaml '
+                       'or an .mcap file)')
+    if (path / 'metadata.yaml').is_file():
+        return path
+    storage = _storage_file(path)
+    if storage is None:
+        raise BagError(f'{path}: not a rosbag2 bag (no metadata.yaml and no single .mcap file)')
+    return storage
 
 
 def _open_reader(path: Path) -> Reader:
-    _check_bag_dir(path)
-    reader = Reader(path)
+    reader = Reader(_reader_target(path))
     try:
         reader.open()
     except _READ_ERRORS as exc:
@@ -638,7 +674,8 @@ def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
     """Read whole topics of a bag into series with a leading sample axis.
 
     Args:
-        path: rosbag2 bag directory (MCAP or sqlite3 storage).
+        path: rosbag2 bag directory (MCAP or sqlite3 storage); an MCAP bag
+            without its ``metadata.yaml``, or its ``.mcap`` file, is read too.
         topics: Topics to read (a leading ``/`` may be left out); topics not
             in the bag are skipped. None reads every topic of a supported type
             (JointState, WrenchStamped, Float64).
@@ -656,7 +693,8 @@ def read_bag(path: str | os.PathLike[str], topics: Iterable[str] | None = None,
     reader = _open_reader(bag)
     try:
         types = _topic_types(bag, reader)
-        storage = 'sqlite3' if any(str(p).endswith('.db3') for p in bag.iterdir()) else 'mcap'
+        storage = ('sqlite3' if bag.is_dir() and any(p.suffix == '.db3' for p in bag.iterdir())
+                   else 'mcap')
         counts: dict[str, int] = {}
         for conn in reader.connections:
             counts[conn.topic] = counts.get(conn.topic, 0) + conn.msgcount
@@ -839,10 +877,60 @@ def write_bag(path: str | os.PathLike[str], series_by_topic: Mapping[str, Series
     return bag
 
 
+def _jazzy_metadata(metadata: str) -> str:
+    """The storage's copy of the bag metadata with ``ros_distro`` set as rosbag2 on Jazzy sets it."""
+    return metadata.replace('ros_distro: rosbags', f'ros_distro: {ROS_DISTRO}')
+
+
+class _McapStorage(McapWriter):
+    """rosbags' MCAP storage with the channel metadata of rosbag2's MCAP plugin.
+
+    rosbag2 (Jazzy) gives each channel two metadata entries:
+    ``offered_qos_profiles`` (the profiles as a YAML text) and
+    ``topic_type_hash`` (the type's RIHS01 hash); rosbags writes only the first.
+    """
+
+    def add_connection(self, connection, offered_qos_profiles: str) -> None:
+        # as McapWriter.add_connection, with the second metadata entry
+        entries = BytesIO()
+        for key, value in (('offered_qos_profiles', offered_qos_profiles),
+                           ('topic_type_hash', connection.digest)):
+            for text in (key, value):
+                data = text.encode()
+                entries.write(struct.pack('<I', len(data)))
+                entries.write(data)
+        self.channels.append(Channel(connection.id, connection.msgtype, connection.topic,
+                                     connection.ext.serialization_format, entries.getvalue()))
+        self.channel_stats[connection.id] = 0
+        write_channel(self.chunk.bio, self.channels[-1], self.schemas)
+
+    def close(self, version: int, metadata: str) -> None:
+        super().close(version, _jazzy_metadata(metadata))
+
+
+class _Sqlite3Storage(Sqlite3Writer):
+    """rosbags' sqlite3 storage with ``ros_distro`` as rosbag2 on Jazzy writes it."""
+
+    def close(self, version: int, metadata: str) -> None:
+        super().close(version, _jazzy_metadata(metadata))
+
+
+class _JazzyWriter(Writer):
+    """rosbags' Writer producing what rosbag2 on Jazzy writes (distro, channel metadata)."""
+
+    STORAGE_PLUGINS = {StoragePlugin.SQLITE3: _Sqlite3Storage, StoragePlugin.MCAP: _McapStorage}
+
+    def close(self) -> None:
+        super().close()
+        text = self.metapath.read_text('utf8')
+        self.metapath.write_text(_jazzy_metadata(text), 'utf8')
+
+
 def _write_staged(staged: Path, topics: Mapping[str, Series], storage: str) -> None:
     """Write the bag at ``staged`` (which must not exist)."""
-    with Writer(staged, version=BAG_VERSION, storage_plugin=_STORAGES[storage]) as writer:
-        conns = [writer.add_connection(t, _SERIES_TYPE[type(s)], typestore=_TYPESTORE)
+    with _JazzyWriter(staged, version=BAG_VERSION, storage_plugin=_STORAGES[storage]) as writer:
+        conns = [writer.add_connection(t, _SERIES_TYPE[type(s)], typestore=_TYPESTORE,
+                                       offered_qos_profiles=[OFFERED_QOS])
                  for t, s in topics.items()]
         series = list(topics.values())
         if not series:

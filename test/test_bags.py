@@ -76,6 +76,45 @@ def storage_file(bag: Path) -> Path:
     return found
 
 
+def mcap_records(path: Path) -> list[tuple[int, bytes]]:
+    """(opcode, body) of the top-level records of an MCAP file (chunks are not opened)."""
+    data = path.read_bytes()
+    assert data[:8] == b'\x89MCAP0\r\n'
+    records, at = [], 8
+    while at + 9 <= len(data) - 8:
+        opcode, length = data[at], int.from_bytes(data[at + 1:at + 9], 'little')
+        records.append((opcode, data[at + 9:at + 9 + length]))
+        at += 9 + length
+    return records
+
+
+def _mcap_string(body: bytes, at: int) -> tuple[str, int]:
+    n = int.from_bytes(body[at:at + 4], 'little')
+    return body[at + 4:at + 4 + n].decode(), at + 4 + n
+
+
+def mcap_channels(path: Path) -> dict[str, dict[str, str]]:
+    """Topic -> channel metadata map, from the channel records of the summary section."""
+    channels = {}
+    for opcode, body in mcap_records(path):
+        if opcode != 0x04:
+            continue
+        topic, at = _mcap_string(body, 4)  # after channel id and schema id (uint16 each)
+        _encoding, at = _mcap_string(body, at)
+        end = at + 4 + int.from_bytes(body[at:at + 4], 'little')
+        at += 4
+        metadata = {}
+        while at < end:
+            key, at = _mcap_string(body, at)
+            metadata[key], at = _mcap_string(body, at)
+        channels[topic] = metadata
+    return channels
+
+
+ROSBAG2_QOS_KEYS = {'history', 'depth', 'reliability', 'durability', 'deadline', 'lifespan',
+                    'liveliness', 'liveliness_lease_duration', 'avoid_ros_namespace_conventions'}
+
+
 # ---------------------------------------------------------------- round trip
 
 
@@ -354,12 +393,17 @@ def test_missing_path(tmp_path: Path) -> None:
 def test_not_a_bag(tmp_path: Path) -> None:
     folder = tmp_path / 'folder'
     folder.mkdir()
-    with pytest.raises(BagError, match=rf'{folder}: not a rosbag2 bag \(no metadata.yaml\)'):
+    with pytest.raises(BagError, match=rf'{folder}: not a rosbag2 bag \(no metadata.yaml '
+                                      r'and no single .mcap file\)'):
         read_bag(folder)
-    afile = tmp_path / 'file.mcap'
+    afile = tmp_path / 'file.txt'
     afile.write_bytes(b'hello')
     with pytest.raises(BagError, match=rf'{afile}: not a rosbag2 bag'):
         read_bag(afile)
+    fake = tmp_path / 'file.mcap'
+    fake.write_bytes(b'hello')
+    with pytest.raises(BagError, match=rf'{fake}: cannot open bag'):
+        read_bag(fake)
 
 
 def test_bad_metadata(tmp_path: Path) -> None:
@@ -440,3 +484,48 @@ def test_unsupported_type_is_listed_not_read(tmp_path: Path) -> None:
     assert data.topics == {'/chatter': 'std_msgs/msg/String'}
     with pytest.raises(BagError, match=r"'/chatter' has type std_msgs/msg/String, which"):
         read_bag(path, topics=['/chatter'])
+
+
+# ------------------------------------------------- as rosbag2 on Jazzy writes them
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_metadata_as_rosbag2_on_jazzy_writes_it(tmp_path: Path, storage: str) -> None:
+    path = write_bag(tmp_path / 'run', make_series(n=5), storage=storage)
+    meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['ros_distro'] == 'jazzy'
+    for entry in meta['topics_with_message_count']:
+        topic = entry['topic_metadata']
+        (qos,) = topic['offered_qos_profiles']  # one publisher, in rosbag2's v9 YAML form
+        assert set(qos) == ROSBAG2_QOS_KEYS
+        assert qos['reliability'] == 'best_effort' and qos['durability'] == 'volatile'
+        assert qos['deadline'] == {'sec': 9223372036, 'nsec': 854775807}
+        assert topic['type_description_hash'].startswith('RIHS01_')
+
+
+def test_mcap_channels_carry_rosbag2s_metadata(tmp_path: Path) -> None:
+    path = write_bag(tmp_path / 'run', make_series(n=5))
+    meta = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    hashes = {t['topic_metadata']['name']: t['topic_metadata']['type_description_hash']
+              for t in meta['topics_with_message_count']}
+    channels = mcap_channels(storage_file(path))
+    assert set(channels) == set(hashes)
+    for topic, metadata in channels.items():
+        assert set(metadata) == {'offered_qos_profiles', 'topic_type_hash'}
+        assert metadata['topic_type_hash'] == hashes[topic]
+        (qos,) = yaml.safe_load(metadata['offered_qos_profiles'])
+        assert set(qos) == ROSBAG2_QOS_KEYS and qos['reliability'] == 'best_effort'
+    embedded = [body for opcode, body in mcap_records(storage_file(path)) if opcode == 0x0C]
+    assert embedded and b'ros_distro: jazzy' in embedded[0] and b'rosbags' not in embedded[0]
+
+
+def test_bag_without_metadata_yaml_is_read_from_its_mcap_file(tmp_path: Path) -> None:
+    series = make_series(n=20)
+    path = write_bag(tmp_path / 'run', series)
+    (path / 'metadata.yaml').unlink()
+    for target in (path, storage_file(path)):
+        data = read_bag(target)
+        assert data.storage == 'mcap' and data.rejected == []
+        for topic, written in series.items():
+            assert_series_equal(written, data[topic])
+        assert sum(1 for _ in iter_messages(target)) == 4 * 20

@@ -85,3 +85,19 @@ def test_make_samples_script_regenerates_into_a_new_directory(tmp_path):
     for name in SAMPLE_BAGS:
         assert np.array_equal(read_bag(out / name).joint_forces.effort,
                               read_bag(BAGS / name).joint_forces.effort)
+
+
+@pytest.mark.parametrize("name", sorted(SAMPLE_BAGS))
+def test_sample_bags_are_written_as_rosbag2_on_jazzy_writes_them(name):
+    import yaml
+
+    from test_bags import ROSBAG2_QOS_KEYS, mcap_channels
+
+    meta = yaml.safe_load((BAGS / name / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["ros_distro"] == "jazzy" and meta["version"] == 9
+    for entry in meta["topics_with_message_count"]:
+        (qos,) = entry["topic_metadata"]["offered_qos_profiles"]
+        assert set(qos) == ROSBAG2_QOS_KEYS
+    channels = mcap_channels(BAGS / name / f"{name}.mcap")
+    assert set(channels) == set(TYPES)
+    assert all(m["topic_type_hash"].startswith("RIHS01_") for m in channels.values())

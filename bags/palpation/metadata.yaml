@@ -14,7 +14,7 @@ rosbag2_bagfile_information:
   message_count: 11880
   relative_file_paths:
   - palpation.mcap
-  ros_distro: rosbags
+  ros_distro: jazzy
   starting_time:
     nanoseconds_since_epoch: 1700000000000000000
   storage_identifier: mcap
@@ -22,7 +22,22 @@ rosbag2_bagfile_information:
   - message_count: 3960
     topic_metadata:
       name: /joint_forces
-      offered_qos_profiles: []
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: best_effort
       serialization_format: cdr
       type: sensor_msgs/msg/JointState
       type_description_hash: 
@@ -30,7 +45,22 @@ rosbag2_bagfile_information:
   - message_count: 3960
     topic_metadata:
       name: /configuration
-      offered_qos_profiles: []
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: best_effort
       serialization_format: cdr
       type: sensor_msgs/msg/JointState
       type_description_hash: 
@@ -38,7 +68,22 @@ rosbag2_bagfile_information:
   - message_count: 3960
     topic_metadata:
       name: /wrench_truth
-      offered_qos_profiles: []
+      offered_qos_profiles:
+      - avoid_ros_namespace_conventions: false
+        deadline:
+          nsec: 854775807
+          sec: 9223372036
+        depth: 0
+        durability: volatile
+        history: unknown
+        lifespan:
+          nsec: 854775807
+          sec: 9223372036
+        liveliness: automatic
+        liveliness_lease_duration:
+          nsec: 854775807
+          sec: 9223372036
+        reliability: best_effort
       serialization_format: cdr
       type: geometry_msgs/msg/WrenchStamped
       type_description_hash: 
