@@ -4,8 +4,11 @@ Needs a full ROS 2 Jazzy installation (launch, launch_ros); run with
 ``ros2 launch contwrench_ros contwrench.launch.py [namespace:=arm1]
 [use_sim_time:=true] [with_bridge:=false]``.
 
-Each node reads its parameters from ``share/contwrench_ros/config/<node>.yaml``;
-topic names are relative, so ``namespace`` moves the whole graph.
+Each node reads its parameters from ``share/contwrench_ros/config/<node>.yaml``,
+whose key ``/**`` applies them under any namespace and node name; every topic
+name is relative and resolved by its node, so ``namespace`` moves the whole
+graph (``ros2 node list`` then shows ``/arm1/load_cell_sim``,
+``/arm1/wrench_estimator`` and ``/arm1/haptic_bridge``, one node each).
 """
 
 import os

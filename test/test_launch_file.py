@@ -82,3 +82,13 @@ def test_only_the_bridge_is_conditional(tree):
     conditional = {exe for exe, call in _node_actions(tree).items()
                    if _keyword(call, "condition") is not None}
     assert conditional == {"haptic_bridge"}
+
+
+def test_every_launched_config_file_applies_under_any_name(tree):
+    """Keyed ``/**``: a namespace or a node name from launch cannot make rcl skip the file."""
+    import yaml
+
+    for executable in _node_actions(tree):
+        document = yaml.safe_load((REPO / "config" / f"{executable}.yaml").read_text())
+        assert list(document) == ["/**"], f"{executable}.yaml: keys {list(document)}"
+        assert list(document["/**"]) == ["ros__parameters"]
