@@ -182,8 +182,11 @@ def test_shipped_estimator_file_works_with_every_preset(preset, launch_node, ros
     node = ros_node.node
     assert ros_node.spin_until(lambda: node.count_subscribers("/robot/joint_forces") > 0,
                                timeout=START_TIMEOUT), launch_node.read_log(proc)
+    # the start-up line comes after the subscriptions
+    assert ros_node.spin_until(
+        lambda: f"estimating the wrench of '{preset}'" in launch_node.read_log(proc),
+        timeout=10.0), launch_node.read_log(proc)
     assert proc.poll() is None
-    assert f"estimating the wrench of '{preset}'" in launch_node.read_log(proc)
     assert launch_node.stop(proc) == 0
 
 
