@@ -187,6 +187,13 @@ def test_shipped_estimator_file_works_with_every_preset(preset, launch_node, ros
         lambda: f"estimating the wrench of '{preset}'" in launch_node.read_log(proc),
         timeout=10.0), launch_node.read_log(proc)
     assert proc.poll() is None
+    # [] in the file: the parameters hold the robot's own names
+    from contwrench_ros.robot import load_robot
+    robot = load_robot(config / f"{preset}.yaml")
+    names = get_parameters(ros_node, "/robot/wrench_estimator",
+                           ["joint_names", "configuration_names"])
+    assert names == {"joint_names": list(robot.joint_names),
+                     "configuration_names": list(robot.configuration_names)}
     assert launch_node.stop(proc) == 0
 
 

@@ -126,15 +126,17 @@ class WrenchEstimatorNode(Node):
             'frame_id of wrench, wrench_filtered and tare_offset: {b1}, the base disk '
             'frame of segment 1', S)).value
         # An empty list (``[]`` in a parameter file, read by rcl as "not set") means
-        # the robot's own names, so one file serves every robot description.
-        p['joint_names'] = list(self.declare_parameter(
-            'joint_names', list(self.robot.joint_names), _descriptor(
-                'backbone names in joint_forces, canonical order seg1_b1..; '
-                "[] = the robot's names", SA)).value or []) or list(self.robot.joint_names)
-        p['configuration_names'] = list(self.declare_parameter(
-            'configuration_names', list(self.robot.configuration_names), _descriptor(
-                'names in configuration, canonical order theta_1, delta_1, ..; '
-                "[] = the robot's names", SA)).value or []) or list(self.robot.configuration_names)
+        # the robot's own names, so one file serves every robot description; the
+        # parameter then holds those names (``ros2 param get`` shows them).
+        for key, names, what in (
+                ('joint_names', self.robot.joint_names,
+                 'backbone names in joint_forces, canonical order seg1_b1..'),
+                ('configuration_names', self.robot.configuration_names,
+                 'names in configuration, canonical order theta_1, delta_1, ..')):
+            given = self._parameter_overrides.get(key)
+            p[key] = list(self.declare_parameter(
+                key, list(names), _descriptor(f"{what}; [] = the robot's names", SA),
+                ignore_override=given is not None and not given.value).value)
         p['prior'] = self.declare_parameter('prior', 'min_norm', _descriptor(
             'null-space prior where J_nx^T is rank deficient: ' + ', '.join(PRIORS), S)).value
         p['tool_offset'] = self.declare_parameter('tool_offset', [0.0, 0.0, 0.0], _descriptor(
