@@ -148,11 +148,13 @@ def test_installed_share_tree(install_prefix):
 
 def test_installed_bags_keep_their_directories(install_prefix):
     bags = REPO / "bags"
-    sources = [p for p in bags.rglob("*") if p.is_file() and not p.name.startswith(".")] \
-        if bags.is_dir() else []
+    sources = [p for p in bags.rglob("*") if p.is_file() and not p.name.startswith(".")
+               and p.suffix != ".sh"] if bags.is_dir() else []
     for source in sources:
         installed = install_prefix / "share" / PACKAGE / source.relative_to(REPO)
         assert installed.is_file(), f"{source} not installed at {installed}"
+    # the regeneration script belongs to the source tree only
+    assert not (install_prefix / "share" / PACKAGE / "bags" / "make_samples.sh").exists()
 
 
 def test_contwrench_launcher_is_on_path(install_prefix):
