@@ -10,7 +10,7 @@ parts, so that a reader can see how far each target is from the floor:
 * one sample: the cost of a numpy call on a tiny array, a LAPACK ``dgesv``
   call through scipy, turning 96 Python floats into an array, one Python
   float multiply-add; then the package's system (15) on floats
-  (``single_sample.system_one``) and the whole estimate;
+  (``models.constant_curvature._one_sample.system_one``) and the whole estimate;
 * a batch: ns per element of an elementwise multiply and of ``np.sin`` on
   8192-sample blocks, ns per matrix of ``np.linalg.inv`` on an (8192, 6, 6)
   stack; then the package's batch estimate on one thread;
@@ -42,7 +42,7 @@ from bench_core import best_batch_time, random_poses  # noqa: E402
 
 from contwrench_ros.estimation import estimate_wrench  # noqa: E402
 from contwrench_ros.robot import load_preset  # noqa: E402
-from contwrench_ros.single_sample import system_one  # noqa: E402
+from contwrench_ros.models.constant_curvature._one_sample import system_one  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["truncated_pinv"]
+__all__ = ["truncated_pinv", "frobenius_inner", "as_batch", "as_samples"]
 
 
 def _mv(R, v):
@@ -70,3 +70,35 @@ def truncated_pinv(A: np.ndarray, rcond: float) -> tuple[np.ndarray, np.ndarray]
     s_inv = np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)
     X = np.swapaxes(Vt, 1, 2) @ (s_inv[:, :, None] * np.swapaxes(U, 1, 2))
     return X, keep.sum(axis=1)
+
+
+def frobenius_inner(M: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Frobenius inner product of matching matrices of two stacks (N, i, j) -> (N,)."""
+    N = M.shape[0]
+    if N == 1:
+        return np.array([np.vdot(M, P)])
+    return np.einsum("ni,ni->n", M.reshape(N, -1), P.reshape(N, -1))
+
+
+# --------------------------------------------------------------- sample batches
+def as_batch(robot, values, size: int, what: str) -> tuple[np.ndarray, tuple[int, ...]]:
+    """``values (..., size)`` as (N, size) and the batch shape; errors name ``what`` and the robot's size."""
+    arr = np.asarray(values, dtype=float)
+    if arr.ndim == 0 or arr.shape[-1] != size:
+        raise ValueError(f"{what}: expected {size} values per sample for a {robot.n_segments}-segment robot, "
+                         f"got shape {arr.shape}")
+    return arr.reshape(-1, size), arr.shape[:-1]
+
+
+def as_samples(values, size: int, batch_shape: tuple, what: str) -> np.ndarray:
+    """``values (..., size)`` broadcast to ``batch_shape`` and flattened to (N, size); errors name ``what``."""
+    arr = np.asarray(values, dtype=float)
+    if arr.ndim == 0 or arr.shape[-1] != size:
+        raise ValueError(f"{what}: expected {size} values per sample, got shape {arr.shape}")
+    if arr.shape[:-1] == batch_shape:
+        return arr.reshape(-1, size)
+    try:
+        arr = np.broadcast_to(arr, batch_shape + (size,))
+    except ValueError:
+        raise ValueError(f"{what}: batch shape {arr.shape[:-1]} does not match psi's {batch_shape}") from None
+    return arr.reshape(-1, size)

@@ -44,7 +44,6 @@ process that runs DDS threads.
 from __future__ import annotations
 
 import atexit
-import dataclasses
 import importlib
 import json
 import logging
@@ -62,7 +61,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .robot import Backbone, Robot, Segment
+from .robot import Robot, robot_from_dict, robot_to_dict
 
 __all__ = ["MIN_PARALLEL_ROWS", "ROUND_ROWS_PER_HELPER", "NoSharedMemory", "HelperFailed", "process_count", "map_rows",
            "start_helpers", "stop_helpers"]
@@ -337,11 +336,11 @@ def _write(stream, message: dict) -> None:
 
 
 def _encode(value):
-    """A job argument as JSON data: plain values, lists, float arrays, robots (field by field, exactly)."""
+    """A job argument as JSON data: plain values, lists, mappings, float arrays, robots (their description)."""
     if isinstance(value, Robot):
-        return {"robot": {"name": value.name, "segments": [dataclasses.asdict(s) for s in value.segments],
-                          "gravity": value.gravity.tolist(), "load_cell_offsets": value.load_cell_offsets.tolist(),
-                          "nested_backbone_energy": value.nested_backbone_energy}}
+        return {"robot": robot_to_dict(value)}  # robot_from_dict gives it back bit for bit
+    if isinstance(value, dict):
+        return {"mapping": {str(k): _encode(v) for k, v in value.items()}}
     if isinstance(value, np.ndarray):
         return {"array": value.tolist()}
     if isinstance(value, (list, tuple)):
@@ -362,15 +361,13 @@ def _decode(value):
         return [_decode(v) for v in value]
     if isinstance(value, dict) and "array" in value:
         return np.array(value["array"], dtype=float)
+    if isinstance(value, dict) and "mapping" in value:
+        return {k: _decode(v) for k, v in value["mapping"].items()}
     if isinstance(value, dict) and "robot" in value:
         key = json.dumps(value["robot"], sort_keys=True)
         if key not in _robots:
-            spec = dict(value["robot"])
-            spec["segments"] = tuple(
-                Segment(**{**seg, "primary": Backbone(**seg["primary"]), "secondary": Backbone(**seg["secondary"])})
-                for seg in spec["segments"])
             _robots.clear()
-            _robots[key] = Robot(**spec)
+            _robots[key] = robot_from_dict(value["robot"], source="robot sent to a helper")
         return _robots[key]
     return value
 

@@ -5,11 +5,13 @@ stack of ``n`` segments.  Each segment has one central primary backbone and
 three secondary backbones at pitch radius ``r`` (angles ``(i-1) * 2 pi / 3``),
 pushed and pulled by actuators whose load cells give the joint forces tau.
 
-The YAML keys are fixed by ``shared/design/interfaces.md``; every key is
-checked and an error names the key and the problem.  All values are SI.
+The YAML keys are listed in ``docs/conventions.md``; every key is checked
+and an error names the key and the problem.  All values are SI.  The
+top-level ``model:`` names the mechanics model (:mod:`contwrench_ros.models`,
+default ``constant_curvature``).
 
 Reading of the model corrections (25)/(26) used by the whole package (see
-``kinematics``): ``L_ti = L_t - r cos(delta_ti) (kappa_t phi_t - theta_tc)``
+``models/constant_curvature/kinematics.py``): ``L_ti = L_t - r cos(delta_ti) (kappa_t phi_t - theta_tc)``
 with ``phi_t = pi/2 - theta_tL`` the bending angle.  ``kappa = 1`` and
 ``theta_c = 0`` give the ideal model (2).
 """
@@ -104,7 +106,8 @@ class Robot:
     ``load_cell_offsets`` (3n values, N) are subtracted from measured joint
     forces before estimation.  ``nested_backbone_energy`` adds the bending
     energy of distal segments' secondary backbones inside proximal segments
-    (the paper's (14) leaves it out; default False).
+    (the paper's (14) leaves it out; default False).  ``model`` names the
+    mechanics model that reads this description (``contwrench_ros.models.MODELS``).
     """
 
     name: str
@@ -112,6 +115,7 @@ class Robot:
     gravity: np.ndarray = field(default_factory=lambda: np.zeros(3))
     load_cell_offsets: np.ndarray | None = None
     nested_backbone_energy: bool = False
+    model: str = "constant_curvature"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "segments", tuple(self.segments))
@@ -214,7 +218,7 @@ class Robot:
 
 _TOP_KEYS = {
     "name", "backbone_radius", "youngs_modulus", "gravity", "segments",
-    "load_cell_offsets", "nested_backbone_energy", "description",
+    "load_cell_offsets", "nested_backbone_energy", "description", "model",
 }
 _SEGMENT_KEYS = {
     "length", "primary", "secondary", "mass_per_length", "kappa", "theta_c",
@@ -267,13 +271,16 @@ def _backbone(spec: Any, key: str, default_modulus: float | None) -> Backbone:
     modulus = default_modulus
     if "youngs_modulus" in spec:
         modulus = _number(spec["youngs_modulus"], f"{key}.youngs_modulus", positive=True)
-    if "bending_stiffness" in spec:
-        if "outer_diameter" in spec or "inner_diameter" in spec:
-            raise RobotDescriptionError(
-                f"{key}: give either bending_stiffness or outer_diameter/inner_diameter, not both"
-            )
+    if "bending_stiffness" in spec and "outer_diameter" not in spec:
+        if "inner_diameter" in spec:
+            raise RobotDescriptionError(f"{key}: inner_diameter needs outer_diameter")
         ei = _number(spec["bending_stiffness"], f"{key}.bending_stiffness", nonnegative=True)
         return Backbone(ei, youngs_modulus=modulus if "youngs_modulus" in spec else None)
+    if "bending_stiffness" in spec:  # E I as given, with the tube it was measured on (a saved robot)
+        ei = _number(spec["bending_stiffness"], f"{key}.bending_stiffness", nonnegative=True)
+        outer = _number(spec["outer_diameter"], f"{key}.outer_diameter", positive=True)
+        inner = _number(spec.get("inner_diameter", 0.0), f"{key}.inner_diameter", nonnegative=True)
+        return Backbone(ei, outer, inner, modulus if "youngs_modulus" in spec else None)
     if "outer_diameter" not in spec:
         raise RobotDescriptionError(f"{key}: missing key outer_diameter (or bending_stiffness)")
     outer = _number(spec["outer_diameter"], f"{key}.outer_diameter", positive=True)
@@ -346,20 +353,43 @@ def _robot_from_dict(spec: Any) -> Robot:
     offsets = None
     if "load_cell_offsets" in spec:
         offsets = _vector(spec["load_cell_offsets"], "load_cell_offsets", 3 * len(segments))
-    return Robot(name, tuple(segments), gravity, offsets, nested)
+    return Robot(name, tuple(segments), gravity, offsets, nested, _model_name(spec.get("model")))
+
+
+def _model_name(value: Any) -> str:
+    """The ``model:`` key: a registered model name (default constant_curvature)."""
+    from .models import DEFAULT_MODEL, MODELS  # the registry sits above this floor; read at load time only
+
+    if value is None:
+        return DEFAULT_MODEL
+    if not isinstance(value, str) or value not in MODELS:
+        raise RobotDescriptionError(f"model: unknown model {value!r}; the models are: {', '.join(sorted(MODELS))}")
+    return value
 
 
 def _backbone_to_dict(bb: Backbone) -> dict[str, float]:
+    """A backbone's keys; E I is written whenever the tube does not give it back bit for bit."""
     if bb.outer_diameter is not None:
         out = {"outer_diameter": bb.outer_diameter, "inner_diameter": bb.inner_diameter or 0.0}
         if bb.youngs_modulus is not None:
             out["youngs_modulus"] = bb.youngs_modulus
+        inner = bb.inner_diameter or 0.0
+        if bb.youngs_modulus is None or \
+                bb.youngs_modulus * Backbone.second_moment(bb.outer_diameter, inner) != bb.bending_stiffness:
+            out["bending_stiffness"] = bb.bending_stiffness
         return out
-    return {"bending_stiffness": bb.bending_stiffness}
+    out = {"bending_stiffness": bb.bending_stiffness}
+    if bb.youngs_modulus is not None:
+        out["youngs_modulus"] = bb.youngs_modulus
+    return out
 
 
 def robot_to_dict(robot: Robot) -> dict[str, Any]:
-    """The YAML mapping of a robot (per-segment radii and moduli written out)."""
+    """The YAML mapping of a robot (per-segment radii and moduli written out).
+
+    ``robot_from_dict(robot_to_dict(r))`` equals r bit for bit (a test holds it):
+    the helper processes of :mod:`~contwrench_ros.parallel` receive robots this way.
+    """
     segments = []
     for seg in robot.segments:
         segments.append({
@@ -378,6 +408,8 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
     }
     if robot.nested_backbone_energy:
         out["nested_backbone_energy"] = True
+    if robot.model != "constant_curvature":
+        out["model"] = robot.model
     if np.any(robot.load_cell_offsets != 0.0):
         out["load_cell_offsets"] = [float(v) for v in robot.load_cell_offsets]
     return out

@@ -85,8 +85,10 @@ def test_two_segments_force_prior_recovers_a_pure_force():
             tau = joint_forces_for_wrench(robot, psi, W, tool_offset=tool)
             est = estimate_wrench(robot, psi, tau, prior="force", tool_offset=tool)
             assert (est.rank == 4).all()
-            good = est.cond < 1e4
+            good = est.valid  # the prior's 3 unknowns observable: its cond below 1/sqrt(rcond)
             assert good.sum() > 100
+            assert (est.cond[good] < 1e3).all() and (est.cond[~good] >= 1e3).all()
+            assert all("prior 'force'" in why for why in est.reason[~good])
             assert relative_error(est.wrench[good], W[good]).max() < 1e-9
             np.testing.assert_array_equal(est.torque, 0.0)
             # without the prior the minimum-norm answer is a different wrench
@@ -105,7 +107,10 @@ def test_one_segment_direction_prior_recovers_force_along_direction():
     tau = joint_forces_for_wrench(robot, psi, W)
     est = estimate_wrench(robot, psi, tau, prior="direction", direction=2.0 * u)
     assert (est.rank == 2).all()
-    assert relative_error(est.wrench, W).max() < 1e-9
+    # where u does almost no work (its condition beyond 1/sqrt(rcond)) the sample is rejected
+    assert est.valid.sum() > 190
+    assert (est.cond[est.valid] < 1e3).all() and (est.cond[~est.valid] >= 1e3).all()
+    assert relative_error(est.wrench[est.valid], W[est.valid]).max() < 1e-9
 
 
 def test_one_segment_min_norm_recovers_wrench_in_the_row_space():
@@ -148,10 +153,15 @@ def test_all_segments_straight_is_handled_by_every_prior(phi, prior):
     psi = np.tile([THETA_0 - phi, 0.4], 3) + np.array([0, 0, 0, 0.9, 0, 2.1])
     tau = np.array([1.0, -0.5, 0.2, 0.3, 0.1, -0.4, 0.2, 0.0, 0.1])
     est = estimate_wrench(robot, psi, tau, prior=prior, direction=(0.0, 0.0, -1.0))
-    assert est.valid
+    # min_norm answers; an axial force does (almost) no work there, so the force priors reject the sample
+    assert est.valid == (prior == "min_norm")
     assert est.rank == 3
     for value in (est.wrench, est.chi, est.cond, est.residual):
         assert np.all(np.isfinite(value))
+    if prior != "min_norm":
+        why = str(est.reason)
+        assert f"prior {prior!r}" in why and "not observable" in why
+        np.testing.assert_array_equal(est.wrench, 0.0)
 
 
 def test_one_and_two_segment_ranks():

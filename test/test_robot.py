@@ -1,6 +1,7 @@
 """Robot descriptions: shipped presets, YAML validation, round trips, safe loading."""
 from __future__ import annotations
 
+import dataclasses
 import copy
 import math
 import re
@@ -199,8 +200,8 @@ ERROR_CASES = {
                           ["segments[1].secondary.inner_diameter", "outer_diameter"]),
     "negative inner": (_set(("segments", 1, "secondary", "inner_diameter"), -0.0001),
                        ["segments[1].secondary.inner_diameter"]),
-    "stiffness and diameter": (_set(("segments", 0, "primary", "bending_stiffness"), 1e-3),
-                               ["segments[0].primary", "bending_stiffness"]),
+    "inner without outer": (_set(("segments", 0, "primary"), {"bending_stiffness": 1e-3, "inner_diameter": 1e-4}),
+                            ["segments[0].primary", "inner_diameter", "outer_diameter"]),
     "no stiffness at all": (_set(("segments", 0, "primary"), {"bending_stiffness": 0.0}),
                             None),  # completed below (both backbones zero)
     "offsets wrong length": (_set(("load_cell_offsets",), [0.0] * 5),
@@ -356,3 +357,38 @@ def test_forbidden_patterns_do_detect_offenders():
     assert not FORBIDDEN["eval("].search("state = evaluate(robot, psi)")
     assert FORBIDDEN["exec("].search("exec(code)")
     assert FORBIDDEN["pickle"].search("import pickle")
+
+
+# --------------------------------------------------------------------------- issue 12: model key, exact round trip
+
+def _scaled_backbone_robot():
+    """A tube whose E I no longer follows from its geometry (as calibration makes them)."""
+    robot = load_preset()
+    seg = robot.segments[0]
+    primary = dataclasses.replace(seg.primary, bending_stiffness=seg.primary.bending_stiffness * (1.0 + 1e-13))
+    return robot.with_segment_changes(0, primary=primary)
+
+
+@pytest.mark.parametrize("make", [lambda: load_preset(), lambda: load_preset("one_segment"), _rich_robot,
+                                  _scaled_backbone_robot])
+def test_dict_round_trip_is_bit_exact_through_json(make):
+    import json
+
+    robot = make()
+    again = robot_from_dict(json.loads(json.dumps(robot_to_dict(robot))), "json round trip")
+    assert again.segments == robot.segments  # dataclass equality: every float bit for bit
+    assert again.model == robot.model and again.name == robot.name
+    for key in ("gravity", "load_cell_offsets"):
+        assert getattr(again, key).tobytes() == getattr(robot, key).tobytes()
+    assert again.nested_backbone_energy == robot.nested_backbone_energy
+
+
+def test_model_key_defaults_to_constant_curvature_and_is_checked(tmp_path):
+    assert load_preset().model == "constant_curvature"
+    spec = copy.deepcopy(BASE)
+    spec["model"] = "constant_curvature"
+    assert robot_from_dict(spec).model == "constant_curvature"
+    spec["model"] = "nosuch"
+    with pytest.raises(RobotDescriptionError) as info:
+        robot_from_dict(spec, "m.yaml")
+    assert "model" in str(info.value) and "nosuch" in str(info.value) and "constant_curvature" in str(info.value)

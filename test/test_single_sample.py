@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from contwrench_ros.estimation import _system_components
+from contwrench_ros.models.constant_curvature.model import _system_components
 from contwrench_ros.kinematics import THETA_0
 from contwrench_ros.robot import load_preset, simple_robot
-from contwrench_ros.single_sample import system_one
+from contwrench_ros.models.constant_curvature._one_sample import system_one
 
 
 def _poses(rng, n, count):

@@ -18,7 +18,7 @@ import math
 from typing import Sequence
 
 from .kinematics import _H3, SERIES_LIMIT, THETA_0, _arc_series
-from .robot import Robot
+from ...robot import Robot
 
 __all__ = ["system_one"]
 
