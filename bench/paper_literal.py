@@ -1,11 +1,11 @@
 """The paper's estimation method written literally with numpy matrices: the speed baseline.
 
-This is what one writes from the paper and ``shared/design/model.md`` without
+This is what one writes from the paper and ``docs/conventions.md`` without
 the package: each equation becomes a small numpy matrix expression.
 
 * (4): ``b_t R g_t = Rot(z, -delta) Rot(y, theta_0 - theta_L) Rot(z, delta)``;
-  the end-disk position of the circular arc; J_txpsi from the table of
-  model.md (the paper's [12], eq. 6);
+  the end-disk position of the circular arc; J_txpsi from the single-segment
+  Jacobian of the paper's [12], eq. 6;
 * (6)/(8) for any n: column block t of J_nx is
   ``[R_t (J_tv - (p_t->tip)^ J_tw); R_t J_tw]`` with skew matrices;
 * (10) with (26): block (t, k) of J_nq is ``r_t [kappa_k cos(delta_ki), a_k sin(delta_ki)]``,

@@ -8,7 +8,7 @@
 # - theta_1c, theta_3c printed as "theta_1a", "theta_3a" are the correction
 #   angles theta_tc of (25): 7.2, 7.3 and 12.7 degrees (stored in radians).
 # - kappa_t = 1.076, 1.075, 1.132 as printed.
-# Corrections (25) are applied in the reading of model.md:
+# Corrections (25) are applied as read in docs/conventions.md:
 #   L_ti = L_t - r cos(delta_ti) (kappa_t phi_t - theta_tc), phi_t = pi/2 - theta_tL.
 # Assumptions: gravity is ignored (zero vector) and the mass per length is 0,
 # as the paper's experiments with light NiTi backbones allow; set gravity in

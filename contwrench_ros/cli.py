@@ -3,8 +3,10 @@
 Each subcommand lives in ``contwrench_ros/commands/<name>.py`` and provides
 ``add_parser(subparsers)`` (registering its own arguments and ``--help``)
 and ``run(args) -> int``.  Every subcommand that needs a robot takes
-``--robot ROBOT.yaml`` (default: the installed Table II preset); every one that
-writes files takes ``--out PATH``.  Errors are one line on standard error,
+``--robot ROBOT.yaml`` (default: the installed Table II preset) and
+``--model NAME`` (the mechanics model, default the description's ``model:``).
+Output files are named by ``--out PATH`` (``estimate`` writes its JSON Lines
+to ``--output FILE`` or standard output).  Errors are one line on standard error,
 naming the file and the problem, with exit code 2 (bad input) or 1 (failure).
 """
 from __future__ import annotations
@@ -29,19 +31,36 @@ class CommandError(Exception):
 
 
 def add_robot_argument(parser: argparse.ArgumentParser) -> None:
-    """``--robot ROBOT.yaml`` with the Table II preset as default."""
+    """``--robot ROBOT.yaml`` with the Table II preset as default, and ``--model NAME``."""
     parser.add_argument("--robot", metavar="ROBOT.yaml", default=None,
                         help="robot description (default: the installed Table II preset xu_simaan_2010)")
+    parser.add_argument("--model", metavar="NAME", default=None,
+                        help="mechanics model that estimates or simulates (default: the robot "
+                             "description's model:, else constant_curvature)")
 
 
 def load_robot_argument(args: argparse.Namespace):
-    """The Robot named by ``--robot`` (or the default preset); CommandError on failure."""
+    """The Robot named by ``--robot`` (or the default preset), its model set by ``--model``.
+
+    CommandError on failure, naming the file or listing the models.
+    """
     from .robot import RobotDescriptionError, load_preset, load_robot
 
     try:
-        return load_preset() if args.robot is None else load_robot(args.robot)
+        robot = load_preset() if args.robot is None else load_robot(args.robot)
     except RobotDescriptionError as exc:
         raise CommandError(str(exc)) from None
+    from .models import MODELS
+
+    name = getattr(args, "model", None)
+    if name is not None:
+        if name not in MODELS:
+            raise CommandError(f"--model: unknown model {name!r}; the models are: {', '.join(sorted(MODELS))}")
+        robot = robot.replace(model=name)
+    elif robot.model not in MODELS:
+        raise CommandError(f"{args.robot or 'the default preset'}: model: unknown model {robot.model!r}; "
+                           f"the models are: {', '.join(sorted(MODELS))}")
+    return robot
 
 
 def parse_vector(text: str, size: int | None, what: str) -> list[float]:

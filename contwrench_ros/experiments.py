@@ -39,11 +39,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .estimation import estimate_wrench, performance_index
-from .kinematics import joint_values
+from .models import get_model
 from .robot import Robot
 from .scenarios import (PAPER_LOADS_G, PAPER_RESOLUTION, STANDARD_GRAVITY, TABLE3_POSES_DEG,
                         LoadCellModel, table3_pose)
-from .statics import joint_forces_for_wrench
 
 __all__ = [
     "GRAM_FORCE",
@@ -162,11 +161,12 @@ def run_experiment1(robot: Robot, load_cell: LoadCellModel = DEFAULT_LOAD_CELL, 
     poses = np.stack([table3_pose(i, robot.n_segments) for i in range(n_pose)])  # (3, 2n)
     psi = np.broadcast_to(poses[None, :, None, :], (trials, n_pose, n_load, robot.n_config))
     wrench = np.broadcast_to(table3_wrenches()[None], (trials, n_pose, n_load, 6))
-    tau_true = joint_forces_for_wrench(robot, psi, wrench, preload=preload)  # (T, 3, 4, 3n)
+    mechanics = get_model(robot.model)
+    tau_true = mechanics.joint_forces_for_wrench(robot, psi, wrench, preload=preload)  # (T, 3, 4, 3n)
     flat_true = tau_true.reshape(-1, robot.n_joints)
     # friction-like error: the sign of each backbone's last motion before the pose was held,
     # random per configuration and trial, fed to the load-cell model as a previous pose
-    q_pose = joint_values(robot, poses)  # (3, 3n)
+    q_pose = mechanics.joint_values(robot, poses)  # (3, 3n)
     approach = rng.choice([-1.0, 1.0], size=(trials, n_pose, 1, robot.n_joints))
     q = np.broadcast_to(q_pose[None, :, None, :], tau_true.shape).reshape(-1, robot.n_joints)
     q_before = (q.reshape(tau_true.shape) - 1e-4 * approach).reshape(-1, robot.n_joints)

@@ -357,13 +357,16 @@ def _robot_from_dict(spec: Any) -> Robot:
 
 
 def _model_name(value: Any) -> str:
-    """The ``model:`` key: a registered model name (default constant_curvature)."""
-    from .models import DEFAULT_MODEL, MODELS  # the registry sits above this floor; read at load time only
+    """The ``model:`` key: a model's name (default constant_curvature).
 
+    Only its form is checked here (this floor does not know the models); the
+    registry (:func:`contwrench_ros.models.get_model`) rejects an unknown name,
+    listing the models, where the model is looked up.
+    """
     if value is None:
-        return DEFAULT_MODEL
-    if not isinstance(value, str) or value not in MODELS:
-        raise RobotDescriptionError(f"model: unknown model {value!r}; the models are: {', '.join(sorted(MODELS))}")
+        return "constant_curvature"
+    if not isinstance(value, str) or not re.fullmatch(r"[a-z][a-z0-9_]*", value):
+        raise RobotDescriptionError(f"model: expected a model name such as constant_curvature, got {value!r}")
     return value
 
 

@@ -360,3 +360,64 @@ def test_every_subcommand_has_help(name):
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.decode().startswith(f"usage: contwrench {name}")
     assert name in contwrench("--help").stdout.decode()
+
+
+# --------------------------------------------------------------------------- issue 12 / 18: models, prior observability
+
+STRAIGHTISH = [1.5707, 0.0, 1.5707963, 0.0, math.pi / 2, 0.0]
+
+
+@pytest.mark.parametrize("prior", [["--prior", "direction", "--direction", "0,0,1"], ["--prior", "force"]])
+def test_unobservable_prior_is_rejected_with_a_reason(prior):
+    tau = [0.1] + [0.0] * 8  # 0.1 N on one load cell
+    line = json.dumps({"psi": STRAIGHTISH, "tau": tau}) + "\n"
+    out = contwrench("estimate", *prior, stdin=line)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout.decode().splitlines()[0])
+    assert result["ok"] is False
+    assert f"prior '{prior[1]}'" in result["error"] and "not observable" in result["error"]
+    assert "1.5707" in result["error"]  # the pose is named
+    # min_norm still answers there, bounded
+    plain = json.loads(contwrench("estimate", stdin=line).stdout.decode().splitlines()[0])
+    assert plain["ok"] is True and max(abs(v) for v in plain["force"]) < 1.0
+
+
+def test_observable_prior_reports_the_condition_of_its_own_system():
+    robot = load_preset()
+    psi = [1.2, 0.2, 1.1, 1.0, 1.2, 2.0]
+    tau = joint_forces_for_wrench(robot, np.array(psi), np.array([0.0, 0.0, 0.3, 0.0, 0.0, 0.0])).tolist()
+    line = json.dumps({"psi": psi, "tau": tau}) + "\n"
+    out = json.loads(contwrench("estimate", "--prior", "direction", "--direction", "0,0,1",
+                                stdin=line).stdout.decode().splitlines()[0])
+    plain = json.loads(contwrench("estimate", stdin=line).stdout.decode().splitlines()[0])
+    assert out["ok"] is True and out["force"][2] == pytest.approx(0.3, rel=1e-9)
+    assert out["cond"] < 1e3 and out["cond"] != plain["cond"] and out["chi"] != plain["chi"]
+
+
+@pytest.mark.parametrize("command", [["estimate"], ["index", "--psi", "1,0,1,0,1,0"], ["experiment1"],
+                                     ["synth", "--scenario", "zero", "--out", "never.mcap"],
+                                     ["process", "nosuch_bag", "--out", "never"]])
+def test_unknown_model_is_a_clear_error_on_every_command(command, tmp_path):
+    out = contwrench(*command, "--model", "nosuch", cwd=tmp_path)
+    assert out.returncode == 2
+    err = out.stderr.decode()
+    assert "--model" in err and "nosuch" in err and "constant_curvature" in err
+    assert not (tmp_path / "never.mcap").exists()
+
+
+def test_model_option_and_robot_key_choose_the_model(tmp_path):
+    spec = robot_to_dict(load_preset())
+    spec["model"] = "constant_curvature"
+    good = tmp_path / "cc.yaml"
+    good.write_text(yaml.safe_dump(spec))
+    line = json.dumps({"psi": [1.0, 0.3, 1.2, -0.4, 0.9, 2.0], "tau": [0.1] * 9}) + "\n"
+    a = contwrench("estimate", "--robot", good, stdin=line)
+    b = contwrench("estimate", "--model", "constant_curvature", stdin=line)
+    assert a.returncode == b.returncode == 0 and a.stdout == b.stdout
+    spec["model"] = "nosuch"
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(spec))
+    out = contwrench("estimate", "--robot", bad, stdin=line)
+    assert out.returncode == 2 and "nosuch" in out.stderr.decode() and "bad.yaml" in out.stderr.decode()
+    # --model overrides the description's key
+    assert contwrench("estimate", "--robot", bad, "--model", "constant_curvature", stdin=line).stdout == a.stdout

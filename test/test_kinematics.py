@@ -176,7 +176,7 @@ def test_joint_values_follow_corrected_length_formula():
 
 
 def model_md_single_segment_jacobian(L: float, theta: float, delta: float) -> np.ndarray:
-    """The table of model.md (single-segment (1)), for bent poses."""
+    """The single-segment Jacobian (1) written out as a table (the paper's [12], eq. 6), for bent poses."""
     e = theta - THETA_0
     c, s = math.cos, math.sin
     return np.array([

@@ -25,7 +25,7 @@ from contwrench_ros.robot import (
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1] / "contwrench_ros"
 
-# A valid two-segment description in the interface's format (interfaces.md).
+# A valid two-segment description in the documented format (docs/conventions.md).
 BASE = {
     "name": "two_segment",
     "backbone_radius": 0.003,
@@ -388,7 +388,16 @@ def test_model_key_defaults_to_constant_curvature_and_is_checked(tmp_path):
     spec = copy.deepcopy(BASE)
     spec["model"] = "constant_curvature"
     assert robot_from_dict(spec).model == "constant_curvature"
-    spec["model"] = "nosuch"
-    with pytest.raises(RobotDescriptionError) as info:
-        robot_from_dict(spec, "m.yaml")
-    assert "model" in str(info.value) and "nosuch" in str(info.value) and "constant_curvature" in str(info.value)
+    for bad in (3, "", "Not A Name"):
+        spec["model"] = bad
+        with pytest.raises(RobotDescriptionError) as info:
+            robot_from_dict(spec, "m.yaml")
+        assert "m.yaml" in str(info.value) and "model" in str(info.value)
+    spec["model"] = "nosuch"  # a well-formed name: the registry rejects it where the model is looked up
+    robot = robot_from_dict(spec)
+    assert robot.model == "nosuch" and robot_from_dict(robot_to_dict(robot)).model == "nosuch"
+    from contwrench_ros.estimation import estimate_wrench
+
+    with pytest.raises(ValueError) as info:
+        estimate_wrench(robot, np.full(robot.n_config, 1.0), np.zeros(robot.n_joints))
+    assert "nosuch" in str(info.value) and "constant_curvature" in str(info.value)

@@ -68,7 +68,7 @@ def test_single_segment_energy_matches_eq_14():
 
 
 def _arc_points(robot, psi, samples):
-    """Primary backbone points by the model.md arc formula, (n, samples, 3), and the s grids."""
+    """Primary backbone points by the circular-arc formula, (n, samples, 3), and the s grids."""
     P, R = np.zeros(3), np.eye(3)
     points, grids = [], []
     for t in range(robot.n_segments):

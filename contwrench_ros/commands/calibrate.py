@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     from ..bags import read_bag
     from ..calibration import COMMON_MODE_NOTE, calibrate
     from ..robot import save_robot
-    from .palpation import load_bag_samples
+    from ..recordings import load_bag_samples
 
     for key in ("sigma", "max_time_difference"):
         value = getattr(args, key)

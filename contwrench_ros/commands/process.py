@@ -26,6 +26,7 @@ import numpy as np
 
 from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
 from ..pairing import pair_nearest
+from ..recordings import bag_columns
 
 NAME = "process"
 DEFAULT_MAX_TIME_DIFFERENCE = 0.01  # s, as the wrench_estimator node
@@ -67,24 +68,6 @@ def add_parser(subparsers) -> None:
     p.set_defaults(run=run)
 
 
-def bag_columns(series, field: str, names: list[str], what: str) -> np.ndarray:
-    """``series.<field>`` with columns in ``names`` order; CommandError when impossible."""
-    from ..bags import reorder
-
-    values = getattr(series, field)
-    if values is None:
-        raise CommandError(f"{what}: has no '{field}' values")
-    if not series.names:
-        if values.shape[1] != len(names):
-            raise CommandError(f"{what}: '{field}' has {values.shape[1]} values without names, "
-                               f"the robot needs {len(names)}")
-        return values
-    try:
-        return values[:, reorder(series.names, names)]
-    except ValueError as exc:
-        raise CommandError(f"{what}: {exc}") from None
-
-
 def error_statistics(estimate: np.ndarray, truth: np.ndarray) -> dict:
     """Per-component mean/std/RMS of ``estimate - truth`` (N, 6), and force/torque norm RMS."""
     err = estimate - truth
@@ -124,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     """Process the bag; prints the summary; exit 0, or 1/2 with a one-line error."""
     from ..bags import BagError, ScalarSeries, WrenchSeries, read_bag, write_bag
     from ..estimation import estimate_wrench
-    from ..kinematics import configuration_from_joint_values
+    from ..models import get_model
 
     robot = load_robot_argument(args)
     tool = None if args.tool_offset is None else parse_vector(args.tool_offset, 3, "--tool-offset")
@@ -174,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         q = bag_columns(jf, "position", robot.joint_names, f"{bag_in}: /joint_forces (joint positions)")
         with np.errstate(all="ignore"):
-            psi = configuration_from_joint_values(robot, q)
+            psi = get_model(robot.model).configuration_from_joint_values(robot, q)
         found = np.ones(len(jf), bool)
 
     rows = np.flatnonzero(found)

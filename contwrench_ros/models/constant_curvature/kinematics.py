@@ -1,6 +1,6 @@
-"""Kinematics of n-segment continuum robots, eqs. (1)-(10) and (25)-(26).
+"""Kinematics of the constant-curvature model for n segments, eqs. (1)-(10) and (25)-(26).
 
-Conventions (``shared/design/model.md``): ``psi = [theta_1L, delta_1, ...]``,
+Conventions (``docs/conventions.md``): ``psi = [theta_1L, delta_1, ...]``,
 ``theta_0 = pi/2`` is straight, ``phi_t = theta_0 - theta_tL`` the bending
 angle.  Segment t bends toward ``[cos delta, -sin delta, 0]`` of its base disk
 frame {b_t}; secondary backbone i sits at angle ``(i-1) beta``,
