@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import glob
 import logging
+import dataclasses
 import math
 import os
 import signal
@@ -250,3 +251,22 @@ def test_a_helper_dying_in_the_first_round_is_left_out_of_the_next(batch, helper
     assert caplog.text.count(f"process {victim.proc.pid}") == 1
     monkeypatch.setattr(parallel._Helper, "send", send)
     assert_same(est, one_process(robot, psi, tau, monkeypatch))
+
+
+def test_helpers_get_the_model_the_prior_options_and_an_exact_robot(batch, helpers, monkeypatch):
+    """Issue 12: the job carries the model's name, the prior's options and robot_to_dict, not fields."""
+    robot, psi, tau = batch
+    # a robot whose E I no longer follows from its tube, with offsets: it must reach the helpers bit for bit
+    seg = robot.segments[1]
+    odd = robot.with_segment_changes(
+        1, primary=dataclasses.replace(seg.primary, bending_stiffness=seg.primary.bending_stiffness * 1.01))
+    odd = odd.replace(load_cell_offsets=np.linspace(-0.01, 0.02, 9))
+    kw = dict(prior="direction", direction=(0.3, -0.2, 1.0), model="constant_curvature")
+    two = estimate_wrench(odd, psi, tau, **kw)
+    with monkeypatch.context() as m:
+        m.setenv("CONTWRENCH_WORKERS", "1")
+        one = estimate_wrench(odd, psi, tau, **kw)
+    assert_same(two, one)
+    assert two.model == "constant_curvature" and two.prior == "direction"
+    unobservable = [r for r in two.reason if "prior 'direction'" in r]
+    assert int(two.valid.sum()) == N - 3 - len(unobservable)
