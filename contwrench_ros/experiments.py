@@ -26,7 +26,7 @@ Simulated experiment
 For every configuration and load, the actual wrench of the table (force and
 moment about the end disk, converted to SI) is applied to the robot model:
 forward statics (13) gives the joint forces, a load-cell model
-(:class:`~contwrench_ros.scenarios.LoadCellModel`: bias, friction-like error,
+(:class:`~contwrench_ros.simulation.LoadCellModel`: bias, friction-like error,
 Gaussian noise, quantization) turns them into readings, and the estimator
 (17) senses the wrench again.  The friction-like error is that of a backbone
 that last moved in a random direction before the pose was held: each channel
