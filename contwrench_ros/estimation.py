@@ -289,7 +289,11 @@ def _solve_general(mech: Model, flat, tau_flat, robot, prior, options, tool_offs
         cond[rank < min(A.shape[1], 6)] = 1e16  # rank deficient: infinitely ill-conditioned
     else:
         cond = np.minimum(solution.cond, 1e16)
-    observable = np.ones(flat.shape[0], dtype=bool) if solution.observable is None else solution.observable
+    if solution.observable is None:
+        observable = np.ones(flat.shape[0], dtype=bool)
+    else:
+        observable = solution.observable
+        chi = np.where(observable, chi, 1e16)  # not observable: unbounded amplification
     W = solution.wrench
     residual = np.sqrt(np.sum((_apply(A, W) - b) ** 2, axis=1))
     return W, chi, rank, cond, residual, observable

@@ -5,7 +5,9 @@ Each prior is a small function with typed options, registered by name in
 6 x k) and solves ``(J_nx^T P) y = b`` for its k unknowns; it returns the
 wrench, the solution operator ``Y`` (N, 6, 2n) with ``W = Y b`` (from which
 chi (23) follows), and the condition of the system it actually solved,
-``cond = ||J_nx^T||_F ||(J_nx^T P)^+||_F``.  The prior's unknowns count as
+``cond = ||J_nx^T||_F ||(J_nx^T P)^+||_F``.  Where the unknowns are not
+observable the operator is zero (so is the wrench) and the estimator reports
+chi as 1e16.  The prior's unknowns count as
 not observable at a pose (the sample is rejected, with a reason naming the
 prior and the pose) when ``J_nx^T P`` loses rank or ``cond^2 rcond >= 1``:
 its normal equations would then be conditioned worse than ``1 / rcond``
@@ -93,9 +95,12 @@ def pure_force(system: LinearSystem, X: np.ndarray, rcond: float, options: NoOpt
     """A pure force at the reference point: ``P = [I; 0]``, 3 unknowns."""
     M = system.A[:, :, :3]
     Xf, rank = truncated_pinv(M, rcond)
-    cond = np.sqrt(system.norm_a2 * frobenius_inner(Xf, Xf))
-    observable = (rank == min(M.shape[1], 3)) & (cond * cond * rcond < 1.0)
-    return _force_solution(system, Xf, cond, observable)
+    with np.errstate(over="ignore", invalid="ignore"):
+        cond = _capped(np.sqrt(system.norm_a2 * frobenius_inner(Xf, Xf)))
+    full = rank == min(M.shape[1], 3)
+    cond = np.where(full, cond, 1e16)  # J_nx^T P loses rank: infinitely ill-conditioned
+    observable = full & (cond * cond * rcond < 1.0)
+    return _force_solution(system, np.where(observable[:, None, None], Xf, 0.0), cond, observable)
 
 
 def along_direction(system: LinearSystem, X: np.ndarray, rcond: float,
@@ -105,10 +110,16 @@ def along_direction(system: LinearSystem, X: np.ndarray, rcond: float,
     col = system.A[:, :, :3] @ u  # (N, 2n)
     denom = np.sum(col * col, axis=1)
     observable = denom > rcond * system.norm_a2  # cond^2 rcond < 1 with cond^2 = ||A||_F^2 / |A P|^2
-    safe = np.where(denom > 0.0, denom, 1.0)
-    cond = np.where(denom > 0.0, np.sqrt(system.norm_a2 / safe), 1e16)
-    row = np.where(denom[:, None] > 0.0, col / safe[:, None], 0.0)  # (A P)^+ (N, 2n)
-    return _force_solution(system, u[None, :, None] * row[:, None, :], np.minimum(cond, 1e16), observable)
+    with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
+        cond = _capped(np.sqrt(system.norm_a2 / denom))
+    safe = np.where(observable, denom, 1.0)
+    row = np.where(observable[:, None], col / safe[:, None], 0.0)  # (A P)^+ (N, 2n)
+    return _force_solution(system, u[None, :, None] * row[:, None, :], cond, observable)
+
+
+def _capped(cond: np.ndarray) -> np.ndarray:
+    """A condition number as reported: at most 1e16 (also where it overflowed or is undefined)."""
+    return np.where(np.isfinite(cond), np.minimum(cond, 1e16), 1e16)
 
 
 @dataclass(frozen=True)

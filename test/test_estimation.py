@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -291,3 +292,18 @@ def test_single_sample_inputs_of_any_sequence_type_agree():
                                estimate_wrench(robot, np.zeros(6), np.zeros(9)).wrench)
     bad = estimate_wrench(robot, psi, np.full(9, math.nan))
     assert not bad.valid and "tau" in str(bad.reason)
+
+
+@pytest.mark.parametrize("prior", ["force", "direction"])
+def test_prior_at_a_pose_that_does_no_work_rejects_without_overflow(prior):
+    """A direction column of 1e-160 once overflowed in (A u)^+ (found by the property tests)."""
+    robot = simple_robot([0.0625])
+    psi = np.array([[THETA_0, 0.0], [THETA_0 - 1e-158, 6.1e-158], [THETA_0 - 0.7, 0.3]])
+    tau = np.array([[0.1, 0.0, -0.1]] * 3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        est = estimate_wrench(robot, psi, tau, prior=prior, direction=(0.0, 0.0, 1.0))
+    assert list(est.valid) == [False, False, True]
+    assert np.isfinite(est.wrench).all() and np.isfinite(est.chi).all() and np.isfinite(est.cond).all()
+    assert (est.chi[:2] == 1e16).all() and est.chi[2] < 1e16 and (est.cond[:2] >= 1e3).all()
+    np.testing.assert_array_equal(est.wrench[:2], 0.0)
