@@ -25,8 +25,8 @@ FLOORS = {
     1: {"models", "kinematics", "statics", "inverse_kinematics"},
     2: {"estimation", "priors", "parallel"},
     3: {"simulation", "scenarios", "phantom", "lab_recordings"},
-    4: {"experiments", "palpation", "calibration", "plots", "demo", "robot_markers"},
-    5: {"cli", "commands", "nodes", "recordings", "__main__", "markers"},
+    4: {"experiments", "palpation", "calibration", "plots", "robot_markers"},
+    5: {"cli", "commands", "nodes", "recordings", "__main__", "demo"},
 }
 FLOOR_OF = {name: floor for floor, names in FLOORS.items() for name in names}
 
