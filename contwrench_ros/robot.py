@@ -27,6 +27,7 @@ import numpy as np
 
 __all__ = [
     "Backbone",
+    "RodSection",
     "Segment",
     "Robot",
     "RobotDescriptionError",
@@ -67,6 +68,21 @@ class Backbone:
 
 
 @dataclass(frozen=True)
+class RodSection:
+    """Lumped Cosserat-rod section of one segment (everything that crosses it).
+
+    ``bending_stiffness`` E I and ``torsional_stiffness`` G J in N m^2,
+    ``axial_stiffness`` E A and ``shear_stiffness`` G A in N (the YAML key
+    ``rod`` of a segment; used only by the Cosserat model).
+    """
+
+    bending_stiffness: float
+    torsional_stiffness: float
+    axial_stiffness: float
+    shear_stiffness: float
+
+
+@dataclass(frozen=True)
 class Segment:
     """One bending segment (2 DoF: theta_tL, delta_t).
 
@@ -82,6 +98,7 @@ class Segment:
     mass_per_length: float = 0.0
     kappa: float = 1.0
     theta_c: float = 0.0
+    rod: RodSection | None = None
 
 
 class SegmentConstants(NamedTuple):
@@ -112,6 +129,7 @@ class Robot:
     gravity: np.ndarray = field(default_factory=lambda: np.zeros(3))
     load_cell_offsets: np.ndarray | None = None
     nested_backbone_energy: bool = False
+    poisson_ratio: float = 0.3
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "segments", tuple(self.segments))
@@ -214,12 +232,13 @@ class Robot:
 
 _TOP_KEYS = {
     "name", "backbone_radius", "youngs_modulus", "gravity", "segments",
-    "load_cell_offsets", "nested_backbone_energy", "description",
+    "load_cell_offsets", "nested_backbone_energy", "description", "poisson_ratio",
 }
 _SEGMENT_KEYS = {
     "length", "primary", "secondary", "mass_per_length", "kappa", "theta_c",
-    "backbone_radius",
+    "backbone_radius", "rod",
 }
+_ROD_KEYS = ("bending_stiffness", "torsional_stiffness", "axial_stiffness", "shear_stiffness")
 _BACKBONE_KEYS = {"outer_diameter", "inner_diameter", "bending_stiffness", "youngs_modulus"}
 
 
@@ -287,6 +306,14 @@ def _backbone(spec: Any, key: str, default_modulus: float | None) -> Backbone:
     return Backbone(modulus * Backbone.second_moment(outer, inner), outer, inner, modulus)
 
 
+def _rod_section(spec: Any, key: str) -> RodSection:
+    spec = _mapping(spec, key, set(_ROD_KEYS))
+    missing = [k for k in _ROD_KEYS if k not in spec]
+    if missing:
+        raise RobotDescriptionError(f"{key}: missing key(s) {', '.join(missing)}")
+    return RodSection(*(_number(spec[k], f"{key}.{k}", positive=True) for k in _ROD_KEYS))
+
+
 def robot_from_dict(spec: Any, source: str = "<robot description>") -> Robot:
     """Build a :class:`Robot` from a parsed YAML mapping; errors name the key."""
     try:
@@ -342,11 +369,15 @@ def _robot_from_dict(spec: Any) -> Robot:
             raise RobotDescriptionError(
                 f"{key}.backbone_radius: pitch radius {seg_radius} must be smaller than the length {length}"
             )
-        segments.append(Segment(length, seg_radius, primary, secondary, gamma, kappa, theta_c))
+        rod = _rod_section(raw["rod"], f"{key}.rod") if "rod" in raw else None
+        segments.append(Segment(length, seg_radius, primary, secondary, gamma, kappa, theta_c, rod))
     offsets = None
     if "load_cell_offsets" in spec:
         offsets = _vector(spec["load_cell_offsets"], "load_cell_offsets", 3 * len(segments))
-    return Robot(name, tuple(segments), gravity, offsets, nested)
+    nu = _number(spec.get("poisson_ratio", 0.3), "poisson_ratio")
+    if not -1.0 < nu < 0.5:
+        raise RobotDescriptionError(f"poisson_ratio: must lie within (-1, 0.5), got {nu}")
+    return Robot(name, tuple(segments), gravity, offsets, nested, nu)
 
 
 def _backbone_to_dict(bb: Backbone) -> dict[str, float]:
@@ -371,6 +402,8 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
             "kappa": seg.kappa,
             "theta_c": seg.theta_c,
         })
+        if seg.rod is not None:
+            segments[-1]["rod"] = dataclasses.asdict(seg.rod)
     out: dict[str, Any] = {
         "name": robot.name,
         "gravity": [float(g) for g in robot.gravity],
@@ -378,6 +411,8 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
     }
     if robot.nested_backbone_energy:
         out["nested_backbone_energy"] = True
+    if robot.poisson_ratio != 0.3:
+        out["poisson_ratio"] = robot.poisson_ratio
     if np.any(robot.load_cell_offsets != 0.0):
         out["load_cell_offsets"] = [float(v) for v in robot.load_cell_offsets]
     return out

@@ -1,0 +1,1 @@
+"""Mechanics models of the robot (constant curvature, Cosserat rod)."""

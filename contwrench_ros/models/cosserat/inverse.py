@@ -1,0 +1,202 @@
+"""Wrench estimation on the rod (issue 14): W such that the rod under tau and W has psi.
+
+Unknowns are the rod's base internal wrench b (6); the tip wrench W(b) is
+read off the tip condition and the end-disk tilts w(b) (2n, see
+:mod:`.outputs`) off the frames, both from one pass of 7 trajectories
+(nominal + 6 finite-difference columns).  With ``S = dw/dW = (dw/db)(dW/db)^-1``
+and the prior's parametrization ``W = P x`` (about the end-disk centre):
+
+* ``min_norm``: P = I (about the reference point), minimum-norm x;
+  n = 3: the square solve; n > 3: least squares;
+* ``force``: a pure force at the reference point, P = [I; o^] (o = R_tip offset);
+* ``direction``: a force along the unit direction u, P = [u; o x u];
+
+each Gauss-Newton step solves ``S P x = w_target - w(b) + S W(b)`` with the
+pseudo-inverse truncated at ``rcond`` and moves b by ``(dW/db)^-1 (P x - W)``.
+A final pass with 3n tau columns gives ``dW/dtau`` at fixed psi, whose
+Frobenius norm is the chi analogue (23).  ``cond`` is the 2-norm condition of
+``dw/dW`` about the reference point (1e16 when it has rank < 6, as for n < 3).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .ode import DEFAULT_STEPS
+from .outputs import relative_rotations, tilt_from_psi, tilt_from_rotations
+from .section import RodSections
+from .shooting import base_columns, jacobian_pass, scales, straight_guess, tau_columns
+
+__all__ = ["solve_inverse", "PRIORS", "MAX_ITERATIONS", "STEP_TOL"]
+
+PRIORS = ("min_norm", "force", "direction")
+MAX_ITERATIONS = 25
+STEP_TOL = 1e-10  # scaled wrench step (N; moments divided by the length)
+MAX_STEP = 0.25   # largest scaled wrench step of one iteration (psi hardly sees the axial force)
+
+
+def _skew(a: np.ndarray) -> np.ndarray:
+    z = np.zeros(a.shape[:-1])
+    return np.stack([np.stack([z, -a[..., 2], a[..., 1]], -1), np.stack([a[..., 2], z, -a[..., 0]], -1),
+                     np.stack([-a[..., 1], a[..., 0], z], -1)], -2)
+
+
+def _reference_map(tip_rotation: np.ndarray, tool_offset) -> np.ndarray:
+    """T (N, 6, 6) with W_disk = T W_ref (W_ref about the tool point)."""
+    N = tip_rotation.shape[0]
+    T = np.broadcast_to(np.eye(6), (N, 6, 6)).copy()
+    if tool_offset is not None:
+        o = tip_rotation @ np.asarray(tool_offset, float)
+        T[:, 3:, :3] = _skew(o)
+    return T
+
+
+def _prior_map(T: np.ndarray, prior: str, direction) -> np.ndarray:
+    """P (N, 6, k): W_disk = P x."""
+    if prior == "min_norm":
+        return T
+    if prior == "force":
+        return T[:, :, :3]
+    return (T[:, :, :3] @ direction)[:, :, None]
+
+
+def _pinv(A: np.ndarray, rcond: float):
+    U, sv, Vt = np.linalg.svd(A, full_matrices=False)
+    keep = sv > rcond * sv[:, :1]
+    inv = np.where(keep, 1.0 / np.where(keep, sv, 1.0), 0.0)
+    return np.swapaxes(Vt, 1, 2) @ (inv[:, :, None] * np.swapaxes(U, 1, 2)), keep.sum(axis=1)
+
+
+def _tilts(rotations: np.ndarray) -> np.ndarray:
+    return tilt_from_rotations(relative_rotations(rotations))
+
+
+def cold_guess(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, prior: str, direction) -> np.ndarray:
+    """Base wrench (N, 6) from the constant-curvature estimate (public API) at the CC tip position.
+
+    ``n(0) = f - sum T e3``, ``m(0) = m + p_L x f - sum T r_i x e3``: exact for a
+    straight rod, close enough for Newton on a bent one; the CC estimate keeps
+    Newton on the rod's branch of equilibria (a large compressive force has others).
+    """
+    from ...estimation import estimate_wrench
+    from ...kinematics import forward_kinematics
+
+    est = estimate_wrench(robot, psi, tau, prior=prior, direction=direction, subtract_offsets=False)
+    W = np.where(est.valid[:, None], est.wrench, 0.0)
+    tip = forward_kinematics(robot, psi)[0]
+    b = straight_guess(sec, tau, W)
+    b[:, 3:] += np.cross(tip - [0.0, 0.0, float(sec.lengths.sum())], W[:, :3])
+    return b
+
+
+def _linearize(ps, target, tool_offset, prior, direction, s):
+    """(S, P, W, r, cost, db/dW) of a pass's nominal trajectories."""
+    W = ps.wrench[:, 0]
+    tilt = _tilts(ps.rotations)
+    dW_db = base_columns(ps.wrench, ps.h)
+    ok = np.abs(np.linalg.det(dW_db * s[None, :, None] / s[None, None, :])) > 1e-300
+    db_dW = np.linalg.inv(np.where(ok[:, None, None], dW_db, np.eye(6)))
+    S = base_columns(tilt, ps.h) @ db_dW
+    T = _reference_map(ps.rotations[:, 0, -1], tool_offset)
+    P = _prior_map(T, prior, direction)
+    r = target - tilt[:, 0]
+    return [S, P, W, r, np.sum(r * r, axis=1), db_dW]
+
+
+def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, prior: str = "min_norm",
+                  direction=None, tool_offset=None, rcond: float = 1e-6, base0: np.ndarray | None = None,
+                  steps: int = DEFAULT_STEPS, max_iterations: int = MAX_ITERATIONS):
+    """N samples at once; returns (W_ref, chi, rank, cond, residual, converged, reason, base)."""
+    N = psi.shape[0]
+    s = scales(sec)
+    target = tilt_from_psi(psi)
+    b = straight_guess(sec, tau, np.zeros((N, 6))) if base0 is None else np.array(base0, float)
+    converged = np.zeros(N, bool)
+    failed = np.zeros(N, bool)
+    reason = np.full(N, "", dtype=object)
+    k = {"min_norm": 6, "force": 3, "direction": 1}[prior]
+    damped = k <= 2 * sec.n   # LM where the prior leaves no free direction; else min-norm Gauss-Newton
+    lam = np.full(N, 1e-2 if damped else 0.0)
+    ps = jacobian_pass(sec, tau, b, steps)
+    if not ps.ok.all():
+        failed[~ps.ok] = True
+        reason[~ps.ok] = "load beyond range: the rod leaves the model's range at the starting point"
+    cur = _linearize(ps, target, tool_offset, prior, direction, s)
+    for it in range(max_iterations):
+        act = np.flatnonzero(~converged & ~failed)
+        if act.size == 0:
+            break
+        S, P, W, r, cost, db_dW = (c[act] for c in cur)
+        A = S @ P
+        rhs = r + np.einsum("kij,kj->ki", S, W)
+        if damped:
+            x_cur = np.einsum("kij,kj->ki", np.linalg.pinv(P), W)
+            AtA = np.swapaxes(A, 1, 2) @ A
+            g = np.einsum("kji,kj->ki", A, rhs - np.einsum("kij,kj->ki", A, x_cur))
+            D = np.einsum("kii->ki", AtA) + 1e-30
+            dx = np.linalg.solve(AtA + lam[act, None, None] * (D[:, :, None] * np.eye(k)), g[..., None])[..., 0]
+            x = x_cur + dx
+        else:
+            X, _ = _pinv(A, rcond)
+            x = np.einsum("kij,kj->ki", X, rhs)
+        dW = np.einsum("kij,kj->ki", P, x) - W
+        step = np.linalg.norm(dW * s, axis=1)
+        dW *= np.minimum(1.0, MAX_STEP / np.maximum(step, 1e-300))[:, None]  # trust region in W
+        small = step < STEP_TOL * (1.0 + np.linalg.norm(W * s, axis=1))
+        converged[act[small]] = True
+        act, dW = act[~small], dW[~small]
+        if act.size == 0:
+            break
+        trial = b[act] + np.einsum("kij,kj->ki", db_dW[~small], dW)
+        tp = jacobian_pass(sec, tau[act], trial, steps)
+        new = _linearize(tp, target[act], tool_offset, prior, direction, s)
+        better = tp.ok & (new[4] <= cur[4][act] * (1.0 + 1e-12) + 1e-30) if damped else tp.ok
+        idx = act[better]
+        b[idx] = trial[better]
+        for c, nc in zip(cur, new):
+            c[idx] = nc[better]
+        lam[idx] /= 3.0
+        worse = act[~better]
+        lam[worse] = np.maximum(lam[worse] * 4.0, 1e-6)
+        if not damped:  # out of range without damping: halve the step next time
+            b[worse] = b[worse]
+        gone = worse[lam[worse] > 1e8]
+        failed[gone] = True
+        reason[gone] = "no convergence: no step reduces the configuration residual"
+    failed |= ~converged
+    reason[failed & (reason == "")] = "no convergence: the configuration residual did not settle"
+    # final pass at the solution: W, the residual and the tau sensitivities (chi)
+    W_ref = np.zeros((N, 6))
+    chi = np.zeros(N)
+    rank = np.zeros(N, np.int64)
+    cond = np.full(N, 1e16)
+    residual = np.zeros(N)
+    good = np.flatnonzero(converged)
+    if good.size:
+        ps = jacobian_pass(sec, tau[good], b[good], steps, extra_tau=True)
+        W = ps.wrench[:, 0]
+        tilt = _tilts(ps.rotations)
+        dw_db, dW_db = base_columns(tilt, ps.h), base_columns(ps.wrench, ps.h)
+        dw_dt, dW_dt = tau_columns(tilt, ps.htau), tau_columns(ps.wrench, ps.htau)
+        db_dW = np.linalg.inv(dW_db)
+        S = dw_db @ db_dW
+        T = _reference_map(ps.rotations[:, 0, -1], tool_offset)
+        P = _prior_map(T, prior, direction)
+        X, rk = _pinv(S @ P, rcond)
+        dw_dtau_W = dw_dt - S @ dW_dt                 # dw/dtau at fixed W
+        dWref_dtau = -np.linalg.solve(T, P @ (X @ dw_dtau_W)) if prior == "min_norm" else \
+            -(np.linalg.inv(T) @ P) @ (X @ dw_dtau_W)
+        chi[good] = np.sqrt(np.sum(dWref_dtau ** 2, axis=(1, 2)))
+        rank[good] = rk
+        sv = np.linalg.svd(S @ T, compute_uv=False)
+        full = (sv.shape[1] == 6) & (sv[:, -1] > rcond * sv[:, 0]) if sv.shape[1] == 6 else np.zeros(len(good), bool)
+        cond[good] = np.where(full, sv[:, 0] / np.where(full, sv[:, -1], 1.0), 1e16)
+        residual[good] = np.linalg.norm(target[good] - tilt[:, 0], axis=1)
+        W_ref[good] = np.linalg.solve(T, W[..., None])[..., 0]
+        fin = np.isfinite(W_ref[good]).all(axis=1) & np.isfinite(chi[good])
+        if not fin.all():
+            bad = good[~fin]
+            converged[bad] = False
+            reason[bad] = "no convergence: non-finite result"
+            W_ref[bad] = 0.0
+            chi[bad] = 0.0
+    return W_ref, chi, rank, np.minimum(cond, 1e16), residual, converged, reason, b

@@ -1,0 +1,139 @@
+"""Forward statics by shooting on the base internal wrench (issue 13).
+
+The six unknowns are the rod's internal wrench at s = 0, ``b = [n(0); m(0)]``
+in {b1}.  One pass integrates, for every sample, the nominal base value and
+six finite-difference columns at once (7 trajectories, vectorized), which
+gives the tip wrench W(b) and its Jacobian dW/db.  Levenberg-Marquardt on the
+scaled residual ``W(b) - W_target`` (moments divided by the robot length),
+started from the given warm start or from the straight-rod estimate
+``n(0) = f - sum T e3``, ``m(0) = m + p_L x f - sum T r_i x e3``.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .ode import DEFAULT_STEPS, Shot, shoot
+from .section import RodSections
+
+__all__ = ["BaseSolve", "solve_base", "straight_guess", "DEFAULT_TOL", "MAX_ITERATIONS", "FD_STEP"]
+
+DEFAULT_TOL = 1e-10   # scaled residual (N; moments divided by the length)
+MAX_ITERATIONS = 40
+FD_STEP = 1e-7        # scaled finite-difference step of the base unknowns
+
+
+def scales(sec: RodSections) -> np.ndarray:
+    """Scale of [force; moment] rows: moments divided by the robot's length."""
+    ell = float(sec.lengths.sum())
+    return np.array([1.0, 1.0, 1.0, 1.0 / ell, 1.0 / ell, 1.0 / ell])
+
+
+def straight_guess(sec: RodSections, tau: np.ndarray, wrench: np.ndarray) -> np.ndarray:
+    """Base internal wrench (N, 6) of the straight rod under ``wrench`` (cold start)."""
+    T = -tau
+    r = np.concatenate(list(sec.ending), axis=0)  # offset of every tendon, (3n, 3)
+    f, m = wrench[:, :3], wrench[:, 3:]
+    tip = np.array([0.0, 0.0, float(sec.lengths.sum())])
+    n0 = f - T.sum(axis=1)[:, None] * np.array([0.0, 0.0, 1.0])
+    r_x_e3 = np.stack([r[:, 1], -r[:, 0], np.zeros(len(r))], axis=1)
+    m0 = m + np.cross(tip, f) - T @ r_x_e3
+    return np.concatenate([n0, m0], axis=1)
+
+
+class BaseSolve(NamedTuple):
+    base: np.ndarray        # (N, 6)
+    shot: object            # the nominal Shot at ``base`` (N trajectories)
+    jacobian: np.ndarray    # (N, 6, 6) dW/db at base
+    residual: np.ndarray    # (N,) scaled
+    converged: np.ndarray   # (N,)
+    reason: np.ndarray      # (N,) object
+
+
+class Pass(NamedTuple):
+    """Trajectories of a Jacobian pass, (N, J, ...): J = 7 (+ 3n tau columns)."""
+
+    wrench: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+    q: np.ndarray
+    ok: np.ndarray       # (N,) every trajectory of the sample stayed in range
+    h: np.ndarray        # (6,) base steps
+    htau: np.ndarray     # (N,) tau step
+
+
+def jacobian_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int,
+                  extra_tau: bool = False) -> Pass:
+    """Nominal base (column 0), six base finite-difference columns, optionally 3n tau columns."""
+    N = base.shape[0]
+    h = FD_STEP / scales(sec)
+    nt = 3 * sec.n if extra_tau else 0
+    J = 7 + nt
+    B = np.repeat(base[:, None, :], J, axis=1)
+    B[:, 1:7] += np.diag(h)[None]
+    TAU = np.repeat(tau[:, None, :], J, axis=1)
+    htau = 1e-6 * (1.0 + np.abs(tau).max(axis=1))
+    for j in range(nt):
+        TAU[:, 7 + j, j] += htau
+    shot = shoot(sec, TAU.reshape(N * J, -1), B.reshape(N * J, 6), steps)
+    return Pass(shot.wrench.reshape(N, J, 6), shot.disk_positions.reshape(N, J, sec.n, 3),
+                shot.disk_rotations.reshape(N, J, sec.n, 3, 3), shot.q.reshape(N, J, -1),
+                shot.ok.reshape(N, J).all(axis=1), h, htau)
+
+
+def base_columns(values: np.ndarray, h: np.ndarray) -> np.ndarray:
+    """d values / d b (N, ..., 6) from a pass's (N, J, ...) values."""
+    d = (values[:, 1:7] - values[:, :1]) / h.reshape((1, 6) + (1,) * (values.ndim - 2))
+    return np.moveaxis(d, 1, -1)
+
+
+def tau_columns(values: np.ndarray, htau: np.ndarray) -> np.ndarray:
+    """d values / d tau (N, ..., 3n) from a pass with tau columns."""
+    d = (values[:, 7:] - values[:, :1]) / htau.reshape((-1, 1) + (1,) * (values.ndim - 2))
+    return np.moveaxis(d, 1, -1)
+
+
+def solve_base(sec: RodSections, tau: np.ndarray, wrench: np.ndarray, base0: np.ndarray | None = None,
+               steps: int = DEFAULT_STEPS, tol: float = DEFAULT_TOL,
+               max_iterations: int = MAX_ITERATIONS) -> BaseSolve:
+    """Levenberg-Marquardt on b for N samples at once until ``|W(b) - wrench|_scaled < tol``."""
+    N = tau.shape[0]
+    s = scales(sec)
+    b = straight_guess(sec, tau, wrench) if base0 is None else np.array(base0, float)
+    ps = jacobian_pass(sec, tau, b, steps)
+    r = (ps.wrench[:, 0] - wrench) * s
+    norm = np.where(ps.ok, np.linalg.norm(r, axis=1), np.inf)
+    dW = base_columns(ps.wrench, ps.h)
+    lam = np.full(N, 1e-3)
+    done = norm < tol
+    dead = ~ps.ok
+    store = [ps.wrench[:, 0].copy(), ps.positions[:, 0].copy(), ps.rotations[:, 0].copy(), ps.q[:, 0].copy()]
+    for _ in range(max_iterations):
+        act = np.flatnonzero(~done & ~dead & (lam < 1e8))
+        if act.size == 0:
+            break
+        Js = dW[act] * s[None, :, None] / s[None, None, :]  # scaled Jacobian
+        JtJ = np.swapaxes(Js, 1, 2) @ Js
+        g = np.einsum("kji,kj->ki", Js, r[act])
+        diag = np.einsum("kii->ki", JtJ)
+        step = -np.linalg.solve(JtJ + lam[act, None, None] * np.eye(6) * (diag[:, :, None] + 1e-30),
+                                g[..., None])[..., 0]
+        trial = b[act] + step / s
+        tp = jacobian_pass(sec, tau[act], trial, steps)
+        t_r = (tp.wrench[:, 0] - wrench[act]) * s
+        t_norm = np.where(tp.ok, np.linalg.norm(t_r, axis=1), np.inf)
+        better = t_norm < norm[act]
+        idx = act[better]
+        b[idx], r[idx], norm[idx] = trial[better], t_r[better], t_norm[better]
+        dW[idx] = base_columns(tp.wrench, tp.h)[better]
+        for dst, src in zip(store, (tp.wrench, tp.positions, tp.rotations, tp.q)):
+            dst[idx] = src[:, 0][better]
+        lam[idx] = np.maximum(lam[idx] / 10.0, 1e-12)
+        lam[act[~better]] *= 30.0
+        done = norm < tol
+    reason = np.full(N, "", dtype=object)
+    reason[~done] = "no convergence: the shooting residual stayed at or above the tolerance"
+    reason[dead & ~done] = "load beyond range: the rod leaves the model's range (strain or bending too large)"
+    shot = Shot(*store, done, None)
+    return BaseSolve(b, shot, dW, np.where(np.isfinite(norm), norm, 0.0), done, reason)
