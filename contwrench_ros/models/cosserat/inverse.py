@@ -31,6 +31,7 @@ __all__ = ["solve_inverse", "PRIORS", "MAX_ITERATIONS", "STEP_TOL"]
 PRIORS = ("min_norm", "force", "direction")
 MAX_ITERATIONS = 25
 STEP_TOL = 1e-10  # scaled wrench step (N; moments divided by the length)
+RESIDUAL_LIMIT = 0.05  # rad: a fit worse than this is no estimate
 MAX_STEP = 0.25   # largest scaled wrench step of one iteration (psi hardly sees the axial force)
 
 
@@ -116,6 +117,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     k = {"min_norm": 6, "force": 3, "direction": 1}[prior]
     damped = k <= 2 * sec.n   # LM where the prior leaves no free direction; else min-norm Gauss-Newton
     lam = np.full(N, 1e-2 if damped else 0.0)
+    shrink = np.ones(N)
     ps = jacobian_pass(sec, tau, b, steps)
     if not ps.ok.all():
         failed[~ps.ok] = True
@@ -141,6 +143,8 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
         dW = np.einsum("kij,kj->ki", P, x) - W
         step = np.linalg.norm(dW * s, axis=1)
         dW *= np.minimum(1.0, MAX_STEP / np.maximum(step, 1e-300))[:, None]  # trust region in W
+        if not damped:
+            dW *= shrink[act, None]
         small = step < STEP_TOL * (1.0 + np.linalg.norm(W * s, axis=1))
         converged[act[small]] = True
         act, dW = act[~small], dW[~small]
@@ -151,18 +155,29 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
         new = _linearize(tp, target[act], tool_offset, prior, direction, s)
         better = tp.ok & (new[4] <= cur[4][act] * (1.0 + 1e-12) + 1e-30) if damped else tp.ok
         idx = act[better]
+        stalled = idx[np.abs(new[4][better] - cur[4][idx]) <= 1e-10 * cur[4][idx]] if damped else idx[:0]
         b[idx] = trial[better]
         for c, nc in zip(cur, new):
             c[idx] = nc[better]
         lam[idx] /= 3.0
+        converged[stalled] = True       # least squares: the cost no longer moves
         worse = act[~better]
         lam[worse] = np.maximum(lam[worse] * 4.0, 1e-6)
-        if not damped:  # out of range without damping: halve the step next time
-            b[worse] = b[worse]
-        gone = worse[lam[worse] > 1e8]
-        failed[gone] = True
-        reason[gone] = "no convergence: no step reduces the configuration residual"
+        shrink[idx] = np.minimum(1.0, 2.0 * shrink[idx])
+        shrink[worse] *= 0.5            # a step out of range (Gauss-Newton branch) is halved
+        if not damped:
+            lost = worse[shrink[worse] < 1e-3]
+            failed[lost] = True
+            reason[lost] = "load beyond range: the rod leaves the model's range (strain or bending too large)"
+            continue
+        stuck = worse[lam[worse] > 1e8]
+        converged[stuck] = True         # no step reduces the residual: a (local) least-squares minimum
     failed |= ~converged
+    limit = np.sqrt(np.maximum(cur[4], 0.0)) > RESIDUAL_LIMIT
+    bad_fit = converged & limit
+    converged &= ~limit
+    failed |= bad_fit
+    reason[bad_fit] = f"no convergence: the configuration residual stays above {RESIDUAL_LIMIT} rad"
     reason[failed & (reason == "")] = "no convergence: the configuration residual did not settle"
     # final pass at the solution: W, the residual and the tau sensitivities (chi)
     W_ref = np.zeros((N, 6))

@@ -151,6 +151,11 @@ def _end_loads(e, u, kse, kbt, T, ends):
 def shoot(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int = DEFAULT_STEPS,
           record: bool = False) -> Shot:
     """Integrate from the base internal wrench ``base`` (K, 6) = [n(0); m(0)] under tau (K, 3n)."""
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        return _shoot(sec, tau, base, steps, record)
+
+
+def _shoot(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int, record: bool) -> Shot:
     K = base.shape[0]
     n = sec.n
     T_all = -np.asarray(tau, float)  # tension, pull-positive
