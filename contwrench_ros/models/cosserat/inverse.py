@@ -24,12 +24,13 @@ import numpy as np
 from .ode import DEFAULT_STEPS
 from .outputs import relative_rotations, tilt_from_psi, tilt_from_rotations
 from .section import RodSections
-from .shooting import base_columns, jacobian_pass, scales, straight_guess, tau_columns
+from .shooting import base_columns, jacobian_pass, scales, solve_base, straight_guess, tau_columns
 
 __all__ = ["solve_inverse", "PRIORS", "MAX_ITERATIONS", "STEP_TOL"]
 
 PRIORS = ("min_norm", "force", "direction")
 MAX_ITERATIONS = 25
+HOMOTOPY = (0.5,)  # intermediate fractions of the configuration change of a cold estimate
 STEP_TOL = 1e-10  # scaled wrench step (N; moments divided by the length)
 RESIDUAL_LIMIT = 0.05  # rad: a fit worse than this is no estimate
 MAX_STEP = 0.25   # largest scaled wrench step of one iteration (psi hardly sees the axial force)
@@ -105,12 +106,23 @@ def _linearize(ps, target, tool_offset, prior, direction, s):
 
 def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, prior: str = "min_norm",
                   direction=None, tool_offset=None, rcond: float = 1e-6, base0: np.ndarray | None = None,
-                  steps: int = DEFAULT_STEPS, max_iterations: int = MAX_ITERATIONS):
+                  steps: int = DEFAULT_STEPS, max_iterations: int = MAX_ITERATIONS, *,
+                  tilt_target: np.ndarray | None = None, final: bool = True):
     """N samples at once; returns (W_ref, chi, rank, cond, residual, converged, reason, base)."""
     N = psi.shape[0]
     s = scales(sec)
-    target = tilt_from_psi(psi)
-    b = straight_guess(sec, tau, np.zeros((N, 6))) if base0 is None else np.array(base0, float)
+    target = tilt_from_psi(psi) if tilt_target is None else tilt_target
+    if base0 is None:  # cold: from the unloaded rod, half way, then all the way (stays on the loaded branch)
+        zero = solve_base(sec, tau, np.zeros((N, 6)), None, steps)
+        b = np.where(zero.converged[:, None], zero.base, straight_guess(sec, tau, np.zeros((N, 6))))
+        w0 = tilt_from_rotations(relative_rotations(zero.shot.disk_rotations))
+        w0 = np.where(zero.converged[:, None], w0, target)
+        for frac in HOMOTOPY:
+            part = solve_inverse(sec, robot, psi, tau, prior, direction, tool_offset, rcond, b, steps,
+                                 max_iterations, tilt_target=w0 + frac * (target - w0), final=False)
+            b = np.where(part[5][:, None], part[7], b)
+    else:
+        b = np.array(base0, float)
     converged = np.zeros(N, bool)
     failed = np.zeros(N, bool)
     reason = np.full(N, "", dtype=object)
@@ -179,6 +191,8 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     failed |= bad_fit
     reason[bad_fit] = f"no convergence: the configuration residual stays above {RESIDUAL_LIMIT} rad"
     reason[failed & (reason == "")] = "no convergence: the configuration residual did not settle"
+    if not final:
+        return None, None, None, None, None, converged, reason, b
     # final pass at the solution: W, the residual and the tau sensitivities (chi)
     W_ref = np.zeros((N, 6))
     chi = np.zeros(N)

@@ -94,10 +94,46 @@ def tau_columns(values: np.ndarray, htau: np.ndarray) -> np.ndarray:
     return np.moveaxis(d, 1, -1)
 
 
+CONTINUATION = (0.25, 0.5, 0.75, 1.0)  # load fractions of the fallback for a failed cold solve
+
+
 def solve_base(sec: RodSections, tau: np.ndarray, wrench: np.ndarray, base0: np.ndarray | None = None,
                steps: int = DEFAULT_STEPS, tol: float = DEFAULT_TOL,
                max_iterations: int = MAX_ITERATIONS) -> BaseSolve:
-    """Levenberg-Marquardt on b for N samples at once until ``|W(b) - wrench|_scaled < tol``."""
+    """Levenberg-Marquardt on b for N samples at once until ``|W(b) - wrench|_scaled < tol``.
+
+    Samples that fail from the given start are solved again by continuation in
+    the load (CONTINUATION fractions of the wrench, each warm-started from the
+    last, from the straight rod at zero load).
+    """
+    sol = _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations)
+    redo = np.flatnonzero(~sol.converged)
+    if redo.size == 0:
+        return sol
+    b = straight_guess(sec, tau[redo], np.zeros((redo.size, 6)))
+    part = None
+    for frac in CONTINUATION:
+        part = _solve_base(sec, tau[redo], frac * wrench[redo], b, steps, tol, max_iterations)
+        b = part.base
+    fixed = part.converged
+    if fixed.any():
+        rows = redo[fixed]
+        put = lambda a, c: _assign(a, rows, c[fixed])  # noqa: E731
+        shot = Shot(*(put(x, y) for x, y in zip(sol.shot[:4], part.shot[:4])), put(sol.shot.ok, part.shot.ok),
+                    None)
+        sol = BaseSolve(put(sol.base, part.base), shot, put(sol.jacobian, part.jacobian),
+                        put(sol.residual, part.residual), put(sol.converged, part.converged),
+                        put(sol.reason, part.reason))
+    return sol
+
+
+def _assign(a: np.ndarray, rows: np.ndarray, values: np.ndarray) -> np.ndarray:
+    a = a.copy()
+    a[rows] = values
+    return a
+
+
+def _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations) -> BaseSolve:
     N = tau.shape[0]
     s = scales(sec)
     b = straight_guess(sec, tau, wrench) if base0 is None else np.array(base0, float)
