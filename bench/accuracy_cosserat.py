@@ -80,6 +80,7 @@ def errors(est, W):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=48)
+    ap.add_argument("--cases", default="3,2", help="segment counts to run, e.g. 3 or 3,2")
     ap.add_argument("--force", type=float, default=1.0)
     ap.add_argument("--moment", type=float, default=0.005)
     ap.add_argument("--preload", type=float, default=0.5)
@@ -92,6 +93,8 @@ def main(argv=None):
     print(f"{'case':34s} {'estimator':22s} {'force med [mN]':>15s} {'p90':>8s} {'moment med [mN m]':>18s} "
           f"{'p90':>8s} {'rejected':>8s}")
     for n, prior in ((3, "min_norm"), (2, "force")):
+        if str(n) not in args.cases.split(","):
+            continue
         base = first_segments(preset, n)
         for label, robot in (("torsion-stiff", torsion_stiff(base)), ("realistic", base)):
             t0 = time.perf_counter()
@@ -100,13 +103,18 @@ def main(argv=None):
             case = f"{n} seg {label} (twist med {np.degrees(np.median(np.abs(twist))):.2f} deg)"
             rows = [("CC (preset, corrections)", estimate_wrench(base, psi, tau, prior=prior)),
                     ("CC (ideal, kappa=1)", estimate_wrench(ideal(base), psi, tau, prior=prior)),
+                    ("CC (ideal, nested E)", estimate_wrench(ideal(base).replace(nested_backbone_energy=True),
+                                                             psi, tau, prior=prior)),
                     ("rod (models.cosserat)", MODEL.estimate(robot, psi, tau, prior=prior, stream=False))]
             for name, est in rows:
                 fe, me, rej = errors(est, W)
+                if name.startswith("rod"):
+                    ill = est.valid & (est.cond > 1e4)
+                    extra = f"; rod: {int(ill.sum())} samples with cond > 1e4, chi median {np.median(est.chi[est.valid]):.2f}"
                 med = lambda a, q=50: np.percentile(a, q) if a.size else float("nan")
                 print(f"{case:34s} {name:22s} {1e3 * med(fe):15.3f} {1e3 * med(fe, 90):8.3f} "
                       f"{1e3 * med(me):18.4f} {1e3 * med(me, 90):8.4f} {rej:8d}")
-            print(f"{'':34s} ({len(W)} samples, {lost} forward solves beyond range, {time.perf_counter() - t0:.0f} s)")
+            print(f"{'':34s} ({len(W)} samples, {lost} forward solves failed{extra}, {time.perf_counter() - t0:.0f} s)")
 
 
 if __name__ == "__main__":

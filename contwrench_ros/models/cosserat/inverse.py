@@ -30,7 +30,7 @@ __all__ = ["solve_inverse", "PRIORS", "MAX_ITERATIONS", "STEP_TOL"]
 
 PRIORS = ("min_norm", "force", "direction")
 MAX_ITERATIONS = 25
-HOMOTOPY = (0.5,)  # intermediate fractions of the configuration change of a cold estimate
+HOMOTOPY: tuple = ()  # optional intermediate fractions of the configuration change of a cold estimate
 STEP_TOL = 1e-10  # scaled wrench step (N; moments divided by the length)
 RESIDUAL_LIMIT = 0.05  # rad: a fit worse than this is no estimate
 MAX_STEP = 0.25   # largest scaled wrench step of one iteration (psi hardly sees the axial force)

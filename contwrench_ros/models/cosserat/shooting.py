@@ -84,13 +84,15 @@ def jacobian_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: in
 
 def base_columns(values: np.ndarray, h: np.ndarray) -> np.ndarray:
     """d values / d b (N, ..., 6) from a pass's (N, J, ...) values."""
-    d = (values[:, 1:7] - values[:, :1]) / h.reshape((1, 6) + (1,) * (values.ndim - 2))
+    with np.errstate(invalid="ignore", over="ignore"):  # rows out of range are dropped by the callers
+        d = (values[:, 1:7] - values[:, :1]) / h.reshape((1, 6) + (1,) * (values.ndim - 2))
     return np.moveaxis(d, 1, -1)
 
 
 def tau_columns(values: np.ndarray, htau: np.ndarray) -> np.ndarray:
     """d values / d tau (N, ..., 3n) from a pass with tau columns."""
-    d = (values[:, 7:] - values[:, :1]) / htau.reshape((-1, 1) + (1,) * (values.ndim - 2))
+    with np.errstate(invalid="ignore", over="ignore"):
+        d = (values[:, 7:] - values[:, :1]) / htau.reshape((-1, 1) + (1,) * (values.ndim - 2))
     return np.moveaxis(d, 1, -1)
 
 
