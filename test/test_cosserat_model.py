@@ -286,3 +286,19 @@ def test_shape_follows_the_solution():
     arc = MODEL.shape(robot, sol.psi, 4)  # untwisted arcs of the configuration
     assert arc.positions.shape == (9, 3)
     assert np.linalg.norm(arc.positions[-1] - sol.tip_position) < 0.01 * robot.lengths.sum()
+
+
+def test_four_segments_least_squares_and_a_batch_stream():
+    from contwrench_ros.robot import simple_robot
+
+    robot = simple_robot([0.03, 0.03, 0.025, 0.02])
+    tau = np.array([-0.6, 0.3, 0.3, 0.2, -0.4, 0.2, 0.1, 0.1, -0.2, -0.1, 0.05, 0.05])
+    W = np.array([0.05, -0.03, 0.02, 0.0005, 0.0, -0.0005])
+    sol = MODEL.forward(robot, tau, W, steps=8)
+    est = MODEL.estimate(robot, sol.psi, tau, steps=8)
+    assert est.valid and est.rank == 6 and np.abs(est.wrench - W).max() < 1e-7
+    # a stream of three samples in one call (blocks warm-started from the previous ones)
+    taus = np.stack([tau, tau * 1.01, tau * 1.02])
+    sols = MODEL.forward(robot, taus, W, steps=8)
+    ests = MODEL.estimate(robot, sols.psi, taus, steps=8)
+    assert ests.valid.all() and np.abs(ests.wrench - W).max() < 1e-7
