@@ -29,7 +29,8 @@ from .shooting import base_columns, jacobian_pass, scales, solve_base, straight_
 __all__ = ["solve_inverse", "PRIORS", "MAX_ITERATIONS", "STEP_TOL"]
 
 PRIORS = ("min_norm", "force", "direction")
-MAX_ITERATIONS = 25
+MAX_ITERATIONS = 40
+LM_START = 1e-2   # initial Levenberg-Marquardt damping (relative to the diagonal)
 HOMOTOPY: tuple = ()  # optional intermediate fractions of the configuration change of a cold estimate
 STEP_TOL = 1e-10  # scaled wrench step (N; moments divided by the length)
 RESIDUAL_LIMIT = 0.05  # rad: a fit worse than this is no estimate
@@ -112,7 +113,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     N = psi.shape[0]
     s = scales(sec)
     target = tilt_from_psi(psi) if tilt_target is None else tilt_target
-    if base0 is None:  # cold: from the unloaded rod, half way, then all the way (stays on the loaded branch)
+    if base0 is None:  # cold: from the unloaded rod (optionally in stages of the configuration change)
         zero = solve_base(sec, tau, np.zeros((N, 6)), None, steps)
         b = np.where(zero.converged[:, None], zero.base, straight_guess(sec, tau, np.zeros((N, 6))))
         w0 = tilt_from_rotations(relative_rotations(zero.shot.disk_rotations))
@@ -128,7 +129,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     reason = np.full(N, "", dtype=object)
     k = {"min_norm": 6, "force": 3, "direction": 1}[prior]
     damped = k <= 2 * sec.n   # LM where the prior leaves no free direction; else min-norm Gauss-Newton
-    lam = np.full(N, 1e-2 if damped else 0.0)
+    lam = np.full(N, LM_START if damped else 0.0)
     shrink = np.ones(N)
     ps = jacobian_pass(sec, tau, b, steps)
     if not ps.ok.all():

@@ -143,7 +143,7 @@ def _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations) -> BaseSolv
     r = (ps.wrench[:, 0] - wrench) * s
     norm = np.where(ps.ok, np.linalg.norm(r, axis=1), np.inf)
     dW = base_columns(ps.wrench, ps.h)
-    lam = np.full(N, 1e-3)
+    lam = np.full(N, 1e-3 if base0 is None else 1e-7)  # a warm start is close: plain Newton
     done = norm < tol
     dead = ~ps.ok
     store = [ps.wrench[:, 0].copy(), ps.positions[:, 0].copy(), ps.rotations[:, 0].copy(), ps.q[:, 0].copy()]
