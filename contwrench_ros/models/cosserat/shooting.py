@@ -108,6 +108,11 @@ def solve_base(sec: RodSections, tau: np.ndarray, wrench: np.ndarray, base0: np.
     the load (CONTINUATION fractions of the wrench, each warm-started from the
     last, from the straight rod at zero load).
     """
+    with np.errstate(over="ignore", invalid="ignore"):  # rows that blow up are flagged, not warned about
+        return _solve_with_fallback(sec, tau, wrench, base0, steps, tol, max_iterations)
+
+
+def _solve_with_fallback(sec, tau, wrench, base0, steps, tol, max_iterations) -> BaseSolve:
     sol = _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations)
     redo = np.flatnonzero(~sol.converged)
     if redo.size == 0:
