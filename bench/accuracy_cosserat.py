@@ -110,7 +110,10 @@ def main(argv=None):
                 fe, me, rej = errors(est, W)
                 if name.startswith("rod"):
                     ill = est.valid & (est.cond > 1e4)
-                    extra = f"; rod: {int(ill.sum())} samples with cond > 1e4, chi median {np.median(est.chi[est.valid]):.2f}"
+                    chi = np.median(est.chi[est.valid])
+                    far = int((fe > 0.005).sum())
+                    extra = (f"; rod: {far} valid samples off by > 5 mN, {int(ill.sum())} with cond > 1e4, "
+                             f"chi median {chi:.2f}")
                 med = lambda a, q=50: np.percentile(a, q) if a.size else float("nan")
                 print(f"{case:34s} {name:22s} {1e3 * med(fe):15.3f} {1e3 * med(fe, 90):8.3f} "
                       f"{1e3 * med(me):18.4f} {1e3 * med(me, 90):8.4f} {rej:8d}")
