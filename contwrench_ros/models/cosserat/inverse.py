@@ -113,6 +113,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     N = psi.shape[0]
     s = scales(sec)
     target = tilt_from_psi(psi) if tilt_target is None else tilt_target
+    warm = base0
     if base0 is None:  # cold: from the unloaded rod (optionally in stages of the configuration change)
         zero = solve_base(sec, tau, np.zeros((N, 6)), None, steps)
         b = np.where(zero.converged[:, None], zero.base, straight_guess(sec, tau, np.zeros((N, 6))))
@@ -129,7 +130,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     reason = np.full(N, "", dtype=object)
     k = {"min_norm": 6, "force": 3, "direction": 1}[prior]
     damped = k <= 2 * sec.n   # LM where the prior leaves no free direction; else min-norm Gauss-Newton
-    lam = np.full(N, LM_START if damped else 0.0)
+    lam = np.full(N, (LM_START if warm is None else 1e-7) if damped else 0.0)  # warm: plain Gauss-Newton
     shrink = np.ones(N)
     ps = jacobian_pass(sec, tau, b, steps)
     if not ps.ok.all():
