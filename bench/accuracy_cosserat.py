@@ -52,6 +52,17 @@ def torsion_stiff(robot, factor=1e3):
     return robot
 
 
+def cc_matched(robot, factor=1e3):
+    """Torsion-stiff rod whose EI_t is the CC energy's with nested backbones (primary t + secondaries t..n)."""
+    table = section_table(robot)
+    for t in range(robot.n_segments):
+        _, gj, ea, ga = table[t]
+        ei = robot.segments[t].primary.bending_stiffness + 3 * sum(
+            s.secondary.bending_stiffness for s in robot.segments[t:])
+        robot = robot.with_segment_changes(t, rod=RodSection(ei, gj * factor, ea, ga))
+    return robot
+
+
 def make_data(robot, n_samples, rng, force, moment, pure_force, preload):
     n = robot.n_segments
     psi = np.empty((n_samples, 2 * n))
@@ -81,6 +92,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=48)
     ap.add_argument("--cases", default="3,2", help="segment counts to run, e.g. 3 or 3,2")
+    ap.add_argument("--matched", action="store_true",
+                    help="also a torsion-stiff rod with the bending stiffness of the CC energy (nested)")
     ap.add_argument("--force", type=float, default=1.0)
     ap.add_argument("--moment", type=float, default=0.005)
     ap.add_argument("--preload", type=float, default=0.5)
@@ -96,7 +109,10 @@ def main(argv=None):
         if str(n) not in args.cases.split(","):
             continue
         base = first_segments(preset, n)
-        for label, robot in (("torsion-stiff", torsion_stiff(base)), ("realistic", base)):
+        cases = [("torsion-stiff", torsion_stiff(base)), ("realistic", base)]
+        if args.matched:
+            cases.append(("stiff, EI = CC nested", cc_matched(base)))
+        for label, robot in cases:
             t0 = time.perf_counter()
             psi, tau, W, twist, lost = make_data(robot, args.samples, rng, args.force, args.moment,
                                                  prior == "force", args.preload)
