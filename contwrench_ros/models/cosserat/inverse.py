@@ -13,7 +13,10 @@ and the prior's parametrization ``W = P x`` (about the end-disk centre):
 
 each Gauss-Newton step solves ``S P x = w_target - w(b) + S W(b)`` with the
 pseudo-inverse truncated at ``rcond`` and moves b by ``(dW/db)^-1 (P x - W)``.
-A final pass with 3n tau columns gives ``dW/dtau`` at fixed psi, whose
+A cold estimate starts from the unloaded rod under tau (a forward solve at
+W = 0), which keeps Gauss-Newton on the branch reached by loading: with
+twist, other wrenches can give the same end-disk tilts.  A final pass with
+3n tau columns gives ``dW/dtau`` at fixed psi, whose
 Frobenius norm is the chi analogue (23).  ``cond`` is the 2-norm condition of
 ``dw/dW`` about the reference point (1e16 when it has rank < 6, as for n < 3).
 """

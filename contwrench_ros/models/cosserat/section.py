@@ -107,8 +107,7 @@ def rod_sections(robot: Robot) -> RodSections:
                     keys.append(key)
                     member_cols.append(np.zeros(3 * n))
                 member_cols[keys.index(key)][3 * t + i] = 1.0
-        groups.append(np.array([offsets[0][i] * 0 + [r * math.cos(angles[i]), r * math.sin(angles[i]), 0.0]
-                                for r, i in keys]))
+        groups.append(np.array([[r * math.cos(angles[i]), r * math.sin(angles[i]), 0.0] for r, i in keys]))
         members.append(np.stack(member_cols, axis=1))
         ending.append(offsets[k])
     out = RodSections(lengths=np.array(robot.lengths, float), stiffness=section_table(robot),
