@@ -76,24 +76,6 @@ def _tilts(rotations: np.ndarray) -> np.ndarray:
     return tilt_from_rotations(relative_rotations(rotations))
 
 
-def cold_guess(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, prior: str, direction) -> np.ndarray:
-    """Base wrench (N, 6) from the constant-curvature estimate (public API) at the CC tip position.
-
-    ``n(0) = f - sum T e3``, ``m(0) = m + p_L x f - sum T r_i x e3``: exact for a
-    straight rod, close enough for Newton on a bent one; the CC estimate keeps
-    Newton on the rod's branch of equilibria (a large compressive force has others).
-    """
-    from ...estimation import estimate_wrench
-    from ...kinematics import forward_kinematics
-
-    est = estimate_wrench(robot, psi, tau, prior=prior, direction=direction, subtract_offsets=False)
-    W = np.where(est.valid[:, None], est.wrench, 0.0)
-    tip = forward_kinematics(robot, psi)[0]
-    b = straight_guess(sec, tau, W)
-    b[:, 3:] += np.cross(tip - [0.0, 0.0, float(sec.lengths.sum())], W[:, :3])
-    return b
-
-
 def _linearize(ps, target, tool_offset, prior, direction, s):
     """(S, P, W, r, cost, db/dW) of a pass's nominal trajectories."""
     W = ps.wrench[:, 0]
