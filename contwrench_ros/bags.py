@@ -48,6 +48,8 @@ from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 from rosbags.typesys import Stores, get_typestore
 
+from .names import match_names
+
 __all__ = [
     'BAG_VERSION',
     'OFFERED_QOS',
@@ -305,30 +307,14 @@ def reorder(names_in: Sequence[str], names_wanted: Sequence[str]) -> npt.NDArray
     """Indices that put values given in ``names_in`` order into ``names_wanted`` order.
 
     ``values_in[reorder(names_in, names_wanted)]`` lists the values in the
-    wanted order.
+    wanted order; the rule is :func:`contwrench_ros.names.match_names`, the
+    one the nodes use.
 
     Raises:
         ValueError: naming duplicate names (in either list), names of
             ``names_in`` that are not wanted, and wanted names that are missing.
     """
-    names_in = list(names_in)
-    names_wanted = list(names_wanted)
-    problems = []
-    for label, names in (('given', names_in), ('wanted', names_wanted)):
-        dup = sorted(name for name, count in Counter(names).items() if count > 1)
-        if dup:
-            problems.append(f'duplicate {label} names {dup}')
-    wanted_set, given_set = set(names_wanted), set(names_in)
-    unknown = [x for x in names_in if x not in wanted_set]
-    missing = [x for x in names_wanted if x not in given_set]
-    if unknown:
-        problems.append(f'unknown names {unknown}')
-    if missing:
-        problems.append(f'missing names {missing}')
-    if problems:
-        raise ValueError('cannot match joint names: ' + '; '.join(problems))
-    position = {name: i for i, name in enumerate(names_in)}
-    return np.array([position[x] for x in names_wanted], dtype=np.intp)
+    return np.array(match_names(names_in, names_wanted, 'cannot match joint names'), dtype=np.intp)
 
 
 # --------------------------------------------------------------------------

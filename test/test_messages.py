@@ -132,3 +132,21 @@ def test_fill_wrench_overwrites_in_place():
     assert same is msg and msg.header.frame_id == "b1"
     assert stamp_to_ns(msg.header.stamp) == 5 * 10**9 + 7
     np.testing.assert_array_equal(wrench_from_msg(msg), [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+
+
+def test_bags_and_nodes_match_names_by_one_rule():
+    from contwrench_ros.bags import reorder
+
+    canonical = ["seg1_b1", "seg1_b2", "seg1_b3"]
+    given = ["seg1_b3", "seg1_b1", "seg1_b2"]
+    order = NameOrder(canonical, "joint_forces", 1e3)
+    assert reorder(given, canonical).tolist() == order.permutation(given).tolist() == [1, 2, 0]
+    bad = ["seg1_b3", "bogus", "seg1_b2"]
+    with pytest.raises(MessageError) as from_node:
+        order.permutation(bad)
+    with pytest.raises(ValueError) as from_bag:
+        reorder(bad, canonical)
+    # one rule: both name the unknown and the missing name, with the same reason
+    for exc in (from_node.value, from_bag.value):
+        assert exc.reason == "unknown_name"
+        assert "unknown names ['bogus']" in str(exc) and "missing names ['seg1_b1']" in str(exc)
