@@ -73,7 +73,7 @@ class _Monitor:
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node("contwrench_demo", context=self.context)
-        self.reader = InputReader(self.node, "listener")
+        self.reader = InputReader(self.node)  # polled subscriptions on the monitor node itself
         self.start = time.monotonic()
         self.truth: OrderedDict[int, np.ndarray] = OrderedDict()
         self.latest_truth: np.ndarray | None = None
