@@ -275,13 +275,25 @@ def _estimate_flat(flat, tau_flat, mech: Model, robot, prior, options, tool_offs
     return W, chi, rank, cond, residual, valid, reasons
 
 
+def solution_operator(system: LinearSystem, prior: str, options, rcond: float):
+    """The estimator's linear map of a batch: ``(Y, X, rank, solution)`` with ``W = Y b``.
+
+    X is the truncated pseudo-inverse of J_nx^T (N, 6, 2n), ``rank`` its
+    numerical rank, ``solution`` the prior's :class:`~contwrench_ros.priors.PriorSolution`
+    and Y (N, 6, 2n) the operator that made its wrench (the prior's, else X);
+    so ``dW/dtau = -Y J_nq^T`` (15), the map chi (23) and the covariance use.
+    """
+    X, rank = _pseudo_inverse(system, rcond)
+    solution = REGISTRY[prior].solve(system, X, rcond, options)
+    Y = X if solution.operator is None else solution.operator
+    return Y, X, rank, solution
+
+
 def _solve_general(mech: Model, flat, tau_flat, robot, prior, options, tool_offset, rcond):
     """Any n and prior: the model's stacked system (15), the truncated pseudo-inverse, the prior (16)."""
     system = mech.linear_system(robot, flat, tau_flat, tool_offset)
     A, b = system.A, system.b
-    X, rank = _pseudo_inverse(system, rcond)
-    solution = REGISTRY[prior].solve(system, X, rcond, options)
-    Y = X if solution.operator is None else solution.operator
+    Y, X, rank, solution = solution_operator(system, prior, options, rcond)
     # chi (23): ||Y J_nq^T||_F^2 = trace(Y S Y^T), S = J_nq^T J_nq
     chi = np.sqrt(np.maximum(frobenius_inner(Y @ system.coupling, Y), 0.0))
     if solution.cond is None:

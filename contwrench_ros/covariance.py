@@ -1,0 +1,312 @@
+"""First-order covariance of the estimated wrench from joint-force and configuration noise.
+
+The estimate (16)/(17) is ``W = Y(psi) b(psi, tau)`` with
+``b = grad E - J_nq^T (tau - tau_0)`` (15), tau_0 the load-cell offsets and
+Y the solution operator the estimator used
+(:func:`~contwrench_ros.estimation.solution_operator`: the truncated
+pseudo-inverse ``X = (J_nx^T)^+`` for ``min_norm``, the prior's own
+operator otherwise).  To first order, with independent zero-mean noise on
+tau (covariance ``S_tau``, 3n x 3n) and on psi (``S_psi``, 2n x 2n)::
+
+    G = dW/dtau = -Y J_nq^T            (exact: W is linear in tau)
+    D = dW/dpsi                        (central differences, below)
+    P = G S_tau G^T + D S_psi D^T      (6 x 6, of [force, torque])
+
+G is the map whose Frobenius norm is chi (23), so ``trace(P) = s^2 chi^2``
+for one std s on every load cell and no configuration noise.  The
+load-cell offsets are constants subtracted before the solve: they move W,
+not P.  A tool offset changes J_nx^T (the torque is taken about the tool
+point) and so Y, G and D; the covariance is always of the wrench as
+reported.  In a rank-deficient pose (n < 3, or a prior) P is that of the
+prior's solution and is singular: its rank is at most the number of
+equations (2n) or of the prior's unknowns.
+
+Configuration part: D by central differences of the whole estimate,
+``(W(psi + h e_k) - W(psi - h e_k)) / 2h``, in one vectorized batch of 4n
+estimates per sample.  W(psi) is smooth (analytic) wherever the rank of the
+solve does not change, with derivatives of order |W| per radian, so the
+truncation error is ``h^2 |W'''| / 6`` and the rounding error
+``cond eps |W| / h``; ``h = cbrt(eps) ~ 6.1e-6 rad`` (absolute: angles
+have unit scale whatever their value) balances them, a relative error near
+``eps^(2/3) ~ 4e-11`` times cond, far below the first-order error of P
+itself.  Where the rank of the solve differs within the step (a segment
+within about h of straight, where J_nx^T loses rank and W jumps) or a
+perturbed pose leaves the model range, W is not differentiable there: the
+sample gets no covariance and a reason.  This part costs 4n extra
+estimates (``bench/bench_core.py`` reports both figures).
+
+Outputs never hold NaN: a sample without covariance has a zero matrix,
+``valid = False`` and a reason.  Models that are not linear in W (their
+own ``estimate``) get G by central differences in tau as well.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Sequence
+
+import numpy as np
+from scipy.linalg.lapack import dgesv
+
+from .estimation import DEFAULT_RCOND, estimate_wrench, model_of, solution_operator
+from .linalg import as_batch, as_samples
+from .models.base import Model, WrenchEstimate
+from .models.constant_curvature import kinematics as cc_kinematics
+from .models.constant_curvature.model import ConstantCurvature, _check_one, _system_components
+from .models.constant_curvature._one_sample import system_one
+from .priors import get_prior
+from .robot import Robot
+
+__all__ = ["WrenchCovariance", "estimate_with_covariance", "noise_covariance", "CONFIGURATION_STEP",
+           "JOINT_FORCE_STEP"]
+
+CONFIGURATION_STEP = float(np.cbrt(np.finfo(float).eps))  # h of dW/dpsi [rad], see the module docstring
+JOINT_FORCE_STEP = 1e-3  # relative step of dW/dtau for a model that is not linear (times max(1 N, |tau|))
+
+
+@dataclasses.dataclass(eq=False)
+class WrenchCovariance:
+    """Covariance of a batch of estimates; arrays have the caller's batch shape.
+
+    ``covariance`` (..., 6, 6) of ``[fx, fy, fz, mx, my, mz]`` [N^2, N^2 m,
+    N^2 m^2], zero where ``valid`` is False (``reason`` then says why: the
+    estimate's own reason, or why the configuration part is undefined).
+    ``joint_force_map`` (..., 6, 3n) is dW/dtau; ``configuration_map``
+    (..., 6, 2n) dW/dpsi, or None when no configuration noise was given.
+    """
+
+    covariance: np.ndarray
+    valid: np.ndarray
+    reason: np.ndarray
+    joint_force_map: np.ndarray
+    configuration_map: np.ndarray | None = None
+
+    @property
+    def stddev(self) -> np.ndarray:
+        """1-sigma of each component (..., 6): the square roots of the diagonal (zero where not valid)."""
+        return np.sqrt(np.maximum(np.diagonal(self.covariance, axis1=-2, axis2=-1), 0.0))
+
+
+def noise_covariance(value, size: int, what: str) -> np.ndarray:
+    """A noise covariance (size, size) from a std (one value or ``size`` values) or a (size, size) matrix.
+
+    ``what`` names the option in errors.  Stds must be finite and >= 0; a
+    matrix must be finite, symmetric and positive semi-definite.
+    """
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 2:
+        if arr.shape != (size, size):
+            raise ValueError(f"{what}: a covariance matrix must be {size} x {size}, got {arr.shape[0]} x "
+                             f"{arr.shape[1]}")
+        if not np.isfinite(arr).all():
+            raise ValueError(f"{what}: the covariance matrix must be finite")
+        if not np.allclose(arr, arr.T, rtol=1e-12, atol=0.0):
+            raise ValueError(f"{what}: the covariance matrix must be symmetric")
+        if np.linalg.eigvalsh(arr)[0] < -1e-12 * max(1.0, float(np.abs(arr).max())):
+            raise ValueError(f"{what}: the covariance matrix must be positive semi-definite")
+        return 0.5 * (arr + arr.T)
+    flat = arr.reshape(-1)
+    if flat.size not in (1, size):
+        raise ValueError(f"{what}: expected one value or {size} values (one per entry), got {flat.size}")
+    if not (np.isfinite(flat).all() and (flat >= 0.0).all()):
+        raise ValueError(f"{what}: standard deviations must be finite and >= 0, got {flat.tolist()}")
+    return np.diag(np.broadcast_to(flat * flat, (size,)).copy())
+
+
+def _noise(std, cov, size: int, std_name: str, cov_name: str) -> np.ndarray | None:
+    """The covariance from a std or a matrix (not both); None when it is zero."""
+    if std is not None and cov is not None:
+        raise ValueError(f"{std_name} and {cov_name}: give one of them, not both")
+    if cov is not None:
+        if np.ndim(cov) != 2:
+            raise ValueError(f"{cov_name}: expected a {size} x {size} matrix, got shape {np.shape(cov)}")
+        S = noise_covariance(cov, size, cov_name)
+    elif std is not None:
+        S = noise_covariance(std, size, std_name)
+    else:
+        return None
+    return S if S.any() else None
+
+
+# ------------------------------------------------------------------ one sample, fused with the estimate
+_IDENTITY6 = [float(i == j) for i in range(6) for j in range(6)]
+
+
+def _fused_one(robot: Robot, psi: list, tau: list, tool_offset, rcond: float):
+    """Estimate and dW/dtau of one square constant-curvature sample in one pass, or None.
+
+    The same operations as the model's one-sample path (system (15) on
+    floats, one LAPACK ``dgesv`` for ``A [W | X] = [b | I]``), so W, chi,
+    cond and the residual equal :func:`~contwrench_ros.estimation.estimate_wrench`'s
+    bit for bit (a test holds it); ``X J_nq^T``, which chi (23) needs anyway,
+    is kept: ``G = -X J_nq^T``.  None where the general path is needed.
+    """
+    if robot.n_config != 6 or cc_kinematics.THETA_0 in psi[0::2]:
+        return None
+    system = system_one(robot, psi, tau, tool_offset)
+    entries, rhs, rows = (system if system is not None
+                          else _system_components(robot, psi, tau, tool_offset, vector=False))
+    buf = np.array(entries + rhs + _IDENTITY6 + rows)
+    a = buf[:36]
+    A = a.reshape(6, 6)
+    B = buf[36:78].reshape(7, 6).T
+    _, _, x, info = dgesv(A, B)
+    if info != 0:
+        return None
+    X = x[:, 1:]
+    cond = math.sqrt(np.vdot(a, a) * np.vdot(X, X))
+    if not cond * rcond < 1.0:
+        return None
+    W = x[:, 0]
+    Y = X @ (buf[78:].reshape(6, 1, 3) * robot.coupling_radii).reshape(6, 9)
+    r = A @ W
+    r -= B[:, 0]
+    return W, math.sqrt(np.vdot(Y, Y)), cond, math.sqrt(np.vdot(r, r)), Y
+
+
+def _one_sample(mech: Model, robot: Robot, psi, tau, tool_offset, rcond: float, subtract_offsets: bool):
+    """(estimate, G (1, 6, 9)) of one plain min-norm constant-curvature sample, or None."""
+    if not isinstance(mech, ConstantCurvature) or not rcond > 0.0:
+        return None
+    try:
+        if len(psi) != robot.n_config or len(tau) != robot.n_joints:
+            return None
+        p = psi.tolist() if isinstance(psi, np.ndarray) else [float(v) for v in psi]
+        t = tau.tolist() if isinstance(tau, np.ndarray) else [float(v) for v in tau]
+    except (TypeError, ValueError):
+        return None
+    if not (isinstance(p[0], float) and isinstance(t[0], float)) or _check_one(p, t):
+        return None
+    if subtract_offsets and robot.has_load_cell_offsets:
+        t = [v - o for v, o in zip(t, robot.load_cell_offsets.tolist())]
+    one = _fused_one(robot, p, t, tool_offset, rcond)
+    if one is None:
+        return None
+    W, chi, cond, residual, Y = one
+    est = WrenchEstimate(W, np.float64(chi), np.int64(6), np.float64(min(cond, 1e16)), np.float64(residual),
+                         np.True_, np.str_(""), "min_norm", mech.name)
+    return est, -Y[None]
+
+
+# ------------------------------------------------------------------ batches
+def _joint_force_transpose(mech: Model, robot: Robot, psi: np.ndarray, tool_offset) -> np.ndarray:
+    """J_nq^T (N, 2n, 3n): the constant-curvature kinematics' (10)/(26), else from b's dependence on tau."""
+    if isinstance(mech, ConstantCurvature):
+        return np.swapaxes(cc_kinematics.jacobian_q(robot, psi), 1, 2)
+    # any model linear in W: b = grad E - J_nq^T tau is affine in tau, so columns are differences
+    N, m = psi.shape[0], robot.n_joints
+    scale = 1e3  # N: exact linearity, a large step only shrinks the rounding of grad E
+    taus = np.concatenate([np.zeros((1, m)), scale * np.eye(m)])
+    rows = mech.linear_system(robot, np.repeat(psi, m + 1, axis=0), np.tile(taus, (N, 1)), tool_offset).b
+    rows = rows.reshape(N, m + 1, -1)
+    return np.swapaxes((rows[:, :1] - rows[:, 1:]) / scale, 1, 2)
+
+
+def _joint_force_map(mech: Model, robot: Robot, flat, tau_flat, valid, prior, options, tool_offset, rcond,
+                     estimate_kw) -> np.ndarray:
+    """G = dW/dtau (N, 6, 3n); rows not valid are zero."""
+    N = flat.shape[0]
+    safe = np.where(valid[:, None], flat, np.tile([np.pi / 4, 0.0], robot.n_segments))
+    if mech.estimate is not None:  # not linear in W: central differences in tau
+        return _central_differences(robot, safe, tau_flat, 1, estimate_kw)[0]
+    system = mech.linear_system(robot, safe, np.zeros_like(tau_flat), tool_offset)
+    Y = solution_operator(system, prior, options, rcond)[0]
+    G = -(Y @ _joint_force_transpose(mech, robot, safe, tool_offset))
+    G[~valid] = 0.0
+    return G
+
+
+def _central_differences(robot: Robot, psi, tau, which: int, estimate_kw: dict):
+    """dW/d(psi) (which 0) or dW/d(tau) (which 1) by central differences: (N, 6, k), ok (N,), rank (N, 2k).
+
+    ``ok`` is False where a perturbed estimate was rejected; ``rank`` holds
+    the rank of each perturbed solve (+h then -h per entry).
+    """
+    base = (psi, tau)[which]
+    N, k = base.shape
+    if which == 0:
+        h = np.full(k, CONFIGURATION_STEP)
+        steps = np.broadcast_to(h, (N, k))
+    else:
+        steps = JOINT_FORCE_STEP * np.maximum(1.0, np.abs(base))
+    offsets = np.zeros((N, k, 2, k))
+    idx = np.arange(k)
+    offsets[:, idx, 0, idx] = steps
+    offsets[:, idx, 1, idx] = -steps
+    moved = (base[:, None, None, :] + offsets).reshape(-1, k)
+    other = np.repeat((tau, psi)[which], 2 * k, axis=0)
+    args = (moved, other) if which == 0 else (other, moved)
+    est = estimate_wrench(robot, *args, **estimate_kw)
+    W = est.wrench.reshape(N, k, 2, 6)
+    D = np.swapaxes((W[:, :, 0] - W[:, :, 1]) / (2.0 * steps[:, :, None]), 1, 2)
+    return D, est.valid.reshape(N, -1).all(axis=1), est.rank.reshape(N, -1)
+
+
+def estimate_with_covariance(
+    robot: Robot,
+    psi,
+    tau,
+    joint_force_std=None,
+    configuration_std=None,
+    prior: str = "min_norm",
+    tool_offset: Sequence[float] | None = None,
+    direction: Sequence[float] | None = None,
+    rcond: float = DEFAULT_RCOND,
+    subtract_offsets: bool = True,
+    *,
+    joint_force_covariance=None,
+    configuration_covariance=None,
+    model: str | Model | None = None,
+    prior_options=None,
+) -> tuple[WrenchEstimate, WrenchCovariance]:
+    """The estimate of :func:`~contwrench_ros.estimation.estimate_wrench` and its covariance.
+
+    Noise (independent between tau and psi): ``joint_force_std`` [N] one
+    value or 3n (one per load cell), or ``joint_force_covariance`` (3n x 3n)
+    [N^2]; ``configuration_std`` [rad] one value or 2n, or
+    ``configuration_covariance`` (2n x 2n).  Other arguments as for
+    ``estimate_wrench``; the estimate is the same.  A bad noise argument is
+    a ValueError naming it.  See the module docstring for what is computed.
+    """
+    S_tau = _noise(joint_force_std, joint_force_covariance, robot.n_joints, "joint_force_std",
+                   "joint_force_covariance")
+    S_psi = _noise(configuration_std, configuration_covariance, robot.n_config, "configuration_std",
+                   "configuration_covariance")
+    mech = model_of(robot, model)
+    if S_psi is None and prior == "min_norm":
+        one = _one_sample(mech, robot, psi, tau, tool_offset, rcond, subtract_offsets)
+        if one is not None:
+            est, G = one
+            P = np.zeros((6, 6)) if S_tau is None else G[0] @ S_tau @ G[0].T
+            return est, WrenchCovariance(P, np.True_, np.str_(""), G[0])
+    estimate_kw = dict(prior=prior, tool_offset=tool_offset, direction=direction, rcond=rcond,
+                       subtract_offsets=subtract_offsets, model=mech, prior_options=prior_options)
+    est = estimate_wrench(robot, psi, tau, **estimate_kw)
+    flat, shape = as_batch(robot, psi, robot.n_config, "psi")
+    tau_flat = as_samples(tau, robot.n_joints, shape, "tau")
+    valid = np.asarray(est.valid).reshape(-1).copy()
+    reason = np.array(np.asarray(est.reason, dtype=object).reshape(-1), dtype=object)
+    entry = get_prior(prior)
+    options = prior_options if prior_options is not None else entry.options.build(direction=direction)
+    G = _joint_force_map(mech, robot, flat, tau_flat, valid, prior, options, tool_offset, rcond, estimate_kw)
+    N = flat.shape[0]
+    P = np.zeros((N, 6, 6)) if S_tau is None else G @ S_tau @ np.swapaxes(G, 1, 2)
+    D = None
+    if S_psi is not None:
+        D, ok, ranks = _central_differences(robot, flat, tau_flat, 0, estimate_kw)
+        rank = np.asarray(est.rank).reshape(-1)
+        same_rank = (ranks == rank[:, None]).all(axis=1)
+        for i in np.flatnonzero(valid & ~(ok & same_rank)):
+            reason[i] = ("configuration noise: the estimate is not differentiable in psi here (" +
+                         ("a pose within the finite-difference step leaves the model range" if not ok[i] else
+                          "the rank of J_nx^T changes within the finite-difference step: a segment is "
+                          "(nearly) straight") + f"; step {CONFIGURATION_STEP:.2g} rad)")
+        valid &= ok & same_rank
+        D[~valid] = 0.0
+        P = P + D @ S_psi @ np.swapaxes(D, 1, 2)
+    P[~valid] = 0.0
+    G[~valid] = 0.0
+    P = 0.5 * (P + np.swapaxes(P, 1, 2))
+    out = WrenchCovariance(P.reshape(shape + (6, 6)), valid.reshape(shape), reason.reshape(shape),
+                           G.reshape(shape + G.shape[1:]), None if D is None else D.reshape(shape + D.shape[1:]))
+    return est, out
