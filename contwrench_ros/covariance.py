@@ -295,12 +295,13 @@ def estimate_with_covariance(
     if S_psi is not None:
         D, ok, ranks = _central_differences(robot, flat, tau_flat, 0, estimate_kw)
         rank = np.asarray(est.rank).reshape(-1)
-        same_rank = (ranks == rank[:, None]).all(axis=1)
+        # a rank below the shape's (a straight segment) is a jump of W in psi, however small the step
+        same_rank = (ranks == rank[:, None]).all(axis=1) & (rank == min(robot.n_config, 6))
         for i in np.flatnonzero(valid & ~(ok & same_rank)):
             reason[i] = ("configuration noise: the estimate is not differentiable in psi here (" +
                          ("a pose within the finite-difference step leaves the model range" if not ok[i] else
-                          "the rank of J_nx^T changes within the finite-difference step: a segment is "
-                          "(nearly) straight") + f"; step {CONFIGURATION_STEP:.2g} rad)")
+                          "J_nx^T is rank deficient or changes rank within the finite-difference step: "
+                          "a segment is (nearly) straight") + f"; step {CONFIGURATION_STEP:.2g} rad)")
         valid &= ok & same_rank
         D[~valid] = 0.0
         P = P + D @ S_psi @ np.swapaxes(D, 1, 2)
