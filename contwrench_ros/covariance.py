@@ -57,7 +57,7 @@ from .models.constant_curvature._one_sample import system_one
 from .priors import get_prior
 from .robot import Robot
 
-__all__ = ["WrenchCovariance", "estimate_with_covariance", "noise_covariance", "CONFIGURATION_STEP",
+__all__ = ["WrenchCovariance", "estimate_with_covariance", "noise_covariance", "nees", "CONFIGURATION_STEP",
            "JOINT_FORCE_STEP"]
 
 CONFIGURATION_STEP = float(np.cbrt(np.finfo(float).eps))  # h of dW/dpsi [rad], see the module docstring
@@ -311,3 +311,20 @@ def estimate_with_covariance(
     out = WrenchCovariance(P.reshape(shape + (6, 6)), valid.reshape(shape), reason.reshape(shape),
                            G.reshape(shape + G.shape[1:]), None if D is None else D.reshape(shape + D.shape[1:]))
     return est, out
+
+
+def nees(error, covariance, rcond: float = 1e-10) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised estimation error squared ``e^T P^+ e`` (...,) and its degrees of freedom, rank(P) (...,).
+
+    ``error`` (..., 6), ``covariance`` (..., 6, 6); P^+ is the pseudo-inverse
+    with eigenvalues below ``rcond`` times the largest dropped, so a singular
+    P (a prior's solution) is judged on its range.  For a consistent P and
+    Gaussian noise NEES follows chi-square with rank(P) degrees of freedom.
+    """
+    e = np.asarray(error, float)
+    P = np.asarray(covariance, float)
+    w, V = np.linalg.eigh(P)
+    keep = w > rcond * w[..., -1:]
+    inv = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
+    z = np.einsum("...ji,...j->...i", V, e)
+    return np.einsum("...i,...i->...", z * inv, z), keep.sum(axis=-1)
