@@ -16,6 +16,10 @@ Measures, in one run, on the Table II three-segment robot:
   against the faster of the two.  The three are timed in turn on each pose
   (best of several calls each), so a slow spell of the machine hits all of
   them, not one;
+* the single-sample estimate with its covariance (``estimate_with_covariance``)
+  on the same poses in the same interleaved loop: joint-force noise only
+  (target: at most 1.30x the estimate), and with configuration noise (4n
+  extra estimates by finite differences; reported, no target);
 * batch throughput for N samples (default 100,000) in one call, best of a
   few repetitions, with the helper processes of :mod:`contwrench_ros.parallel`
   (started and ready first; their start-up time is printed apart), and the
@@ -42,6 +46,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # paper_literal, also 
 import paper_literal  # noqa: E402
 
 from contwrench_ros import parallel  # noqa: E402
+from contwrench_ros.covariance import estimate_with_covariance  # noqa: E402
 from contwrench_ros.estimation import estimate_wrench  # noqa: E402
 from contwrench_ros.kinematics import THETA_0, pose_components  # noqa: E402
 from contwrench_ros.robot import load_preset  # noqa: E402
@@ -146,11 +151,16 @@ def main(argv=None) -> int:
 
     inputs = list(zip(psi, tau))
     base_rep = max(3, args.repeat // 4)
-    fast, base_c, base_np = time_interleaved([
+    fast, base_c, base_np, with_cov, with_cfg = time_interleaved([
         (lambda p, t: estimate_wrench(robot, p, t), args.repeat),
         (lambda p, t: literal_baseline(robot, p, t), base_rep),
-        (lambda p, t: paper_literal.estimate(robot, p, t), base_rep)], inputs)
+        (lambda p, t: paper_literal.estimate(robot, p, t), base_rep),
+        (lambda p, t: estimate_with_covariance(robot, p, t, joint_force_std=0.05), args.repeat),
+        (lambda p, t: estimate_with_covariance(robot, p, t, joint_force_std=0.05, configuration_std=1e-3),
+         base_rep)], inputs)
     med_fast, med_c, med_np = statistics.median(fast), statistics.median(base_c), statistics.median(base_np)
+    cov_ratio = statistics.median([c / f for c, f in zip(with_cov, fast)])
+    cfg_ratio = statistics.median([c / f for c, f in zip(with_cfg, fast)])
     med_base = min(med_c, med_np)
     p90_fast = float(np.percentile(fast, 90))
 
@@ -176,12 +186,16 @@ def main(argv=None) -> int:
           f"p90 {p90_fast * 1e6:8.1f} us  [target <= 50 us]")
     print(f"  literal baselines (numerical grad E, pinv): component-literal median {med_c * 1e6:8.1f} us "
           f"({med_c / med_fast:.1f}x), numpy-literal median {med_np * 1e6:8.1f} us ({med_np / med_fast:.1f}x)")
+    print(f"  with covariance, same poses, same run (median per-pose ratio to the estimate): joint-force "
+          f"noise {cov_ratio:.2f}x (median {statistics.median(with_cov) * 1e6:.1f} us) [target <= 1.30x]; "
+          f"+ configuration noise {cfg_ratio:.1f}x ({statistics.median(with_cfg) * 1e6:.0f} us: 4n = 12 "
+          f"extra systems by finite differences)")
     print(f"  speed-up over the faster literal baseline: {ratio:6.1f}x  [target >= 10x]")
     print(f"  batch N = {N}: {batch_best * 1e3:7.1f} ms -> {rate:,.0f} samples/s  [target >= 1,000,000/s]"
           f"  ({parallel.process_count()} processes; one process: {N / one_best:,.0f} samples/s; "
           f"{ready} helper(s) started in {start_up:.2f} s)")
     print(f"  batch vs single-sample max abs. wrench difference (500 rows): {batch_single:.2e}")
-    ok = med_fast <= 50e-6 and ratio >= 10.0 and rate >= 1e6
+    ok = med_fast <= 50e-6 and ratio >= 10.0 and rate >= 1e6 and cov_ratio <= 1.30
     print(f"  targets {'met' if ok else 'NOT met'}")
     return 0 if (ok or not args.check) else 1
 

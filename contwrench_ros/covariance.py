@@ -21,9 +21,12 @@ reported.  In a rank-deficient pose (n < 3, or a prior) P is that of the
 prior's solution and is singular: its rank is at most the number of
 equations (2n) or of the prior's unknowns.
 
-Configuration part: D by central differences of the whole estimate,
-``(W(psi + h e_k) - W(psi - h e_k)) / 2h``, in one vectorized batch of 4n
-estimates per sample.  W(psi) is smooth (analytic) wherever the rank of the
+Configuration part: for a square, full-rank minimum-norm solve (n = 3)
+D follows from differentiating (15), ``dW = X (db - dA W)``, with dA, db
+central differences of the model's system (one vectorized batch of 4n
+systems); otherwise (least squares, a prior) D is the central difference
+of the whole estimate, ``(W(psi + h e_k) - W(psi - h e_k)) / 2h`` (4n
+estimates).  A, b and W(psi) are smooth (analytic) wherever the rank of the
 solve does not change, with derivatives of order |W| per radian, so the
 truncation error is ``h^2 |W'''| / 6`` and the rounding error
 ``cond eps |W| / h``; ``h = cbrt(eps) ~ 6.1e-6 rad`` (absolute: angles
@@ -33,7 +36,7 @@ itself.  Where the rank of the solve differs within the step (a segment
 within about h of straight, where J_nx^T loses rank and W jumps) or a
 perturbed pose leaves the model range, W is not differentiable there: the
 sample gets no covariance and a reason.  This part costs 4n extra
-estimates (``bench/bench_core.py`` reports both figures).
+systems or estimates (``bench/bench_core.py`` reports both figures).
 
 Outputs never hold NaN: a sample without covariance has a zero matrix,
 ``valid = False`` and a reason.  Models that are not linear in W (their
@@ -42,6 +45,7 @@ own ``estimate``) get G by central differences in tau as well.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Sequence
 
@@ -113,23 +117,47 @@ def noise_covariance(value, size: int, what: str) -> np.ndarray:
     return np.diag(np.broadcast_to(flat * flat, (size,)).copy())
 
 
-def _noise(std, cov, size: int, std_name: str, cov_name: str) -> np.ndarray | None:
-    """The covariance from a std or a matrix (not both); None when it is zero."""
+def _noise(std, cov, size: int, std_name: str, cov_name: str):
+    """The noise as a variance (a float: the same for every entry), variances (size,) or a matrix; None if zero."""
     if std is not None and cov is not None:
         raise ValueError(f"{std_name} and {cov_name}: give one of them, not both")
     if cov is not None:
         if np.ndim(cov) != 2:
             raise ValueError(f"{cov_name}: expected a {size} x {size} matrix, got shape {np.shape(cov)}")
         S = noise_covariance(cov, size, cov_name)
-    elif std is not None:
-        S = noise_covariance(std, size, std_name)
-    else:
+        return S if S.any() else None
+    if std is None:
         return None
-    return S if S.any() else None
+    if type(std) is float and 0.0 <= std < math.inf:  # the common case, without array overhead
+        return std * std if std else None
+    arr = np.asarray(std, dtype=float)
+    return _variances(arr.tobytes(), arr.shape, size, std_name)
+
+
+@functools.lru_cache(maxsize=64)
+def _variances(data: bytes, shape: tuple, size: int, what: str):
+    """Validated variances from stds (cached: a node passes the same ones every sample); see :func:`_noise`."""
+    S = noise_covariance(np.frombuffer(data).reshape(shape), size, what)
+    var = np.diagonal(S).copy()
+    var.setflags(write=False)
+    if not var.any():
+        return None
+    return float(var[0]) if (var == var[0]).all() else var
+
+
+def _propagate(G: np.ndarray, S) -> np.ndarray:
+    """``G S G^T`` over a stack G (N, 6, k) for S a float (times I), variances (k,) or a (k, k) matrix."""
+    Gt = np.swapaxes(G, -1, -2)
+    if isinstance(S, float):
+        return S * (G @ Gt)
+    if S.ndim == 1:
+        return (G * S) @ Gt
+    return G @ S @ Gt
 
 
 # ------------------------------------------------------------------ one sample, fused with the estimate
 _IDENTITY6 = [float(i == j) for i in range(6) for j in range(6)]
+_RANK6, _NO_REASON = np.int64(6), np.str_("")
 
 
 def _fused_one(robot: Robot, psi: list, tau: list, tool_offset, rcond: float):
@@ -161,11 +189,11 @@ def _fused_one(robot: Robot, psi: list, tau: list, tool_offset, rcond: float):
     Y = X @ (buf[78:].reshape(6, 1, 3) * robot.coupling_radii).reshape(6, 9)
     r = A @ W
     r -= B[:, 0]
-    return W, math.sqrt(np.vdot(Y, Y)), cond, math.sqrt(np.vdot(r, r)), Y
+    return W, math.sqrt(np.vdot(Y, Y)), cond, math.sqrt(np.vdot(r, r)), Y, X
 
 
 def _one_sample(mech: Model, robot: Robot, psi, tau, tool_offset, rcond: float, subtract_offsets: bool):
-    """(estimate, G (1, 6, 9)) of one plain min-norm constant-curvature sample, or None."""
+    """(estimate, G (6, 9), X (6, 6)) of one plain min-norm constant-curvature sample, or None."""
     if not isinstance(mech, ConstantCurvature) or not rcond > 0.0:
         return None
     try:
@@ -182,10 +210,10 @@ def _one_sample(mech: Model, robot: Robot, psi, tau, tool_offset, rcond: float, 
     one = _fused_one(robot, p, t, tool_offset, rcond)
     if one is None:
         return None
-    W, chi, cond, residual, Y = one
-    est = WrenchEstimate(W, np.float64(chi), np.int64(6), np.float64(min(cond, 1e16)), np.float64(residual),
-                         np.True_, np.str_(""), "min_norm", mech.name)
-    return est, -Y[None]
+    W, chi, cond, residual, Y, X = one
+    est = WrenchEstimate(W, np.float64(chi), _RANK6, np.float64(min(cond, 1e16)), np.float64(residual),
+                         np.True_, _NO_REASON, "min_norm", mech.name)
+    return est, -Y, X
 
 
 # ------------------------------------------------------------------ batches
@@ -204,16 +232,52 @@ def _joint_force_transpose(mech: Model, robot: Robot, psi: np.ndarray, tool_offs
 
 def _joint_force_map(mech: Model, robot: Robot, flat, tau_flat, valid, prior, options, tool_offset, rcond,
                      estimate_kw) -> np.ndarray:
-    """G = dW/dtau (N, 6, 3n); rows not valid are zero."""
-    N = flat.shape[0]
+    """G = dW/dtau (N, 6, 3n) (rows not valid are zero) and the solution operator Y (None: not linear)."""
     safe = np.where(valid[:, None], flat, np.tile([np.pi / 4, 0.0], robot.n_segments))
     if mech.estimate is not None:  # not linear in W: central differences in tau
-        return _central_differences(robot, safe, tau_flat, 1, estimate_kw)[0]
+        return _central_differences(robot, safe, tau_flat, 1, estimate_kw)[0], None
     system = mech.linear_system(robot, safe, np.zeros_like(tau_flat), tool_offset)
     Y = solution_operator(system, prior, options, rcond)[0]
     G = -(Y @ _joint_force_transpose(mech, robot, safe, tool_offset))
     G[~valid] = 0.0
-    return G
+    return G, Y
+
+
+def _configuration_map_square(mech: Model, robot: Robot, psi, tau, W, X, tool_offset):
+    """dW/dpsi (N, 6, 2n) of square, full-rank min-norm samples, and ok (N,).
+
+    Differentiating ``A W = b`` (15): ``dW = X (db - dA W)`` with X = A^-1;
+    dA and db by central differences of the model's system (step
+    :data:`CONFIGURATION_STEP`, smooth in psi), cheaper than 4n estimates.
+    ``tau`` are the joint forces the estimate used (offsets subtracted); ok
+    is False where a perturbed pose leaves the model range.
+    """
+    N, m = psi.shape
+    h = CONFIGURATION_STEP
+    offsets = np.zeros((m, 2, m))
+    offsets[np.arange(m), 0, np.arange(m)] = h
+    offsets[np.arange(m), 1, np.arange(m)] = -h
+    moved = (psi[:, None, None, :] + offsets).reshape(-1, m)
+    taus = np.repeat(tau, 2 * m, axis=0)
+    ok = (mech.check(robot, moved, taus) == "").reshape(N, -1).all(axis=1)
+    system = mech.linear_system(robot, moved, taus, tool_offset)
+    A = system.A.reshape(N, m, 2, m, 6)
+    b = system.b.reshape(N, m, 2, m)
+    dA = (A[:, :, 0] - A[:, :, 1]) / (2.0 * h)
+    db = (b[:, :, 0] - b[:, :, 1]) / (2.0 * h)
+    r = db - np.einsum("nkij,nj->nki", dA, W)
+    return np.einsum("nij,nkj->nik", X, r), ok
+
+
+def _corrected(robot: Robot, tau: np.ndarray, subtract_offsets: bool) -> np.ndarray:
+    return tau - robot.load_cell_offsets if subtract_offsets and robot.has_load_cell_offsets else tau
+
+
+def _not_differentiable(ok: bool) -> str:
+    return ("configuration noise: the estimate is not differentiable in psi here (" +
+            ("a pose within the finite-difference step leaves the model range" if not ok else
+             "J_nx^T is rank deficient or changes rank within the finite-difference step: "
+             "a segment is (nearly) straight") + f"; step {CONFIGURATION_STEP:.2g} rad)")
 
 
 def _central_differences(robot: Robot, psi, tau, which: int, estimate_kw: dict):
@@ -273,12 +337,19 @@ def estimate_with_covariance(
     S_psi = _noise(configuration_std, configuration_covariance, robot.n_config, "configuration_std",
                    "configuration_covariance")
     mech = model_of(robot, model)
-    if S_psi is None and prior == "min_norm":
+    if prior == "min_norm":
         one = _one_sample(mech, robot, psi, tau, tool_offset, rcond, subtract_offsets)
         if one is not None:
-            est, G = one
-            P = np.zeros((6, 6)) if S_tau is None else G[0] @ S_tau @ G[0].T
-            return est, WrenchCovariance(P, np.True_, np.str_(""), G[0])
+            est, G, X = one
+            P = np.zeros((6, 6)) if S_tau is None else _propagate(G, S_tau)
+            if S_psi is None:
+                return est, WrenchCovariance(P, np.True_, _NO_REASON, G)
+            t = _corrected(robot, np.asarray(tau, float)[None], subtract_offsets)
+            D, ok = _configuration_map_square(mech, robot, np.asarray(psi, float)[None], t, est.wrench[None],
+                                              X[None], tool_offset)
+            if ok[0]:
+                P = P + _propagate(D[0], S_psi)
+                return est, WrenchCovariance(0.5 * (P + P.T), np.True_, _NO_REASON, G, D[0])
     estimate_kw = dict(prior=prior, tool_offset=tool_offset, direction=direction, rcond=rcond,
                        subtract_offsets=subtract_offsets, model=mech, prior_options=prior_options)
     est = estimate_wrench(robot, psi, tau, **estimate_kw)
@@ -288,23 +359,36 @@ def estimate_with_covariance(
     reason = np.array(np.asarray(est.reason, dtype=object).reshape(-1), dtype=object)
     entry = get_prior(prior)
     options = prior_options if prior_options is not None else entry.options.build(direction=direction)
-    G = _joint_force_map(mech, robot, flat, tau_flat, valid, prior, options, tool_offset, rcond, estimate_kw)
+    G, Y = _joint_force_map(mech, robot, flat, tau_flat, valid, prior, options, tool_offset, rcond, estimate_kw)
     N = flat.shape[0]
-    P = np.zeros((N, 6, 6)) if S_tau is None else G @ S_tau @ np.swapaxes(G, 1, 2)
+    P = np.zeros((N, 6, 6)) if S_tau is None else _propagate(G, S_tau)
     D = None
     if S_psi is not None:
-        D, ok, ranks = _central_differences(robot, flat, tau_flat, 0, estimate_kw)
+        D = np.zeros((N, 6, robot.n_config))
         rank = np.asarray(est.rank).reshape(-1)
+        W = np.asarray(est.wrench).reshape(N, 6)
         # a rank below the shape's (a straight segment) is a jump of W in psi, however small the step
-        same_rank = (ranks == rank[:, None]).all(axis=1) & (rank == min(robot.n_config, 6))
-        for i in np.flatnonzero(valid & ~(ok & same_rank)):
-            reason[i] = ("configuration noise: the estimate is not differentiable in psi here (" +
-                         ("a pose within the finite-difference step leaves the model range" if not ok[i] else
-                          "J_nx^T is rank deficient or changes rank within the finite-difference step: "
-                          "a segment is (nearly) straight") + f"; step {CONFIGURATION_STEP:.2g} rad)")
-        valid &= ok & same_rank
+        usable = valid & (rank == min(robot.n_config, 6))
+        square = usable & (Y is not None and prior == "min_norm" and robot.n_config == 6)
+        good = np.zeros(N, dtype=bool)
+        bad_range = np.zeros(N, dtype=bool)
+        if square.any():
+            rows = np.flatnonzero(square)
+            D[rows], ok = _configuration_map_square(mech, robot, flat[rows],
+                                                    _corrected(robot, tau_flat[rows], subtract_offsets), W[rows],
+                                                    Y[rows], tool_offset)
+            good[rows], bad_range[rows] = ok, ~ok
+        other = usable & ~square
+        if other.any():  # least squares or a prior: differences of the whole estimate
+            rows = np.flatnonzero(other)
+            D[rows], ok, ranks = _central_differences(robot, flat[rows], tau_flat[rows], 0, estimate_kw)
+            good[rows] = ok & (ranks == rank[rows, None]).all(axis=1)
+            bad_range[rows] = ~ok
+        for i in np.flatnonzero(valid & ~good):
+            reason[i] = _not_differentiable(not bad_range[i])
+        valid &= good
         D[~valid] = 0.0
-        P = P + D @ S_psi @ np.swapaxes(D, 1, 2)
+        P = P + _propagate(D, S_psi)
     P[~valid] = 0.0
     G[~valid] = 0.0
     P = 0.5 * (P + np.swapaxes(P, 1, 2))

@@ -106,6 +106,9 @@ def test_configuration_map_matches_an_independent_difference(robot):
         ref = (4 * _fd_wrench(robot, psi[i], tau[i], 0, 1e-4, **tool) - _fd_wrench(robot, psi[i], tau[i], 0, 2e-4,
                                                                                  **tool)) / 3
         np.testing.assert_allclose(D, ref, rtol=0, atol=1e-6 * np.abs(D).max())
+        _, one = estimate_with_covariance(robot, psi[i], tau[i], joint_force_std=0.1, configuration_std=1e-3,
+                                          tool_offset=[0.0, 0.0, 0.025])  # the one-sample path
+        np.testing.assert_allclose(one.configuration_map, D, rtol=0, atol=1e-9 * np.abs(D).max())
         G = cov.joint_force_map[i]
         P = 0.01 * G @ G.T + 1e-6 * D @ D.T
         np.testing.assert_allclose(cov.covariance[i], P, rtol=1e-10, atol=1e-14 * np.abs(P).max())
@@ -141,6 +144,18 @@ def test_rejected_and_straight_samples_get_no_covariance_and_a_reason(robot):
     assert list(cov.valid) == [True, False, False, True] and est.valid[2]
     assert "straight" in cov.reason[2] and "configuration noise" in cov.reason[2]
     assert np.isfinite(cov.covariance).all() and not cov.covariance[2].any()
+
+
+def test_configuration_map_of_a_prior_is_that_of_its_solution(robot):
+    rng = np.random.default_rng(11)
+    psi, tau = _poses(robot, 3, rng), rng.normal(size=(3, 9))
+    _, cov = estimate_with_covariance(robot, psi, tau, 0.1, 1e-3, prior="force")
+    for i in range(3):
+        D = cov.configuration_map[i]
+        ref = (4 * _fd_wrench(robot, psi[i], tau[i], 0, 1e-4, prior="force")
+               - _fd_wrench(robot, psi[i], tau[i], 0, 2e-4, prior="force")) / 3
+        np.testing.assert_allclose(D, ref, rtol=0, atol=1e-6 * np.abs(D).max())
+        assert not D[3:].any()  # a pure force: no torque
 
 
 def test_priors_and_rank_deficient_robots_get_their_solution_operator():
