@@ -9,6 +9,15 @@ line and in input order::
      "chi": x, "rank": k, "cond": c, "residual": e}
     {"ok": false, "error": "line 7: tau: expected 9 values, got 8"}
 
+With ``--joint-force-std S`` (N: one value for every load cell, or 3n
+comma-separated values) and optionally ``--configuration-std S`` (rad: one
+value or 2n) each ok line also has ``"covariance"``: the 6x6 first-order
+covariance of ``[force, torque]`` (nested rows, N^2 / N^2 m / N^2 m^2; see
+:mod:`contwrench_ros.covariance`).  Where the estimate is fine but the
+covariance is undefined (configuration noise at a straight segment) the
+line stays ok, without ``"covariance"``, and says why in
+``"covariance_error"``.
+
 A bad line (malformed JSON, not an object, a missing key, a wrong vector
 length, a non-number, a non-finite number -- the ``NaN``/``Infinity`` tokens
 that Python's json module would accept included --, a configuration outside
@@ -73,12 +82,46 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     add_model_arguments(p)
     p.add_argument("--direction", metavar="X,Y,Z", default=None,
                    help="force direction in {b1} for --prior direction")
+    add_covariance_arguments(p)
     p.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE, metavar="K",
                    help=f"lines per vectorized batch (default {DEFAULT_BATCH_SIZE})")
     p.add_argument("--strict", action="store_true",
                    help="exit with code 3 if any line was rejected")
     p.set_defaults(run=run)
     return p
+
+
+def add_covariance_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--joint-force-std S`` and ``--configuration-std S``, shared with ``contwrench process``."""
+    parser.add_argument("--joint-force-std", metavar="S", default=None,
+                        help="load-cell noise, 1-sigma [N]: one value or 3n comma-separated values; adds "
+                             "the 6x6 wrench covariance to the output")
+    parser.add_argument("--configuration-std", metavar="S", default=None,
+                        help="configuration noise, 1-sigma [rad]: one value or 2n comma-separated values "
+                             "(needs --joint-force-std)")
+
+
+def covariance_options(args: argparse.Namespace, robot) -> dict[str, Any] | None:
+    """``joint_force_std`` / ``configuration_std`` for :func:`~contwrench_ros.covariance.estimate_with_covariance`,
+    or None when no covariance was asked for; a CommandError names a bad option."""
+    if args.joint_force_std is None:
+        if args.configuration_std is not None:
+            raise CommandError("--configuration-std needs --joint-force-std (give 0 for none)")
+        return None
+    out = {}
+    for option, key, size, unit in (("--joint-force-std", "joint_force_std", robot.n_joints, "N"),
+                                    ("--configuration-std", "configuration_std", robot.n_config, "rad")):
+        text = getattr(args, key)
+        if text is None:
+            continue
+        values = parse_vector(text, None, option)
+        if len(values) not in (1, size):
+            raise CommandError(f"{option}: expected one value or {size} values (one per entry, in {unit}) "
+                               f"for a {robot.n_segments}-segment robot, got {len(values)}")
+        if any(v < 0.0 for v in values):
+            raise CommandError(f"{option}: standard deviations must be >= 0, got {text!r}")
+        out[key] = values[0] if len(values) == 1 else values
+    return out
 
 
 def add_model_arguments(parser: argparse.ArgumentParser) -> None:
@@ -210,8 +253,23 @@ def _result_line(est, i: int) -> dict[str, Any]:
             "cond": cond, "residual": resid}
 
 
-def process_batch(robot, lines: list[bytes], first_line: int, options: dict) -> list[dict[str, Any]]:
-    """Output records for one batch, in order; one ``estimate_wrench`` call on the valid rows."""
+def _add_covariance(record: dict[str, Any], cov, i: int) -> dict[str, Any]:
+    if not cov.valid[i]:
+        record["covariance_error"] = str(cov.reason[i])
+        return record
+    P = cov.covariance[i]
+    if not np.isfinite(P).all():  # never: the covariance of a finite estimate is finite; kept as a guard
+        record["covariance_error"] = "covariance is not finite"
+        return record
+    record["covariance"] = P.tolist()
+    return record
+
+
+def process_batch(robot, lines: list[bytes], first_line: int, options: dict,
+                  noise: dict | None = None) -> list[dict[str, Any]]:
+    """Output records for one batch, in order; one ``estimate_wrench`` call on the valid rows
+    (``estimate_with_covariance`` with ``noise``)."""
+    from ..covariance import estimate_with_covariance
     from ..estimation import estimate_wrench
 
     records: list[dict[str, Any] | None] = [None] * len(lines)
@@ -226,13 +284,18 @@ def process_batch(robot, lines: list[bytes], first_line: int, options: dict) -> 
         psis.append(psi)
         taus.append(tau)
     if rows:
-        est = estimate_wrench(robot, np.array(psis), np.array(taus), **options)
+        if noise is None:
+            est, cov = estimate_wrench(robot, np.array(psis), np.array(taus), **options), None
+        else:
+            est, cov = estimate_with_covariance(robot, np.array(psis), np.array(taus), **noise, **options)
         for j, k in enumerate(rows):
             if not est.valid[j]:
                 records[k] = {"ok": False, "error": f"line {first_line + k}: {est.reason[j]}"}
                 continue
             try:
                 records[k] = _result_line(est, j)
+                if cov is not None:
+                    _add_covariance(records[k], cov, j)
             except LineError as exc:
                 records[k] = {"ok": False, "error": f"line {first_line + k}: {exc}"}
     return records  # type: ignore[return-value]
@@ -261,6 +324,7 @@ def run(args: argparse.Namespace) -> int:
     """Estimate every line of the input; see the module docstring."""
     options = _options(args)
     robot = load_robot_argument(args)
+    noise = covariance_options(args, robot)
 
     if args.input is None or args.input == "-":
         source: IO[bytes] = sys.stdin.buffer
@@ -289,7 +353,7 @@ def run(args: argparse.Namespace) -> int:
     completed = False
     try:
         for batch in _batches(source, args.batch_size):
-            records = process_batch(robot, batch, n_read + 1, options)
+            records = process_batch(robot, batch, n_read + 1, options, noise)
             n_read += len(batch)
             n_ok += sum(1 for r in records if r["ok"])
             sink.write("".join(_ENCODER.encode(r) + "\n" for r in records))

@@ -10,6 +10,19 @@ Xu & Simaan (2010) in ONE vectorized call over all samples.  Writes
 inputs rejected, rejections by reason) and, when the bag has
 ``/wrench_truth``, the error statistics (estimate - truth, paired by stamp).
 
+With ``--joint-force-std S`` (N; one value or 3n) and optionally
+``--configuration-std S`` (rad; one value or 2n), as for ``contwrench
+estimate``, each estimate also gets its first-order covariance
+(:mod:`contwrench_ros.covariance`): the output bag gets ``/wrench_stddev``
+(``geometry_msgs/WrenchStamped`` of the 1-sigma of each component, same
+stamps and frame as ``/wrench``), the CSV the columns ``std_fx .. std_mz``
+and the 36 entries ``cov_fx_fx, cov_fx_fy, .., cov_mz_mz`` of the 6x6
+covariance, row-major (empty where a sample has no covariance), and the
+summary a ``covariance`` entry (the noise, the median stds, the samples
+without covariance by reason).  A sample whose estimate is fine but whose
+covariance is undefined (configuration noise at a straight segment) keeps
+its ``/wrench`` and has no ``/wrench_stddev``.
+
 Nothing is left half-written: the CSV and the summary are written under
 temporary names and renamed after the bag (itself atomic) is in place.
 """
@@ -25,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from .estimate import add_covariance_arguments, covariance_options
 from ..pairing import pair_nearest
 from ..recordings import bag_columns
 
@@ -62,6 +76,7 @@ def add_parser(subparsers) -> None:
                         "of /joint_forces")
     p.add_argument("--frame-id", default=None,
                    help=f"frame_id of /wrench (default: that of /wrench_truth, else {DEFAULT_FRAME_ID})")
+    add_covariance_arguments(p)
     p.add_argument("--csv", action="store_true", help="also write OUT.csv")
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="output storage")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
@@ -96,20 +111,35 @@ def _write_text_atomic_later(path: Path, text: str) -> Path:
     return tmp
 
 
-def _csv_text(stamp_ns: np.ndarray, wrench: np.ndarray, chi: np.ndarray, rank: np.ndarray) -> str:
-    header = "stamp_ns,fx,fy,fz,mx,my,mz,chi,rank\n"
+COVARIANCE_COLUMNS = tuple(f"std_{c}" for c in _COMPONENTS) + tuple(
+    f"cov_{a}_{b}" for a in _COMPONENTS for b in _COMPONENTS)
+
+
+def _csv_text(stamp_ns: np.ndarray, wrench: np.ndarray, chi: np.ndarray, rank: np.ndarray,
+              cov=None) -> str:
+    """The CSV; with ``cov`` (covariance (N, 6, 6), valid (N,)) the std and covariance columns too."""
+    header = "stamp_ns,fx,fy,fz,mx,my,mz,chi,rank"
     rows = [f"{s},{w[0]:.9g},{w[1]:.9g},{w[2]:.9g},{w[3]:.9g},{w[4]:.9g},{w[5]:.9g},{c:.9g},{r}"
             for s, w, c, r in zip(stamp_ns.tolist(), wrench, chi.tolist(), rank.tolist())]
-    return header + "\n".join(rows) + ("\n" if rows else "")
+    if cov is not None:
+        P, valid = cov
+        header += "," + ",".join(COVARIANCE_COLUMNS)
+        std = np.sqrt(np.maximum(np.diagonal(P, axis1=1, axis2=2), 0.0))
+        empty = "," * len(COVARIANCE_COLUMNS)
+        rows = [row + ("," + ",".join(f"{v:.9g}" for v in np.concatenate([sd, p.reshape(-1)])) if ok else empty)
+                for row, sd, p, ok in zip(rows, std, P, valid.tolist())]
+    return header + "\n" + "\n".join(rows) + ("\n" if rows else "")
 
 
 def run(args: argparse.Namespace) -> int:
     """Process the bag; prints the summary; exit 0, or 1/2 with a one-line error."""
     from ..bags import BagError, ScalarSeries, WrenchSeries, read_bag, write_bag
+    from ..covariance import estimate_with_covariance
     from ..estimation import estimate_wrench
     from ..models import get_model
 
     robot = load_robot_argument(args)
+    noise = covariance_options(args, robot)
     tool = None if args.tool_offset is None else parse_vector(args.tool_offset, 3, "--tool-offset")
     direction = None if args.direction is None else parse_vector(args.direction, 3, "--direction")
     if args.prior == "direction" and direction is None:
@@ -162,8 +192,11 @@ def run(args: argparse.Namespace) -> int:
 
     rows = np.flatnonzero(found)
     try:
-        est = estimate_wrench(robot, psi[rows], tau[rows], prior=args.prior, tool_offset=tool,
-                              direction=direction)
+        kw = dict(prior=args.prior, tool_offset=tool, direction=direction)
+        if noise is None:
+            est, cov = estimate_wrench(robot, psi[rows], tau[rows], **kw), None
+        else:
+            est, cov = estimate_with_covariance(robot, psi[rows], tau[rows], **noise, **kw)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     finite = np.isfinite(est.wrench).all(axis=1) & np.isfinite(est.chi)
@@ -193,6 +226,19 @@ def run(args: argparse.Namespace) -> int:
         "balanced": n_read == n_written + n_rejected,
         "chi": {"min": float(chi.min()), "median": float(np.median(chi)), "max": float(chi.max())},
     }
+    cov_out = None
+    if cov is not None:
+        P, cov_ok = cov.covariance[ok], cov.valid[ok]
+        std = np.sqrt(np.maximum(np.diagonal(P, axis1=1, axis2=2), 0.0))
+        summary["covariance"] = {
+            **{k: v for k, v in noise.items()},
+            "samples_with_covariance": int(cov_ok.sum()),
+            "samples_without_covariance": int((~cov_ok).sum()),
+            "without_covariance_by_reason": dict(Counter(cov.reason[ok][~cov_ok].tolist())),
+            "median_std": (np.median(std[cov_ok], axis=0).tolist() if cov_ok.any() else None),
+            "components": list(_COMPONENTS),
+        }
+        cov_out = (P, cov_ok, std)
     if truth is not None and len(truth):
         t_index, t_found = pair_nearest(stamp[good], truth.stamp_ns,
                                         int(round(args.max_time_difference * 1e9)))
@@ -205,13 +251,18 @@ def run(args: argparse.Namespace) -> int:
                                 frame_id=frame_id),
         "/performance_index": ScalarSeries(stamp_ns=stamp[good], value=chi),
     }
+    if cov_out is not None:
+        P, cov_ok, std = cov_out
+        series["/wrench_stddev"] = WrenchSeries(stamp_ns=stamp[good][cov_ok], force=std[cov_ok, :3],
+                                                torque=std[cov_ok, 3:], frame_id=frame_id)
     staged: list[tuple[Path, Path]] = []
     try:
         staged.append((_write_text_atomic_later(summary_path, json.dumps(summary, indent=2) + "\n"),
                        summary_path))
         if args.csv:
             staged.append((_write_text_atomic_later(
-                csv_path, _csv_text(stamp[good], wrench, chi, est.rank[ok])), csv_path))
+                csv_path, _csv_text(stamp[good], wrench, chi, est.rank[ok],
+                                    None if cov_out is None else cov_out[:2])), csv_path))
         try:
             write_bag(out, series, storage=args.storage, overwrite=args.overwrite)
         except BagError as exc:
