@@ -24,6 +24,20 @@ within ``max_force / rate_limit_force`` (``max_torque / rate_limit_torque``).
 Because the saturated target and the previous output both lie inside the
 limit ball, every rate-limited step (a point on the segment between them)
 lies inside it too: the output norm never exceeds the limits.
+
+Uncertainty gate (optional, off by default: ``force_std_threshold = 0``).
+The estimator can publish the 1-sigma of each wrench component
+(``wrench_stddev``, :mod:`contwrench_ros.covariance`); the bridge takes the
+force uncertainty ``s = |[s_fx, s_fy, s_fz]|`` (the RMS length of the force
+error, sqrt of the trace of the force covariance), robot side, N.  With a
+threshold set, ``s`` above it is a safe state (FORCE_UNCERTAIN), and a
+missing, stale or invalid std is one too (STDDEV_MISSING), exactly like a
+stale wrench: the hand would otherwise feel a force that may be wrong by
+more than the threshold (typically near a singular pose or with a noisy load
+cell), so the output ramps down at the rate limit.  With
+``force_std_fade > 0`` the force target is attenuated linearly from full at
+``threshold - fade`` to zero at the threshold, so the gate does not jerk
+the hand; the torque follows the same factor (the same estimate).
 """
 
 from __future__ import annotations
@@ -67,6 +81,8 @@ class BridgeState(str, enum.Enum):
     INVALID_INPUT = 'invalid_input'     # newest sample was NaN/inf/implausible
     CHI_GATED = 'chi_gated'             # chi above chi_threshold
     CHI_MISSING = 'chi_missing'         # chi required but missing, stale or invalid
+    FORCE_UNCERTAIN = 'force_uncertain'  # force std above force_std_threshold
+    STDDEV_MISSING = 'stddev_missing'   # std gate on, but the std missing, stale or invalid
 
     @property
     def is_safe_state(self) -> bool:
@@ -194,11 +210,16 @@ class BridgeConfig:
     rotation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
     start_enabled: bool = False
     max_input_magnitude: float = DEFAULT_MAX_INPUT_MAGNITUDE
+    force_std_threshold: float = 0.0  # N, robot side; 0 = no uncertainty gate
+    force_std_fade: float = 0.0       # N below the threshold over which the output fades out
 
     def __post_init__(self) -> None:
         for name in ('force_scale', 'torque_scale', 'deadband_force', 'deadband_torque',
-                     'filter_cutoff', 'chi_threshold'):
+                     'filter_cutoff', 'chi_threshold', 'force_std_threshold', 'force_std_fade'):
             _check_non_negative(name, getattr(self, name))
+        if self.force_std_fade > self.force_std_threshold:
+            raise ValueError(f'force_std_fade must not exceed force_std_threshold '
+                             f'({self.force_std_fade!r} > {self.force_std_threshold!r})')
         for name in ('max_force', 'max_torque', 'rate_limit_force', 'rate_limit_torque',
                      'input_timeout', 'max_input_magnitude'):
             _check_non_negative(name, getattr(self, name), positive=True)
@@ -227,7 +248,7 @@ class HapticBridge:
     """
 
     REJECTION_REASONS = ('non_finite', 'implausible', 'bad_shape', 'bad_stamp',
-                         'out_of_order', 'future_stamp', 'chi_invalid')
+                         'out_of_order', 'future_stamp', 'chi_invalid', 'stddev_invalid')
 
     def __init__(self, config: BridgeConfig | None = None, *,
                  future_tolerance: float = 0.01) -> None:
@@ -246,6 +267,9 @@ class HapticBridge:
         self._chi: float | None = None
         self._chi_stamp: float | None = None
         self._chi_invalid = False
+        self._force_std: float | None = None
+        self._std_stamp: float | None = None
+        self._std_invalid = False
         self._filtered_force = np.zeros(3)  # master side, after scale
         self._filtered_torque = np.zeros(3)
         self._output_force = np.zeros(3)
@@ -321,6 +345,44 @@ class HapticBridge:
         self._chi_invalid = False
         return InputVerdict(True, 'ok')
 
+    def update_stddev(self, stamp: float, force_std: Sequence[float]) -> InputVerdict:
+        """Offer the 1-sigma of the force ``[s_fx, s_fy, s_fz]`` (N, robot side) valid at ``stamp`` (s).
+
+        A std with NaN, inf, a negative or implausibly large component, or
+        not three numbers, is rejected (``stddev_invalid``) and, with the
+        gate on, holds the bridge in STDDEV_MISSING until a valid one arrives.
+        """
+        try:
+            s = np.asarray(force_std, dtype=float).reshape(3)
+            stamp = float(stamp)
+        except (TypeError, ValueError):
+            self._std_invalid = True
+            return self._reject('stddev_invalid')
+        if not (math.isfinite(stamp) and np.all(np.isfinite(s)) and np.all(s >= 0.0)
+                and np.all(s <= self.config.max_input_magnitude)):
+            self._std_invalid = True
+            return self._reject('stddev_invalid')
+        self._force_std = float(np.linalg.norm(s))
+        self._std_stamp = stamp
+        self._std_invalid = False
+        return InputVerdict(True, 'ok')
+
+    @property
+    def force_std(self) -> float | None:
+        """Latest valid force uncertainty ``|[s_fx, s_fy, s_fz]|`` (N), or None."""
+        return self._force_std
+
+    def uncertainty_factor(self) -> float:
+        """Attenuation in [0, 1] from the force std (1 without the gate or below the fade band)."""
+        cfg = self.config
+        if cfg.force_std_threshold <= 0.0 or self._force_std is None:
+            return 1.0
+        if self._force_std > cfg.force_std_threshold:
+            return 0.0
+        if cfg.force_std_fade <= 0.0:
+            return 1.0
+        return min(1.0, (cfg.force_std_threshold - self._force_std) / cfg.force_std_fade)
+
     def set_enabled(self, enabled: bool) -> None:
         """Clutch: when disabled the output ramps to zero; when enabled it ramps in."""
         enabled = bool(enabled)
@@ -373,6 +435,12 @@ class HapticBridge:
                 return BridgeState.CHI_MISSING
             if self._chi > cfg.chi_threshold:
                 return BridgeState.CHI_GATED
+        if cfg.force_std_threshold > 0.0:
+            if (self._std_invalid or self._std_stamp is None
+                    or now - self._std_stamp > cfg.input_timeout):
+                return BridgeState.STDDEV_MISSING
+            if self._force_std > cfg.force_std_threshold:
+                return BridgeState.FORCE_UNCERTAIN
         return BridgeState.ACTIVE
 
     # -------------------------------------------------------------------- tick
@@ -397,14 +465,17 @@ class HapticBridge:
             self._sample_stamp = None
             self._chi_stamp = None
             self._chi = None
+            self._std_stamp = None
+            self._force_std = None
             dt = 0.0
         self._last_step_time = now
         state = self.classify(now)
 
         if state is BridgeState.ACTIVE:
-            target_f = cfg.force_scale * apply_deadband(
+            fade = self.uncertainty_factor()
+            target_f = fade * cfg.force_scale * apply_deadband(
                 self._rotation @ self._sample_force, cfg.deadband_force)
-            target_t = cfg.torque_scale * apply_deadband(
+            target_t = fade * cfg.torque_scale * apply_deadband(
                 self._rotation @ self._sample_torque, cfg.deadband_torque)
             alpha = first_order_alpha(cfg.filter_cutoff, dt)
             self._filtered_force = self._filtered_force + alpha * (target_f - self._filtered_force)

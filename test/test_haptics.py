@@ -405,3 +405,88 @@ def test_clock_jump_backwards_forgets_input_and_ramps_down():
     out = bridge.step(1.0 + TICK)
     assert out.state is BridgeState.NO_INPUT
     assert out.force[0] == pytest.approx(1.0 - 10.0 * TICK)
+
+
+# --------------------------------------------------------------------------
+# Uncertainty gate on the force std (wrench_stddev), off by default
+# --------------------------------------------------------------------------
+
+def test_force_std_gate_is_off_by_default():
+    bridge = HapticBridge(plain())
+    assert bridge.config.force_std_threshold == 0.0
+    bridge.step(0.0)
+    bridge.update_stddev(0.001, [50.0, 50.0, 50.0])  # huge, ignored without a threshold
+    bridge.update_input(0.001, [1.0, 0, 0], [0, 0, 0], now=0.001)
+    out = bridge.step(0.001)
+    assert out.state is BridgeState.ACTIVE and out.force[0] == pytest.approx(1.0)
+
+
+def test_uncertain_force_ramps_down_like_a_stale_one():
+    bridge = HapticBridge(plain(force_std_threshold=0.1, rate_limit_force=10.0))
+    bridge.step(0.0)
+    t = 0.0
+    for _ in range(150):  # ramps in at 10 N/s
+        t += TICK
+        bridge.update_input(t, [1.0, 0, 0], [0, 0, 0.01], now=t)
+        bridge.update_stddev(t, [0.03, 0.04, 0.0])  # |s| = 0.05 N
+        out = bridge.step(t)
+    assert out.state is BridgeState.ACTIVE and out.force[0] == pytest.approx(1.0)
+    assert bridge.force_std == pytest.approx(0.05)
+    t += TICK
+    bridge.update_input(t, [1.0, 0, 0], [0, 0, 0.01], now=t)
+    bridge.update_stddev(t, [0.06, 0.08, 0.0])  # |s| = 0.1 N: at the threshold, still active
+    assert bridge.step(t).state is BridgeState.ACTIVE
+    t += TICK
+    bridge.update_input(t, [1.0, 0, 0], [0, 0, 0.01], now=t)
+    bridge.update_stddev(t, [0.09, 0.0, 0.0001])
+    bridge.update_stddev(t + 1e-4, [0.0, 0.2, 0.0])  # the newest std counts
+    out = bridge.step(t)
+    assert out.state is BridgeState.FORCE_UNCERTAIN and out.state.is_safe_state
+    assert out.force[0] == pytest.approx(1.0 - 10.0 * TICK)  # ramped at the rate limit, not cut
+    for _ in range(200):
+        t += TICK
+        out = bridge.step(t)
+    assert np.all(out.force == 0.0) and np.all(out.torque == 0.0)
+
+
+def test_missing_stale_or_invalid_std_is_a_safe_state_when_gated():
+    bridge = HapticBridge(plain(force_std_threshold=0.1))
+    bridge.step(0.0)
+    bridge.update_input(0.001, [1.0, 0, 0], [0, 0, 0], now=0.001)
+    assert bridge.step(0.001).state is BridgeState.STDDEV_MISSING  # none yet
+    assert bridge.update_stddev(0.001, [0.01, 0.01, 0.01]).accepted
+    assert bridge.step(0.002).state is BridgeState.ACTIVE
+    for bad in ([math.nan, 0, 0], [-0.01, 0, 0], [0.01, 0.01], [math.inf, 0, 0]):
+        verdict = bridge.update_stddev(0.003, bad)
+        assert not verdict.accepted and verdict.reason == 'stddev_invalid'
+        assert bridge.step(0.003).state is BridgeState.STDDEV_MISSING
+    assert bridge.rejection_counts['stddev_invalid'] == 4
+    bridge.update_stddev(0.004, [0.01, 0.0, 0.0])
+    bridge.update_input(0.2, [1.0, 0, 0], [0, 0, 0], now=0.2)
+    assert bridge.step(0.2).state is BridgeState.STDDEV_MISSING  # std older than input_timeout
+
+
+def test_fade_attenuates_force_and_torque_linearly_below_the_threshold():
+    bridge = HapticBridge(plain(force_std_threshold=0.2, force_std_fade=0.1))
+    bridge.step(0.0)
+    t = 0.0
+    for s, factor in ((0.05, 1.0), (0.1, 1.0), (0.125, 0.75), (0.15, 0.5), (0.19, 0.1), (0.2, 0.0)):
+        t += TICK
+        bridge.update_input(t, [1.0, 0, 0], [0, 0.02, 0], now=t)
+        bridge.update_stddev(t, [s, 0.0, 0.0])
+        assert bridge.uncertainty_factor() == pytest.approx(factor)
+        out = bridge.step(t)
+        assert out.state is BridgeState.ACTIVE
+        assert out.force[0] == pytest.approx(factor) and out.torque[1] == pytest.approx(0.02 * factor)
+
+
+@pytest.mark.parametrize('values, words', [
+    (dict(force_std_threshold=-1.0), ['force_std_threshold']),
+    (dict(force_std_threshold=math.nan), ['force_std_threshold']),
+    (dict(force_std_threshold=0.1, force_std_fade=0.2), ['force_std_fade', 'force_std_threshold']),
+])
+def test_bad_std_gate_settings_name_the_parameter(values, words):
+    with pytest.raises(ValueError) as info:
+        BridgeConfig(**values)
+    for w in words:
+        assert w in str(info.value)
