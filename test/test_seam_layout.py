@@ -23,7 +23,7 @@ SOURCE = REPO / "contwrench_ros"
 FLOORS = {
     0: {"robot", "bags", "haptics", "linalg", "processes", "pairing"},
     1: {"models", "kinematics", "statics", "inverse_kinematics"},
-    2: {"estimation", "priors", "parallel"},
+    2: {"estimation", "priors", "parallel", "covariance"},
     3: {"simulation", "scenarios", "phantom", "lab_recordings"},
     4: {"experiments", "palpation", "calibration", "plots", "robot_markers"},
     5: {"cli", "commands", "nodes", "recordings", "__main__", "demo"},
