@@ -214,3 +214,31 @@ def test_noise_covariance_forms():
     np.testing.assert_array_equal(noise_covariance(0.5, 3, "x"), 0.25 * np.eye(3))
     np.testing.assert_array_equal(noise_covariance([1, 2, 3], 3, "x"), np.diag([1.0, 4.0, 9.0]))
     assert CONFIGURATION_STEP == pytest.approx(6.06e-6, rel=1e-2)
+
+
+def test_a_model_with_its_own_estimate_gets_both_maps_by_differences(robot):
+    """The path for models not linear in W (the rod): central differences of their estimate, here of a
+    model whose estimate is the constant-curvature one, so both maps must match the linear path."""
+    cc = get_model("constant_curvature")
+
+    class ViaEstimate(Model):
+        name = "cc_via_estimate"
+
+        @staticmethod
+        def estimate(robot, psi, tau, *, prior, prior_options, tool_offset, rcond, subtract_offsets):
+            return estimate_wrench(robot, psi, tau, prior=prior, prior_options=prior_options,
+                                   tool_offset=tool_offset, rcond=rcond, subtract_offsets=subtract_offsets,
+                                   model=cc)
+
+        def check(self, robot, psi, tau=None):
+            return cc.check(robot, psi, tau)
+
+    rng = np.random.default_rng(12)
+    psi, tau = _poses(robot, 3, rng), rng.normal(size=(3, 9))
+    _, a = estimate_with_covariance(robot, psi, tau, 0.1, 1e-3)
+    _, b = estimate_with_covariance(robot, psi, tau, 0.1, 1e-3, model=ViaEstimate())
+    assert b.valid.all()
+    np.testing.assert_allclose(b.joint_force_map, a.joint_force_map, rtol=0,
+                               atol=1e-8 * np.abs(a.joint_force_map).max())  # W linear in tau: rounding only
+    np.testing.assert_allclose(b.configuration_map, a.configuration_map, rtol=0,
+                               atol=1e-6 * np.abs(a.configuration_map).max())
