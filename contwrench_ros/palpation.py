@@ -1,32 +1,9 @@
 """Experiment II of Xu & Simaan (2010), Section V-B: palpation and a surface-stiffness map.
 
-Phantom
--------
-:class:`Phantom` is a smooth two-lobed dome (like a prostate's lobe pair,
-with a shallow median groove) facing the robot: in {b1} the tissue surface is
-``z = apex_z + height - h(x - cx, y - cy)``, so the dome's top is nearest to the
-robot and the tissue lies at larger z.  ``h`` is
-``height (1 - rho^2)^2 (1 - groove exp(-(x'/(groove_width a))^2))`` with
-``rho^2 = (x'/a)^2 + (y'/b)^2``.  The scanned area is ``scan_size`` (50 x 40
-mm as in the paper) around the centre.  Soft tissue has ``soft_stiffness``
-(N/m); a hard nodule at ``nodule_center`` (phantom coordinates) adds
-``(hard - soft) exp(-(d / nodule_radius)^2)``.
-
-Contact model: the probe tip at P penetrates the surface by
-``pen = max(0, dz cos(slope))`` (``dz`` the height of P beyond the surface
-point straight above or below it, ``cos(slope)`` from the surface normal
-there; exact to first order in the depth) and the tissue pushes back along its
-outward normal with ``f = stiffness(P) pen`` (a linear spring per point, the
-paper's "stiffness = resistance force over probed depth").
-
-Trajectory
-----------
-A boustrophedon raster of ``grid`` points over the scan area.  At each point
-the probe approaches along the surface normal from ``clearance`` outside the
-surface, presses to ``depth``, holds, retracts, and moves to the next point
-(four equal phases).  The configurations at the keyframes come from the IK of
-:mod:`contwrench_ros.inverse_kinematics` (tip position + probe along the
-normal), in between psi is interpolated with a smooth step.
+The simulated phantom (a two-lobed dome with a hard nodule), its contact
+model and the raster scan live in the simulation floor,
+:mod:`contwrench_ros.phantom`; they are re-exported here.  This module is the
+analysis of a recording.
 
 Stiffness map
 -------------
