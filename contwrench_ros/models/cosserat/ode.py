@@ -17,16 +17,48 @@ carried instead of v so that ``K_se e`` keeps its digits (EA ~ 1e4 N).
 
 Every call integrates K trajectories at once (vectorized over samples and
 the finite-difference columns of the shooting Jacobian).
+
+Two implementations of the same pass: the compiled one of :mod:`.jit`
+(numba), used when numba imports, and the numpy one below, the general path
+(it also records the path for :meth:`shape`).  ``CONTWRENCH_NO_JIT=1`` in
+the environment forces the numpy path; without numba the model says so once
+(a logging warning) and runs on numpy.
 """
 from __future__ import annotations
 
+import logging
+import os
 from typing import NamedTuple
 
 import numpy as np
 
 from .section import RodSections
 
-__all__ = ["Shot", "shoot", "DEFAULT_STEPS"]
+__all__ = ["Shot", "shoot", "DEFAULT_STEPS", "jit_enabled", "NO_JIT_ENV"]
+
+NO_JIT_ENV = "CONTWRENCH_NO_JIT"
+_LOG = logging.getLogger(__name__)
+_JIT: list = []  # [module or None, reason] once the import was tried
+
+
+def _jit_module():
+    """The compiled kernels (:mod:`.jit`), or None when numba is unavailable (said once)."""
+    if not _JIT:
+        try:
+            from . import jit as mod
+            _JIT[:] = [mod, ""]
+        except Exception as exc:  # ImportError, or numba's RuntimeError when no cache locator works
+            _JIT[:] = [None, f"{type(exc).__name__}: {exc}"]
+            _LOG.warning("contwrench_ros.models.cosserat: the compiled fast path is unavailable (%s); "
+                         "the rod model runs on numpy, 10-100x slower", _JIT[1])
+    return _JIT[0]
+
+
+def jit_enabled() -> bool:
+    """True when :func:`shoot` uses the compiled kernel (numba imports and CONTWRENCH_NO_JIT is not set)."""
+    if os.environ.get(NO_JIT_ENV, "").strip() not in ("", "0"):
+        return False
+    return _jit_module() is not None
 
 DEFAULT_STEPS = 64
 MAX_STRAIN = 0.5  # |v - e3| beyond this the rod is torn apart: a load beyond the model's range
@@ -151,6 +183,12 @@ def _end_loads(e, u, kse, kbt, T, ends):
 def shoot(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int = DEFAULT_STEPS,
           record: bool = False) -> Shot:
     """Integrate from the base internal wrench ``base`` (K, 6) = [n(0); m(0)] under tau (K, 3n)."""
+    if not record and jit_enabled():
+        mod = _JIT[0]
+        T_all = np.ascontiguousarray(-np.asarray(tau, float))
+        W, P, Rs, q, ok = mod.shoot_kernel(*mod.pack_sections(sec), T_all,
+                                           np.ascontiguousarray(base, dtype=float), int(steps))
+        return Shot(W, P, Rs, q, ok, None)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         return _shoot(sec, tau, base, steps, record)
 

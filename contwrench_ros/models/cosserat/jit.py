@@ -1,0 +1,327 @@
+"""Compiled (numba) shooting pass: the private fast path of :func:`.ode.shoot`.
+
+The same computation as the numpy path of :mod:`.ode`, written per
+trajectory with scalar loops so that numba compiles it to machine code: the
+Rucker & Webster right-hand side (IEEE T-RO 27(6), 2011, straight routing),
+
+    [K_se + A, G; G^T, K_bt + H] [e'; u'] = [d; c]
+
+assembled as ``K + sum_g c_g Q_g - sum_g c_g z_g z_g^T`` (see :mod:`.ode`)
+and solved by Gaussian elimination with partial pivoting written out for
+6x6; fixed-step RK4 over every segment with the junction conditions (the
+point loads of the backbones that end at a disk); the tip wrench W, the end
+disks and the backbone path-length changes q.  Every trajectory (sample or
+finite-difference column) is integrated in one compiled loop.
+
+Compiled with ``cache=True`` (the machine code is stored next to this file,
+or in numba's user cache directory when that is not writable) and
+``error_model='numpy'`` (a division by zero gives inf/NaN as in numpy, which
+ends as ``ok = False``, never as an exception).  Importing this module
+imports numba; :mod:`.ode` does so only on the first pass.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = ["pack_sections", "shoot_kernel"]
+
+MAX_STRAIN = 0.5
+MAX_BEND_PER_SEGMENT = 2.0 * math.pi
+
+
+def pack_sections(sec) -> tuple:
+    """The rod's sections as plain arrays for the kernel (cached on ``sec``)."""
+    cached = getattr(sec, "_jit_pack", None)
+    if cached is not None:
+        return cached
+    n = sec.n
+    gmax = max(g.shape[0] for g in sec.groups)
+    stiff = np.empty((n, 6))
+    groups = np.zeros((n, gmax, 3))
+    gcount = np.empty(n, np.int64)
+    members = np.zeros((n, 3 * n, gmax))
+    ending = np.empty((n, 3, 3))
+    fext = np.zeros((n, 3))
+    hasf = np.zeros(n, np.bool_)
+    for k in range(n):
+        EI, GJ, EA, GA = sec.stiffness[k]
+        stiff[k] = (GA, GA, EA, EI, EI, GJ)
+        G = sec.groups[k].shape[0]
+        gcount[k] = G
+        groups[k, :G] = sec.groups[k]
+        members[k, :, :G] = sec.members[k]
+        ending[k] = sec.ending[k]
+        if sec.gamma[k] != 0.0 and np.any(sec.gravity):
+            fext[k] = sec.gamma[k] * sec.gravity
+            hasf[k] = True
+    out = (stiff, groups, gcount, members, ending, np.asarray(sec.lengths, float), fext, hasf)
+    object.__setattr__(sec, "_jit_pack", out)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _solve6(M, b, x):
+    """x = M^-1 b for a 6x6 M (Gaussian elimination, partial pivoting; M and b are overwritten)."""
+    for col in range(6):
+        piv = col
+        big = abs(M[col, col])
+        for r in range(col + 1, 6):
+            a = abs(M[r, col])
+            if a > big:
+                big = a
+                piv = r
+        if piv != col:
+            for c in range(col, 6):
+                tmp = M[col, c]
+                M[col, c] = M[piv, c]
+                M[piv, c] = tmp
+            tmp = b[col]
+            b[col] = b[piv]
+            b[piv] = tmp
+        d = M[col, col]
+        for r in range(col + 1, 6):
+            f = M[r, col] / d
+            if f != 0.0:
+                for c in range(col + 1, 6):
+                    M[r, c] -= f * M[col, c]
+                b[r] -= f * b[col]
+    for r in range(5, -1, -1):
+        s = b[r]
+        for c in range(r + 1, 6):
+            s -= M[r, c] * x[c]
+        x[r] = s / M[r, r]
+
+
+@njit(cache=True, error_model="numpy")
+def _derivative(y, G, rg, Tg, kse, kbt, f, hasf, dy, M, rhs, x, z):
+    """dy/ds of one state y (18 + G) under the group tensions Tg (G)."""
+    e0, e1, e2 = y[12], y[13], y[14]
+    u0, u1, u2 = y[15], y[16], y[17]
+    v0, v1, v2 = e0, e1, e2 + 1.0
+    for i in range(6):
+        rhs[i] = 0.0
+        for j in range(6):
+            M[i, j] = 0.0
+    M[0, 0], M[1, 1], M[2, 2] = kse[0], kse[1], kse[2]
+    M[3, 3], M[4, 4], M[5, 5] = kbt[0], kbt[1], kbt[2]
+    for g in range(G):
+        r0, r1, r2 = rg[g, 0], rg[g, 1], rg[g, 2]
+        q0 = v0 + (u1 * r2 - u2 * r1)
+        q1 = v1 + (u2 * r0 - u0 * r2)
+        q2 = v2 + (u0 * r1 - u1 * r0)
+        nq = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        t0, t1, t2 = q0 / nq, q1 / nq, q2 / nq
+        c = Tg[g] / nq
+        dy[18 + g] = nq
+        # c Q_g, Q_g = [I, -r^; r^, |r|^2 I - r r^T]
+        M[0, 0] += c
+        M[1, 1] += c
+        M[2, 2] += c
+        M[0, 4] += c * r2
+        M[0, 5] -= c * r1
+        M[1, 3] -= c * r2
+        M[1, 5] += c * r0
+        M[2, 3] += c * r1
+        M[2, 4] -= c * r0
+        M[4, 0] += c * r2
+        M[5, 0] -= c * r1
+        M[3, 1] -= c * r2
+        M[5, 1] += c * r0
+        M[3, 2] += c * r1
+        M[4, 2] -= c * r0
+        rr = r0 * r0 + r1 * r1 + r2 * r2
+        M[3, 3] += c * (rr - r0 * r0)
+        M[4, 4] += c * (rr - r1 * r1)
+        M[5, 5] += c * (rr - r2 * r2)
+        M[3, 4] -= c * r0 * r1
+        M[4, 3] -= c * r0 * r1
+        M[3, 5] -= c * r0 * r2
+        M[5, 3] -= c * r0 * r2
+        M[4, 5] -= c * r1 * r2
+        M[5, 4] -= c * r1 * r2
+        # - c z z^T, z = [t; r x t]
+        z[0], z[1], z[2] = t0, t1, t2
+        z[3] = r1 * t2 - r2 * t1
+        z[4] = r2 * t0 - r0 * t2
+        z[5] = r0 * t1 - r1 * t0
+        for i in range(6):
+            ci = c * z[i]
+            for j in range(6):
+                M[i, j] -= ci * z[j]
+        # a_g = c (w - t (t . w)), w = u x q; rhs -= [a; r x a]
+        w0 = u1 * q2 - u2 * q1
+        w1 = u2 * q0 - u0 * q2
+        w2 = u0 * q1 - u1 * q0
+        tw = t0 * w0 + t1 * w1 + t2 * w2
+        a0 = c * (w0 - t0 * tw)
+        a1 = c * (w1 - t1 * tw)
+        a2 = c * (w2 - t2 * tw)
+        rhs[0] -= a0
+        rhs[1] -= a1
+        rhs[2] -= a2
+        rhs[3] -= r1 * a2 - r2 * a1
+        rhs[4] -= r2 * a0 - r0 * a2
+        rhs[5] -= r0 * a1 - r1 * a0
+    n0, n1, n2 = e0 * kse[0], e1 * kse[1], e2 * kse[2]
+    m0, m1, m2 = u0 * kbt[0], u1 * kbt[1], u2 * kbt[2]
+    rhs[0] -= u1 * n2 - u2 * n1
+    rhs[1] -= u2 * n0 - u0 * n2
+    rhs[2] -= u0 * n1 - u1 * n0
+    rhs[3] -= (u1 * m2 - u2 * m1) + (v1 * n2 - v2 * n1)
+    rhs[4] -= (u2 * m0 - u0 * m2) + (v2 * n0 - v0 * n2)
+    rhs[5] -= (u0 * m1 - u1 * m0) + (v0 * n1 - v1 * n0)
+    if hasf:  # rhs[:3] -= R^T f
+        for i in range(3):
+            rhs[i] -= y[3 + i] * f[0] + y[6 + i] * f[1] + y[9 + i] * f[2]
+    for i in range(3):  # p' = R v; row i of R' = R u^ is (row i of R) x u
+        a, b, c3 = y[3 + 3 * i], y[4 + 3 * i], y[5 + 3 * i]
+        dy[i] = a * v0 + b * v1 + c3 * v2
+        dy[3 + 3 * i] = b * u2 - c3 * u1
+        dy[4 + 3 * i] = c3 * u0 - a * u2
+        dy[5 + 3 * i] = a * u1 - b * u0
+    _solve6(M, rhs, x)
+    for i in range(6):
+        dy[12 + i] = x[i]
+
+
+@njit(cache=True, error_model="numpy")
+def shoot_kernel(stiff, groups, gcount, members, ending, lengths, fext, hasf, T_all, base, steps):
+    """RK4 over all segments for K trajectories; returns (W, disk positions, disk rotations, q, ok)."""
+    K = base.shape[0]
+    n = lengths.shape[0]
+    nj = 3 * n
+    gmax = groups.shape[1]
+    S = 18 + gmax
+    W = np.empty((K, 6))
+    P = np.empty((K, n, 3))
+    Rs = np.empty((K, n, 3, 3))
+    q = np.zeros((K, nj))
+    ok = np.ones(K, np.bool_)
+    y = np.empty(S)
+    yt = np.empty(S)
+    k1 = np.empty(S)
+    k2 = np.empty(S)
+    k3 = np.empty(S)
+    k4 = np.empty(S)
+    M = np.empty((6, 6))
+    rhs = np.empty(6)
+    x = np.empty(6)
+    z = np.empty(6)
+    Tg = np.empty(gmax)
+    for kk in range(K):
+        for i in range(S):
+            y[i] = 0.0
+        y[3], y[7], y[11] = 1.0, 1.0, 1.0
+        for i in range(3):
+            y[12 + i] = base[kk, i] / stiff[0, i]
+            y[15 + i] = base[kk, 3 + i] / stiff[0, 3 + i]
+        alive = True
+        for seg in range(n):
+            G = gcount[seg]
+            L = lengths[seg]
+            h = L / steps
+            kse = stiff[seg, 0:3]
+            kbt = stiff[seg, 3:6]
+            rg = groups[seg]
+            f = fext[seg]
+            hf = hasf[seg]
+            m = 18 + G
+            for g in range(G):
+                s = 0.0
+                for j in range(nj):
+                    s += T_all[kk, j] * members[seg, j, g]
+                Tg[g] = s
+            for _ in range(steps):
+                _derivative(y, G, rg, Tg, kse, kbt, f, hf, k1, M, rhs, x, z)
+                for i in range(m):
+                    yt[i] = y[i] + (0.5 * h) * k1[i]
+                _derivative(yt, G, rg, Tg, kse, kbt, f, hf, k2, M, rhs, x, z)
+                for i in range(m):
+                    yt[i] = y[i] + (0.5 * h) * k2[i]
+                _derivative(yt, G, rg, Tg, kse, kbt, f, hf, k3, M, rhs, x, z)
+                for i in range(m):
+                    yt[i] = y[i] + h * k3[i]
+                _derivative(yt, G, rg, Tg, kse, kbt, f, hf, k4, M, rhs, x, z)
+                for i in range(m):
+                    y[i] = y[i] + (h / 6.0) * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+            finite = True
+            for i in range(m):
+                if not math.isfinite(y[i]):
+                    finite = False
+            if not finite:  # nothing sensible follows: stop this trajectory
+                alive = False
+                break
+            for i in range(3):
+                P[kk, seg, i] = y[i]
+                for j in range(3):
+                    Rs[kk, seg, i, j] = y[3 + 3 * i + j]
+            e0, e1, e2 = y[12], y[13], y[14]
+            u0, u1, u2 = y[15], y[16], y[17]
+            emax = max(abs(e0), max(abs(e1), abs(e2)))
+            if not (emax < MAX_STRAIN and math.sqrt(u0 * u0 + u1 * u1 + u2 * u2) * L < MAX_BEND_PER_SEGMENT):
+                ok[kk] = False
+            for j in range(nj):
+                s = 0.0
+                cnt = 0.0
+                for g in range(G):
+                    s += y[18 + g] * members[seg, j, g]
+                    cnt += members[seg, j, g]
+                q[kk, j] += s - L * cnt
+            # the rod's wrench on the distal side of the disk: + the backbones that end there
+            v0, v1, v2 = e0, e1, e2 + 1.0
+            nb0, nb1, nb2 = e0 * kse[0], e1 * kse[1], e2 * kse[2]
+            mb0, mb1, mb2 = u0 * kbt[0], u1 * kbt[1], u2 * kbt[2]
+            sn0 = sn1 = sn2 = 0.0
+            sm0 = sm1 = sm2 = 0.0
+            for i in range(3):
+                r0, r1, r2 = ending[seg, i, 0], ending[seg, i, 1], ending[seg, i, 2]
+                q0 = v0 + (u1 * r2 - u2 * r1)
+                q1 = v1 + (u2 * r0 - u0 * r2)
+                q2 = v2 + (u0 * r1 - u1 * r0)
+                nq = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+                T = T_all[kk, 3 * seg + i]
+                f0, f1, f2 = T * (q0 / nq), T * (q1 / nq), T * (q2 / nq)
+                sn0 += f0
+                sn1 += f1
+                sn2 += f2
+                sm0 += r1 * f2 - r2 * f1
+                sm1 += r2 * f0 - r0 * f2
+                sm2 += r0 * f1 - r1 * f0
+            nb0, nb1, nb2 = nb0 + sn0, nb1 + sn1, nb2 + sn2
+            mb0, mb1, mb2 = mb0 + sm0, mb1 + sm1, mb2 + sm2
+            if seg + 1 < n:
+                for i in range(18, S):
+                    y[i] = 0.0
+                y[12] = nb0 / stiff[seg + 1, 0]
+                y[13] = nb1 / stiff[seg + 1, 1]
+                y[14] = nb2 / stiff[seg + 1, 2]
+                y[15] = mb0 / stiff[seg + 1, 3]
+                y[16] = mb1 / stiff[seg + 1, 4]
+                y[17] = mb2 / stiff[seg + 1, 5]
+            else:
+                for i in range(3):
+                    a, b, c = y[3 + 3 * i], y[4 + 3 * i], y[5 + 3 * i]
+                    W[kk, i] = a * nb0 + b * nb1 + c * nb2
+                    W[kk, 3 + i] = a * mb0 + b * mb1 + c * mb2
+        if not alive:
+            ok[kk] = False
+            for i in range(6):
+                W[kk, i] = np.nan
+            for j in range(nj):
+                q[kk, j] = np.nan
+            for s2 in range(n):
+                for i in range(3):
+                    P[kk, s2, i] = np.nan
+                    for j in range(3):
+                        Rs[kk, s2, i, j] = np.nan
+            continue
+        for i in range(6):
+            if not math.isfinite(W[kk, i]):
+                ok[kk] = False
+        for j in range(nj):
+            if not math.isfinite(q[kk, j]):
+                ok[kk] = False
+    return W, P, Rs, q, ok
