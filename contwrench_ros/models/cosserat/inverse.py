@@ -27,7 +27,7 @@ import numpy as np
 from .ode import DEFAULT_STEPS
 from .outputs import relative_rotations, tilt_from_psi, tilt_from_rotations
 from .section import RodSections
-from .shooting import base_columns, jacobian_pass, scales, solve_base, straight_guess, tau_columns
+from .shooting import base_columns, jacobian_pass, nominal_pass, scales, solve_base, straight_guess, tau_pass
 
 __all__ = ["solve_inverse", "PRIORS", "MAX_ITERATIONS", "STEP_TOL"]
 
@@ -76,18 +76,37 @@ def _tilts(rotations: np.ndarray) -> np.ndarray:
     return tilt_from_rotations(relative_rotations(rotations))
 
 
-def _linearize(ps, target, tool_offset, prior, direction, s):
-    """(S, P, W, r, cost, db/dW) of a pass's nominal trajectories."""
-    W = ps.wrench[:, 0]
+def _nominal(W, rotations, target, tool_offset, prior, direction) -> dict:
+    """The nominal part of the state: W, tilts, prior map P, residual r and cost."""
+    tilt = _tilts(rotations[:, None])[:, 0]
+    T = _reference_map(rotations[:, -1], tool_offset)
+    r = target - tilt
+    return {"W": W, "tilt": tilt, "T": T, "P": _prior_map(T, prior, direction), "r": r,
+            "cost": np.sum(r * r, axis=1)}
+
+
+def _linearize(ps, s) -> dict:
+    """Sensitivities of a Jacobian pass: dW/db, dw/db, S = dw/dW and db/dW."""
     tilt = _tilts(ps.rotations)
     dW_db = base_columns(ps.wrench, ps.h)
     ok = np.abs(np.linalg.det(dW_db * s[None, :, None] / s[None, None, :])) > 1e-300
     db_dW = np.linalg.inv(np.where(ok[:, None, None], dW_db, np.eye(6)))
-    S = base_columns(tilt, ps.h) @ db_dW
-    T = _reference_map(ps.rotations[:, 0, -1], tool_offset)
-    P = _prior_map(T, prior, direction)
-    r = target - tilt[:, 0]
-    return [S, P, W, r, np.sum(r * r, axis=1), db_dW]
+    dw_db = base_columns(tilt, ps.h)
+    return {"S": dw_db @ db_dW, "db_dW": db_dW, "dw_db": dw_db, "dW_db": dW_db}
+
+
+def _full(ps, target, tool_offset, prior, direction, s) -> dict:
+    state = _nominal(ps.wrench[:, 0], ps.rotations[:, 0], target, tool_offset, prior, direction)
+    state.update(_linearize(ps, s))
+    return state
+
+
+def _put_rows(cur: dict, rows, new: dict, pick=slice(None)) -> None:
+    for key, val in new.items():
+        cur[key][rows] = val[pick]
+
+
+CHORD_CONTRACTION = 0.1  # keep S while a step cuts the tilt residual norm at least this much
 
 
 def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, prior: str = "min_norm",
@@ -121,12 +140,13 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     if not ps.ok.all():
         failed[~ps.ok] = True
         reason[~ps.ok] = "load beyond range: the rod leaves the model's range at the starting point"
-    cur = _linearize(ps, target, tool_offset, prior, direction, s)
+    cur = _full(ps, target, tool_offset, prior, direction, s)
+    fresh = np.ones(N, bool)  # S computed at the current b (else: kept from a point before, chord steps)
     for it in range(max_iterations):
         act = np.flatnonzero(~converged & ~failed)
         if act.size == 0:
             break
-        S, P, W, r, cost, db_dW = (c[act] for c in cur)
+        S, P, W, r, db_dW = (cur[key][act] for key in ("S", "P", "W", "r", "db_dW"))
         A = S @ P
         rhs = r + np.einsum("kij,kj->ki", S, W)
         if damped:
@@ -150,17 +170,23 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
         if act.size == 0:
             break
         trial = b[act] + np.einsum("kij,kj->ki", db_dW[~small], dW)
-        tp = jacobian_pass(sec, tau[act], trial, steps)
-        new = _linearize(tp, target[act], tool_offset, prior, direction, s)
-        better = tp.ok & (new[4] <= cur[4][act] * (1.0 + 1e-12) + 1e-30) if damped else tp.ok
+        tp = nominal_pass(sec, tau[act], trial, steps)  # a trial needs no Jacobian columns
+        new = _nominal(tp.wrench, tp.disk_rotations, target[act], tool_offset, prior, direction)
+        old_cost = cur["cost"][act]
+        better = tp.ok & (new["cost"] <= old_cost * (1.0 + 1e-12) + 1e-30) if damped else tp.ok
         idx = act[better]
-        stalled = idx[np.abs(new[4][better] - cur[4][idx]) <= 1e-10 * cur[4][idx]] if damped else idx[:0]
+        was_fresh = fresh[idx]
+        moved = np.abs(new["cost"][better] - old_cost[better])
+        stalled = idx[was_fresh & (moved <= 1e-10 * old_cost[better])] if damped else idx[:0]
+        contracted = new["cost"][better] < CHORD_CONTRACTION ** 2 * old_cost[better]
         b[idx] = trial[better]
-        for c, nc in zip(cur, new):
-            c[idx] = nc[better]
+        _put_rows(cur, idx, new, better)
+        fresh[idx] = False
         lam[idx] /= 3.0
         converged[stalled] = True       # least squares: the cost no longer moves
         worse = act[~better]
+        retry = worse[~fresh[worse]]    # a chord step failed: renew S at b before damping more
+        worse = worse[fresh[worse]]
         lam[worse] = np.maximum(lam[worse] * 4.0, 1e-6)
         shrink[idx] = np.minimum(1.0, 2.0 * shrink[idx])
         shrink[worse] *= 0.5            # a step out of range (Gauss-Newton branch) is halved
@@ -168,11 +194,19 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
             lost = worse[shrink[worse] < 1e-3]
             failed[lost] = True
             reason[lost] = "load beyond range: the rod leaves the model's range (strain or bending too large)"
-            continue
-        stuck = worse[lam[worse] > 1e8]
-        converged[stuck] = True         # no step reduces the residual: a (local) least-squares minimum
+        else:
+            stuck = worse[lam[worse] > 1e8]
+            converged[stuck] = True     # no step reduces the residual: a (local) least-squares minimum
+        renew = np.concatenate([idx[~contracted & ~converged[idx]], retry])
+        if renew.size:
+            jp = jacobian_pass(sec, tau[renew], b[renew], steps)
+            fine = jp.ok
+            _put_rows(cur, renew[fine], _linearize(jp, s), fine)
+            fresh[renew[fine]] = True
+            failed[renew[~fine]] = True
+            reason[renew[~fine]] = "load beyond range: the rod leaves the model's range (strain or bending too large)"
     failed |= ~converged
-    limit = np.sqrt(np.maximum(cur[4], 0.0)) > RESIDUAL_LIMIT
+    limit = np.sqrt(np.maximum(cur["cost"], 0.0)) > RESIDUAL_LIMIT
     bad_fit = converged & limit
     converged &= ~limit
     failed |= bad_fit
@@ -188,15 +222,17 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     residual = np.zeros(N)
     good = np.flatnonzero(converged)
     if good.size:
-        ps = jacobian_pass(sec, tau[good], b[good], steps, extra_tau=True)
-        W = ps.wrench[:, 0]
-        tilt = _tilts(ps.rotations)
-        dw_db, dW_db = base_columns(tilt, ps.h), base_columns(ps.wrench, ps.h)
-        dw_dt, dW_dt = tau_columns(tilt, ps.htau), tau_columns(ps.wrench, ps.htau)
-        db_dW = np.linalg.inv(dW_db)
-        S = dw_db @ db_dW
-        T = _reference_map(ps.rotations[:, 0, -1], tool_offset)
-        P = _prior_map(T, prior, direction)
+        # at b: W and the tilts of the nominal pass, S from the last Jacobian pass (at b, or a chord step or
+        # so before it), and the 3n tau columns differenced against the nominal at b
+        W, tilt = cur["W"][good], cur["tilt"][good]
+        dw_db, dW_db, db_dW, S = (cur[key][good] for key in ("dw_db", "dW_db", "db_dW", "S"))
+        Wt, Rt, tok, htau = tau_pass(sec, tau[good], b[good], steps)
+        tilt_t = _tilts(Rt.reshape((-1,) + Rt.shape[2:])).reshape(Rt.shape[:2] + (-1,))
+        with np.errstate(invalid="ignore", over="ignore"):
+            dW_dt = np.moveaxis((Wt - W[:, None]) / htau[:, None, None], 1, -1)
+            dw_dt = np.moveaxis((tilt_t - tilt[:, None]) / htau[:, None, None], 1, -1)
+        T = cur["T"][good]
+        P = cur["P"][good]
         X, rk = _pinv(S @ P, rcond)
         dw_dtau_W = dw_dt - S @ dW_dt                 # dw/dtau at fixed W
         dWref_dtau = -np.linalg.solve(T, P @ (X @ dw_dtau_W)) if prior == "min_norm" else \
@@ -206,9 +242,9 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
         sv = np.linalg.svd(S @ T, compute_uv=False)
         full = (sv.shape[1] == 6) & (sv[:, -1] > rcond * sv[:, 0]) if sv.shape[1] == 6 else np.zeros(len(good), bool)
         cond[good] = np.where(full, sv[:, 0] / np.where(full, sv[:, -1], 1.0), 1e16)
-        residual[good] = np.linalg.norm(target[good] - tilt[:, 0], axis=1)
+        residual[good] = np.linalg.norm(target[good] - tilt, axis=1)
         W_ref[good] = np.linalg.solve(T, W[..., None])[..., 0]
-        fin = np.isfinite(W_ref[good]).all(axis=1) & np.isfinite(chi[good])
+        fin = np.isfinite(W_ref[good]).all(axis=1) & np.isfinite(chi[good]) & tok
         if not fin.all():
             bad = good[~fin]
             converged[bad] = False

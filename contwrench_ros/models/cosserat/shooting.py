@@ -45,7 +45,7 @@ def straight_guess(sec: RodSections, tau: np.ndarray, wrench: np.ndarray) -> np.
 class BaseSolve(NamedTuple):
     base: np.ndarray        # (N, 6)
     shot: object            # the nominal Shot at ``base`` (N trajectories)
-    jacobian: np.ndarray    # (N, 6, 6) dW/db at base
+    jacobian: np.ndarray    # (N, 6, 6) dW/db last computed (at base, or a few chord steps before it)
     residual: np.ndarray    # (N,) scaled
     converged: np.ndarray   # (N,)
     reason: np.ndarray      # (N,) object
@@ -80,6 +80,23 @@ def jacobian_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: in
     return Pass(shot.wrench.reshape(N, J, 6), shot.disk_positions.reshape(N, J, sec.n, 3),
                 shot.disk_rotations.reshape(N, J, sec.n, 3, 3), shot.q.reshape(N, J, -1),
                 shot.ok.reshape(N, J).all(axis=1), h, htau)
+
+
+def tau_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int):
+    """The 3n tau finite-difference trajectories alone: (wrench (N, 3n, 6), rotations (N, 3n, n, 3, 3), htau).
+
+    Differenced against a nominal pass at the same ``base`` made before (the
+    kernel is deterministic per trajectory), this gives d/dtau at 3n instead
+    of 7 + 3n trajectories.
+    """
+    N, nt = tau.shape
+    htau = 1e-6 * (1.0 + np.abs(tau).max(axis=1))
+    TAU = np.repeat(tau[:, None, :], nt, axis=1)
+    TAU[:, np.arange(nt), np.arange(nt)] += htau[:, None]
+    B = np.repeat(base[:, None, :], nt, axis=1)
+    shot = shoot(sec, TAU.reshape(N * nt, nt), B.reshape(N * nt, 6), steps)
+    return (shot.wrench.reshape(N, nt, 6), shot.disk_rotations.reshape(N, nt, sec.n, 3, 3),
+            shot.ok.reshape(N, nt).all(axis=1), htau)
 
 
 def base_columns(values: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -140,7 +157,25 @@ def _assign(a: np.ndarray, rows: np.ndarray, values: np.ndarray) -> np.ndarray:
     return a
 
 
+def nominal_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int) -> Shot:
+    """The N nominal trajectories only (a chord step's trial: no Jacobian columns)."""
+    return shoot(sec, tau, base, steps)
+
+
+CHORD_CONTRACTION = 0.1  # keep the Jacobian while a step cuts the residual norm at least this much
+
+
 def _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations) -> BaseSolve:
+    """Levenberg-Marquardt with chord steps.
+
+    A trial is integrated without Jacobian columns (1 trajectory instead of
+    7).  After an accepted step that cut the residual by CHORD_CONTRACTION or
+    more the Jacobian is kept (a chord step of the simplified Newton method);
+    otherwise it is recomputed at the new point, and a rejected step with a
+    kept Jacobian first refreshes it before the damping grows.  A warm start
+    along a stream thus costs one 7-trajectory pass and one or two
+    1-trajectory passes.
+    """
     N = tau.shape[0]
     s = scales(sec)
     b = straight_guess(sec, tau, wrench) if base0 is None else np.array(base0, float)
@@ -148,6 +183,7 @@ def _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations) -> BaseSolv
     r = (ps.wrench[:, 0] - wrench) * s
     norm = np.where(ps.ok, np.linalg.norm(r, axis=1), np.inf)
     dW = base_columns(ps.wrench, ps.h)
+    fresh = np.ones(N, bool)
     lam = np.full(N, 1e-3 if base0 is None else 1e-7)  # a warm start is close: plain Newton
     done = norm < tol
     dead = ~ps.ok
@@ -163,18 +199,26 @@ def _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations) -> BaseSolv
         step = -np.linalg.solve(JtJ + lam[act, None, None] * np.eye(6) * (diag[:, :, None] + 1e-30),
                                 g[..., None])[..., 0]
         trial = b[act] + step / s
-        tp = jacobian_pass(sec, tau[act], trial, steps)
-        t_r = (tp.wrench[:, 0] - wrench[act]) * s
+        tp = nominal_pass(sec, tau[act], trial, steps)
+        t_r = (tp.wrench - wrench[act]) * s
         t_norm = np.where(tp.ok, np.linalg.norm(t_r, axis=1), np.inf)
         better = t_norm < norm[act]
         idx = act[better]
+        contracted = t_norm[better] < CHORD_CONTRACTION * norm[idx]
         b[idx], r[idx], norm[idx] = trial[better], t_r[better], t_norm[better]
-        dW[idx] = base_columns(tp.wrench, tp.h)[better]
-        for dst, src in zip(store, (tp.wrench, tp.positions, tp.rotations, tp.q)):
-            dst[idx] = src[:, 0][better]
+        for dst, src in zip(store, (tp.wrench, tp.disk_positions, tp.disk_rotations, tp.q)):
+            dst[idx] = src[better]
         lam[idx] = np.maximum(lam[idx] / 10.0, 1e-12)
-        lam[act[~better]] *= 30.0
+        worse = act[~better]
+        lam[worse[fresh[worse]]] *= 30.0
         done = norm < tol
+        # Jacobian at the new point where the step did not contract enough, and where a chord step failed
+        fresh[idx] = False
+        renew = np.concatenate([idx[~contracted & ~done[idx]], worse[~fresh[worse]]])
+        if renew.size:
+            jp = jacobian_pass(sec, tau[renew], b[renew], steps)
+            dW[renew] = base_columns(jp.wrench, jp.h)
+            fresh[renew] = True
     reason = np.full(N, "", dtype=object)
     reason[~done] = "no convergence: the shooting residual stayed at or above the tolerance"
     reason[dead & ~done] = "load beyond range: the rod leaves the model's range (strain or bending too large)"
