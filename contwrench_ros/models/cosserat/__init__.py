@@ -34,6 +34,25 @@ __all__ = ["MODEL", "CosseratModel", "ForwardSolution", "WrenchEstimate", "RodSh
            "PRIORS", "DEFAULT_STEPS", "BLOCK_SIZE"]
 
 BLOCK_SIZE = 32  # samples solved together (vectorized) in a batch
+MIN_CHUNK = 16   # a stream is cut into at most BLOCK_SIZE chunks of at least this many samples
+
+
+def _stream_steps(rows: np.ndarray):
+    """Schedule of a stream: (rows solved together, the row each starts from or -1 for cold).
+
+    The rows are cut into C contiguous chunks (C <= BLOCK_SIZE, each at least
+    MIN_CHUNK long where possible); step j solves the j-th sample of every
+    chunk at once, each warm-started from the sample before it in its chunk.
+    Only the first sample of a chunk starts cold.
+    """
+    count = rows.size
+    chunks = max(1, min(BLOCK_SIZE, count // MIN_CHUNK))
+    bounds = np.linspace(0, count, chunks + 1).round().astype(int)
+    starts, lengths = bounds[:-1], np.diff(bounds)
+    for j in range(int(lengths.max()) if count else 0):
+        live = lengths > j
+        pos = starts[live] + j
+        yield rows[pos], (rows[pos - 1] if j > 0 else np.full(pos.size, -1))
 
 
 def _batch(values: Any, size: int, name: str, batch_shape: tuple | None = None):
@@ -78,10 +97,13 @@ class CosseratModel:
 
     # ------------------------------------------------------------------ forward (issue 13)
     def forward(self, robot: Robot, tau, wrench=None, warm_start=None, *, steps: int = DEFAULT_STEPS,
-                points_per_segment: int | None = None) -> ForwardSolution:
+                points_per_segment: int | None = None, stream: bool = False) -> ForwardSolution:
         """Solve the rod under joint forces tau (.., 3n) and tip wrench (.., 6) [default zero].
 
         ``warm_start``: a previous :class:`ForwardSolution` or base wrenches (.., 6).
+        ``stream``: the rows are a stream (a time series); each is warm-started
+        from the one before it (see :func:`_stream_steps`), a failed warm start
+        restarts cold.  Without it (default) blocks of BLOCK_SIZE rows start cold.
         Rows that do not converge (or whose input is not finite) get
         ``converged = False``, a ``reason`` and zero outputs, never NaN.
         """
@@ -100,14 +122,23 @@ class CosseratModel:
         }
         out["reason"][~finite] = "input: tau or wrench is not finite"
         rows = np.flatnonzero(finite)
-        for i in range(0, rows.size, BLOCK_SIZE):
-            idx = rows[i:i + BLOCK_SIZE]
-            b0 = None if base0 is None else base0[idx]
-            sol = solve_base(sec, tau_f[idx], W_f[idx], b0, steps)
-            if b0 is not None and not sol.converged.all():  # a warm start that failed restarts cold
-                redo = np.flatnonzero(~sol.converged)
-                cold = solve_base(sec, tau_f[idx[redo]], W_f[idx[redo]], None, steps)
-                sol = _merge(sol, cold, redo)
+        if stream and base0 is None:
+            schedule = _stream_steps(rows)
+        else:
+            schedule = ((rows[i:i + BLOCK_SIZE], None) for i in range(0, rows.size, BLOCK_SIZE))
+
+        def solve(rows_, b0):
+            return solve_base(sec, tau_f[rows_], W_f[rows_], b0, steps)
+
+        for idx, prev in schedule:
+            if base0 is not None:
+                warm, b0 = np.ones(idx.size, bool), base0[idx]
+            elif prev is not None:
+                warm = (prev >= 0) & out["converged"][np.maximum(prev, 0)]
+                b0 = out["base_wrench"][np.maximum(prev, 0)]
+            else:
+                warm, b0 = np.zeros(idx.size, bool), None
+            sol = _warm_or_cold(solve, idx, warm, b0, 4)
             ok = sol.converged
             rel = relative_rotations(sol.shot.disk_rotations)
             good = idx[ok]
@@ -164,10 +195,11 @@ class CosseratModel:
                  subtract_offsets: bool = True, steps: int = DEFAULT_STEPS, stream: bool = True) -> WrenchEstimate:
         """Tip wrench W (.., 6) with which the rod under tau (.., 3n) has psi (.., 2n).
 
-        A batch is solved in blocks of BLOCK_SIZE samples at once; with
-        ``stream`` each block starts from the previous block's solutions (a
-        stream changes little between them), a sample that fails restarts
-        cold.  ``warm_start``: a previous estimate or base wrenches (.., 6).
+        With ``stream`` (default) the batch is a time series: it is cut into
+        up to BLOCK_SIZE chunks solved side by side, each sample warm-started
+        from the one before it in its chunk (:func:`_stream_steps`); a sample
+        that fails restarts cold.  Without it, blocks of BLOCK_SIZE samples
+        start cold.  ``warm_start``: a previous estimate or base wrenches (.., 6).
         The result carries ``base_wrench`` (.., 6) for the next warm start.
         """
         if prior not in PRIORS:
@@ -204,26 +236,26 @@ class CosseratModel:
         wild = finite & (bent > np.pi)
         fields["reason"][wild] = "input: a bending angle beyond pi"
         rows = np.flatnonzero(finite & ~wild)
-        previous = None
-        for i in range(0, rows.size, BLOCK_SIZE):
-            idx = rows[i:i + BLOCK_SIZE]
-            b0 = None
+        if stream and base0 is None:
+            schedule = _stream_steps(rows)
+        else:
+            schedule = ((rows[i:i + BLOCK_SIZE], None) for i in range(0, rows.size, BLOCK_SIZE))
+
+        def solve(rows_, b0):
+            return solve_inverse(sec, robot, psi_f[rows_], tau_f[rows_], prior, u, tool_offset, rcond, b0, steps)
+
+        for idx, prev in schedule:
             if base0 is not None:
-                b0 = base0[idx]
-            elif stream and previous is not None:
-                b0 = previous[:idx.size] if previous.shape[0] >= idx.size else \
-                    np.concatenate([previous, np.repeat(previous[-1:], idx.size - previous.shape[0], 0)])
-            res = solve_inverse(sec, robot, psi_f[idx], tau_f[idx], prior, u, tool_offset, rcond, b0, steps)
-            if b0 is not None and not res[5].all():
-                redo = np.flatnonzero(~res[5])
-                cold = solve_inverse(sec, robot, psi_f[idx[redo]], tau_f[idx[redo]], prior, u, tool_offset, rcond,
-                                     None, steps)
-                res = tuple(_put(a, c, redo) for a, c in zip(res, cold))
+                warm, b0 = np.ones(idx.size, bool), base0[idx]
+            elif prev is not None:
+                warm = (prev >= 0) & fields["valid"][np.maximum(prev, 0)]
+                b0 = fields["base"][np.maximum(prev, 0)]
+            else:
+                warm, b0 = np.zeros(idx.size, bool), None
+            res = _warm_or_cold(solve, idx, warm, b0, 5)
             W, chi, rank, cond, residual, conv, reason, base = res
             for key, val in zip(("wrench", "chi", "rank", "cond", "residual", "valid", "reason", "base"), res):
                 fields[key][idx] = val
-            if conv.any():
-                previous = np.where(conv[:, None], base, base[conv][-1])
         fields["wrench"][~fields["valid"]] = 0.0
         base = fields.pop("base")
         est = WrenchEstimate(**{k: v.reshape(shape + v.shape[1:]) for k, v in fields.items()}, prior=prior)
@@ -231,20 +263,55 @@ class CosseratModel:
         return est
 
 
+def _warm_or_cold(solve, idx: np.ndarray, warm: np.ndarray, b0, flag: int):
+    """Solve rows ``idx``: warm ones from ``b0``, the others (and failed warm ones) cold.
+
+    ``solve(rows, b0 or None)`` returns a tuple (or NamedTuple) of per-row
+    arrays whose field ``flag`` is the converged mask.
+    """
+    if warm.all():
+        res = solve(idx, b0)
+        if not res[flag].all():
+            redo = np.flatnonzero(~res[flag])
+            res = _merge_rows(res, solve(idx[redo], None), redo)
+        return res
+    if not warm.any():
+        return solve(idx, None)
+    w = np.flatnonzero(warm)
+    c = np.flatnonzero(~warm)
+    first = _warm_or_cold(solve, idx[w], np.ones(w.size, bool), b0[w], flag)
+    second = solve(idx[c], None)
+    res = _merge_rows(_expand(first, idx.size, w), second, c)
+    return res
+
+
+def _expand(res, size: int, rows: np.ndarray):
+    """Per-row arrays of ``res`` placed at ``rows`` of arrays of ``size`` rows."""
+    def grow(a):
+        if isinstance(a, tuple):
+            return type(a)(*(grow(x) for x in a)) if hasattr(a, "_fields") else tuple(grow(x) for x in a)
+        if a is None:
+            return None
+        full = np.zeros((size,) + a.shape[1:], a.dtype)
+        full[rows] = a
+        return full
+    return grow(res)
+
+
+def _merge_rows(res, other, rows: np.ndarray):
+    """``res`` with its rows ``rows`` replaced by ``other`` (same nested structure)."""
+    if isinstance(res, tuple):
+        merged = [_merge_rows(a, b, rows) for a, b in zip(res, other)]
+        return type(res)(*merged) if hasattr(res, "_fields") else tuple(merged)
+    if res is None:
+        return None
+    return _put(res, other, rows)
+
+
 def _put(a: np.ndarray, c: np.ndarray, rows: np.ndarray) -> np.ndarray:
     a = a.copy()
     a[rows] = c
     return a
-
-
-def _merge(sol, cold, rows):
-    from .shooting import BaseSolve
-    from .ode import Shot
-    shot = Shot(*(_put(x, y, rows) for x, y in zip(sol.shot[:4], cold.shot[:4])),
-                _put(sol.shot.ok, cold.shot.ok, rows), None)
-    return BaseSolve(_put(sol.base, cold.base, rows), shot, _put(sol.jacobian, cold.jacobian, rows),
-                     _put(sol.residual, cold.residual, rows), _put(sol.converged, cold.converged, rows),
-                     _put(sol.reason, cold.reason, rows))
 
 
 def _arc_shape(psi: np.ndarray, L: np.ndarray, m: int, s_all: np.ndarray, shape: tuple) -> RodShape:
