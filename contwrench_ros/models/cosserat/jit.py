@@ -96,17 +96,51 @@ def _solve6(M, b, x):
 
 
 @njit(cache=True, error_model="numpy")
+def _solve6_symmetric(M, b, x):
+    """x = M^-1 b for a symmetric 6x6 M from its upper triangle (elimination without pivoting).
+
+    The rod's matrix has the shear and axial stiffness (GA, EA: 1e3-1e4 N)
+    on the leading diagonal, far above the tendon terms (~T), and the bending
+    block's Schur complement is close to diag(EI, EI, GJ): no pivot is ever
+    needed.  A pivot that is nevertheless tiny falls back to partial pivoting.
+    """
+    scale = 0.0
+    for i in range(6):
+        scale = max(scale, abs(M[i, i]))
+    for k in range(6):
+        d = M[k, k]
+        if not abs(d) > 1e-12 * scale:
+            for i in range(6):  # restore the lower triangle, then pivot
+                for j in range(i):
+                    M[i, j] = M[j, i]
+            _solve6(M, b, x)
+            return
+        for i in range(k + 1, 6):
+            f = M[k, i] / d
+            if f != 0.0:
+                for j in range(i, 6):
+                    M[i, j] -= f * M[k, j]
+                b[i] -= f * b[k]
+    for r in range(5, -1, -1):
+        s = b[r]
+        for c in range(r + 1, 6):
+            s -= M[r, c] * x[c]
+        x[r] = s / M[r, r]
+
+
+@njit(cache=True, error_model="numpy")
 def _derivative(y, G, rg, Tg, kse, kbt, f, hasf, dy, M, rhs, x, z):
-    """dy/ds of one state y (18 + G) under the group tensions Tg (G)."""
+    """dy/ds of one state y (18 + G) under the group tensions Tg (G); M is filled in its upper triangle."""
     e0, e1, e2 = y[12], y[13], y[14]
     u0, u1, u2 = y[15], y[16], y[17]
     v0, v1, v2 = e0, e1, e2 + 1.0
     for i in range(6):
         rhs[i] = 0.0
-        for j in range(6):
+        for j in range(i, 6):
             M[i, j] = 0.0
-    M[0, 0], M[1, 1], M[2, 2] = kse[0], kse[1], kse[2]
-    M[3, 3], M[4, 4], M[5, 5] = kbt[0], kbt[1], kbt[2]
+    C = 0.0  # sums over the groups for sum_g c_g Q_g, Q_g = [I, -r^; r^, |r|^2 I - r r^T]
+    c0 = c1 = c2 = 0.0
+    s00 = s11 = s22 = s01 = s02 = s12 = 0.0
     for g in range(G):
         r0, r1, r2 = rg[g, 0], rg[g, 1], rg[g, 2]
         q0 = v0 + (u1 * r2 - u2 * r1)
@@ -116,40 +150,24 @@ def _derivative(y, G, rg, Tg, kse, kbt, f, hasf, dy, M, rhs, x, z):
         t0, t1, t2 = q0 / nq, q1 / nq, q2 / nq
         c = Tg[g] / nq
         dy[18 + g] = nq
-        # c Q_g, Q_g = [I, -r^; r^, |r|^2 I - r r^T]
-        M[0, 0] += c
-        M[1, 1] += c
-        M[2, 2] += c
-        M[0, 4] += c * r2
-        M[0, 5] -= c * r1
-        M[1, 3] -= c * r2
-        M[1, 5] += c * r0
-        M[2, 3] += c * r1
-        M[2, 4] -= c * r0
-        M[4, 0] += c * r2
-        M[5, 0] -= c * r1
-        M[3, 1] -= c * r2
-        M[5, 1] += c * r0
-        M[3, 2] += c * r1
-        M[4, 2] -= c * r0
-        rr = r0 * r0 + r1 * r1 + r2 * r2
-        M[3, 3] += c * (rr - r0 * r0)
-        M[4, 4] += c * (rr - r1 * r1)
-        M[5, 5] += c * (rr - r2 * r2)
-        M[3, 4] -= c * r0 * r1
-        M[4, 3] -= c * r0 * r1
-        M[3, 5] -= c * r0 * r2
-        M[5, 3] -= c * r0 * r2
-        M[4, 5] -= c * r1 * r2
-        M[5, 4] -= c * r1 * r2
-        # - c z z^T, z = [t; r x t]
+        C += c
+        c0 += c * r0
+        c1 += c * r1
+        c2 += c * r2
+        s00 += c * r0 * r0
+        s11 += c * r1 * r1
+        s22 += c * r2 * r2
+        s01 += c * r0 * r1
+        s02 += c * r0 * r2
+        s12 += c * r1 * r2
+        # - c z z^T, z = [t; r x t] (upper triangle)
         z[0], z[1], z[2] = t0, t1, t2
         z[3] = r1 * t2 - r2 * t1
         z[4] = r2 * t0 - r0 * t2
         z[5] = r0 * t1 - r1 * t0
         for i in range(6):
             ci = c * z[i]
-            for j in range(6):
+            for j in range(i, 6):
                 M[i, j] -= ci * z[j]
         # a_g = c (w - t (t . w)), w = u x q; rhs -= [a; r x a]
         w0 = u1 * q2 - u2 * q1
@@ -165,6 +183,22 @@ def _derivative(y, G, rg, Tg, kse, kbt, f, hasf, dy, M, rhs, x, z):
         rhs[3] -= r1 * a2 - r2 * a1
         rhs[4] -= r2 * a0 - r0 * a2
         rhs[5] -= r0 * a1 - r1 * a0
+    srr = s00 + s11 + s22
+    M[0, 0] += kse[0] + C
+    M[1, 1] += kse[1] + C
+    M[2, 2] += kse[2] + C
+    M[0, 4] += c2
+    M[0, 5] -= c1
+    M[1, 3] -= c2
+    M[1, 5] += c0
+    M[2, 3] += c1
+    M[2, 4] -= c0
+    M[3, 3] += kbt[0] + (srr - s00)
+    M[4, 4] += kbt[1] + (srr - s11)
+    M[5, 5] += kbt[2] + (srr - s22)
+    M[3, 4] -= s01
+    M[3, 5] -= s02
+    M[4, 5] -= s12
     n0, n1, n2 = e0 * kse[0], e1 * kse[1], e2 * kse[2]
     m0, m1, m2 = u0 * kbt[0], u1 * kbt[1], u2 * kbt[2]
     rhs[0] -= u1 * n2 - u2 * n1
@@ -182,7 +216,7 @@ def _derivative(y, G, rg, Tg, kse, kbt, f, hasf, dy, M, rhs, x, z):
         dy[3 + 3 * i] = b * u2 - c3 * u1
         dy[4 + 3 * i] = c3 * u0 - a * u2
         dy[5 + 3 * i] = a * u1 - b * u0
-    _solve6(M, rhs, x)
+    _solve6_symmetric(M, rhs, x)
     for i in range(6):
         dy[12 + i] = x[i]
 
