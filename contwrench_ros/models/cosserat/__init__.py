@@ -83,6 +83,19 @@ def _warm_base(warm_start, N: int) -> np.ndarray | None:
     return None if not np.isfinite(base).all() else base
 
 
+def _warm_jacobian(warm_start, N: int) -> np.ndarray | None:
+    """The shooting Jacobian carried by a previous :class:`ForwardSolution` (None if absent or unusable)."""
+    jac = getattr(warm_start, "shooting_jacobian", None)
+    if jac is None:
+        return None
+    jac = np.asarray(jac, float).reshape(-1, 6, 6)
+    if jac.shape[0] == 1 and N > 1:
+        jac = np.repeat(jac, N, axis=0)
+    if jac.shape[0] != N or not np.isfinite(jac).all():
+        return None
+    return jac
+
+
 def _steps(steps: int) -> int:
     if not isinstance(steps, (int, np.integer)) or steps < 1:
         raise ValueError(f"steps: expected a positive integer, got {steps!r}")
@@ -127,8 +140,16 @@ class CosseratModel:
         else:
             schedule = ((rows[i:i + BLOCK_SIZE], None) for i in range(0, rows.size, BLOCK_SIZE))
 
+        J0 = _warm_jacobian(warm_start, N)
+        jac = np.zeros((N, 6, 6))
+
         def solve(rows_, b0):
-            return solve_base(sec, tau_f[rows_], W_f[rows_], b0, steps)
+            j0 = None
+            if b0 is not None:
+                j0 = J0[rows_] if J0 is not None else (jac[prev_rows[0]] if prev_rows[0] is not None else None)
+            return solve_base(sec, tau_f[rows_], W_f[rows_], b0, steps, jacobian0=j0)
+
+        prev_rows = [None]
 
         for idx, prev in schedule:
             if base0 is not None:
@@ -138,7 +159,9 @@ class CosseratModel:
                 b0 = out["base_wrench"][np.maximum(prev, 0)]
             else:
                 warm, b0 = np.zeros(idx.size, bool), None
+            prev_rows[0] = prev if prev is not None and base0 is None and warm.all() else None
             sol = _warm_or_cold(solve, idx, warm, b0, 4)
+            jac[idx] = sol.jacobian
             ok = sol.converged
             rel = relative_rotations(sol.shot.disk_rotations)
             good = idx[ok]
@@ -154,6 +177,8 @@ class CosseratModel:
             out["reason"][idx] = sol.reason
         result = ForwardSolution(**{k: v.reshape(shape + v.shape[1:]) for k, v in out.items()})
         result.tau = tau_f.reshape(shape + (robot.n_joints,))
+        # dW/db of the shooting (last computed), reused by a warm start from this solution
+        result.shooting_jacobian = jac.reshape(shape + (6, 6))
         if points_per_segment is not None:
             result.shape = self.shape(robot, result, points_per_segment, steps=steps)
         return result

@@ -118,19 +118,23 @@ CONTINUATION = (0.25, 0.5, 0.75, 1.0)  # load fractions of the fallback for a fa
 
 def solve_base(sec: RodSections, tau: np.ndarray, wrench: np.ndarray, base0: np.ndarray | None = None,
                steps: int = DEFAULT_STEPS, tol: float = DEFAULT_TOL,
-               max_iterations: int = MAX_ITERATIONS) -> BaseSolve:
+               max_iterations: int = MAX_ITERATIONS, jacobian0: np.ndarray | None = None) -> BaseSolve:
     """Levenberg-Marquardt on b for N samples at once until ``|W(b) - wrench|_scaled < tol``.
 
+    ``jacobian0`` (N, 6, 6): dW/db from a previous solve near ``base0`` (a
+    stream); the first pass then integrates no Jacobian columns (chord steps
+    from it, renewed where the residual does not contract).
     Samples that fail from the given start are solved again by continuation in
     the load (CONTINUATION fractions of the wrench, each warm-started from the
     last, from the straight rod at zero load).
     """
     with np.errstate(over="ignore", invalid="ignore"):  # rows that blow up are flagged, not warned about
-        return _solve_with_fallback(sec, tau, wrench, base0, steps, tol, max_iterations)
+        return _solve_with_fallback(sec, tau, wrench, base0, steps, tol, max_iterations, jacobian0)
 
 
-def _solve_with_fallback(sec, tau, wrench, base0, steps, tol, max_iterations) -> BaseSolve:
-    sol = _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations)
+def _solve_with_fallback(sec, tau, wrench, base0, steps, tol, max_iterations, jacobian0=None) -> BaseSolve:
+    sol = _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations,
+                      None if base0 is None else jacobian0)
     redo = np.flatnonzero(~sol.converged)
     if redo.size == 0:
         return sol
@@ -165,7 +169,7 @@ def nominal_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int
 CHORD_CONTRACTION = 0.1  # keep the Jacobian while a step cuts the residual norm at least this much
 
 
-def _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations) -> BaseSolve:
+def _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations, jacobian0=None) -> BaseSolve:
     """Levenberg-Marquardt with chord steps.
 
     A trial is integrated without Jacobian columns (1 trajectory instead of
@@ -179,11 +183,18 @@ def _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations) -> BaseSolv
     N = tau.shape[0]
     s = scales(sec)
     b = straight_guess(sec, tau, wrench) if base0 is None else np.array(base0, float)
-    ps = jacobian_pass(sec, tau, b, steps)
+    if jacobian0 is None:
+        ps = jacobian_pass(sec, tau, b, steps)
+        dW = base_columns(ps.wrench, ps.h)
+        fresh = np.ones(N, bool)
+    else:  # a nominal pass; trajectories stored as a pass with one column
+        sh = nominal_pass(sec, tau, b, steps)
+        ps = Pass(sh.wrench[:, None], sh.disk_positions[:, None], sh.disk_rotations[:, None], sh.q[:, None],
+                  sh.ok, None, None)
+        dW = np.array(jacobian0, float)
+        fresh = np.zeros(N, bool)
     r = (ps.wrench[:, 0] - wrench) * s
     norm = np.where(ps.ok, np.linalg.norm(r, axis=1), np.inf)
-    dW = base_columns(ps.wrench, ps.h)
-    fresh = np.ones(N, bool)
     lam = np.full(N, 1e-3 if base0 is None else 1e-7)  # a warm start is close: plain Newton
     done = norm < tol
     dead = ~ps.ok
