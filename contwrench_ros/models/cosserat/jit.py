@@ -13,20 +13,40 @@ point loads of the backbones that end at a disk); the tip wrench W, the end
 disks and the backbone path-length changes q.  Every trajectory (sample or
 finite-difference column) is integrated in one compiled loop.
 
-Compiled with ``cache=True`` (the machine code is stored next to this file,
-or in numba's user cache directory when that is not writable) and
+Compiled with ``cache=True`` (the machine code is stored in ``__pycache__``
+next to this file, or in numba's user cache directory, ``NUMBA_CACHE_DIR``
+or ``~/.cache/numba``, when that is not writable; where neither is writable
+numba refuses to cache and the kernels are compiled without a cache, once
+per process, which is logged) and
 ``error_model='numpy'`` (a division by zero gives inf/NaN as in numpy, which
 ends as ``ok = False``, never as an exception).  Importing this module
 imports numba; :mod:`.ode` does so only on the first pass.
 """
 from __future__ import annotations
 
+import logging
 import math
 
+import numba
 import numpy as np
-from numba import njit
 
-__all__ = ["pack_sections", "shoot_kernel"]
+__all__ = ["pack_sections", "shoot_kernel", "CACHED"]
+
+CACHED = True  # False where no cache directory was writable (compiled once per process)
+
+
+def njit(**options):
+    """numba.njit with ``cache=True``, or without a cache where numba finds no writable cache directory."""
+    def wrap(fn):
+        global CACHED
+        try:
+            return numba.njit(cache=True, **options)(fn)
+        except RuntimeError as exc:  # "cannot cache function ...: no locator available"
+            if CACHED:
+                logging.getLogger(__name__).info("numba cache unavailable (%s); compiling once per process", exc)
+            CACHED = False
+            return numba.njit(cache=False, **options)(fn)
+    return wrap
 
 MAX_STRAIN = 0.5
 MAX_BEND_PER_SEGMENT = 2.0 * math.pi
@@ -62,7 +82,7 @@ def pack_sections(sec) -> tuple:
     return out
 
 
-@njit(cache=True, error_model="numpy")
+@njit(error_model="numpy")
 def _solve6(M, b, x):
     """x = M^-1 b for a 6x6 M (Gaussian elimination, partial pivoting; M and b are overwritten)."""
     for col in range(6):
@@ -95,7 +115,7 @@ def _solve6(M, b, x):
         x[r] = s / M[r, r]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(error_model="numpy")
 def _solve6_symmetric(M, b, x):
     """x = M^-1 b for a symmetric 6x6 M from its upper triangle (elimination without pivoting).
 
@@ -128,7 +148,7 @@ def _solve6_symmetric(M, b, x):
         x[r] = s / M[r, r]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(error_model="numpy")
 def _derivative(y, G, rg, Tg, kse, kbt, f, hasf, dy, M, rhs, x, z):
     """dy/ds of one state y (18 + G) under the group tensions Tg (G); M is filled in its upper triangle."""
     e0, e1, e2 = y[12], y[13], y[14]
@@ -221,7 +241,7 @@ def _derivative(y, G, rg, Tg, kse, kbt, f, hasf, dy, M, rhs, x, z):
         dy[12 + i] = x[i]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(error_model="numpy")
 def shoot_kernel(stiff, groups, gcount, members, ending, lengths, fext, hasf, T_all, base, steps):
     """RK4 over all segments for K trajectories; returns (W, disk positions, disk rotations, q, ok)."""
     K = base.shape[0]
