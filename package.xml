@@ -30,6 +30,8 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- rosbags (bag reading/writing without rosbag2) is a pip dependency:
        `pip install rosbags`. It has no rosdep key, so it is not listed here. -->
+  <!-- numba (optional, pip: requirements.txt) compiles the Cosserat rod's shooting
+       kernels; without it the rod model runs on numpy, 10-100x slower, and says so. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
