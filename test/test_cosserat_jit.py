@@ -149,3 +149,27 @@ def test_without_numba_the_model_runs_on_numpy_and_says_so_once():
     assert out.returncode == 0, out.stderr
     assert "jit False ok True" in out.stdout
     assert out.stderr.count("compiled fast path is unavailable") == 1, out.stderr
+
+
+def test_a_warm_start_along_a_stream_needs_few_passes(monkeypatch):
+    """Chord steps: a sample warm-started from the previous one costs a few 1-trajectory passes.
+
+    The previous solution's Jacobian is reused (each step cuts the residual
+    about 100-fold, from ~1e-3 to 1e-10): cheaper than one 7-trajectory
+    Jacobian pass plus the two Newton trials a fresh Jacobian would need.
+    """
+    import contwrench_ros.models.cosserat.shooting as shooting
+
+    t = np.arange(6)[:, None] * 1e-3
+    tau = TAU[:9] + 0.05 * np.sin(2 * np.pi * t + np.arange(9))
+    W = W0 * (1 + 0.1 * np.sin(4 * np.pi * t))
+    prev = MODEL.forward(PRESET, tau[0], W[0], steps=16)
+    calls = []
+    real = shooting.shoot
+    monkeypatch.setattr(shooting, "shoot", lambda sec, tau_, base, steps, *a: calls.append(base.shape[0]) or
+                        real(sec, tau_, base, steps, *a))
+    for i in range(1, 6):
+        calls.clear()
+        prev = MODEL.forward(PRESET, tau[i], W[i], warm_start=prev, steps=16)
+        assert prev.converged and prev.residual < 1e-10
+        assert len(calls) <= 6 and sum(calls) <= 7 + 2, calls
