@@ -96,6 +96,23 @@ def _warm_jacobian(warm_start, N: int) -> np.ndarray | None:
     return jac
 
 
+def _warm_sensitivity(warm_start, N: int, n2: int):
+    """The rod sensitivities carried by a previous :class:`WrenchEstimate` (None if absent or unusable)."""
+    lin = getattr(warm_start, "rod_sensitivity", None)
+    if lin is None:
+        return None
+    shapes = ((n2, 6), (6, 6), (n2, 6), (6, 6))
+    out = []
+    for a, shp in zip(lin, shapes):
+        a = np.asarray(a, float).reshape((-1,) + shp)
+        if a.shape[0] == 1 and N > 1:
+            a = np.repeat(a, N, axis=0)
+        if a.shape[0] != N or not np.isfinite(a).all() or not a.any():
+            return None
+        out.append(a)
+    return tuple(out)
+
+
 def _steps(steps: int) -> int:
     if not isinstance(steps, (int, np.integer)) or steps < 1:
         raise ValueError(f"steps: expected a positive integer, got {steps!r}")
@@ -266,8 +283,20 @@ class CosseratModel:
         else:
             schedule = ((rows[i:i + BLOCK_SIZE], None) for i in range(0, rows.size, BLOCK_SIZE))
 
+        n2 = 2 * robot.n_segments
+        lin = [np.zeros((N, n2, 6)), np.zeros((N, 6, 6)), np.zeros((N, n2, 6)), np.zeros((N, 6, 6))]
+        lin_given = _warm_sensitivity(warm_start, N, n2)
+        lin_from = [None]  # rows whose sensitivities the current step's warm rows reuse
+
         def solve(rows_, b0):
-            return solve_inverse(sec, robot, psi_f[rows_], tau_f[rows_], prior, u, tool_offset, rcond, b0, steps)
+            lin0 = None
+            if b0 is not None:
+                if lin_given is not None:
+                    lin0 = tuple(a[rows_] for a in lin_given)
+                elif lin_from[0] is not None:
+                    lin0 = tuple(a[lin_from[0]] for a in lin)
+            return solve_inverse(sec, robot, psi_f[rows_], tau_f[rows_], prior, u, tool_offset, rcond, b0, steps,
+                                 lin0=lin0)
 
         for idx, prev in schedule:
             if base0 is not None:
@@ -277,14 +306,19 @@ class CosseratModel:
                 b0 = fields["base"][np.maximum(prev, 0)]
             else:
                 warm, b0 = np.zeros(idx.size, bool), None
+            lin_from[0] = prev if prev is not None and base0 is None and warm.all() else None
             res = _warm_or_cold(solve, idx, warm, b0, 5)
-            W, chi, rank, cond, residual, conv, reason, base = res
-            for key, val in zip(("wrench", "chi", "rank", "cond", "residual", "valid", "reason", "base"), res):
+            for a, val in zip(lin, res[8:]):
+                a[idx] = val
+            W, chi, rank, cond, residual, conv, reason, base = res[:8]
+            for key, val in zip(("wrench", "chi", "rank", "cond", "residual", "valid", "reason", "base"), res[:8]):
                 fields[key][idx] = val
         fields["wrench"][~fields["valid"]] = 0.0
         base = fields.pop("base")
         est = WrenchEstimate(**{k: v.reshape(shape + v.shape[1:]) for k, v in fields.items()}, prior=prior)
         est.base_wrench = base.reshape(shape + (6,))
+        # the sensitivities at each solution, reused by a warm start from this estimate
+        est.rod_sensitivity = tuple(a.reshape(shape + a.shape[1:]) for a in lin)
         return est
 
 

@@ -106,14 +106,20 @@ def _put_rows(cur: dict, rows, new: dict, pick=slice(None)) -> None:
         cur[key][rows] = val[pick]
 
 
+LIN_KEYS = ("S", "db_dW", "dw_db", "dW_db")  # the sensitivities a warm start along a stream reuses
 CHORD_CONTRACTION = 0.1  # keep S while a step cuts the tilt residual norm at least this much
 
 
 def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, prior: str = "min_norm",
                   direction=None, tool_offset=None, rcond: float = 1e-6, base0: np.ndarray | None = None,
                   steps: int = DEFAULT_STEPS, max_iterations: int = MAX_ITERATIONS, *,
-                  tilt_target: np.ndarray | None = None, final: bool = True):
-    """N samples at once; returns (W_ref, chi, rank, cond, residual, converged, reason, base)."""
+                  tilt_target: np.ndarray | None = None, final: bool = True, lin0: tuple | None = None):
+    """N samples at once; returns (W_ref, chi, rank, cond, residual, converged, reason, base) + LIN_KEYS arrays.
+
+    ``lin0``: the LIN_KEYS sensitivities of a previous solution near ``base0``
+    (a stream); the first pass then integrates no Jacobian columns.  The
+    sensitivities returned are those at the solution (for the next sample).
+    """
     N = psi.shape[0]
     s = scales(sec)
     target = tilt_from_psi(psi) if tilt_target is None else tilt_target
@@ -136,12 +142,20 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     damped = k <= 2 * sec.n   # LM where the prior leaves no free direction; else min-norm Gauss-Newton
     lam = np.full(N, (LM_START if warm is None else 1e-7) if damped else 0.0)  # warm: plain Gauss-Newton
     shrink = np.ones(N)
-    ps = jacobian_pass(sec, tau, b, steps)
-    if not ps.ok.all():
-        failed[~ps.ok] = True
-        reason[~ps.ok] = "load beyond range: the rod leaves the model's range at the starting point"
-    cur = _full(ps, target, tool_offset, prior, direction, s)
-    fresh = np.ones(N, bool)  # S computed at the current b (else: kept from a point before, chord steps)
+    if lin0 is not None and base0 is not None:  # a stream: S of the previous solution, chord steps from it
+        sh = nominal_pass(sec, tau, b, steps)
+        ok0 = sh.ok
+        cur = _nominal(sh.wrench, sh.disk_rotations, target, tool_offset, prior, direction)
+        cur.update({key: np.array(val, float) for key, val in zip(LIN_KEYS, lin0)})
+        fresh = np.zeros(N, bool)
+    else:
+        ps = jacobian_pass(sec, tau, b, steps)
+        ok0 = ps.ok
+        cur = _full(ps, target, tool_offset, prior, direction, s)
+        fresh = np.ones(N, bool)  # S computed at the current b (else: kept from a point before, chord steps)
+    if not ok0.all():
+        failed[~ok0] = True
+        reason[~ok0] = "load beyond range: the rod leaves the model's range at the starting point"
     for it in range(max_iterations):
         act = np.flatnonzero(~converged & ~failed)
         if act.size == 0:
@@ -213,7 +227,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     reason[bad_fit] = f"no convergence: the configuration residual stays above {RESIDUAL_LIMIT} rad"
     reason[failed & (reason == "")] = "no convergence: the configuration residual did not settle"
     if not final:
-        return None, None, None, None, None, converged, reason, b
+        return (None, None, None, None, None, converged, reason, b) + tuple(cur[key] for key in LIN_KEYS)
     # final pass at the solution: W, the residual and the tau sensitivities (chi)
     W_ref = np.zeros((N, 6))
     chi = np.zeros(N)
@@ -224,6 +238,14 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     if good.size:
         # at b: W and the tilts of the nominal pass, S from the last Jacobian pass (at b, or a chord step or
         # so before it), and the 3n tau columns differenced against the nominal at b
+        stale = np.flatnonzero(~fresh[good])
+        if stale.size:  # S kept from a point before b (chord steps): the sensitivities at b
+            rows = good[stale]
+            jp = jacobian_pass(sec, tau[rows], b[rows], steps)
+            _put_rows(cur, rows, _full(jp, target[rows], tool_offset, prior, direction, s))
+            bad_pass = rows[~jp.ok]
+            converged[bad_pass] = False
+            reason[bad_pass] = "no convergence: non-finite result"
         W, tilt = cur["W"][good], cur["tilt"][good]
         dw_db, dW_db, db_dW, S = (cur[key][good] for key in ("dw_db", "dW_db", "db_dW", "S"))
         Wt, Rt, tok, htau = tau_pass(sec, tau[good], b[good], steps)
@@ -244,11 +266,12 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
         cond[good] = np.where(full, sv[:, 0] / np.where(full, sv[:, -1], 1.0), 1e16)
         residual[good] = np.linalg.norm(target[good] - tilt, axis=1)
         W_ref[good] = np.linalg.solve(T, W[..., None])[..., 0]
-        fin = np.isfinite(W_ref[good]).all(axis=1) & np.isfinite(chi[good]) & tok
+        fin = np.isfinite(W_ref[good]).all(axis=1) & np.isfinite(chi[good]) & tok & converged[good]
         if not fin.all():
             bad = good[~fin]
             converged[bad] = False
             reason[bad] = "no convergence: non-finite result"
             W_ref[bad] = 0.0
             chi[bad] = 0.0
-    return W_ref, chi, rank, np.minimum(cond, 1e16), residual, converged, reason, b
+    return (W_ref, chi, rank, np.minimum(cond, 1e16), residual, converged, reason, b) + \
+        tuple(cur[key] for key in LIN_KEYS)
