@@ -173,3 +173,20 @@ def test_a_warm_start_along_a_stream_needs_few_passes(monkeypatch):
         prev = MODEL.forward(PRESET, tau[i], W[i], warm_start=prev, steps=16)
         assert prev.converged and prev.residual < 1e-10
         assert len(calls) <= 6 and sum(calls) <= 7 + 2, calls
+
+
+def test_an_estimate_along_a_stream_equals_cold_estimates():
+    """Warm starts and reused sensitivities change the path to the solution, not the solution or its chi/cond."""
+    t = np.arange(5)[:, None] * 1e-3
+    tau = TAU[:9] + 0.05 * np.sin(2 * np.pi * t + np.arange(9))
+    W = W0 * (1 + 0.1 * np.sin(4 * np.pi * t))
+    sol = MODEL.forward(PRESET, tau, W, steps=16, stream=True)
+    assert sol.converged.all()
+    warm = MODEL.estimate(PRESET, sol.psi, tau, steps=16)                 # one chunk: each from the previous
+    cold = MODEL.estimate(PRESET, sol.psi, tau, steps=16, stream=False)   # every sample from the unloaded rod
+    one = MODEL.estimate(PRESET, sol.psi[3], tau[3], steps=16, warm_start=MODEL.estimate(
+        PRESET, sol.psi[2], tau[2], steps=16))                            # warm_start= a previous estimate
+    assert warm.valid.all() and cold.valid.all() and one.valid
+    assert np.abs(warm.wrench - W).max() < 1e-8 and np.abs(cold.wrench - W).max() < 1e-8
+    assert rel(warm.chi, cold.chi) < 1e-4 and rel(warm.cond, cold.cond) < 1e-4
+    assert rel(one.chi, cold.chi[3]) < 1e-4 and np.abs(one.wrench - W[3]).max() < 1e-8
