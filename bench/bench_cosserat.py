@@ -98,7 +98,9 @@ class Workload:
 
 
 def cc_sample(robot, psi, tau) -> float:
-    return min(timed(lambda: [estimate_wrench(robot, psi[i], tau[i]) for i in range(len(psi))]) for _ in range(3)) / len(psi)
+    """The CC estimate of one sample [s] (best of 3 runs over the stream)."""
+    one_by_one = lambda: [estimate_wrench(robot, psi[i], tau[i]) for i in range(len(psi))]  # noqa: E731
+    return min(timed(one_by_one) for _ in range(3)) / len(psi)
 
 
 def compile_times() -> tuple[float, float]:
