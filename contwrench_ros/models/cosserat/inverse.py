@@ -27,7 +27,8 @@ import numpy as np
 from .ode import DEFAULT_STEPS
 from .outputs import relative_rotations, tilt_from_psi, tilt_from_rotations
 from .section import RodSections
-from .shooting import base_columns, jacobian_pass, nominal_pass, scales, solve_base, straight_guess, tau_pass
+from .shooting import (base_columns, jacobian_pass, nominal_pass, scales, sensitivity_pass, solve_base,
+                       straight_guess)
 
 __all__ = ["solve_inverse", "PRIORS", "MAX_ITERATIONS", "STEP_TOL"]
 
@@ -81,7 +82,7 @@ def _nominal(W, rotations, target, tool_offset, prior, direction) -> dict:
     tilt = _tilts(rotations[:, None])[:, 0]
     T = _reference_map(rotations[:, -1], tool_offset)
     r = target - tilt
-    return {"W": W, "tilt": tilt, "T": T, "P": _prior_map(T, prior, direction), "r": r,
+    return {"W": W, "R": rotations, "tilt": tilt, "T": T, "P": _prior_map(T, prior, direction), "r": r,
             "cost": np.sum(r * r, axis=1)}
 
 
@@ -238,17 +239,12 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     if good.size:
         # at b: W and the tilts of the nominal pass, S from the last Jacobian pass (at b, or a chord step or
         # so before it), and the 3n tau columns differenced against the nominal at b
-        stale = np.flatnonzero(~fresh[good])
-        if stale.size:  # S kept from a point before b (chord steps): the sensitivities at b
-            rows = good[stale]
-            jp = jacobian_pass(sec, tau[rows], b[rows], steps)
-            _put_rows(cur, rows, _full(jp, target[rows], tool_offset, prior, direction, s))
-            bad_pass = rows[~jp.ok]
-            converged[bad_pass] = False
-            reason[bad_pass] = "no convergence: non-finite result"
+        # at b: W and the tilts of the nominal pass, then in one pass the 6 base columns (S at the solution,
+        # for cond and chi) and the 3n tau columns (chi), differenced against that nominal pass
+        bp, Wt, Rt, tok, htau = sensitivity_pass(sec, tau[good], b[good], steps, cur["W"][good], cur["R"][good])
+        _put_rows(cur, good, _linearize(bp, s))
         W, tilt = cur["W"][good], cur["tilt"][good]
         dw_db, dW_db, db_dW, S = (cur[key][good] for key in ("dw_db", "dW_db", "db_dW", "S"))
-        Wt, Rt, tok, htau = tau_pass(sec, tau[good], b[good], steps)
         tilt_t = _tilts(Rt.reshape((-1,) + Rt.shape[2:])).reshape(Rt.shape[:2] + (-1,))
         with np.errstate(invalid="ignore", over="ignore"):
             dW_dt = np.moveaxis((Wt - W[:, None]) / htau[:, None, None], 1, -1)

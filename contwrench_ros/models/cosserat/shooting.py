@@ -82,34 +82,36 @@ def jacobian_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: in
                 shot.ok.reshape(N, J).all(axis=1), h, htau)
 
 
-def tau_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int):
-    """The 3n tau finite-difference trajectories alone: (wrench (N, 3n, 6), rotations (N, 3n, n, 3, 3), htau).
+def sensitivity_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int,
+                     wrench0: np.ndarray, rotations0: np.ndarray):
+    """The 6 base and 3n tau finite-difference trajectories at ``base`` in one call, no nominal.
 
-    Differenced against a nominal pass at the same ``base`` made before (the
-    kernel is deterministic per trajectory), this gives d/dtau at 3n instead
-    of 7 + 3n trajectories.
+    ``wrench0`` (N, 6) and ``rotations0`` (N, n, 3, 3) are the nominal pass at
+    ``base`` made before (the kernel is deterministic per trajectory).
+    Returns (a :class:`Pass` of nominal + 6 base columns, tau wrench (N, 3n, 6),
+    tau rotations (N, 3n, n, 3, 3), ok (N,), htau (N,)).
     """
     N, nt = tau.shape
+    h = FD_STEP / scales(sec)
     htau = 1e-6 * (1.0 + np.abs(tau).max(axis=1))
-    TAU = np.repeat(tau[:, None, :], nt, axis=1)
-    TAU[:, np.arange(nt), np.arange(nt)] += htau[:, None]
-    B = np.repeat(base[:, None, :], nt, axis=1)
-    shot = shoot(sec, TAU.reshape(N * nt, nt), B.reshape(N * nt, 6), steps)
-    return (shot.wrench.reshape(N, nt, 6), shot.disk_rotations.reshape(N, nt, sec.n, 3, 3),
-            shot.ok.reshape(N, nt).all(axis=1), htau)
+    J = 6 + nt
+    B = np.repeat(base[:, None, :], J, axis=1)
+    B[:, :6] += np.diag(h)[None]
+    TAU = np.repeat(tau[:, None, :], J, axis=1)
+    TAU[:, 6 + np.arange(nt), np.arange(nt)] += htau[:, None]
+    shot = shoot(sec, TAU.reshape(N * J, nt), B.reshape(N * J, 6), steps)
+    Wc = shot.wrench.reshape(N, J, 6)
+    Rc = shot.disk_rotations.reshape(N, J, sec.n, 3, 3)
+    ok = shot.ok.reshape(N, J).all(axis=1)
+    base_pass = Pass(np.concatenate([wrench0[:, None], Wc[:, :6]], axis=1), None,
+                     np.concatenate([rotations0[:, None], Rc[:, :6]], axis=1), None, ok, h, htau)
+    return base_pass, Wc[:, 6:], Rc[:, 6:], ok, htau
 
 
 def base_columns(values: np.ndarray, h: np.ndarray) -> np.ndarray:
     """d values / d b (N, ..., 6) from a pass's (N, J, ...) values."""
     with np.errstate(invalid="ignore", over="ignore"):  # rows out of range are dropped by the callers
         d = (values[:, 1:7] - values[:, :1]) / h.reshape((1, 6) + (1,) * (values.ndim - 2))
-    return np.moveaxis(d, 1, -1)
-
-
-def tau_columns(values: np.ndarray, htau: np.ndarray) -> np.ndarray:
-    """d values / d tau (N, ..., 3n) from a pass with tau columns."""
-    with np.errstate(invalid="ignore", over="ignore"):
-        d = (values[:, 7:] - values[:, :1]) / htau.reshape((-1, 1) + (1,) * (values.ndim - 2))
     return np.moveaxis(d, 1, -1)
 
 
