@@ -45,7 +45,7 @@ def straight_guess(sec: RodSections, tau: np.ndarray, wrench: np.ndarray) -> np.
 class BaseSolve(NamedTuple):
     base: np.ndarray        # (N, 6)
     shot: object            # the nominal Shot at ``base`` (N trajectories)
-    jacobian: np.ndarray    # (N, 6, 6) dW/db at base
+    jacobian: np.ndarray    # (N, 6, 6) dW/db last computed (at base, or a few chord steps before it)
     residual: np.ndarray    # (N,) scaled
     converged: np.ndarray   # (N,)
     reason: np.ndarray      # (N,) object
@@ -82,17 +82,36 @@ def jacobian_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: in
                 shot.ok.reshape(N, J).all(axis=1), h, htau)
 
 
+def sensitivity_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int,
+                     wrench0: np.ndarray, rotations0: np.ndarray):
+    """The 6 base and 3n tau finite-difference trajectories at ``base`` in one call, no nominal.
+
+    ``wrench0`` (N, 6) and ``rotations0`` (N, n, 3, 3) are the nominal pass at
+    ``base`` made before (the kernel is deterministic per trajectory).
+    Returns (a :class:`Pass` of nominal + 6 base columns, tau wrench (N, 3n, 6),
+    tau rotations (N, 3n, n, 3, 3), ok (N,), htau (N,)).
+    """
+    N, nt = tau.shape
+    h = FD_STEP / scales(sec)
+    htau = 1e-6 * (1.0 + np.abs(tau).max(axis=1))
+    J = 6 + nt
+    B = np.repeat(base[:, None, :], J, axis=1)
+    B[:, :6] += np.diag(h)[None]
+    TAU = np.repeat(tau[:, None, :], J, axis=1)
+    TAU[:, 6 + np.arange(nt), np.arange(nt)] += htau[:, None]
+    shot = shoot(sec, TAU.reshape(N * J, nt), B.reshape(N * J, 6), steps)
+    Wc = shot.wrench.reshape(N, J, 6)
+    Rc = shot.disk_rotations.reshape(N, J, sec.n, 3, 3)
+    ok = shot.ok.reshape(N, J).all(axis=1)
+    base_pass = Pass(np.concatenate([wrench0[:, None], Wc[:, :6]], axis=1), None,
+                     np.concatenate([rotations0[:, None], Rc[:, :6]], axis=1), None, ok, h, htau)
+    return base_pass, Wc[:, 6:], Rc[:, 6:], ok, htau
+
+
 def base_columns(values: np.ndarray, h: np.ndarray) -> np.ndarray:
     """d values / d b (N, ..., 6) from a pass's (N, J, ...) values."""
     with np.errstate(invalid="ignore", over="ignore"):  # rows out of range are dropped by the callers
         d = (values[:, 1:7] - values[:, :1]) / h.reshape((1, 6) + (1,) * (values.ndim - 2))
-    return np.moveaxis(d, 1, -1)
-
-
-def tau_columns(values: np.ndarray, htau: np.ndarray) -> np.ndarray:
-    """d values / d tau (N, ..., 3n) from a pass with tau columns."""
-    with np.errstate(invalid="ignore", over="ignore"):
-        d = (values[:, 7:] - values[:, :1]) / htau.reshape((-1, 1) + (1,) * (values.ndim - 2))
     return np.moveaxis(d, 1, -1)
 
 
@@ -101,19 +120,23 @@ CONTINUATION = (0.25, 0.5, 0.75, 1.0)  # load fractions of the fallback for a fa
 
 def solve_base(sec: RodSections, tau: np.ndarray, wrench: np.ndarray, base0: np.ndarray | None = None,
                steps: int = DEFAULT_STEPS, tol: float = DEFAULT_TOL,
-               max_iterations: int = MAX_ITERATIONS) -> BaseSolve:
+               max_iterations: int = MAX_ITERATIONS, jacobian0: np.ndarray | None = None) -> BaseSolve:
     """Levenberg-Marquardt on b for N samples at once until ``|W(b) - wrench|_scaled < tol``.
 
+    ``jacobian0`` (N, 6, 6): dW/db from a previous solve near ``base0`` (a
+    stream); the first pass then integrates no Jacobian columns (chord steps
+    from it, renewed where the residual does not contract).
     Samples that fail from the given start are solved again by continuation in
     the load (CONTINUATION fractions of the wrench, each warm-started from the
     last, from the straight rod at zero load).
     """
     with np.errstate(over="ignore", invalid="ignore"):  # rows that blow up are flagged, not warned about
-        return _solve_with_fallback(sec, tau, wrench, base0, steps, tol, max_iterations)
+        return _solve_with_fallback(sec, tau, wrench, base0, steps, tol, max_iterations, jacobian0)
 
 
-def _solve_with_fallback(sec, tau, wrench, base0, steps, tol, max_iterations) -> BaseSolve:
-    sol = _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations)
+def _solve_with_fallback(sec, tau, wrench, base0, steps, tol, max_iterations, jacobian0=None) -> BaseSolve:
+    sol = _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations,
+                      None if base0 is None else jacobian0)
     redo = np.flatnonzero(~sol.converged)
     if redo.size == 0:
         return sol
@@ -140,14 +163,40 @@ def _assign(a: np.ndarray, rows: np.ndarray, values: np.ndarray) -> np.ndarray:
     return a
 
 
-def _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations) -> BaseSolve:
+def nominal_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int) -> Shot:
+    """The N nominal trajectories only (a chord step's trial: no Jacobian columns)."""
+    return shoot(sec, tau, base, steps)
+
+
+CHORD_CONTRACTION = 0.1  # keep the Jacobian while a step cuts the residual norm at least this much
+
+
+def _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations, jacobian0=None) -> BaseSolve:
+    """Levenberg-Marquardt with chord steps.
+
+    A trial is integrated without Jacobian columns (1 trajectory instead of
+    7).  After an accepted step that cut the residual by CHORD_CONTRACTION or
+    more the Jacobian is kept (a chord step of the simplified Newton method);
+    otherwise it is recomputed at the new point, and a rejected step with a
+    kept Jacobian first refreshes it before the damping grows.  A warm start
+    along a stream thus costs one 7-trajectory pass and one or two
+    1-trajectory passes.
+    """
     N = tau.shape[0]
     s = scales(sec)
     b = straight_guess(sec, tau, wrench) if base0 is None else np.array(base0, float)
-    ps = jacobian_pass(sec, tau, b, steps)
+    if jacobian0 is None:
+        ps = jacobian_pass(sec, tau, b, steps)
+        dW = base_columns(ps.wrench, ps.h)
+        fresh = np.ones(N, bool)
+    else:  # a nominal pass; trajectories stored as a pass with one column
+        sh = nominal_pass(sec, tau, b, steps)
+        ps = Pass(sh.wrench[:, None], sh.disk_positions[:, None], sh.disk_rotations[:, None], sh.q[:, None],
+                  sh.ok, None, None)
+        dW = np.array(jacobian0, float)
+        fresh = np.zeros(N, bool)
     r = (ps.wrench[:, 0] - wrench) * s
     norm = np.where(ps.ok, np.linalg.norm(r, axis=1), np.inf)
-    dW = base_columns(ps.wrench, ps.h)
     lam = np.full(N, 1e-3 if base0 is None else 1e-7)  # a warm start is close: plain Newton
     done = norm < tol
     dead = ~ps.ok
@@ -163,18 +212,26 @@ def _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations) -> BaseSolv
         step = -np.linalg.solve(JtJ + lam[act, None, None] * np.eye(6) * (diag[:, :, None] + 1e-30),
                                 g[..., None])[..., 0]
         trial = b[act] + step / s
-        tp = jacobian_pass(sec, tau[act], trial, steps)
-        t_r = (tp.wrench[:, 0] - wrench[act]) * s
+        tp = nominal_pass(sec, tau[act], trial, steps)
+        t_r = (tp.wrench - wrench[act]) * s
         t_norm = np.where(tp.ok, np.linalg.norm(t_r, axis=1), np.inf)
         better = t_norm < norm[act]
         idx = act[better]
+        contracted = t_norm[better] < CHORD_CONTRACTION * norm[idx]
         b[idx], r[idx], norm[idx] = trial[better], t_r[better], t_norm[better]
-        dW[idx] = base_columns(tp.wrench, tp.h)[better]
-        for dst, src in zip(store, (tp.wrench, tp.positions, tp.rotations, tp.q)):
-            dst[idx] = src[:, 0][better]
+        for dst, src in zip(store, (tp.wrench, tp.disk_positions, tp.disk_rotations, tp.q)):
+            dst[idx] = src[better]
         lam[idx] = np.maximum(lam[idx] / 10.0, 1e-12)
-        lam[act[~better]] *= 30.0
+        worse = act[~better]
+        lam[worse[fresh[worse]]] *= 30.0
         done = norm < tol
+        # Jacobian at the new point where the step did not contract enough, and where a chord step failed
+        fresh[idx] = False
+        renew = np.concatenate([idx[~contracted & ~done[idx]], worse[~fresh[worse]]])
+        if renew.size:
+            jp = jacobian_pass(sec, tau[renew], b[renew], steps)
+            dW[renew] = base_columns(jp.wrench, jp.h)
+            fresh[renew] = True
     reason = np.full(N, "", dtype=object)
     reason[~done] = "no convergence: the shooting residual stayed at or above the tolerance"
     reason[dead & ~done] = "load beyond range: the rod leaves the model's range (strain or bending too large)"
