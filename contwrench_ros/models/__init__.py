@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from .base import ForwardSolution, LinearSystem, Model, WrenchEstimate
 from .constant_curvature import MODEL as _CONSTANT_CURVATURE
+from .cosserat import MODEL as _COSSERAT
 
 __all__ = ["MODELS", "DEFAULT_MODEL", "get_model", "Model", "WrenchEstimate", "ForwardSolution",
            "LinearSystem"]
@@ -17,8 +18,7 @@ DEFAULT_MODEL = "constant_curvature"
 
 MODELS: dict[str, Model] = {
     _CONSTANT_CURVATURE.name: _CONSTANT_CURVATURE,
-    # cosserat: registered here when contwrench_ros.models.cosserat (its MODEL) is merged, e.g.
-    #   from .cosserat import MODEL as _COSSERAT  (at the top)  and  _COSSERAT.name: _COSSERAT,
+    _COSSERAT.name: _COSSERAT,
 }
 
 

@@ -23,6 +23,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ...robot import Robot
+from ..base import Model
 from .inverse import PRIORS, solve_inverse
 from .ode import DEFAULT_STEPS, shoot
 from .outputs import psi_from_rotations, relative_rotations, twist_from_rotations
@@ -70,11 +71,50 @@ def _steps(steps: int) -> int:
     return int(steps)
 
 
-class CosseratModel:
-    """The tendon-lumped Cosserat rod: forward statics, shape and wrench estimation."""
+class CosseratModel(Model):
+    """The tendon-lumped Cosserat rod: forward statics, shape and wrench estimation.
+
+    A :class:`~contwrench_ros.models.base.Model` that is not linear in W: it
+    has its own :meth:`estimate` and no ``linear_system``.  What depends on
+    more than psi for a rod (the joint values, the tip pose, the joint forces
+    that hold a pose) is read off a :meth:`forward` solution instead; the
+    psi-only methods say so.
+    """
 
     name = "cosserat"
     priors = PRIORS
+
+    # ------------------------------------------------------------------ the seam's psi-only questions
+    def check(self, robot: Robot, psi: np.ndarray, tau: np.ndarray | None = None) -> np.ndarray:
+        """Per-sample reasons ('' when usable) for flat psi (N, 2n) and tau (N, 3n), as :meth:`estimate` checks."""
+        psi = np.asarray(psi, float).reshape(-1, robot.n_config)
+        reasons = np.full(psi.shape[0], "", dtype=object)
+        finite = np.isfinite(psi).all(axis=1)
+        if tau is not None:
+            finite &= np.isfinite(np.asarray(tau, float).reshape(-1, robot.n_joints)).all(axis=1)
+        reasons[~finite] = "input: psi or tau is not finite"
+        with np.errstate(invalid="ignore"):
+            wild = finite & (np.abs(np.pi / 2 - psi[:, 0::2]) > np.pi).any(axis=1)
+        reasons[wild] = "input: a bending angle beyond pi"
+        return reasons
+
+    def _not_from_psi(self, what: str):
+        return NotImplementedError(
+            f"model 'cosserat': {what} of a rod is not a function of the configuration psi alone (it "
+            f"depends on the twist and the non-uniform bending): solve MODEL.forward(robot, tau, wrench) "
+            f"and read it off the solution")
+
+    def joint_values(self, robot, psi) -> np.ndarray:
+        raise self._not_from_psi("the joint values q")
+
+    def configuration_from_joint_values(self, robot, q) -> np.ndarray:
+        raise self._not_from_psi("psi(q) (use the configuration topic)")
+
+    def tip_pose(self, robot, psi, tool_offset=None):
+        raise self._not_from_psi("the tip pose")
+
+    def joint_forces_for_wrench(self, robot, psi, wrench, preload=0.0, tool_offset=None):
+        raise self._not_from_psi("the joint forces that hold a pose")
 
     # ------------------------------------------------------------------ forward (issue 13)
     def forward(self, robot: Robot, tau, wrench=None, warm_start=None, *, steps: int = DEFAULT_STEPS,
@@ -161,7 +201,8 @@ class CosseratModel:
     # ------------------------------------------------------------------ inverse (issue 14)
     def estimate(self, robot: Robot, psi, tau, prior: str = "min_norm", direction: Sequence[float] | None = None,
                  tool_offset: Sequence[float] | None = None, rcond: float = 1e-6, warm_start=None, *,
-                 subtract_offsets: bool = True, steps: int = DEFAULT_STEPS, stream: bool = True) -> WrenchEstimate:
+                 subtract_offsets: bool = True, steps: int = DEFAULT_STEPS, stream: bool = True,
+                 prior_options=None) -> WrenchEstimate:
         """Tip wrench W (.., 6) with which the rod under tau (.., 3n) has psi (.., 2n).
 
         A batch is solved in blocks of BLOCK_SIZE samples at once; with
@@ -169,7 +210,11 @@ class CosseratModel:
         stream changes little between them), a sample that fails restarts
         cold.  ``warm_start``: a previous estimate or base wrenches (.., 6).
         The result carries ``base_wrench`` (.., 6) for the next warm start.
+        ``prior_options``: the estimator's options of the prior (its
+        ``direction`` is used when ``direction`` is not given).
         """
+        if direction is None and prior_options is not None:
+            direction = getattr(prior_options, "direction", None)
         if prior not in PRIORS:
             raise ValueError(f"prior: unknown prior {prior!r}; choose one of {', '.join(PRIORS)}")
         if not rcond > 0.0:
@@ -226,7 +271,8 @@ class CosseratModel:
                 previous = np.where(conv[:, None], base, base[conv][-1])
         fields["wrench"][~fields["valid"]] = 0.0
         base = fields.pop("base")
-        est = WrenchEstimate(**{k: v.reshape(shape + v.shape[1:]) for k, v in fields.items()}, prior=prior)
+        est = WrenchEstimate(**{k: v.reshape(shape + v.shape[1:]) for k, v in fields.items()}, prior=prior,
+                             model=self.name)
         est.base_wrench = base.reshape(shape + (6,))
         return est
 

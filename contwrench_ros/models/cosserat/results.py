@@ -1,8 +1,10 @@
-"""Result types of the Cosserat model (field names shared with ``models.base``).
+"""Result types of the Cosserat model: the model seam's types with the rod's extra fields.
 
-Defined here so that the rod model stands alone; they carry exactly the
-fields of the model seam's ``WrenchEstimate`` and ``ForwardSolution`` and can
-be replaced by those at a merge.
+:class:`WrenchEstimate` and :class:`ForwardSolution` are subclasses of
+those of :mod:`contwrench_ros.models.base` (so everything that reads a
+model's result reads the rod's), with defaults for what only the rod has:
+``base_wrench`` (the rod's internal wrench at s = 0, what a warm start
+reuses), ``reason`` and ``disk_rotations``.
 """
 from __future__ import annotations
 
@@ -10,12 +12,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import base
+
 __all__ = ["WrenchEstimate", "ForwardSolution", "RodShape"]
 
 
 @dataclass(eq=False)
-class WrenchEstimate:
-    """Estimated wrench per sample; arrays have the caller's batch shape.
+class WrenchEstimate(base.WrenchEstimate):
+    """Estimated wrench per sample (:class:`contwrench_ros.models.base.WrenchEstimate`), by the rod.
 
     ``wrench`` [fx, fy, fz, mx, my, mz] in {b1} about the end-disk centre (or
     the tool point); ``rank`` the numerical rank of d psi / d W under the
@@ -23,24 +27,11 @@ class WrenchEstimate:
     deficient); ``chi`` ``||dW/dtau||_F`` at fixed psi; ``residual`` the
     configuration mismatch [rad] left; ``valid`` False with a ``reason``
     (wrench zero) when the input was rejected or the solver did not converge.
+    ``base_wrench`` (.., 6) seeds the next warm start.
     """
 
-    wrench: np.ndarray
-    chi: np.ndarray
-    rank: np.ndarray
-    cond: np.ndarray
-    residual: np.ndarray
-    valid: np.ndarray
-    reason: np.ndarray
-    prior: str
-
-    @property
-    def force(self) -> np.ndarray:
-        return self.wrench[..., :3]
-
-    @property
-    def torque(self) -> np.ndarray:
-        return self.wrench[..., 3:]
+    model: str = "cosserat"
+    base_wrench: np.ndarray | None = None
 
 
 @dataclass(eq=False)
@@ -51,10 +42,14 @@ class RodShape:
     positions: np.ndarray
     rotations: np.ndarray
 
+    def __iter__(self):
+        """``points, rotations = shape`` as :meth:`contwrench_ros.models.base.Model.shape` returns them."""
+        return iter((self.positions, self.rotations))
+
 
 @dataclass(eq=False)
-class ForwardSolution:
-    """Forward statics of the rod under tau and a tip wrench.
+class ForwardSolution(base.ForwardSolution):
+    """Forward statics of the rod under tau and a tip wrench (:class:`~contwrench_ros.models.base.ForwardSolution`).
 
     ``psi`` (.., 2n) from the end-disk frames, ``twist`` gamma_t (.., n),
     ``q`` backbone path-length changes (.., 3n), the distal end disk
@@ -62,16 +57,10 @@ class ForwardSolution:
     ``residual`` (scaled, dimensionless), ``converged`` (.., ) and ``reason``
     (.., ) ('' when converged).  ``base_wrench`` (.., 6), the rod's internal
     wrench at s = 0, is what a warm start reuses; ``disk_rotations`` (.., n,
-    3, 3) are the R_t of each segment relative to its base disk.
+    3, 3) are the R_t of each segment relative to its base disk; ``shape``
+    a :class:`RodShape` when asked for.
     """
 
-    psi: np.ndarray
-    twist: np.ndarray
-    q: np.ndarray
-    tip_position: np.ndarray
-    tip_rotation: np.ndarray
-    residual: np.ndarray
-    converged: np.ndarray
     reason: np.ndarray | None = None
     base_wrench: np.ndarray | None = None
     disk_rotations: np.ndarray | None = None
