@@ -18,7 +18,7 @@ from typing import Sequence
 
 # Subcommands in the order ``contwrench --help`` lists them.
 SUBCOMMANDS = (
-    "estimate", "index", "synth", "process", "experiment1", "map", "palpation", "calibrate",
+    "estimate", "forward", "index", "synth", "process", "experiment1", "map", "palpation", "calibrate",
     "plot",
 )
 

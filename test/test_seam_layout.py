@@ -202,9 +202,11 @@ def test_estimate_reports_its_model_and_the_robot_chooses_it():
         assert est.model == "constant_curvature"
 
 
-def test_constant_curvature_forward_statics_says_it_is_missing():
-    with pytest.raises(NotImplementedError, match="constant_curvature"):
-        MODELS["constant_curvature"].forward(load_preset(), np.zeros(9))
+def test_a_missing_model_method_says_which_model_and_what():
+    with pytest.raises(NotImplementedError, match="'cosserat'.*joint values"):
+        MODELS["cosserat"].joint_values(load_preset(), np.zeros(6))
+    with pytest.raises(NotImplementedError, match="'bare' does not provide forward statics"):
+        type("Bare", (Model,), {"name": "bare"})().forward(load_preset(), np.zeros(9))
 
 
 @pytest.mark.parametrize("robot", [load_preset(), simple_robot([0.05, 0.04, 0.03])], ids=["table2", "simple"])

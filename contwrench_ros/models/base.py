@@ -88,7 +88,8 @@ class ForwardSolution:
     about its backbone (zero for models without torsion), ``q`` (.., 3n) the
     backbone displacements, ``tip_position`` (.., 3) and ``tip_rotation``
     (.., 3, 3) of the distal end disk in {b1}, ``residual`` (..,) of the
-    equilibrium, ``converged`` (..,) False where the solver did not converge.
+    equilibrium, ``converged`` (..,) False where the solver did not converge,
+    ``reason`` (..,) then says why ('' where converged; None: not given).
     ``shape`` optionally holds backbone points for pictures.
     """
 
@@ -100,6 +101,7 @@ class ForwardSolution:
     residual: np.ndarray
     converged: np.ndarray
     shape: np.ndarray | None = None
+    reason: np.ndarray | None = None
 
 
 @dataclass(eq=False)

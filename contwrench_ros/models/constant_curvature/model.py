@@ -20,6 +20,7 @@ from ...robot import Robot
 from ..base import LinearSystem, Model
 from . import kinematics, statics
 from ._one_sample import system_one
+from .forward import forward_solution
 from .kinematics import THETA_0, joint_forces_projection, pose_components
 
 __all__ = ["ConstantCurvature", "MODEL", "MAX_BENDING_ANGLE"]
@@ -184,9 +185,13 @@ class ConstantCurvature(Model):
         return _check_one(psi, tau)
 
     def forward(self, robot, tau, wrench=None, warm_start=None):
-        raise NotImplementedError(
-            "model 'constant_curvature': forward statics (joint forces -> configuration) is not "
-            "implemented yet; use joint_forces_for_wrench (configuration -> joint forces)")
+        """Forward statics (13): psi under tau (.., 3n) and a tip wrench (.., 6) [default zero].
+
+        Newton with a line search (:mod:`.forward`) from ``warm_start`` (a
+        previous solution or psi) or from the straight pose; rows that do not
+        converge get ``converged = False``, a ``reason`` and the straight pose.
+        """
+        return forward_solution(self, robot, tau, wrench, warm_start)
 
     def joint_forces_for_wrench(self, robot, psi, wrench, preload=0.0, tool_offset=None):
         return statics.joint_forces_for_wrench(robot, psi, wrench, preload, tool_offset)

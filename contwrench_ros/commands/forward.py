@@ -1,0 +1,171 @@
+"""``contwrench forward``: the configuration under joint forces and a tip wrench (forward statics (13)).
+
+Input: JSON Lines (standard input by default), one case per line,
+``{"tau": [3n numbers], "wrench": [6 numbers]}`` (``wrench`` optional,
+default zero: [fx, fy, fz, mx, my, mz] in {b1} about the end-disk centre);
+other keys are ignored.  Output: JSON Lines, exactly one line per input line
+and in input order::
+
+    {"ok": true, "psi": [2n], "twist": [n], "q": [3n], "tip_position": [3],
+     "tip_rotation": [[3], [3], [3]], "residual": e}
+    {"ok": false, "error": "line 4: no convergence: ..."}
+
+The mechanics model is the robot description's ``model:`` or ``--model``:
+``constant_curvature`` solves the statics (15) for psi (Newton with a line
+search; twist 0, q and the tip pose from the arcs), ``cosserat`` solves the
+rod.  Each line starts from the previous line's solution (a stream changes
+little between lines); after a line that fails the next one starts cold.  A
+bad line (malformed JSON, a missing or wrong-length vector, a non-finite
+number, no convergence) gets ``ok: false`` and never stops the run.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from ..cli import CommandError, add_robot_argument, load_robot_argument
+from .estimate import _DECODER, _ENCODER, LineError, _vector
+
+NAME = "forward"
+
+
+def add_parser(subparsers: Any) -> argparse.ArgumentParser:
+    """Register ``contwrench forward``."""
+    p = subparsers.add_parser(
+        NAME,
+        help="configuration under joint forces and a tip wrench: JSON Lines {\"tau\", \"wrench\"}",
+        description="Forward statics (13) of Xu & Simaan 2010 for every JSON Lines case "
+                    "{\"tau\": [3n], \"wrench\": [6] (optional, zero)} read from --input (default "
+                    "standard input), with the robot's mechanics model (--model constant_curvature or "
+                    "cosserat). Writes one line per input line, in order: {\"ok\": true, \"psi\", "
+                    "\"twist\", \"q\", \"tip_position\", \"tip_rotation\", \"residual\"} or "
+                    "{\"ok\": false, \"error\"}. Each line is warm-started from the previous solution.")
+    add_robot_argument(p)
+    p.add_argument("--input", metavar="FILE", default=None,
+                   help="JSON Lines input (default: standard input; '-' also means standard input)")
+    p.add_argument("--output", metavar="FILE", default=None,
+                   help="JSON Lines output (default: standard output); written to a temporary "
+                        "name and renamed when complete")
+    p.set_defaults(run=run)
+    return p
+
+
+def parse_case(raw: bytes, n_joints: int) -> tuple[list[float], list[float]]:
+    """``(tau, wrench)`` of one input line; :class:`LineError` naming the problem."""
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise LineError(f"not valid UTF-8 ({exc.reason} at byte {exc.start})") from None
+    if not text.strip():
+        raise LineError("blank line (expected a JSON object {\"tau\": [...], \"wrench\": [...]})")
+    try:
+        case = _DECODER.decode(text)
+    except LineError:
+        raise
+    except (ValueError, RecursionError) as exc:
+        raise LineError(f"malformed JSON: {getattr(exc, 'msg', str(exc).splitlines()[0])[:80]}") from None
+    if not isinstance(case, dict):
+        raise LineError(f"expected a JSON object, got {type(case).__name__}")
+    tau = _vector(case, "tau", n_joints)
+    wrench = _vector(case, "wrench", 6) if case.get("wrench") is not None else [0.0] * 6
+    return tau, wrench
+
+
+def solution_record(sol) -> dict[str, Any]:
+    """The output line of one converged solution (a batch of one); LineError if not finite."""
+    record = {
+        "ok": True,
+        "psi": sol.psi[0].tolist(), "twist": sol.twist[0].tolist(), "q": sol.q[0].tolist(),
+        "tip_position": sol.tip_position[0].tolist(), "tip_rotation": sol.tip_rotation[0].tolist(),
+        "residual": float(sol.residual[0]),
+    }
+    flat = record["psi"] + record["twist"] + record["q"] + record["tip_position"] + sum(record["tip_rotation"], [])
+    if not all(math.isfinite(v) for v in flat + [record["residual"]]):
+        raise LineError("solution is not finite")
+    return record
+
+
+class ForwardStream:
+    """Forward statics of a stream of cases, each warm-started from the previous converged one."""
+
+    def __init__(self, robot) -> None:
+        from ..models import get_model
+
+        self.robot = robot
+        self.model = get_model(robot.model)
+        self.previous = None
+
+    def solve(self, tau: list[float], wrench: list[float]) -> dict[str, Any]:
+        """The output record (without the line number) of one case."""
+        try:
+            sol = self.model.forward(self.robot, np.array([tau]), np.array([wrench]), warm_start=self.previous)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            self.previous = None
+            raise LineError(f"forward statics failed: {exc}") from None
+        if not bool(sol.converged[0]):
+            self.previous = None
+            reason = "" if sol.reason is None else str(sol.reason[0])
+            raise LineError(reason or "forward statics did not converge")
+        record = solution_record(sol)
+        self.previous = sol
+        return record
+
+
+def run(args: argparse.Namespace) -> int:
+    """Solve every line of the input; see the module docstring."""
+    robot = load_robot_argument(args)
+    if args.input is None or args.input == "-":
+        source: IO[bytes] = sys.stdin.buffer
+        close_source = False
+    else:
+        try:
+            source = open(args.input, "rb")
+        except OSError as exc:
+            raise CommandError(f"{args.input}: cannot read input: {exc.strerror or exc}") from None
+        close_source = True
+    tmp_path: Path | None = None
+    if args.output is None or args.output == "-":
+        sink: IO[str] = sys.stdout
+    else:
+        target = Path(args.output)
+        if target.is_dir():
+            raise CommandError(f"{target}: is a directory, expected an output file name")
+        tmp_path = target.with_name(f".{target.name}.partial{os.getpid()}")
+        try:
+            sink = open(tmp_path, "w", encoding="utf-8")
+        except OSError as exc:
+            raise CommandError(f"{target}: cannot write output: {exc.strerror or exc}") from None
+    stream = ForwardStream(robot)
+    n_read = n_ok = 0
+    completed = False
+    try:
+        for raw in source:
+            n_read += 1
+            try:
+                tau, wrench = parse_case(raw.rstrip(b"\r\n"), robot.n_joints)
+                record = stream.solve(tau, wrench)
+                n_ok += 1
+            except LineError as exc:
+                stream.previous = None  # the next line starts cold
+                record = {"ok": False, "error": f"line {n_read}: {exc}"}
+            sink.write(_ENCODER.encode(record) + "\n")
+            sink.flush()
+        completed = True
+    finally:
+        if close_source:
+            source.close()
+        if tmp_path is not None:
+            sink.close()
+            if completed:
+                os.replace(tmp_path, args.output)
+            else:
+                tmp_path.unlink(missing_ok=True)
+    print(f"contwrench forward: read {n_read} lines: {n_ok} solved, {n_read - n_ok} rejected "
+          f"(model {robot.model})", file=sys.stderr)
+    return 0
