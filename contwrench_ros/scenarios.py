@@ -33,8 +33,10 @@ import numpy as np
 
 from .phantom import palpation_scenario
 from .robot import Robot
-from .simulation import (PAPER_RESOLUTION, PROBE_OFFSET, STANDARD_GRAVITY, LoadCellModel, ScenarioError,
-                         ScenarioSamples, probe_tip_wrench, samples_from_truth)
+from .models import get_model
+from .simulation import (DEFAULT_SOLVE_RATE, PAPER_RESOLUTION, PROBE_OFFSET, STANDARD_GRAVITY, TARGET_MODEL,
+                         LoadCellModel, ScenarioError, ScenarioSamples, plant_samples, probe_tip_wrench,
+                         samples_from_truth)
 
 __all__ = [
     "ScenarioSamples",
@@ -159,8 +161,16 @@ SCENARIOS: Mapping[str, Callable[..., ScenarioSamples]] = {
 
 def build_scenario(name: str, robot: Robot, *, rate: float = 1000.0, duration: float | None = None,
                    load_cell: LoadCellModel | None = None, seed: int | None = 0, preload=0.0,
-                   tool_offset: Sequence[float] | None = None) -> ScenarioSamples:
+                   tool_offset: Sequence[float] | None = None, solve_rate: float = DEFAULT_SOLVE_RATE,
+                   progress=None) -> ScenarioSamples:
     """Build scenario ``name`` (a key of :data:`SCENARIOS`) sampled at ``rate`` Hz.
+
+    With ``robot.model`` constant curvature, the truth poses are held by its
+    statics (13) directly.  With another model (the Cosserat rod) the poses
+    are targets: :func:`~contwrench_ros.simulation.plant_samples` solves
+    the robot's model under the targets' actuation forces at ``solve_rate``
+    Hz (and at every edge of a held or jumping stretch) and interpolates;
+    ``progress(done, total)`` follows its solves.
 
     ``duration`` [s] None takes the scenario's default (fixed 5 s, table3 12 s,
     sweep and zero 10 s).  ``seed`` fixes the load-cell noise; ``preload`` [N
@@ -179,5 +189,10 @@ def build_scenario(name: str, robot: Robot, *, rate: float = 1000.0, duration: f
     offset = np.zeros(3) if tool_offset is None else np.asarray(tool_offset, dtype=float)
     if offset.shape != (3,) or not np.all(np.isfinite(offset)):
         raise ScenarioError(f"tool_offset: must be 3 finite numbers [m], got {tool_offset!r}")
-    return SCENARIOS[name](robot, rate=float(rate), duration=duration, load_cell=load_cell, seed=seed,
-                           preload=preload, tool_offset=offset)
+    if get_model(robot.model).name == TARGET_MODEL:
+        return SCENARIOS[name](robot, rate=float(rate), duration=duration, load_cell=load_cell, seed=seed,
+                               preload=preload, tool_offset=offset)
+    targets = SCENARIOS[name](robot.replace(model=TARGET_MODEL), rate=float(rate), duration=duration,
+                              load_cell=None, seed=seed, preload=preload, tool_offset=offset)
+    return plant_samples(targets, robot, load_cell=load_cell, seed=seed, preload=preload,
+                         solve_rate=solve_rate, progress=progress)

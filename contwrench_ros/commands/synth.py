@@ -6,6 +6,13 @@ the same numbers.  Topics: ``/joint_forces`` (effort = measured tau [N],
 position = q [m]), ``/configuration`` (position = psi [rad]) and
 ``/wrench_truth`` (the applied wrench, {b1}), all stamped
 ``start_time + t``.  The bag is written atomically (``bags.write_bag``).
+
+With ``--model cosserat`` the scenario's poses are targets: their
+constant-curvature actuation forces (zero load, plus ``--preload``) drive
+the Cosserat rod, solved at ``--solve-rate`` Hz (and at every edge of a held
+or jumping stretch) and interpolated in between
+(:func:`contwrench_ros.simulation.plant_samples`); a progress bar goes to
+standard error.  The constant-curvature default is unchanged.
 """
 from __future__ import annotations
 
@@ -58,6 +65,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--preload", type=float, default=0.0,
                    help="common-mode tension per backbone [N] (in the null space of J_nq^T)")
     p.add_argument("--seed", type=int, default=0, help="seed of the load-cell noise (default 0)")
+    p.add_argument("--solve-rate", type=float, default=None, metavar="HZ",
+                   help="with a model other than constant_curvature (e.g. --model cosserat): rate [Hz] at "
+                        "which that model is solved along the scenario, interpolated in between "
+                        "(default 100)")
     p.add_argument("--tool-offset", metavar="X,Y,Z", default=None,
                    help="point (end-disk frame) [m] the truth wrench is taken about "
                         "(default: the end disk)")
@@ -113,9 +124,11 @@ def run(args: argparse.Namespace) -> int:
     try:
         model = LoadCellModel(noise_std=args.noise_std, resolution=args.resolution,
                               friction=args.friction, bias=bias)
+        extra = {} if args.solve_rate is None else {"solve_rate": args.solve_rate}
         samples = build_scenario(args.scenario, robot, rate=args.rate, duration=args.duration,
                                  load_cell=model, seed=args.seed, preload=args.preload,
-                                 tool_offset=tool)
+                                 tool_offset=tool, progress=ProgressBar(f"synth {args.scenario} ({robot.model})"),
+                                 **extra)
     except ScenarioError as exc:
         raise CommandError(str(exc)) from None
     series = scenario_series(samples, robot, int(round(args.start_time * 1e9)), args.frame_id)
@@ -125,9 +138,32 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(str(exc).replace("pass overwrite=True", "pass --overwrite")) from None
     print(f"contwrench synth: wrote {out} ({args.storage}): scenario {args.scenario}, "
           f"{len(samples)} samples x 3 topics at {args.rate:g} Hz, {len(samples) / args.rate:g} s, "
-          f"seed {args.seed}, robot {robot.name}")
+          f"seed {args.seed}, robot {robot.name}"
+          + ("" if robot.model == "constant_curvature" else f", model {robot.model}"))
     return 0
 
+
+
+class ProgressBar:
+    """``progress(done, total)`` callback drawing one updating line on standard error."""
+
+    def __init__(self, label: str, width: int = 30) -> None:
+        self.label, self.width = label, width
+        self.started = None
+
+    def __call__(self, done: int, total: int) -> None:
+        import sys
+        import time
+
+        if self.started is None:
+            self.started = time.monotonic()
+        filled = int(self.width * done / max(total, 1))
+        elapsed = time.monotonic() - self.started
+        eta = elapsed / done * (total - done) if done else float("nan")
+        end = "\n" if done >= total else ""
+        sys.stderr.write(f"\r{self.label}: [{'#' * filled}{'.' * (self.width - filled)}] {done}/{total} solves, "
+                         f"{elapsed:.0f} s, ~{eta:.0f} s left{end}")
+        sys.stderr.flush()
 
 
 def make_sample_bags(directory, overwrite: bool = True) -> list[Path]:
