@@ -31,6 +31,14 @@ Gaussian noise, quantization) turns them into readings, and the estimator
 (17) senses the wrench again.  The friction-like error is that of a backbone
 that last moved in a random direction before the pose was held: each channel
 carries ``+-friction`` with a random sign per configuration and trial.
+
+On another model (``robot.model`` the Cosserat rod) the configurations are
+targets: the constant-curvature actuation forces at zero load (plus the
+preload) drive the rod under each actual wrench, the rod's end-disk
+orientations are the configuration the estimator reads and its joint
+values drive the friction model, and the wrench is estimated with
+constant curvature (``estimator``, the paper's method) unless told
+otherwise.  The data model and the estimator are printed with the table.
 """
 from __future__ import annotations
 
@@ -140,6 +148,8 @@ class ExperimentResult:
     load_cell: LoadCellModel
     statistics: ErrorStatistics          # over all trials
     trial_statistics: list = field(default_factory=list)  # per trial
+    data_model: str = "constant_curvature"  # the model that made the data
+    estimator: str = "constant_curvature"   # the model that estimated
 
     @property
     def first_trial(self) -> np.ndarray:
@@ -147,41 +157,72 @@ class ExperimentResult:
 
 
 def run_experiment1(robot: Robot, load_cell: LoadCellModel = DEFAULT_LOAD_CELL, *, trials: int = 1,
-                    seed: int | None = 0, preload: float = 0.0) -> ExperimentResult:
+                    seed: int | None = 0, preload: float = 0.0, estimator: str | None = None) -> ExperimentResult:
     """Simulate Experiment I: apply Table III's actual wrenches, measure, estimate (17).
 
     One vectorized forward-statics and one estimation call over
     ``trials x 3 configurations x 4 loads`` samples.  ``preload`` [N] is the
     common-mode tension on every backbone (invisible to the estimator).
+    The data are made by ``robot.model``; ``estimator`` names the model that
+    estimates (default: constant curvature, the paper's).
     """
     if trials < 1:
         raise ValueError(f"trials: must be >= 1, got {trials}")
     rng = np.random.default_rng(seed)
     n_pose, n_load = TABLE3_ACTUAL.shape[:2]
     poses = np.stack([table3_pose(i, robot.n_segments) for i in range(n_pose)])  # (3, 2n)
-    psi = np.broadcast_to(poses[None, :, None, :], (trials, n_pose, n_load, robot.n_config))
+    shape = (trials, n_pose, n_load)
+    psi = np.broadcast_to(poses[None, :, None, :], shape + (robot.n_config,))
     wrench = np.broadcast_to(table3_wrenches()[None], (trials, n_pose, n_load, 6))
     mechanics = get_model(robot.model)
-    tau_true = mechanics.joint_forces_for_wrench(robot, psi, wrench, preload=preload)  # (T, 3, 4, 3n)
+    estimator = "constant_curvature" if estimator is None else get_model(estimator).name
+    if mechanics.name == "constant_curvature":
+        tau_true = mechanics.joint_forces_for_wrench(robot, psi, wrench, preload=preload)  # (T, 3, 4, 3n)
+        q_pose = mechanics.joint_values(robot, poses)[:, None, :]  # (3, 1, 3n)
+    else:
+        psi, tau_true, q_pose = _plant_data(robot, mechanics, poses, preload, shape)
     flat_true = tau_true.reshape(-1, robot.n_joints)
     # friction-like error: the sign of each backbone's last motion before the pose was held,
     # random per configuration and trial, fed to the load-cell model as a previous pose
-    q_pose = mechanics.joint_values(robot, poses)  # (3, 3n)
     approach = rng.choice([-1.0, 1.0], size=(trials, n_pose, 1, robot.n_joints))
-    q = np.broadcast_to(q_pose[None, :, None, :], tau_true.shape).reshape(-1, robot.n_joints)
+    q = np.broadcast_to(q_pose[None], tau_true.shape).reshape(-1, robot.n_joints)
     q_before = (q.reshape(tau_true.shape) - 1e-4 * approach).reshape(-1, robot.n_joints)
     # measure sample pairs (before, held) so that every held sample carries its own motion sign
     stacked_true = np.stack([flat_true, flat_true], axis=1).reshape(-1, robot.n_joints)
     stacked_q = np.stack([q_before, q], axis=1).reshape(-1, robot.n_joints)
     tau = _measure_pairs(load_cell, stacked_true, stacked_q, rng)
-    est = estimate_wrench(robot, psi.reshape(-1, robot.n_config), tau)
+    est_robot = robot.replace(model=estimator)
+    est = estimate_wrench(est_robot, psi.reshape(-1, robot.n_config), tau)
     sensed = est.wrench.reshape(trials, n_pose, n_load, 6).copy()
     sensed[..., :3] /= GRAM_FORCE
     sensed[..., 3:] /= MILLI_NEWTON_METRE
-    chi = performance_index(robot, poses)
+    chi = performance_index(robot.replace(model="constant_curvature"), poses)
     stats = error_statistics(np.broadcast_to(TABLE3_ACTUAL, sensed.shape), sensed)
     per_trial = [error_statistics(TABLE3_ACTUAL, sensed[k]) for k in range(trials)]
-    return ExperimentResult(poses, TABLE3_ACTUAL.copy(), sensed, chi, load_cell, stats, per_trial)
+    return ExperimentResult(poses, TABLE3_ACTUAL.copy(), sensed, chi, load_cell, stats, per_trial,
+                            mechanics.name, estimator)
+
+
+def _plant_data(robot: Robot, plant, poses: np.ndarray, preload: float, shape: tuple):
+    """psi, tau_true (T, 3, 4, .) and q (3, 4, 3n) of Table III on a model that is solved forward (the rod).
+
+    The targets' constant-curvature actuation forces at zero load plus the
+    preload, the same in every trial; the model solved once per
+    configuration and load under the actual wrench.
+    """
+    target = get_model("constant_curvature")
+    n_pose, n_load = shape[1:]
+    grid = np.broadcast_to(poses[:, None, :], (n_pose, n_load, robot.n_config)).reshape(-1, robot.n_config)
+    tau = target.joint_forces_for_wrench(robot, grid, np.zeros((grid.shape[0], 6)), preload=preload)
+    sol = plant.forward(robot, tau, table3_wrenches().reshape(-1, 6))
+    if not np.all(sol.converged):
+        bad = int(np.flatnonzero(~np.asarray(sol.converged))[0])
+        raise ValueError(f"experiment1: the {plant.name} model did not converge at configuration "
+                         f"{bad // n_load + 1}, load {PAPER_LOADS_G[bad % n_load]:g} g: "
+                         f"{'' if sol.reason is None else sol.reason[bad]}")
+    psi = np.broadcast_to(sol.psi.reshape(1, n_pose, n_load, -1), shape + (robot.n_config,))
+    tau_true = np.broadcast_to(tau.reshape(1, n_pose, n_load, -1), shape + (robot.n_joints,))
+    return psi, tau_true, sol.q.reshape(n_pose, n_load, -1)
 
 
 def _measure_pairs(load_cell: LoadCellModel, tau_true: np.ndarray, q: np.ndarray,
@@ -236,6 +277,9 @@ def format_table(result: ExperimentResult, trial: int = 0) -> str:
                     ("paper Table III rows", table)):
         lines.append(f"{name:22} {s.force_mean_g:15.2f} {s.force_std_g:14.2f} "
                      f"{s.moment_mean_mnm:19.2f} {s.moment_std_mnm:18.2f}")
+    lines.append(f"Data made by the {result.data_model} model; estimated with the {result.estimator} model"
+                 + (" (the same model: the error shown is only that of the load-cell model)"
+                    if result.data_model == result.estimator else ""))
     lc = result.load_cell
     lines.append(f"Load-cell model: resolution {lc.resolution / GRAM_FORCE:.3g} g, noise std "
                  f"{lc.noise_std / GRAM_FORCE:.3g} g, friction +-{lc.friction / GRAM_FORCE:.3g} g, "

@@ -7,6 +7,13 @@ the wrench with (17) and prints the table in the layout of Table III, followed
 by the error statistics beside the paper's.  ``--out DIR`` also writes
 ``table3.csv`` (one row per wrench, actual and sensed), ``errors.csv`` and
 ``errors.png`` (sensed minus actual per component).
+
+``--model cosserat`` makes the data with the Cosserat rod (the targets'
+constant-curvature actuation forces drive the rod under each wrench) and
+estimates with constant curvature, the paper's method; ``--estimator
+cosserat`` estimates with the rod, ``--estimator both`` prints the table of
+the first and both estimators' statistics side by side (the rod estimator
+solves the rod per sample: keep ``--trials`` small while it is slow).
 """
 from __future__ import annotations
 
@@ -57,6 +64,9 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="repetitions with fresh noise; the statistics cover all, the table shows the first "
                         "(default 100)")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--estimator", choices=("constant_curvature", "cosserat", "both"), default="constant_curvature",
+                   help="model that estimates (default constant_curvature, the paper's); 'both' prints "
+                        "both side by side. The data come from --model (or the robot description's model:)")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="also write table3.csv, errors.csv and errors.png into DIR")
     p.set_defaults(run=run)
@@ -82,12 +92,34 @@ def run(args: argparse.Namespace) -> int:
                               friction=args.friction, bias=bias)
     except ScenarioError as exc:
         raise CommandError(str(exc)) from None
-    result = run_experiment1(robot, model, trials=args.trials, seed=args.seed, preload=args.preload)
+    names = ("constant_curvature", "cosserat") if args.estimator == "both" else (args.estimator,)
+    try:
+        results = [run_experiment1(robot, model, trials=args.trials, seed=args.seed, preload=args.preload,
+                                   estimator=name) for name in names]
+    except ValueError as exc:
+        raise CommandError(str(exc), exit_code=1) from None
+    result = results[0]
     print(format_table(result))
+    if len(results) > 1:
+        print(compare_estimators(results))
     if args.out is not None:
         _write_outputs(Path(args.out), result)
         print(f"wrote {Path(args.out) / 'table3.csv'}, errors.csv, errors.png (simulated and paper errors)")
     return 0
+
+
+def compare_estimators(results) -> str:
+    """Error statistics of several estimators on the same data, one row each."""
+    lines = [f"Side by side on the same data (made by the {results[0].data_model} model), "
+             f"error = sensed - actual:",
+             f"{'estimator':22} {'force mean [g]':>15} {'force std [g]':>14} "
+             f"{'moment mean [mN m]':>19} {'moment std [mN m]':>18}"]
+    for r in results:
+        s = r.statistics
+        lines.append(f"{r.estimator:22} {s.force_mean_g:15.2f} {s.force_std_g:14.2f} "
+                     f"{s.moment_mean_mnm:19.2f} {s.moment_std_mnm:18.2f}"
+                     + ("   (the data's own model: load-cell error only)" if r.estimator == r.data_model else ""))
+    return "\n".join(lines)
 
 
 def _write_outputs(out: Path, result) -> None:
