@@ -10,6 +10,14 @@ Twice a second one line shows the estimated force [mN] and torque [mN m] beside
 the truth, the error, chi (23) and the haptic output.  After S seconds (or
 Ctrl-C) it prints a summary, stops the children (SIGINT to the group, SIGKILL
 after a timeout) and exits 0 only if wrenches were received.
+
+Which model made the data: by default the simulator uses the constant-curvature
+model, the same model the estimator inverts, so the error it shows is only the
+load-cell noise, not what the method does on a real robot; the demo says so.
+``--model cosserat`` asks the simulator for Cosserat-rod data (the node's
+``model`` parameter: the rod is precomputed at start, which takes a while
+while the rod is slow); ``contwrench experiment1 --model cosserat`` gives the
+constant-curvature estimator's error on rod data offline.
 """
 from __future__ import annotations
 
@@ -210,6 +218,16 @@ def _line(t: float, m: _Monitor) -> str:
             f"{_fmt(part(m.haptic, slice(0, 3)))}")
 
 
+def data_model_note(model: str) -> str:
+    """What the demo's error means, given the model that made the simulator's data."""
+    if model == "constant_curvature":
+        return ("data: made by the constant_curvature model, the same model the estimator inverts: the error "
+                "shown is only the load-cell noise, not the model error of a real robot (for that, see "
+                "`contwrench experiment1 --model cosserat`: constant curvature on Cosserat-rod data)")
+    return (f"data: made by the {model} model, estimated with constant_curvature: the error shown includes "
+            f"the model error of constant curvature against the {model} model")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m contwrench_ros.demo",
@@ -221,6 +239,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--noise-std", type=float, default=0.005,
                         help="load-cell noise [N] (default 0.005 N, about the paper's 0.5 g resolution)")
     parser.add_argument("--scenario", default="table3", help="scenario of load_cell_sim (default table3)")
+    parser.add_argument("--model", choices=("constant_curvature", "cosserat"), default="constant_curvature",
+                        help="model that makes the simulator's data (default constant_curvature, the "
+                             "estimator's own model: the error is then only the load-cell noise)")
     args = parser.parse_args(argv)
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         parser.error(f"--seconds: must be > 0, got {args.seconds}")
@@ -237,6 +258,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "-p", f"noise_std:={float(args.noise_std)!r}"]
     if args.rate is not None:
         sim_args += ["-p", f"rate:={float(args.rate)!r}"]
+    if args.model != "constant_curvature":
+        sim_args += ["-p", f"model:={args.model}"]
     extra = {"load_cell_sim": sim_args, "wrench_estimator": [],
              "haptic_bridge": ["-p", "start_enabled:=true"]}
     logdir = Path(tempfile.mkdtemp(prefix="contwrench_demo_"))
@@ -255,6 +278,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"contwrench demo: {', '.join(NODES)} from {prefix} "
               f"(ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID', '0')}, logs in {logdir}); "
               f"{args.seconds:g} s, scenario {args.scenario}")
+        print(data_model_note(args.model))
         print("'-': nothing received on that topic yet (the nodes need a few seconds to start, and the "
               "estimator publishes from its first paired joint-force and configuration sample); each line "
               "shows the latest message of each topic")
@@ -297,6 +321,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             if m.paired:
                 print(f"summary: RMS error |force| {1e3 * math.sqrt(m.sq_force / m.paired):.4f} mN, "
                       f"|torque| {1e3 * math.sqrt(m.sq_torque / m.paired):.4f} mN m")
+                print("summary: " + data_model_note(args.model))
             try:
                 m.close()
             except Exception:  # noqa: BLE001 - shutting down anyway
