@@ -173,7 +173,7 @@ def samples_from_truth(name: str, robot: Robot, time: np.ndarray, psi: np.ndarra
 #: The model whose statics turn a scenario's target poses into actuation forces.
 TARGET_MODEL = "constant_curvature"
 #: Default rate [Hz] at which a slow plant (the rod) is solved along a scenario; interpolated in between.
-DEFAULT_SOLVE_RATE = 100.0
+DEFAULT_SOLVE_RATE = 50.0
 SOLVE_BLOCK = 32  # knots solved together (the rod vectorizes a block)
 
 

@@ -68,7 +68,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--solve-rate", type=float, default=None, metavar="HZ",
                    help="with a model other than constant_curvature (e.g. --model cosserat): rate [Hz] at "
                         "which that model is solved along the scenario, interpolated in between "
-                        "(default 100)")
+                        "(default 50)")
     p.add_argument("--tool-offset", metavar="X,Y,Z", default=None,
                    help="point (end-disk frame) [m] the truth wrench is taken about "
                         "(default: the end disk)")
