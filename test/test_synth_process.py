@@ -117,6 +117,15 @@ def test_configuration_from_joint_positions_needs_no_configuration_topic(tmp_pat
     assert summary_of(out)["error"]["rms"][0] < 1e-9
 
 
+def test_joint_positions_with_the_rod_is_a_clear_error_not_a_traceback(tmp_path, capsys):
+    bag = synth(tmp_path, "in", "--rate", "20")
+    out = tmp_path / "est"
+    assert process(bag, out, "--model", "cosserat", "--configuration-source", "joint_positions") == 2
+    err = capsys.readouterr().err
+    assert "--configuration-source joint_positions" in err and "Traceback" not in err
+    assert not outputs_of(out)
+
+
 def test_rejections_are_counted_and_balance(tmp_path, capsys):
     samples = build_scenario("table3", ROBOT, rate=50.0)
     n = len(samples)

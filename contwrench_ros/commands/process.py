@@ -186,8 +186,11 @@ def run(args: argparse.Namespace) -> int:
         reasons["no configuration within max_time_difference"] += int((~found).sum())
     else:
         q = bag_columns(jf, "position", robot.joint_names, f"{bag_in}: /joint_forces (joint positions)")
-        with np.errstate(all="ignore"):
-            psi = get_model(robot.model).configuration_from_joint_values(robot, q)
+        try:
+            with np.errstate(all="ignore"):
+                psi = get_model(robot.model).configuration_from_joint_values(robot, q)
+        except NotImplementedError as exc:  # the rod: q alone does not fix its configuration
+            raise CommandError(f"--configuration-source joint_positions: {exc}", 2) from None
         found = np.ones(len(jf), bool)
 
     rows = np.flatnonzero(found)
