@@ -7,15 +7,11 @@ written here from the model's formulas (not the package's kinematics), and
 the backbone line's last point must be that end-disk centre; the force arrow
 must start there and point along the ``wrench`` of the same stamp.
 
-Skipped while the installed ``wrench_estimator`` does not publish
-``robot_markers`` (the lead wires it, docs/visualization.md).  The
-environment variable ``CONTWRENCH_MARKER_ESTIMATOR`` (a path to an
-estimator script) runs the check against another estimator, e.g. a patched
-copy before the wiring is merged.
+The environment variable ``CONTWRENCH_MARKER_ESTIMATOR`` (a path to an
+estimator script) runs the check against another estimator.
 """
 from __future__ import annotations
 
-import importlib
 import math
 import os
 
@@ -31,17 +27,6 @@ from contwrench_ros.robot import load_preset
 NS = 1_000_000_000
 ROBOT = load_preset()
 OVERRIDE = os.environ.get("CONTWRENCH_MARKER_ESTIMATOR")
-
-
-def _estimator_publishes_markers() -> bool:
-    if OVERRIDE:
-        return True
-    module = importlib.import_module("contwrench_ros.nodes.wrench_estimator")
-    return "robot_markers" in open(module.__file__, encoding="utf-8").read()
-
-
-pytestmark = pytest.mark.skipif(not _estimator_publishes_markers(),
-                                reason="the installed wrench_estimator does not publish robot_markers yet")
 
 
 def _stamp(msg) -> int:
@@ -69,11 +54,15 @@ def test_backbone_end_against_an_independent_forward_kinematics(launch_node, ros
     markers = ros_node.collect("robot_markers", MarkerArray, 10)
     configurations = ros_node.collect("configuration", JointState, qos_profile_sensor_data)
     wrenches = ros_node.collect("wrench", WrenchStamped, qos_profile_sensor_data)
+    # joint_forces is collected only so that the simulator can wait for this node as well
+    # (wait_for_subscribers: 2, the estimator and this node): a configuration reader matched
+    # late would otherwise miss the 1.5 s the check lasts
+    ros_node.collect("joint_forces", JointState, qos_profile_sensor_data)
     est = launch_node(OVERRIDE or "wrench_estimator", parameters={"marker_rate": 20.0})
     assert ros_node.spin_until(lambda: ros_node.node.count_publishers("robot_markers") > 0,
                                timeout=20.0), launch_node.read_log(est)
     launch_node("load_cell_sim", parameters={"mode": "synthetic", "rate": 200.0, "scenario": "fixed",
-                                             "noise_std": 0.0, "seed": 1})
+                                             "noise_std": 0.0, "seed": 1, "wait_for_subscribers": 2})
     assert ros_node.spin_until(lambda: len(markers) >= 30, timeout=40.0), (len(markers), launch_node.read_log(est))
     psi_by_stamp = {_stamp(m): np.array(m.position) for m in configurations}
     wrench_by_stamp = {_stamp(m): np.array([m.wrench.force.x, m.wrench.force.y, m.wrench.force.z])
@@ -99,6 +88,40 @@ def test_backbone_end_against_an_independent_forward_kinematics(launch_node, ros
             np.testing.assert_allclose((end - start) / np.linalg.norm(end - start), f / np.linalg.norm(f),
                                        atol=1e-6)
         checked += 1
-    assert checked >= 10, checked
+    assert checked >= 10, (checked, len(configurations), len(wrenches))
     stamps = [_stamp(a.markers[0]) for a in markers]
     assert np.median(np.diff(stamps)) >= NS / 20 * 0.9  # marker_rate 20 Hz (node clock; stamps are sample times)
+
+
+def test_simulator_truth_markers_against_the_same_forward_kinematics(launch_node, ros_node):
+    """load_cell_sim with publish_markers: robot_markers_truth ends at the simulated tip, green."""
+    markers = ros_node.collect("robot_markers_truth", MarkerArray, 10)
+    configurations = ros_node.collect("configuration", JointState, qos_profile_sensor_data)
+    truths = ros_node.collect("wrench_truth", WrenchStamped, qos_profile_sensor_data)
+    ros_node.collect("joint_forces", JointState, qos_profile_sensor_data)  # for wait_for_subscribers
+    sim = launch_node("load_cell_sim", parameters={"mode": "synthetic", "rate": 200.0, "scenario": "fixed",
+                                                   "publish_markers": True, "marker_rate": 10.0,
+                                                   "wait_for_subscribers": 1})
+    assert ros_node.spin_until(lambda: len(markers) >= 8, timeout=40.0), (len(markers), launch_node.read_log(sim))
+    psi_by_stamp = {_stamp(m): np.array(m.position) for m in configurations}
+    truth_by_stamp = {_stamp(m): np.array([m.wrench.force.x, m.wrench.force.y, m.wrench.force.z])
+                      for m in truths}
+    checked = 0
+    for array in markers:
+        by_ns = {(m.ns, m.id): m for m in array.markers}
+        line = by_ns[("backbone", 0)]
+        assert line.color.g > line.color.r and line.color.a < 1.0  # the 'truth' palette
+        stamp = _stamp(line)
+        if stamp not in psi_by_stamp or stamp not in truth_by_stamp:
+            continue
+        tip = _tip(psi_by_stamp[stamp])
+        np.testing.assert_allclose([line.points[-1].x, line.points[-1].y, line.points[-1].z], tip,
+                                   rtol=0, atol=1e-9)
+        force = by_ns[("force", 0)]
+        if force.action == Marker.ADD:
+            d = np.array([force.points[1].x - force.points[0].x, force.points[1].y - force.points[0].y,
+                          force.points[1].z - force.points[0].z])
+            f = truth_by_stamp[stamp]
+            np.testing.assert_allclose(d / np.linalg.norm(d), f / np.linalg.norm(f), atol=1e-6)
+        checked += 1
+    assert checked >= 4, checked

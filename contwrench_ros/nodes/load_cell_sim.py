@@ -7,6 +7,9 @@ Publishes (relative names):
 - ``configuration`` (sensor_msgs/JointState): ``position`` = psi [rad],
   ``name`` = ``theta_1, delta_1, ...``;
 - ``wrench_truth`` (geometry_msgs/WrenchStamped): the applied wrench in {b1};
+- ``robot_markers_truth`` (visualization_msgs/MarkerArray), with ``publish_markers:
+  true`` in synthetic mode: the simulated shape and applied wrench (green), at most
+  ``marker_rate`` Hz;
 - ``diagnostics`` (diagnostic_msgs/DiagnosticArray) about once a second.
 
 ``mode: synthetic`` precomputes a scenario of ``contwrench_ros.scenarios``
@@ -38,6 +41,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
+from contwrench_ros.nodes.marker_messages import RobotMarkerPublisher
 from contwrench_ros.nodes.polling import LoopThread, sensor_data_qos
 from contwrench_ros.nodes.runner import run_node
 
@@ -100,6 +104,12 @@ _PARAMETERS: dict[str, tuple[Any, int, str, tuple | None]] = {
 
 class ParameterError(ValueError):
     """A parameter value the node cannot start with; the message names it."""
+
+
+def _preset():
+    from contwrench_ros.robot import load_preset
+
+    return load_preset()
 
 
 def _time_msg(nanoseconds: int) -> TimeMsg:
@@ -171,6 +181,9 @@ class _SyntheticSource:
         node.pub_configuration.publish(cfg)
         node.pub_joint_forces.publish(jf)
         node.pub_truth.publish(truth)
+        markers = node.truth_markers
+        if markers is not None and markers.due(node.tick_now_ns):
+            markers.publish(stamp_ns, self.psi[i], self.wrench[i])
 
 
 class _BagSource:
@@ -302,6 +315,19 @@ class LoadCellSimNode(Node):
             self.synthetic = None
             self.bag = _BagSource(self, p)
             description = self.bag.description
+        # robot_markers_truth (issue 17): the applied wrench on the simulated shape, green;
+        # off by default, synthetic mode only (a bag's configuration and truth come apart)
+        self.truth_markers: RobotMarkerPublisher | None = None
+        markers = RobotMarkerPublisher.declare(
+            self, self.synthetic.robot if self.synthetic else _preset(), p["frame_id"],
+            topic="robot_markers_truth", palette="truth", enabled_default=False,
+            tool_offset=list(p["tool_offset"]) if any(p["tool_offset"]) else None)
+        if markers.enabled and self.synthetic is not None:
+            self.truth_markers = markers
+        elif markers.enabled:
+            self.get_logger().warning("publish_markers: robot_markers_truth is published in "
+                                      "synthetic mode only; none in bag mode")
+        self.tick_now_ns = 0
 
         self.start_ns: int | None = None  # schedule origin on the node clock
         self.next_index = 0               # synthetic: next sample (counts over loops)
@@ -339,6 +365,7 @@ class LoadCellSimNode(Node):
 
     def _on_tick(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
+        self.tick_now_ns = now_ns
         if now_ns <= 0:  # use_sim_time before the first /clock message
             return
         if now_ns < self._last_now_ns:  # clock jumped back (a looped /clock): restart

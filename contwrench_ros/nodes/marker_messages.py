@@ -198,9 +198,10 @@ class RobotMarkerPublisher:
         self.publisher = node.create_publisher(MarkerArray, topic, 1) if self.enabled else None
 
     @classmethod
-    def declare(cls, node, robot: Robot, frame_id: str, **kwargs) -> "RobotMarkerPublisher":
-        """Declare ``publish_markers``, ``marker_force_scale``, ``marker_torque_scale``,
-        ``marker_rate`` on ``node`` and build the publisher from their values."""
+    def declare(cls, node, robot: Robot, frame_id: str, *, enabled_default: bool = True,
+                **kwargs) -> "RobotMarkerPublisher":
+        """Declare ``publish_markers`` (default ``enabled_default``), ``marker_force_scale``,
+        ``marker_torque_scale``, ``marker_rate`` on ``node`` and build the publisher from their values."""
         from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
 
         def double(name: str, default: float, text: str, hi: float) -> float:
@@ -208,7 +209,7 @@ class RobotMarkerPublisher:
                                     floating_point_range=[FloatingPointRange(from_value=0.0, to_value=hi)])
             return float(node.declare_parameter(name, default, d).value)
 
-        enabled = node.declare_parameter('publish_markers', True, ParameterDescriptor(
+        enabled = node.declare_parameter('publish_markers', bool(enabled_default), ParameterDescriptor(
             description='publish robot_markers (visualization_msgs/MarkerArray)',
             type=ParameterType.PARAMETER_BOOL, read_only=True)).value
         force = double('marker_force_scale', 0.01, 'length of the force arrow per newton [m/N]', 1.0e3)
@@ -224,10 +225,20 @@ class RobotMarkerPublisher:
                                  tool_offset=self.tool_offset, frame_id=self.frame_id)
         return markers_to_msg(geometry, stamp_ns, self.palette)
 
+    def due(self, now_ns: int) -> bool:
+        """True when a marker message is due now (then the caller should :meth:`publish` one)."""
+        return self.publisher is not None and self.throttle.due(now_ns)
+
     def offer(self, stamp_ns: int, psi: Sequence[float], wrench: Sequence[float] | None,
               now_ns: int) -> bool:
         """Publish the markers of this sample if one is due; True when published."""
-        if self.publisher is None or not self.throttle.due(now_ns):
+        if not self.due(now_ns):
+            return False
+        return self.publish(stamp_ns, psi, wrench)
+
+    def publish(self, stamp_ns: int, psi: Sequence[float], wrench: Sequence[float] | None) -> bool:
+        """Build and publish the markers of one sample now (no throttle); False on an error (counted)."""
+        if self.publisher is None:
             return False
         try:
             msg = self.build(stamp_ns, psi, wrench)

@@ -36,6 +36,7 @@ from std_srvs.srv import Trigger
 
 from contwrench_ros.estimation import PRIORS, estimate_wrench
 from contwrench_ros.kinematics import configuration_from_joint_values
+from contwrench_ros.nodes.marker_messages import RobotMarkerPublisher
 from contwrench_ros.nodes.diagnostics import (LEVEL_NAMES, DurationStats, RateMeter,
                                               estimator_level, make_array, make_status)
 from contwrench_ros.nodes.polling import InputReader, LoopThread, sensor_data_qos
@@ -186,6 +187,10 @@ class WrenchEstimatorNode(Node):
         self.joint_forces_timeout: float = p['joint_forces_timeout']
         self.configuration_timeout: float = p['configuration_timeout']
         self.full_rank = min(6, self.robot.n_config)
+        # robot_markers (issue 17): throttled to marker_rate, one comparison per sample otherwise
+        self.markers = RobotMarkerPublisher.declare(self, self.robot, self.frame_id,
+                                                    topic='robot_markers',
+                                                    tool_offset=self.tool_offset)
 
         self.tau_order = NameOrder(p['joint_names'], 'joint_forces', MAX_JOINT_FORCE)
         self.q_order = NameOrder(p['joint_names'], 'joint_forces', MAX_JOINT_VALUE)
@@ -413,6 +418,7 @@ class WrenchEstimatorNode(Node):
         self.chi_pub.publish(self._chi_msg)
         self.published += 1
         self.wrench_meter.tick(now)
+        self.markers.offer(stamp, psi, wrench, now)
         if self.tare.add(raw):
             self._publish_tare_offset()
             self.get_logger().info(f'tare done: offset {np.round(self.tare.offset, 6).tolist()}')
@@ -507,6 +513,8 @@ class WrenchEstimatorNode(Node):
             'tare': f'collecting {count}/{needed}' if needed else 'idle',
             'tare_offset': ' '.join(f'{v:.6g}' for v in self.tare.offset),
             'rejected_total': self.rejected.total,
+            'markers_published': self.markers.published,
+            'marker_errors': self.markers.errors,
         }
         mean_us, max_us = self.callback_time.read()
         values['joint_forces_callback_mean_us'] = mean_us
