@@ -107,7 +107,15 @@ class Driver:
 
 
 def start_estimator(launch_node, ros, **parameters):
-    """Launch the node and wait until its publishers are matched."""
+    """Launch the node and wait until its publishers are matched.
+
+    These tests check what is estimated and counted, not how late: unless a
+    test sets it, ``max_output_age`` is 0 (no bound), since on a loaded test
+    machine the node can be descheduled longer than the default 5 ms and skip
+    samples the test counts on (test_wrench_estimator_overload_node.py tests
+    the bound).
+    """
+    parameters.setdefault("max_output_age", 0.0)
     proc = launch_node("wrench_estimator", parameters=parameters)
     node = ros.node
     ok = ros.spin_until(lambda: node.count_publishers("wrench") > 0

@@ -130,6 +130,31 @@ class InputReader:
             pass
         return messages
 
+    @staticmethod
+    def take_all_received(sub: PolledSubscription, limit: int = 10_000) -> list[tuple]:
+        """Every queued ``(message, received_ns)`` of ``sub``, oldest first, at most ``limit``.
+
+        ``received_ns`` is the middleware's reception time of the message
+        (system clock, ns), so ``time.time_ns() - received_ns`` is how long it
+        has waited in this process; where the middleware gives none (0), the
+        take time. With a ``raw`` subscription this is cheap (a few
+        microseconds a message): a caller can deserialize only the messages it
+        will use (``rclpy.serialization.deserialize_message``).
+        """
+        out = []
+        try:
+            with sub.handle:
+                take = sub.handle.take_message
+                while len(out) < limit:
+                    taken = take(sub.msg_type, sub.raw)
+                    if taken is None:
+                        break
+                    received = taken[1].get('received_timestamp') or 0
+                    out.append((taken[0], received or time.time_ns()))
+        except InvalidHandle:  # destroyed during shutdown
+            pass
+        return out
+
     def publisher_count(self, topic: str) -> int:
         sub = self._subscriptions.get(topic)
         return 0 if sub is None else sub.get_publisher_count()

@@ -30,6 +30,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType, SetParametersResult)
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -57,6 +58,10 @@ WARN_THROTTLE = 1.0           # s
 INPUT_QUEUE_DEPTH = 1000      # samples each input reader keeps (1 s at 1 kHz) until the loop takes them
 OUTPUT_QUEUE_DEPTH = 100      # history of the best-effort output writers (100 ms at 1 kHz)
 INPUT_WAIT_TIMEOUT = 0.05     # s the input loop blocks at most before it checks for shutdown
+# From this many samples in one pass on, one batched estimate_wrench call is cheaper than
+# single-sample calls (measured, three segments: single ~60 us, a batch ~600 us + ~3 us/sample).
+BATCH_MIN_SAMPLES = 12
+SKIP_REASONS = ('backlog', 'expired')  # see _current_joint_forces and _publish_estimate
 
 # name: (default, description, (min, max), read_only)
 _DOUBLES = {
@@ -80,6 +85,10 @@ _DOUBLES = {
     'rcond': (1e-6, 'relative cut-off of the singular values of J_nx^T (truncated SVD)',
               (1e-15, 1.0), True),
     'diagnostics_period': (1.0, 'period of the diagnostics message [s]', (0.05, 60.0), True),
+    'max_output_age': (0.005, 'a joint-force sample received longer ago than this is not '
+                       "answered: skipped and counted in diagnostics ('skipped/backlog' when "
+                       "taken, 'skipped/expired' when estimated too late); 0 = no bound, every "
+                       'sample is answered however late [s]', (0.0, 60.0), True),
 }
 _LIVE = ('filter_cutoff', 'chi_warning_threshold', 'max_wrench_force', 'max_wrench_torque')
 
@@ -186,6 +195,7 @@ class WrenchEstimatorNode(Node):
         self.chi_warning_threshold: float = p['chi_warning_threshold']
         self.joint_forces_timeout: float = p['joint_forces_timeout']
         self.configuration_timeout: float = p['configuration_timeout']
+        self._max_age_ns = int(round(p['max_output_age'] * 1e9))
         self.full_rank = min(6, self.robot.n_config)
         # robot_markers (issue 17): throttled to marker_rate, one comparison per sample otherwise
         self.markers = RobotMarkerPublisher.declare(self, self.robot, self.frame_id,
@@ -202,6 +212,12 @@ class WrenchEstimatorNode(Node):
         self.filter = LowPassFilter(p['filter_cutoff'])
         self.tare = TareAverager()
         self.rejected = ReasonCounter()
+        self.skipped = ReasonCounter()  # joint-force samples not answered: too old (max_output_age)
+        self._skip_logger = self.get_logger().get_child('skipped')
+        self.configurations_skipped = 0
+        self.batched_estimates = 0
+        self.largest_batch = 0
+        self._marker_job: tuple | None = None
         self._reason_loggers: dict = {}
         self._rejected_at_last_report = 0
         self.published = 0
@@ -218,6 +234,7 @@ class WrenchEstimatorNode(Node):
         self.configuration_meter = RateMeter(now)
         self.wrench_meter = RateMeter(now)
         self.callback_time = DurationStats()
+        self.output_age = DurationStats()  # reception to publication of each wrench
         # Reused output messages (publish serializes at once): no allocation per sample.
         self._wrench_msg = wrench_to_msg(np.zeros(6), 0, self.frame_id)
         self._filtered_msg = wrench_to_msg(np.zeros(6), 0, self.frame_id)
@@ -238,9 +255,11 @@ class WrenchEstimatorNode(Node):
         self._lock = threading.RLock()
         self._input = InputReader(self)
         input_qos = sensor_data_qos(INPUT_QUEUE_DEPTH)
-        self._joint_forces_sub = self._input.subscribe(JointState, 'joint_forces', input_qos)
+        # serialized: a sample skipped for its age costs no deserialization
+        self._joint_forces_sub = self._input.subscribe(JointState, 'joint_forces', input_qos, raw=True)
         self._configuration_sub = (None if self.from_joint_positions else
-                                   self._input.subscribe(JointState, 'configuration', input_qos))
+                                   self._input.subscribe(JointState, 'configuration', input_qos,
+                                                         raw=True))
         self._loop = LoopThread(self._poll_inputs, 'wrench_estimator_input',
                                 on_error=self._on_loop_error, context=self.context)
         self.create_service(Trigger, '~/tare', self._on_tare)
@@ -248,6 +267,7 @@ class WrenchEstimatorNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(p['diagnostics_period'], self._publish_diagnostics)
         self._publish_tare_offset()
+        self._warm_up()
         self._loop.start()
         self.get_logger().info(
             f"estimating the wrench of '{self.robot.name}' ({self.robot.n_segments} segments, "
@@ -255,6 +275,27 @@ class WrenchEstimatorNode(Node):
             f"'{self.frame_id}'")
 
     # ------------------------------------------------------------------ helpers
+    def _warm_up(self) -> None:
+        """Run the single, batched and marker paths once at start (results unused).
+
+        Their first calls import and cache (tens of ms); done before the first
+        sample, so that the first samples are not skipped as too old.
+        """
+        psi = np.tile([math.pi / 4, 0.0], self.robot.n_segments)
+        tau = np.zeros(self.robot.n_joints)
+        options = dict(prior=self.prior, tool_offset=self.tool_offset, direction=self.direction,
+                       rcond=self.rcond)
+        try:
+            estimate_wrench(self.robot, psi, tau, **options)
+            estimate_wrench(self.robot, np.tile(psi, (BATCH_MIN_SAMPLES, 1)),
+                            np.tile(tau, (BATCH_MIN_SAMPLES, 1)), **options)
+            if self.markers.enabled:
+                self.markers.build(0, psi, np.zeros(6))
+            if self.from_joint_positions:
+                configuration_from_joint_values(self.robot, np.zeros(self.robot.n_joints))
+        except (ValueError, ArithmeticError) as exc:  # never fatal: the real samples say what is wrong
+            self.get_logger().debug(f'warm-up: {exc}')
+
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
@@ -275,26 +316,72 @@ class WrenchEstimatorNode(Node):
 
     # ---------------------------------------------------------------- input loop
     def _poll_inputs(self) -> float:
-        """One pass of the input loop: configurations first, then joint forces; the pause after it."""
+        """One pass of the input loop: configurations first, then joint forces; the pause after it.
+
+        Everything queued is taken (serialized, with its reception time); what is
+        older than ``max_output_age`` is skipped and counted before it costs a
+        deserialization, the rest is estimated in one batch (see
+        :meth:`_estimate_jobs`).
+        """
         configurations = ([] if self._configuration_sub is None
-                          else InputReader.take_all(self._configuration_sub))
-        joint_forces = InputReader.take_all(self._joint_forces_sub)
+                          else InputReader.take_all_received(self._configuration_sub))
+        joint_forces = InputReader.take_all_received(self._joint_forces_sub)
         if not configurations and not joint_forces and not self._pending:
             self._input.wait(INPUT_WAIT_TIMEOUT)  # until a message is queued
             return 0.0
         with self._lock:
             # one arrival time per pass: a backlog taken in one pass is not "stale"
             now = self._now_ns()
-            for msg in configurations:
+            wall = time.time_ns()  # the clock of the reception times
+            for msg in self._current_configurations(configurations, now, wall):
                 self._on_configuration(msg, now)
-            for msg in self._ready_joint_forces(joint_forces, now):
-                self._on_joint_forces(msg, now)
+            fresh = self._current_joint_forces(joint_forces, now, wall)
+            ready = self._ready_joint_forces(fresh, now)
+            if ready:
+                started = time.perf_counter_ns()
+                self._on_joint_forces(ready, now)
+                self.callback_time.add((time.perf_counter_ns() - started) // len(ready))
+            if self._marker_job is not None:  # after every wrench of the pass
+                job, self._marker_job = self._marker_job, None
+                self.markers.publish(*job)
         if self._pending and not configurations and not joint_forces:
             self._input.wait(self._hold_ns / 1e9)  # a held sample's configuration may come
         return 0.0
 
+    def _current_configurations(self, items: list, now: int, wall: int) -> list:
+        """The configurations of ``items`` (serialized, received ns) worth deserializing.
+
+        With a bound on the output age, configurations received more than
+        ``max_output_age + max_time_difference`` ago cannot be paired with a
+        joint-force sample that will still be published: they are skipped
+        (counted), except the newest, so that pairing always has one.
+        """
+        for _ in items:
+            self.configuration_meter.tick(now)
+        if self._max_age_ns and len(items) > 1:
+            cutoff = wall - self._max_age_ns - self._hold_ns
+            kept = [item for item in items[:-1] if item[1] >= cutoff]
+            self.configurations_skipped += len(items) - 1 - len(kept)
+            kept.append(items[-1])
+            items = kept
+        return [deserialize_message(raw, JointState) for raw, _ in items]
+
+    def _current_joint_forces(self, items: list, now: int, wall: int) -> list:
+        """(message, received ns) of the joint forces of ``items`` not yet too old to answer."""
+        for _ in items:
+            self.joint_force_meter.tick(now)
+        if self._max_age_ns and items:
+            cutoff = wall - self._max_age_ns
+            fresh = [item for item in items if item[1] >= cutoff]
+            if len(fresh) < len(items):
+                self._skip('backlog', len(items) - len(fresh),
+                           f'received more than max_output_age = {self._max_age_ns / 1e9:g} s '
+                           'before the input loop could take them')
+            items = fresh
+        return [(deserialize_message(raw, JointState), received) for raw, received in items]
+
     def _ready_joint_forces(self, joint_forces: list, now: int) -> list:
-        """The joint-force samples whose configuration has been taken, oldest first.
+        """The (joint-force sample, received ns) whose configuration has been taken, oldest first.
 
         Joint forces taken after the configurations of the same pass can be newer
         than every configuration taken (a thread delayed between the two takes):
@@ -303,17 +390,24 @@ class WrenchEstimatorNode(Node):
         """
         if self._configuration_sub is None:
             return joint_forces
-        self._pending.extend((msg, now) for msg in joint_forces)
+        self._pending.extend((msg, received, now) for msg, received in joint_forces)
         newest = self.pairing.buffer.newest_stamp_ns
         ready = 0
-        for msg, arrived in self._pending:  # stamps increase, so the ready ones are a prefix
+        for msg, _, arrived in self._pending:  # stamps increase, so the ready ones are a prefix
             if not ((newest is not None and stamp_to_ns(msg.header.stamp) <= newest)
                     or now - arrived > self._hold_ns or len(self._pending) - ready > INPUT_QUEUE_DEPTH):
                 break
             ready += 1
-        out = [msg for msg, _ in self._pending[:ready]]
+        out = [(msg, received) for msg, received, _ in self._pending[:ready]]
         del self._pending[:ready]
         return out
+
+    def _skip(self, reason: str, n: int, detail: str) -> None:
+        """Count ``n`` joint-force samples not answered for ``reason``; a throttled warning."""
+        for _ in range(n):
+            total = self.skipped.count(reason)
+        self._skip_logger.warn(f'skipped {n} joint-force samples ({reason}, {total} so far): {detail}',
+                               throttle_duration_sec=WARN_THROTTLE)
 
     def _on_loop_error(self, exc: BaseException) -> None:
         self.rejected.count('internal_error')
@@ -327,7 +421,6 @@ class WrenchEstimatorNode(Node):
 
     # ---------------------------------------------------------------- callbacks
     def _on_configuration(self, msg: JointState, now: int) -> None:
-        self.configuration_meter.tick(now)
         try:
             psi = self.psi_order.values(msg.name, msg.position, 'position')
         except MessageError as exc:
@@ -343,19 +436,28 @@ class WrenchEstimatorNode(Node):
             self._release_held(now)
 
     def _release_held(self, now: int) -> None:
-        stamp, tau = self._held
+        job = self._take_held(now)
+        if job is not None:
+            self._estimate_jobs([job], now)
+
+    def _take_held(self, now: int) -> tuple | None:
+        stamp, tau, received = self._held
         self._held = None
-        self._estimate_paired(stamp, tau, now)
+        return self._paired_job(stamp, tau, received, now)
 
-    def _on_joint_forces(self, msg: JointState, now: int) -> None:
-        started = time.perf_counter_ns()
-        self._handle_joint_forces(msg, now)
-        self.callback_time.add(time.perf_counter_ns() - started)
+    def _on_joint_forces(self, items: list, now: int) -> None:
+        """Check and pair the (message, received ns) of one pass, then estimate them together."""
+        jobs: list = []
+        for msg, received in items:
+            self._prepare(msg, received, now, jobs)
+        self._estimate_jobs(jobs, now)
 
-    def _handle_joint_forces(self, msg: JointState, now: int) -> None:
-        self.joint_force_meter.tick(now)
+    def _prepare(self, msg: JointState, received: int, now: int, jobs: list) -> None:
+        """Append the (stamp, psi, tau, received) of one joint-force sample to ``jobs``, if usable."""
         if self._held is not None:  # no nearer configuration came: use what there is
-            self._release_held(now)
+            job = self._take_held(now)
+            if job is not None:
+                jobs.append(job)
         try:
             tau = self.tau_order.values(msg.name, msg.effort, 'effort')
             if self.from_joint_positions:
@@ -371,31 +473,58 @@ class WrenchEstimatorNode(Node):
             self._reject(verdict, f'joint_forces stamp {stamp} ns')
             return
         if self.from_joint_positions:
-            self._estimate(stamp, configuration_from_joint_values(self.robot, q), tau, now)
+            jobs.append((stamp, configuration_from_joint_values(self.robot, q), tau, received))
         elif self.pairing.should_wait(stamp):
-            self._held = (stamp, tau)
+            self._held = (stamp, tau, received)
         else:
-            self._estimate_paired(stamp, tau, now)
+            job = self._paired_job(stamp, tau, received, now)
+            if job is not None:
+                jobs.append(job)
 
-    def _estimate_paired(self, stamp: int, tau: np.ndarray, now: int) -> None:
+    def _paired_job(self, stamp: int, tau: np.ndarray, received: int, now: int) -> tuple | None:
         paired = self.pairing.pair(stamp, now)
         if not paired.ok:
             self._reject(paired.reason, f'no usable configuration for joint_forces '
                          f'stamped {stamp} ns')
-            return
-        self._estimate(stamp, paired.psi, tau, now)
+            return None
+        return (stamp, paired.psi, tau, received)
 
-    def _estimate(self, stamp: int, psi: np.ndarray, tau: np.ndarray, now: int) -> None:
-        estimate = estimate_wrench(self.robot, psi, tau, prior=self.prior,
-                                   tool_offset=self.tool_offset, direction=self.direction,
-                                   rcond=self.rcond)
-        self.last_rank = int(estimate.rank)
-        self.last_cond = float(estimate.cond)
-        if not estimate.valid:
-            self._reject('invalid_input', str(estimate.reason))
+    def _estimate_jobs(self, jobs: list, now: int) -> None:
+        """Estimate W_s (16)/(17) and chi (23) of ``jobs`` and publish them in order.
+
+        From :data:`BATCH_MIN_SAMPLES` samples on, one vectorized
+        ``estimate_wrench`` call over the (N, 2n) and (N, 3n) stacks costs less
+        than N single-sample calls; below that each sample is estimated and
+        published before the next, so the first wrench leaves earliest.
+        """
+        options = dict(prior=self.prior, tool_offset=self.tool_offset, direction=self.direction,
+                       rcond=self.rcond)
+        if len(jobs) >= BATCH_MIN_SAMPLES:
+            est = estimate_wrench(self.robot, np.array([job[1] for job in jobs]),
+                                  np.array([job[2] for job in jobs]), **options)
+            self.batched_estimates += 1
+            self.largest_batch = max(self.largest_batch, len(jobs))
+            for k, (stamp, psi, _, received) in enumerate(jobs):
+                self._publish_estimate(stamp, psi, received, est.wrench[k], est.chi[k], est.rank[k],
+                                       est.cond[k], est.residual[k], est.valid[k], est.reason[k], now)
             return
-        raw = estimate.wrench
-        chi = float(estimate.chi)
+        for stamp, psi, tau, received in jobs:
+            est = estimate_wrench(self.robot, psi, tau, **options)
+            self._publish_estimate(stamp, psi, received, est.wrench, est.chi, est.rank, est.cond,
+                                   est.residual, est.valid, est.reason, now)
+
+    def _publish_estimate(self, stamp: int, psi: np.ndarray, received: int, raw: np.ndarray, chi,
+                          rank, cond, residual, valid, reason, now: int) -> None:
+        self.last_rank = int(rank)
+        self.last_cond = float(cond)
+        if not valid:
+            self._reject('invalid_input', str(reason))
+            return
+        if self._max_age_ns and time.time_ns() - received > self._max_age_ns:
+            self._skip('expired', 1, 'estimated, but older than max_output_age = '
+                       f'{self._max_age_ns / 1e9:g} s by the time it could be published')
+            return
+        chi = float(chi)
         if not (wrench_is_plausible(raw, self.max_force, self.max_torque)
                 and math.isfinite(chi)):
             self._reject('implausible', f'estimate |f| = {np.linalg.norm(raw[:3]):.3g} N, '
@@ -409,16 +538,18 @@ class WrenchEstimatorNode(Node):
             return
         # the wrench first: it is the latency-critical output; the rest follows
         self.wrench_pub.publish(fill_wrench(self._wrench_msg, wrench.tolist(), stamp))
+        self.output_age.add(time.time_ns() - received)
         _yield_cpu()  # a subscriber on this machine (the haptic master) takes it before our other outputs
         self.last_chi = chi
-        self.last_residual = float(estimate.residual)
+        self.last_residual = float(residual)
         filtered = self.filter.update(stamp, wrench)
         self.filtered_pub.publish(fill_wrench(self._filtered_msg, filtered.tolist(), stamp))
         self._chi_msg.data = chi
         self.chi_pub.publish(self._chi_msg)
         self.published += 1
         self.wrench_meter.tick(now)
-        self.markers.offer(stamp, psi, wrench, now)
+        if self.markers.due(now):  # built and published at the end of the pass
+            self._marker_job = (stamp, psi, wrench)
         if self.tare.add(raw):
             self._publish_tare_offset()
             self.get_logger().info(f'tare done: offset {np.round(self.tare.offset, 6).tolist()}')
@@ -521,6 +652,16 @@ class WrenchEstimatorNode(Node):
         values['joint_forces_callback_max_us'] = max_us
         for reason, n in self.rejected.items():
             values[f'rejected/{reason}'] = n
+        values['max_output_age_s'] = self._max_age_ns / 1e9
+        values['skipped_total'] = self.skipped.total
+        for reason in SKIP_REASONS:
+            values[f'skipped/{reason}'] = self.skipped[reason]
+        values['configurations_skipped'] = self.configurations_skipped
+        values['batched_estimates'] = self.batched_estimates
+        values['largest_batch'] = self.largest_batch
+        age_mean_us, age_max_us = self.output_age.read()
+        values['output_age_mean_us'] = age_mean_us
+        values['output_age_max_us'] = age_max_us
         status = make_status(f'{self.get_fully_qualified_name()}: wrench estimation', level,
                              message, values, hardware_id=self.robot.name)
         self.diagnostics_pub.publish(make_array([status], now))
