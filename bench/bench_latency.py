@@ -13,7 +13,13 @@ default), stamped with the publish time, to two processes in turn:
 Latency = arrival time at this process minus the sample's stamp (same host
 clock). Prints sent / received / dropped, median, p99 and max latency of
 both, the ratio of the medians, and the estimator's VmRSS at start and end.
-Targets (issue 3): no drops, median <= 1.5x relay, p99 <= 2 ms, RSS <= 200 MB.
+Targets (issue 3, up to 2 kHz): no drops, median <= 1.5x relay, p99 <= 2 ms,
+RSS <= 200 MB.  Above 2 kHz (issue 19, overload): median <= 5 ms and p99 <= 20 ms
+for what is published, at least a quarter of the samples answered; the
+estimator's own counts (received, published, skipped by reason, rejected),
+read from its last ``diagnostics`` of each block, show that the rest is
+counted.  ``CONTWRENCH_INSTALL_PREFIX`` selects another installed estimator
+(e.g. an older checkout's, for before/after in the same session).
 
 Warm-up: each block publishes ``--warmup`` seconds (default 5) before it
 records.  About 3 s after the publisher's participant joins the graph, Fast
@@ -195,10 +201,14 @@ def measure(command: list[str], out_topic: str, out_type, seconds: float, rate: 
     # read by a thread that blocks in a wait set and takes everything queued.
     reader = InputReader(node)
     sub = reader.subscribe(out_type, out_topic, sensor_data_qos(5000))
+    from diagnostic_msgs.msg import DiagnosticArray
+    diagnostics_sub = reader.subscribe(DiagnosticArray, 'diagnostics', sensor_data_qos(10))
+    last_diagnostics: list = []
     done = threading.Event()
 
     def receive() -> None:
         while not done.is_set():
+            last_diagnostics.extend(InputReader.take_all(diagnostics_sub))
             messages = InputReader.take_all(sub)
             if not messages:
                 reader.wait(0.05)
@@ -230,6 +240,8 @@ def measure(command: list[str], out_topic: str, out_type, seconds: float, rate: 
         sent = np.load(stamps_file)
         latencies = np.array([(arrivals[s] - s) / 1e6 for s in sent.tolist() if s in arrivals])
         result.update(sent=int(sent.size), latencies=latencies)
+        time.sleep(1.2)  # one more diagnostics message: the node's own counts
+        result['counts'] = diagnostics_counts(last_diagnostics)
     finally:
         if publisher is not None:
             stop(publisher)
@@ -244,6 +256,20 @@ def measure(command: list[str], out_topic: str, out_type, seconds: float, rate: 
     return result
 
 
+COUNT_KEYS = ('joint_forces_received', 'published', 'skipped_total', 'skipped/backlog',
+              'skipped/expired', 'rejected_total')
+
+
+def diagnostics_counts(messages: list) -> dict[str, int]:
+    """The estimator's cumulative counts (COUNT_KEYS) from its last diagnostics message."""
+    for msg in reversed(messages):
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if 'joint_forces_received' in values:
+                return {k: int(values[k]) for k in COUNT_KEYS if k in values}
+    return {}
+
+
 def summarize(label: str, runs: list[dict]) -> dict:
     """Pool the blocks of one process: counts, latency percentiles, RSS first/last."""
     latencies = np.concatenate([r['latencies'] for r in runs])
@@ -253,6 +279,11 @@ def summarize(label: str, runs: list[dict]) -> dict:
               'rss_start_mb': runs[0]['rss_start_mb'], 'rss_end_mb': runs[-1]['rss_end_mb'],
               'block_medians_ms': [float(np.median(r['latencies'])) if r['latencies'].size
                                    else float('nan') for r in runs]}
+    counts: dict[str, int] = {}
+    for r in runs:
+        for key, value in r.get('counts', {}).items():
+            counts[key] = counts.get(key, 0) + value
+    result['counts'] = counts
     if latencies.size:
         result.update(median_ms=float(np.median(latencies)),
                       p99_ms=float(np.percentile(latencies, 99)),
@@ -311,12 +342,29 @@ def main(argv: list[str] | None = None) -> int:
     print(f'ratio median estimator/relay: {ratio:.2f} (target <= 1.5)')
     print(f'estimator VmRSS: start (after warm-up) {est["rss_start_mb"]:.1f} MB, end {est["rss_end_mb"]:.1f} MB '
           '(target <= 200 MB)')
-    targets = {
-        'no dropped samples': est['dropped'] == 0,
-        'median <= 1.5x relay': ratio <= 1.5,
-        'p99 <= 2 ms': est.get('p99_ms', float('inf')) <= 2.0,
-        'RSS <= 200 MB': est['rss_end_mb'] <= 200.0,
-    }
+    counts = est['counts']
+    if counts:
+        unaccounted = (counts.get('joint_forces_received', 0) - counts.get('published', 0)
+                       - counts.get('skipped_total', 0) - counts.get('rejected_total', 0))
+        print('estimator diagnostics (whole blocks, warm-up included): '
+              + ', '.join(f'{k} {v}' for k, v in counts.items())
+              + f'; received but neither published nor counted: {unaccounted}')
+    answered = est['received'] / est['sent'] if est['sent'] else 0.0
+    print(f'answered: {answered:.1%} of the recorded samples')
+    if args.rate <= 2000.0:
+        targets = {
+            'no dropped samples': est['dropped'] == 0,
+            'median <= 1.5x relay': ratio <= 1.5,
+            'p99 <= 2 ms': est.get('p99_ms', float('inf')) <= 2.0,
+            'RSS <= 200 MB': est['rss_end_mb'] <= 200.0,
+        }
+    else:  # overload (issue 19): what is published stays current, the rest is counted
+        targets = {
+            'median <= 5 ms': est.get('median_ms', float('inf')) <= 5.0,
+            'p99 <= 20 ms': est.get('p99_ms', float('inf')) <= 20.0,
+            'at least a quarter answered': answered >= 0.25,
+            'RSS <= 200 MB': est['rss_end_mb'] <= 200.0,
+        }
     for name, ok in targets.items():
         print(f'target {name}: {"met" if ok else "NOT met"}')
     return 0

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 import threading
 import time
 
@@ -90,6 +91,10 @@ _DOUBLES = {
                        "taken, 'skipped/expired' when estimated too late); 0 = no bound, every "
                        'sample is answered however late [s]', (0.0, 60.0), True),
 }
+OUTPUT_AGE_REFERENCES = ('stamp', 'reception')
+# A stamp-based age outside [0, this) means the stamps are not on this node's clock
+# (a bag played without restamping, an unsynchronized machine): then reception only.
+MAX_PLAUSIBLE_STAMP_AGE_NS = 1_000_000_000
 _LIVE = ('filter_cutoff', 'chi_warning_threshold', 'max_wrench_force', 'max_wrench_torque')
 
 
@@ -159,6 +164,11 @@ class WrenchEstimatorNode(Node):
             'configuration_source', 'topic', _descriptor(
                 "'topic': psi from configuration; 'joint_positions': psi from the q in "
                 'joint_forces.position', S)).value
+        p['output_age_reference'] = self.declare_parameter(
+            'output_age_reference', 'stamp', _descriptor(
+                "what max_output_age measures from: 'stamp' = the older of the joint-force "
+                "sample's header stamp (when it is on this node's clock: 0 to 1 s old) and its "
+                "reception; 'reception' = its reception by this process only", S)).value
         p['tare_samples'] = self.declare_parameter('tare_samples', 100, _descriptor(
             'number of estimates ~/tare averages', ParameterType.PARAMETER_INTEGER,
             read_only=False, bounds=(1, 100000), integer=True)).value
@@ -169,6 +179,9 @@ class WrenchEstimatorNode(Node):
         if p['prior'] not in PRIORS:
             raise ValueError(f"prior: unknown prior {p['prior']!r}; choose one of "
                              f"{', '.join(PRIORS)}")
+        if p['output_age_reference'] not in OUTPUT_AGE_REFERENCES:
+            raise ValueError(f"output_age_reference: {p['output_age_reference']!r}; choose one "
+                             f"of {', '.join(OUTPUT_AGE_REFERENCES)}")
         if p['configuration_source'] not in CONFIGURATION_SOURCES:
             raise ValueError(f"configuration_source: {p['configuration_source']!r}; choose "
                              f"one of {', '.join(CONFIGURATION_SOURCES)}")
@@ -196,6 +209,7 @@ class WrenchEstimatorNode(Node):
         self.joint_forces_timeout: float = p['joint_forces_timeout']
         self.configuration_timeout: float = p['configuration_timeout']
         self._max_age_ns = int(round(p['max_output_age'] * 1e9))
+        self._age_from_stamp = p['output_age_reference'] == 'stamp'
         self.full_rank = min(6, self.robot.n_config)
         # robot_markers (issue 17): throttled to marker_rate, one comparison per sample otherwise
         self.markers = RobotMarkerPublisher.declare(self, self.robot, self.frame_id,
@@ -370,15 +384,37 @@ class WrenchEstimatorNode(Node):
         """(message, received ns) of the joint forces of ``items`` not yet too old to answer."""
         for _ in items:
             self.joint_force_meter.tick(now)
-        if self._max_age_ns and items:
+        if not items:
+            return []
+        if self._age_from_stamp:  # the origin of the age in wall-clock ns: the older of the two
+            offset = wall - now  # node clock -> wall clock
+            items = [(raw, self._origin(raw, received, now, offset)) for raw, received in items]
+        if self._max_age_ns:
             cutoff = wall - self._max_age_ns
             fresh = [item for item in items if item[1] >= cutoff]
             if len(fresh) < len(items):
                 self._skip('backlog', len(items) - len(fresh),
-                           f'received more than max_output_age = {self._max_age_ns / 1e9:g} s '
-                           'before the input loop could take them')
+                           f'older than max_output_age = {self._max_age_ns / 1e9:g} s when the '
+                           'input loop could take them')
             items = fresh
-        return [(deserialize_message(raw, JointState), received) for raw, received in items]
+        return [(deserialize_message(raw, JointState), origin) for raw, origin in items]
+
+    @staticmethod
+    def _origin(raw: bytes, received: int, now: int, offset: int) -> int:
+        """Wall-clock ns the age of a serialized joint-force sample counts from.
+
+        The header stamp is read from the CDR bytes (encapsulation, then
+        ``header.stamp`` sec and nanosec) without deserializing; it counts when
+        it is on this node's clock (0 to 1 s before ``now``) and older than the
+        reception.
+        """
+        if len(raw) < 12:
+            return received
+        sec, nanosec = struct.unpack_from('<iI' if raw[1] & 1 else '>iI', raw, 4)
+        stamp_age = now - (sec * 1_000_000_000 + nanosec)
+        if 0 <= stamp_age < MAX_PLAUSIBLE_STAMP_AGE_NS:
+            return min(received, now - stamp_age + offset)  # the stamp on the wall clock
+        return received
 
     def _ready_joint_forces(self, joint_forces: list, now: int) -> list:
         """The (joint-force sample, received ns) whose configuration has been taken, oldest first.
