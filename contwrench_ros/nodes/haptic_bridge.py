@@ -24,6 +24,7 @@ from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool
@@ -132,9 +133,14 @@ class HapticBridgeNode(Node):
         # executor callbacks and a timer (see nodes/polling.py).
         self._lock = threading.RLock()
         self._input = InputReader(self)
-        self._wrench_sub = self._input.subscribe(WrenchStamped, 'wrench', sensor_data_qos(INPUT_QUEUE_DEPTH))
-        self._chi_sub = (self._input.subscribe(Float64, 'performance_index', sensor_data_qos(INPUT_QUEUE_DEPTH))
+        # serialized: of a backlog only the newest message is deserialized
+        self._wrench_sub = self._input.subscribe(WrenchStamped, 'wrench', sensor_data_qos(INPUT_QUEUE_DEPTH),
+                                                 raw=True)
+        self._chi_sub = (self._input.subscribe(Float64, 'performance_index', sensor_data_qos(INPUT_QUEUE_DEPTH),
+                                               raw=True)
                          if config.use_performance_index else None)
+        self.superseded_wrenches = 0  # taken in the same output period as a newer one: not used
+        self.superseded_chis = 0
         self._period_ns = int(round(_NS_PER_S / p['output_rate']))
         self._next_tick_ns = self._now_ns()
         self.create_service(SetBool, '~/enable', self._on_enable)
@@ -160,13 +166,17 @@ class HapticBridgeNode(Node):
         now_ns = self._now_ns()
         if now_ns < self._next_tick_ns:
             return (self._next_tick_ns - now_ns) / _NS_PER_S
+        # Everything queued is taken, only the newest of each input is used: the bridge acts
+        # on its newest input (issue 19); the older ones are counted as superseded.
         chis = [] if self._chi_sub is None else InputReader.take_all(self._chi_sub)
         wrenches = InputReader.take_all(self._wrench_sub)
         with self._lock:
-            for msg in chis:
-                self._on_chi(msg)
-            for msg in wrenches:
-                self._on_wrench(msg)
+            if chis:
+                self.superseded_chis += len(chis) - 1
+                self._on_chi(deserialize_message(chis[-1], Float64))
+            if wrenches:
+                self.superseded_wrenches += len(wrenches) - 1
+                self._on_wrench(deserialize_message(wrenches[-1], WrenchStamped))
             self._on_tick()
         self._next_tick_ns += self._period_ns
         if self._next_tick_ns < now_ns:  # late (a stall): keep the rate, do not catch up
@@ -252,7 +262,9 @@ class HapticBridgeNode(Node):
                                self._seconds(now_ns), {
                                    'outputs_published': self._outputs.total,
                                    'output_rate_hz': self._outputs.rate(now_ns),
-                                   'max_output_gap_ms': self._max_tick_gap_ns / 1e6})
+                                   'max_output_gap_ms': self._max_tick_gap_ns / 1e6,
+                                   'superseded_wrenches': self.superseded_wrenches,
+                                   'superseded_chis': self.superseded_chis})
         self._max_tick_gap_ns = 0
         self.diagnostics_pub.publish(make_array([status], now_ns))
 

@@ -21,7 +21,11 @@ sample k at node-clock time ``start + k / rate``, stamped with that time.
 ``rate_factor``.  QoS: sensor data (best effort) by default, RELIABLE keep
 last 1000 with ``reliable: true``.  Publishing is by schedule: each timer tick publishes every
 sample whose time has passed, so the average rate is exact even though an
-rclpy timer jitters.  Files named by parameters are only read.
+rclpy timer jitters.  Under overload (a tick later than ``max_publish_lag``,
+default 5 ms) the samples already too late are dropped and counted
+(``late_samples_dropped`` in diagnostics) instead of sent in a burst to catch
+up; the schedule, the stamps and the scenario's timing stay as they were.
+With ``reliable: true`` nothing is dropped.  Files named by parameters are only read.
 """
 from __future__ import annotations
 
@@ -96,6 +100,12 @@ _PARAMETERS: dict[str, tuple[Any, int, str, tuple | None]] = {
     "reliable": (False, ParameterType.PARAMETER_BOOL,
                  "publish with RELIABLE QoS (keep last 1000) instead of sensor-data QoS "
                  "(best effort); reliable subscribers then lose nothing", None),
+    "max_publish_lag": (0.005, ParameterType.PARAMETER_DOUBLE,
+                        "a sample due longer ago than this when a tick comes (the publisher was "
+                        "descheduled or the machine is overloaded) is dropped and counted "
+                        "(late_samples_dropped) instead of sent in a catch-up burst [s]; "
+                        "0 = never drop; not with reliable: true (nothing is lost there)",
+                        (0.0, 1.0)),
     "tick_rate": (1000.0, ParameterType.PARAMETER_DOUBLE,
                   "timer rate [Hz]; each tick publishes every sample that is due",
                   (10.0, 5000.0)),
@@ -335,6 +345,8 @@ class LoadCellSimNode(Node):
         self.finished = False
         self.bag_error = ""
         self.schedule_restarts = 0
+        self.late_dropped = 0  # samples due more than max_publish_lag ago: not sent (issue 19)
+        self._max_lag_ns = (0 if p["reliable"] else int(round(p["max_publish_lag"] * NS_PER_S)))
         self.clock_jumps = 0
         self.max_lag_ns = 0
         self._last_now_ns = 0
@@ -421,6 +433,10 @@ class LoadCellSimNode(Node):
                 return
             if burst == 0 and self._behind(now_ns, due_ns):
                 due_ns = self.start_ns + src.offset_ns(k)
+            if self._max_lag_ns and now_ns - due_ns > self._max_lag_ns:  # late: drop, no burst
+                self.next_index = k + 1
+                self.late_dropped += 1
+                continue
             src.publish(self, k, due_ns)
             self.next_index = k + 1
             self.published += 1
@@ -439,6 +455,10 @@ class LoadCellSimNode(Node):
                 return
             if burst == 0 and self._behind(now_ns, due_ns):
                 due_ns = self.start_ns + offset
+            if self._max_lag_ns and now_ns - due_ns > self._max_lag_ns:  # late: drop, no burst
+                src.pending = None
+                self.late_dropped += 1
+                continue
             src.publish(self, due_ns)
             self.published += 1
             burst += 1
@@ -466,6 +486,8 @@ class LoadCellSimNode(Node):
             "finished": str(self.finished).lower(),
             "max_lag_ms": f"{self.max_lag_ns / 1e6:.3f}",
             "schedule_restarts": str(self.schedule_restarts),
+            "late_samples_dropped": str(self.late_dropped),
+            "max_publish_lag_s": f"{self._max_lag_ns / NS_PER_S:g}",
             "clock_jumps": str(self.clock_jumps),
         }
         if self.synthetic is not None:
