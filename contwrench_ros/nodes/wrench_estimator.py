@@ -62,7 +62,9 @@ INPUT_WAIT_TIMEOUT = 0.05     # s the input loop blocks at most before it checks
 # From this many samples in one pass on, one batched estimate_wrench call is cheaper than
 # single-sample calls (measured, three segments: single ~60 us, a batch ~600 us + ~3 us/sample).
 BATCH_MIN_SAMPLES = 12
-SKIP_REASONS = ('backlog', 'expired')  # see _current_joint_forces and _publish_estimate
+SKIP_REASONS = ('backlog', 'behind', 'expired')  # see _current_joint_forces and _publish_estimate
+PASS_BUDGET = 0.5  # share of max_output_age one pass may spend answering samples
+COST_SMOOTHING = 0.2  # weight of the newest pass in the running cost per answered sample
 
 # name: (default, description, (min, max), read_only)
 _DOUBLES = {
@@ -230,6 +232,7 @@ class WrenchEstimatorNode(Node):
         self._skip_logger = self.get_logger().get_child('skipped')
         self.configurations_skipped = 0
         self.batched_estimates = 0
+        self._sample_cost_ns = 300_000  # answering one sample [ns], measured as the node runs
         self.largest_batch = 0
         self._marker_job: tuple | None = None
         self._reason_loggers: dict = {}
@@ -354,7 +357,14 @@ class WrenchEstimatorNode(Node):
             if ready:
                 started = time.perf_counter_ns()
                 self._on_joint_forces(ready, now)
-                self.callback_time.add((time.perf_counter_ns() - started) // len(ready))
+                per_sample = (time.perf_counter_ns() - started) // len(ready)
+                self.callback_time.add(per_sample)
+                # running estimate of the cost of answering one sample (for 'behind')
+                # (a rise is taken at once, a fall slowly: better too few answered than late)
+                if per_sample > self._sample_cost_ns:
+                    self._sample_cost_ns = per_sample
+                else:
+                    self._sample_cost_ns += (per_sample - self._sample_cost_ns) * COST_SMOOTHING
             if self._marker_job is not None:  # after every wrench of the pass
                 job, self._marker_job = self._marker_job, None
                 self.markers.publish(*job)
@@ -396,7 +406,21 @@ class WrenchEstimatorNode(Node):
                 self._skip('backlog', len(items) - len(fresh),
                            f'older than max_output_age = {self._max_age_ns / 1e9:g} s when the '
                            'input loop could take them')
-            items = fresh
+            # Answer the newest: of the fresh samples keep the newest ones that can all be
+            # published before the oldest kept turns max_output_age old, at the measured cost
+            # per sample, and in at most half of max_output_age (what arrives meanwhile must
+            # still be current at the next pass); a longer backlog is not worked through.
+            first, cost = 0, self._sample_cost_ns
+            most = max(1, int(self._max_age_ns * PASS_BUDGET // max(cost, 1)))
+            first = max(0, len(fresh) - most)
+            while (len(fresh) - first > 1
+                   and wall - fresh[first][1] + (len(fresh) - first) * cost > self._max_age_ns):
+                first += 1
+            if first:
+                self._skip('behind', first, 'newer samples were answered instead: at '
+                           f'{cost / 1e3:.0f} us a sample it would have been older than '
+                           'max_output_age when its turn came')
+            items = fresh[first:]
         return [(deserialize_message(raw, JointState), origin) for raw, origin in items]
 
     @staticmethod
@@ -508,8 +532,8 @@ class WrenchEstimatorNode(Node):
         elif verdict != ACCEPTED:
             self._reject(verdict, f'joint_forces stamp {stamp} ns')
             return
-        if self.from_joint_positions:
-            jobs.append((stamp, configuration_from_joint_values(self.robot, q), tau, received))
+        if self.from_joint_positions:  # psi from q for the whole pass in _estimate_jobs
+            jobs.append((stamp, q, tau, received))
         elif self.pairing.should_wait(stamp):
             self._held = (stamp, tau, received)
         else:
@@ -535,6 +559,10 @@ class WrenchEstimatorNode(Node):
         """
         options = dict(prior=self.prior, tool_offset=self.tool_offset, direction=self.direction,
                        rcond=self.rcond)
+        if self.from_joint_positions and jobs:  # jobs carry q: psi of all at once (closed form)
+            psis = configuration_from_joint_values(self.robot, np.array([job[1] for job in jobs]))
+            jobs = [(stamp, psi, tau, received)
+                    for (stamp, _, tau, received), psi in zip(jobs, psis)]
         if len(jobs) >= BATCH_MIN_SAMPLES:
             est = estimate_wrench(self.robot, np.array([job[1] for job in jobs]),
                                   np.array([job[2] for job in jobs]), **options)
@@ -694,6 +722,7 @@ class WrenchEstimatorNode(Node):
             values[f'skipped/{reason}'] = self.skipped[reason]
         values['configurations_skipped'] = self.configurations_skipped
         values['batched_estimates'] = self.batched_estimates
+        values['sample_cost_us'] = self._sample_cost_ns / 1e3
         values['largest_batch'] = self.largest_batch
         age_mean_us, age_max_us = self.output_age.read()
         values['output_age_mean_us'] = age_mean_us
