@@ -12,9 +12,16 @@ Interfaces (relative names):
   ``configuration`` (sensor_msgs/JointState: position = psi [rad]);
 - publishes ``wrench`` and ``wrench_filtered`` (geometry_msgs/WrenchStamped,
   stamp of the joint-force sample), ``performance_index`` (std_msgs/Float64),
-  ``diagnostics`` (diagnostic_msgs/DiagnosticArray) and ``~/tare_offset``
-  (WrenchStamped, transient local);
+  ``diagnostics`` (diagnostic_msgs/DiagnosticArray), ``~/tare_offset``
+  (WrenchStamped, transient local) and ``robot_markers``
+  (visualization_msgs/MarkerArray, at most ``marker_rate`` Hz);
 - services ``~/tare`` and ``~/clear_tare`` (std_srvs/Trigger).
+
+Under overload (issue 19) each pass of the input loop answers the newest
+samples that can still be published within ``max_output_age`` (one batched
+estimate for 12 or more) and skips the older ones, counted by reason in
+diagnostics (``skipped/backlog``, ``skipped/behind``, ``skipped/expired``);
+see docs/wrench_estimator.md.
 """
 from __future__ import annotations
 
