@@ -256,7 +256,7 @@ def measure(command: list[str], out_topic: str, out_type, seconds: float, rate: 
     return result
 
 
-COUNT_KEYS = ('joint_forces_received', 'published', 'skipped_total', 'skipped/backlog',
+COUNT_KEYS = ('joint_forces_received', 'published', 'skipped_total', 'skipped/backlog', 'skipped/behind',
               'skipped/expired', 'rejected_total')
 
 

@@ -6,9 +6,10 @@ is the long version with memory figures. Asserted:
 
 * no joint-force sample lost between the simulator and the estimator: the
   simulator plays a bounded scenario (``loop: false``) and reports how many
-  samples it published when it has finished; the estimator's own counters
-  (``published`` + ``rejected_total`` from its diagnostics) must account for
-  every one of them; the only rejections allowed are ``no_configuration`` of
+  samples it published (and dropped as late, ``late_samples_dropped``, issue
+  19) when it has finished; the estimator's own counters (``published`` +
+  ``rejected_total`` + ``skipped_total`` from its diagnostics) must account
+  for every one of them, and at least a quarter must be answered; the only rejections allowed are ``no_configuration`` of
   the first few samples (the joint forces of the first sample can arrive
   before any configuration), at most ``STARTUP_REJECTIONS_ALLOWED``;
 * every wrench seen here carries the stamp of a sample, none twice;
@@ -110,13 +111,19 @@ def test_soak_no_drop_no_crash(launch_node, ros_node):
     published = int(est_values["published"])
     rejected = int(est_values["rejected_total"])
     rejections = {k: v for k, v in est_values.items() if k.startswith("rejected/")}
-    lost = published_by_sim - published - rejected
+    # issue 19: what the estimator skips as too old (max_output_age) and what the simulator
+    # drops as too late (max_publish_lag) is counted, not lost
+    skipped = int(est_values.get("skipped_total", 0))
+    dropped_by_sim = int(sim_values.get("late_samples_dropped", 0))
+    lost = published_by_sim - published - rejected - skipped
 
     stamps = np.asarray(wrench_stamps, dtype=np.int64)
     first = stamps.min() if stamps.size else 0
     fb = np.asarray(feedback)
     print(f"\nsoak {SOAK_SECONDS:g} s at {RATE:g} Hz: sim published {published_by_sim}, "
           f"estimator published {published}, rejected {rejected} {rejections}, "
+          f"skipped (older than max_output_age) {skipped}, dropped late by the simulator "
+          f"{dropped_by_sim}, "
           f"lost before the estimator {lost}; received by the estimator: joint forces "
           f"{est_values.get('joint_forces_received')}, configurations "
           f"{est_values.get('configurations_received')}; wrenches seen here {stamps.size} "
@@ -132,8 +139,11 @@ def test_soak_no_drop_no_crash(launch_node, ros_node):
         problems.append(f"not alive at the end: {alive}")
     if any(code != 0 for code in exit_codes.values()):
         problems.append(f"exit codes on SIGINT (-9: killed after 20 s): {exit_codes}")
-    if published_by_sim != samples:
-        problems.append(f"simulator published {published_by_sim} of {samples}: {sim_values}")
+    if published_by_sim + dropped_by_sim != samples:
+        problems.append(f"simulator published {published_by_sim} and dropped {dropped_by_sim} "
+                        f"of {samples}: {sim_values}")
+    if published < samples // 4:  # issue 19: under overload still at least a quarter answered
+        problems.append(f"estimator answered {published} of {samples}")
     if lost != 0:
         problems.append(f"{lost} of {published_by_sim} joint-force samples never reached the "
                         "estimator (best-effort, depth-5 sensor-data reader)")

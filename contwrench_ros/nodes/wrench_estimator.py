@@ -362,16 +362,14 @@ class WrenchEstimatorNode(Node):
             fresh = self._current_joint_forces(joint_forces, now, wall)
             ready = self._ready_joint_forces(fresh, now)
             if ready:
-                started = time.perf_counter_ns()
+                started, cpu_started = time.perf_counter_ns(), time.thread_time_ns()
                 self._on_joint_forces(ready, now)
-                per_sample = (time.perf_counter_ns() - started) // len(ready)
-                self.callback_time.add(per_sample)
-                # running estimate of the cost of answering one sample (for 'behind')
-                # (a rise is taken at once, a fall slowly: better too few answered than late)
-                if per_sample > self._sample_cost_ns:
-                    self._sample_cost_ns = per_sample
-                else:
-                    self._sample_cost_ns += (per_sample - self._sample_cost_ns) * COST_SMOOTHING
+                self.callback_time.add((time.perf_counter_ns() - started) // len(ready))
+                # running estimate of the work of answering one sample (for 'behind'): this
+                # thread's CPU time, so that being descheduled once does not count as cost
+                # (the age checks see that lateness)
+                per_sample = (time.thread_time_ns() - cpu_started) // len(ready)
+                self._sample_cost_ns += (per_sample - self._sample_cost_ns) * COST_SMOOTHING
             if self._marker_job is not None:  # after every wrench of the pass
                 job, self._marker_job = self._marker_job, None
                 self.markers.publish(*job)
