@@ -139,7 +139,10 @@ def test_no_wrench_after_configuration_timeout(launch_node, ros_node):
     estimator = launch_node("wrench_estimator", parameters={
         "configuration_timeout": config_timeout,
         # wide pairing window, so that the timeout (not the window) is what stops it
-        "max_time_difference": 5.0})
+        "max_time_difference": 5.0,
+        # each joint-force sample here is 1 ns newer than its configuration, so it waits for
+        # the next one (10 ms): older than the default max_output_age by then (issue 19)
+        "max_output_age": 0.0})
     sample = build_scenario("sweep", ROBOT, rate=100.0, duration=1.0)
     tau, psi = sample.tau[10].tolist(), sample.psi[10].tolist()
     node = ros_node.node
