@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import os
 import struct
+import sys
 import threading
 import time
 
@@ -70,6 +71,7 @@ INPUT_WAIT_TIMEOUT = 0.05     # s the input loop blocks at most before it checks
 # single-sample calls (measured, three segments: single ~60 us, a batch ~600 us + ~3 us/sample).
 BATCH_MIN_SAMPLES = 12
 SKIP_REASONS = ('backlog', 'behind', 'expired')  # see _current_joint_forces and _publish_estimate
+GIL_SWITCH_INTERVAL = 0.0005  # s, see main
 PASS_BUDGET = 0.5  # share of max_output_age one pass may spend answering samples
 COST_SMOOTHING = 0.2  # weight of the newest pass in the running cost per answered sample
 
@@ -242,6 +244,12 @@ class WrenchEstimatorNode(Node):
         self._sample_cost_ns = 300_000  # answering one sample [ns], measured as the node runs
         self.largest_batch = 0
         self._marker_job: tuple | None = None
+        # robot_markers are built (about 2.5 ms) in their own thread from the newest due job,
+        # so that the input loop does not stall for them (see main: GIL switch interval)
+        self._marker_slot: tuple | None = None
+        self._marker_ready = threading.Event()
+        self._marker_thread = LoopThread(self._marker_step, 'wrench_estimator_markers',
+                                         on_error=self._on_loop_error, context=self.context)
         self._reason_loggers: dict = {}
         self._rejected_at_last_report = 0
         self.published = 0
@@ -293,6 +301,8 @@ class WrenchEstimatorNode(Node):
         self._publish_tare_offset()
         self._warm_up()
         self._loop.start()
+        if self.markers.enabled:
+            self._marker_thread.start()
         self.get_logger().info(
             f"estimating the wrench of '{self.robot.name}' ({self.robot.n_segments} segments, "
             f"prior {self.prior}, configuration from {p['configuration_source']}) in frame "
@@ -370,9 +380,9 @@ class WrenchEstimatorNode(Node):
                 # (the age checks see that lateness)
                 per_sample = (time.thread_time_ns() - cpu_started) // len(ready)
                 self._sample_cost_ns += (per_sample - self._sample_cost_ns) * COST_SMOOTHING
-            if self._marker_job is not None:  # after every wrench of the pass
-                job, self._marker_job = self._marker_job, None
-                self.markers.publish(*job)
+            if self._marker_job is not None:  # built by the marker thread, not on this path
+                self._marker_slot, self._marker_job = self._marker_job, None
+                self._marker_ready.set()
         if self._pending and not configurations and not joint_forces:
             self._input.wait(self._hold_ns / 1e9)  # a held sample's configuration may come
         return 0.0
@@ -467,6 +477,15 @@ class WrenchEstimatorNode(Node):
         del self._pending[:ready]
         return out
 
+    def _marker_step(self) -> float:
+        """The marker thread: publish the newest marker job handed over by the input loop."""
+        if self._marker_ready.wait(INPUT_WAIT_TIMEOUT):
+            self._marker_ready.clear()
+            job, self._marker_slot = self._marker_slot, None
+            if job is not None:
+                self.markers.publish(*job)
+        return 0.0
+
     def _skip(self, reason: str, n: int, detail: str) -> None:
         """Count ``n`` joint-force samples not answered for ``reason``; a throttled warning."""
         for _ in range(n):
@@ -481,6 +500,7 @@ class WrenchEstimatorNode(Node):
 
     def destroy_node(self) -> None:
         self._loop.stop()
+        self._marker_thread.stop()
         self._input.destroy()
         super().destroy_node()
 
@@ -739,6 +759,9 @@ class WrenchEstimatorNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run contwrench_ros wrench_estimator``."""
+    # The marker thread holds the GIL for up to ~2.5 ms per marker message: a shorter switch
+    # interval (CPython's default is 5 ms) lets the input loop take it back sooner.
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL)
     # A bad configuration must not start an estimator: say what is wrong and stop (exit code 2).
     exit_with(run_node(WrenchEstimatorNode, NODE_NAME, args))
 
