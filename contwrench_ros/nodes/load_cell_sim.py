@@ -7,6 +7,9 @@ Publishes (relative names):
 - ``configuration`` (sensor_msgs/JointState): ``position`` = psi [rad],
   ``name`` = ``theta_1, delta_1, ...``;
 - ``wrench_truth`` (geometry_msgs/WrenchStamped): the applied wrench in {b1};
+- ``robot_markers_truth`` (visualization_msgs/MarkerArray), with ``publish_markers:
+  true`` in synthetic mode: the simulated shape and applied wrench (green), at most
+  ``marker_rate`` Hz;
 - ``diagnostics`` (diagnostic_msgs/DiagnosticArray) about once a second.
 
 ``mode: synthetic`` precomputes a scenario of ``contwrench_ros.scenarios``
@@ -18,7 +21,11 @@ sample k at node-clock time ``start + k / rate``, stamped with that time.
 ``rate_factor``.  QoS: sensor data (best effort) by default, RELIABLE keep
 last 1000 with ``reliable: true``.  Publishing is by schedule: each timer tick publishes every
 sample whose time has passed, so the average rate is exact even though an
-rclpy timer jitters.  Files named by parameters are only read.
+rclpy timer jitters.  Under overload (a tick later than ``max_publish_lag``,
+default 5 ms) the samples already too late are dropped and counted
+(``late_samples_dropped`` in diagnostics) instead of sent in a burst to catch
+up; the schedule, the stamps and the scenario's timing stay as they were.
+With ``reliable: true`` nothing is dropped.  Files named by parameters are only read.
 """
 from __future__ import annotations
 
@@ -38,6 +45,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
+from contwrench_ros.nodes.marker_messages import RobotMarkerPublisher
 from contwrench_ros.nodes.polling import LoopThread, sensor_data_qos
 from contwrench_ros.nodes.runner import run_node
 
@@ -92,6 +100,12 @@ _PARAMETERS: dict[str, tuple[Any, int, str, tuple | None]] = {
     "reliable": (False, ParameterType.PARAMETER_BOOL,
                  "publish with RELIABLE QoS (keep last 1000) instead of sensor-data QoS "
                  "(best effort); reliable subscribers then lose nothing", None),
+    "max_publish_lag": (0.005, ParameterType.PARAMETER_DOUBLE,
+                        "a sample due longer ago than this when a tick comes (the publisher was "
+                        "descheduled or the machine is overloaded) is dropped and counted "
+                        "(late_samples_dropped) instead of sent in a catch-up burst [s]; "
+                        "0 = never drop; not with reliable: true (nothing is lost there)",
+                        (0.0, 1.0)),
     "tick_rate": (1000.0, ParameterType.PARAMETER_DOUBLE,
                   "timer rate [Hz]; each tick publishes every sample that is due",
                   (10.0, 5000.0)),
@@ -100,6 +114,12 @@ _PARAMETERS: dict[str, tuple[Any, int, str, tuple | None]] = {
 
 class ParameterError(ValueError):
     """A parameter value the node cannot start with; the message names it."""
+
+
+def _preset():
+    from contwrench_ros.robot import load_preset
+
+    return load_preset()
 
 
 def _time_msg(nanoseconds: int) -> TimeMsg:
@@ -171,6 +191,9 @@ class _SyntheticSource:
         node.pub_configuration.publish(cfg)
         node.pub_joint_forces.publish(jf)
         node.pub_truth.publish(truth)
+        markers = node.truth_markers
+        if markers is not None and markers.due(node.tick_now_ns):
+            markers.publish(stamp_ns, self.psi[i], self.wrench[i])
 
 
 class _BagSource:
@@ -302,6 +325,19 @@ class LoadCellSimNode(Node):
             self.synthetic = None
             self.bag = _BagSource(self, p)
             description = self.bag.description
+        # robot_markers_truth (issue 17): the applied wrench on the simulated shape, green;
+        # off by default, synthetic mode only (a bag's configuration and truth come apart)
+        self.truth_markers: RobotMarkerPublisher | None = None
+        markers = RobotMarkerPublisher.declare(
+            self, self.synthetic.robot if self.synthetic else _preset(), p["frame_id"],
+            topic="robot_markers_truth", palette="truth", enabled_default=False,
+            tool_offset=list(p["tool_offset"]) if any(p["tool_offset"]) else None)
+        if markers.enabled and self.synthetic is not None:
+            self.truth_markers = markers
+        elif markers.enabled:
+            self.get_logger().warning("publish_markers: robot_markers_truth is published in "
+                                      "synthetic mode only; none in bag mode")
+        self.tick_now_ns = 0
 
         self.start_ns: int | None = None  # schedule origin on the node clock
         self.next_index = 0               # synthetic: next sample (counts over loops)
@@ -309,6 +345,8 @@ class LoadCellSimNode(Node):
         self.finished = False
         self.bag_error = ""
         self.schedule_restarts = 0
+        self.late_dropped = 0  # samples due more than max_publish_lag ago: not sent (issue 19)
+        self._max_lag_ns = (0 if p["reliable"] else int(round(p["max_publish_lag"] * NS_PER_S)))
         self.clock_jumps = 0
         self.max_lag_ns = 0
         self._last_now_ns = 0
@@ -339,6 +377,7 @@ class LoadCellSimNode(Node):
 
     def _on_tick(self) -> None:
         now_ns = self.get_clock().now().nanoseconds
+        self.tick_now_ns = now_ns
         if now_ns <= 0:  # use_sim_time before the first /clock message
             return
         if now_ns < self._last_now_ns:  # clock jumped back (a looped /clock): restart
@@ -394,6 +433,10 @@ class LoadCellSimNode(Node):
                 return
             if burst == 0 and self._behind(now_ns, due_ns):
                 due_ns = self.start_ns + src.offset_ns(k)
+            if self._max_lag_ns and now_ns - due_ns > self._max_lag_ns:  # late: drop, no burst
+                self.next_index = k + 1
+                self.late_dropped += 1
+                continue
             src.publish(self, k, due_ns)
             self.next_index = k + 1
             self.published += 1
@@ -412,6 +455,10 @@ class LoadCellSimNode(Node):
                 return
             if burst == 0 and self._behind(now_ns, due_ns):
                 due_ns = self.start_ns + offset
+            if self._max_lag_ns and now_ns - due_ns > self._max_lag_ns:  # late: drop, no burst
+                src.pending = None
+                self.late_dropped += 1
+                continue
             src.publish(self, due_ns)
             self.published += 1
             burst += 1
@@ -439,6 +486,8 @@ class LoadCellSimNode(Node):
             "finished": str(self.finished).lower(),
             "max_lag_ms": f"{self.max_lag_ns / 1e6:.3f}",
             "schedule_restarts": str(self.schedule_restarts),
+            "late_samples_dropped": str(self.late_dropped),
+            "max_publish_lag_s": f"{self._max_lag_ns / NS_PER_S:g}",
             "clock_jumps": str(self.clock_jumps),
         }
         if self.synthetic is not None:

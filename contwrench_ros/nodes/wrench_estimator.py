@@ -12,14 +12,23 @@ Interfaces (relative names):
   ``configuration`` (sensor_msgs/JointState: position = psi [rad]);
 - publishes ``wrench`` and ``wrench_filtered`` (geometry_msgs/WrenchStamped,
   stamp of the joint-force sample), ``performance_index`` (std_msgs/Float64),
-  ``diagnostics`` (diagnostic_msgs/DiagnosticArray) and ``~/tare_offset``
-  (WrenchStamped, transient local);
+  ``diagnostics`` (diagnostic_msgs/DiagnosticArray), ``~/tare_offset``
+  (WrenchStamped, transient local) and ``robot_markers``
+  (visualization_msgs/MarkerArray, at most ``marker_rate`` Hz);
 - services ``~/tare`` and ``~/clear_tare`` (std_srvs/Trigger).
+
+Under overload (issue 19) each pass of the input loop answers the newest
+samples that can still be published within ``max_output_age`` (one batched
+estimate for 12 or more) and skips the older ones, counted by reason in
+diagnostics (``skipped/backlog``, ``skipped/behind``, ``skipped/expired``);
+see docs/wrench_estimator.md.
 """
 from __future__ import annotations
 
 import math
 import os
+import struct
+import sys
 import threading
 import time
 
@@ -30,12 +39,14 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType, SetParametersResult)
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from contwrench_ros.estimation import PRIORS, estimate_wrench
 from contwrench_ros.kinematics import configuration_from_joint_values
+from contwrench_ros.nodes.marker_messages import RobotMarkerPublisher
 from contwrench_ros.nodes.diagnostics import (LEVEL_NAMES, DurationStats, RateMeter,
                                               estimator_level, make_array, make_status)
 from contwrench_ros.nodes.polling import InputReader, LoopThread, sensor_data_qos
@@ -56,6 +67,13 @@ WARN_THROTTLE = 1.0           # s
 INPUT_QUEUE_DEPTH = 1000      # samples each input reader keeps (1 s at 1 kHz) until the loop takes them
 OUTPUT_QUEUE_DEPTH = 100      # history of the best-effort output writers (100 ms at 1 kHz)
 INPUT_WAIT_TIMEOUT = 0.05     # s the input loop blocks at most before it checks for shutdown
+# From this many samples in one pass on, one batched estimate_wrench call is cheaper than
+# single-sample calls (measured, three segments: single ~60 us, a batch ~600 us + ~3 us/sample).
+BATCH_MIN_SAMPLES = 12
+SKIP_REASONS = ('backlog', 'behind', 'expired')  # see _current_joint_forces and _publish_estimate
+GIL_SWITCH_INTERVAL = 0.0005  # s, see main
+PASS_BUDGET = 0.5  # share of max_output_age one pass may spend answering samples
+COST_SMOOTHING = 0.2  # weight of the newest pass in the running cost per answered sample
 
 # name: (default, description, (min, max), read_only)
 _DOUBLES = {
@@ -79,7 +97,15 @@ _DOUBLES = {
     'rcond': (1e-6, 'relative cut-off of the singular values of J_nx^T (truncated SVD)',
               (1e-15, 1.0), True),
     'diagnostics_period': (1.0, 'period of the diagnostics message [s]', (0.05, 60.0), True),
+    'max_output_age': (0.005, 'a joint-force sample received longer ago than this is not '
+                       "answered: skipped and counted in diagnostics ('skipped/backlog' when "
+                       "taken, 'skipped/expired' when estimated too late); 0 = no bound, every "
+                       'sample is answered however late [s]', (0.0, 60.0), True),
 }
+OUTPUT_AGE_REFERENCES = ('stamp', 'reception')
+# A stamp-based age outside [0, this) means the stamps are not on this node's clock
+# (a bag played without restamping, an unsynchronized machine): then reception only.
+MAX_PLAUSIBLE_STAMP_AGE_NS = 1_000_000_000
 _LIVE = ('filter_cutoff', 'chi_warning_threshold', 'max_wrench_force', 'max_wrench_torque')
 
 
@@ -149,6 +175,11 @@ class WrenchEstimatorNode(Node):
             'configuration_source', 'topic', _descriptor(
                 "'topic': psi from configuration; 'joint_positions': psi from the q in "
                 'joint_forces.position', S)).value
+        p['output_age_reference'] = self.declare_parameter(
+            'output_age_reference', 'stamp', _descriptor(
+                "what max_output_age measures from: 'stamp' = the older of the joint-force "
+                "sample's header stamp (when it is on this node's clock: 0 to 1 s old) and its "
+                "reception; 'reception' = its reception by this process only", S)).value
         p['tare_samples'] = self.declare_parameter('tare_samples', 100, _descriptor(
             'number of estimates ~/tare averages', ParameterType.PARAMETER_INTEGER,
             read_only=False, bounds=(1, 100000), integer=True)).value
@@ -159,6 +190,9 @@ class WrenchEstimatorNode(Node):
         if p['prior'] not in PRIORS:
             raise ValueError(f"prior: unknown prior {p['prior']!r}; choose one of "
                              f"{', '.join(PRIORS)}")
+        if p['output_age_reference'] not in OUTPUT_AGE_REFERENCES:
+            raise ValueError(f"output_age_reference: {p['output_age_reference']!r}; choose one "
+                             f"of {', '.join(OUTPUT_AGE_REFERENCES)}")
         if p['configuration_source'] not in CONFIGURATION_SOURCES:
             raise ValueError(f"configuration_source: {p['configuration_source']!r}; choose "
                              f"one of {', '.join(CONFIGURATION_SOURCES)}")
@@ -185,7 +219,13 @@ class WrenchEstimatorNode(Node):
         self.chi_warning_threshold: float = p['chi_warning_threshold']
         self.joint_forces_timeout: float = p['joint_forces_timeout']
         self.configuration_timeout: float = p['configuration_timeout']
+        self._max_age_ns = int(round(p['max_output_age'] * 1e9))
+        self._age_from_stamp = p['output_age_reference'] == 'stamp'
         self.full_rank = min(6, self.robot.n_config)
+        # robot_markers (issue 17): throttled to marker_rate, one comparison per sample otherwise
+        self.markers = RobotMarkerPublisher.declare(self, self.robot, self.frame_id,
+                                                    topic='robot_markers',
+                                                    tool_offset=self.tool_offset)
 
         self.tau_order = NameOrder(p['joint_names'], 'joint_forces', MAX_JOINT_FORCE)
         self.q_order = NameOrder(p['joint_names'], 'joint_forces', MAX_JOINT_VALUE)
@@ -197,6 +237,19 @@ class WrenchEstimatorNode(Node):
         self.filter = LowPassFilter(p['filter_cutoff'])
         self.tare = TareAverager()
         self.rejected = ReasonCounter()
+        self.skipped = ReasonCounter()  # joint-force samples not answered: too old (max_output_age)
+        self._skip_logger = self.get_logger().get_child('skipped')
+        self.configurations_skipped = 0
+        self.batched_estimates = 0
+        self._sample_cost_ns = 300_000  # answering one sample [ns], measured as the node runs
+        self.largest_batch = 0
+        self._marker_job: tuple | None = None
+        # robot_markers are built (about 2.5 ms) in their own thread from the newest due job,
+        # so that the input loop does not stall for them (see main: GIL switch interval)
+        self._marker_slot: tuple | None = None
+        self._marker_ready = threading.Event()
+        self._marker_thread = LoopThread(self._marker_step, 'wrench_estimator_markers',
+                                         on_error=self._on_loop_error, context=self.context)
         self._reason_loggers: dict = {}
         self._rejected_at_last_report = 0
         self.published = 0
@@ -213,6 +266,7 @@ class WrenchEstimatorNode(Node):
         self.configuration_meter = RateMeter(now)
         self.wrench_meter = RateMeter(now)
         self.callback_time = DurationStats()
+        self.output_age = DurationStats()  # reception to publication of each wrench
         # Reused output messages (publish serializes at once): no allocation per sample.
         self._wrench_msg = wrench_to_msg(np.zeros(6), 0, self.frame_id)
         self._filtered_msg = wrench_to_msg(np.zeros(6), 0, self.frame_id)
@@ -233,9 +287,11 @@ class WrenchEstimatorNode(Node):
         self._lock = threading.RLock()
         self._input = InputReader(self)
         input_qos = sensor_data_qos(INPUT_QUEUE_DEPTH)
-        self._joint_forces_sub = self._input.subscribe(JointState, 'joint_forces', input_qos)
+        # serialized: a sample skipped for its age costs no deserialization
+        self._joint_forces_sub = self._input.subscribe(JointState, 'joint_forces', input_qos, raw=True)
         self._configuration_sub = (None if self.from_joint_positions else
-                                   self._input.subscribe(JointState, 'configuration', input_qos))
+                                   self._input.subscribe(JointState, 'configuration', input_qos,
+                                                         raw=True))
         self._loop = LoopThread(self._poll_inputs, 'wrench_estimator_input',
                                 on_error=self._on_loop_error, context=self.context)
         self.create_service(Trigger, '~/tare', self._on_tare)
@@ -243,13 +299,37 @@ class WrenchEstimatorNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.create_timer(p['diagnostics_period'], self._publish_diagnostics)
         self._publish_tare_offset()
+        self._warm_up()
         self._loop.start()
+        if self.markers.enabled:
+            self._marker_thread.start()
         self.get_logger().info(
             f"estimating the wrench of '{self.robot.name}' ({self.robot.n_segments} segments, "
             f"prior {self.prior}, configuration from {p['configuration_source']}) in frame "
             f"'{self.frame_id}'")
 
     # ------------------------------------------------------------------ helpers
+    def _warm_up(self) -> None:
+        """Run the single, batched and marker paths once at start (results unused).
+
+        Their first calls import and cache (tens of ms); done before the first
+        sample, so that the first samples are not skipped as too old.
+        """
+        psi = np.tile([math.pi / 4, 0.0], self.robot.n_segments)
+        tau = np.zeros(self.robot.n_joints)
+        options = dict(prior=self.prior, tool_offset=self.tool_offset, direction=self.direction,
+                       rcond=self.rcond)
+        try:
+            estimate_wrench(self.robot, psi, tau, **options)
+            estimate_wrench(self.robot, np.tile(psi, (BATCH_MIN_SAMPLES, 1)),
+                            np.tile(tau, (BATCH_MIN_SAMPLES, 1)), **options)
+            if self.markers.enabled:
+                self.markers.build(0, psi, np.zeros(6))
+            if self.from_joint_positions:
+                configuration_from_joint_values(self.robot, np.zeros(self.robot.n_joints))
+        except (ValueError, ArithmeticError) as exc:  # never fatal: the real samples say what is wrong
+            self.get_logger().debug(f'warm-up: {exc}')
+
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
 
@@ -270,26 +350,113 @@ class WrenchEstimatorNode(Node):
 
     # ---------------------------------------------------------------- input loop
     def _poll_inputs(self) -> float:
-        """One pass of the input loop: configurations first, then joint forces; the pause after it."""
+        """One pass of the input loop: configurations first, then joint forces; the pause after it.
+
+        Everything queued is taken (serialized, with its reception time); what is
+        older than ``max_output_age`` is skipped and counted before it costs a
+        deserialization, the rest is estimated in one batch (see
+        :meth:`_estimate_jobs`).
+        """
         configurations = ([] if self._configuration_sub is None
-                          else InputReader.take_all(self._configuration_sub))
-        joint_forces = InputReader.take_all(self._joint_forces_sub)
+                          else InputReader.take_all_received(self._configuration_sub))
+        joint_forces = InputReader.take_all_received(self._joint_forces_sub)
         if not configurations and not joint_forces and not self._pending:
             self._input.wait(INPUT_WAIT_TIMEOUT)  # until a message is queued
             return 0.0
         with self._lock:
             # one arrival time per pass: a backlog taken in one pass is not "stale"
             now = self._now_ns()
-            for msg in configurations:
+            wall = time.time_ns()  # the clock of the reception times
+            for msg in self._current_configurations(configurations, now, wall):
                 self._on_configuration(msg, now)
-            for msg in self._ready_joint_forces(joint_forces, now):
-                self._on_joint_forces(msg, now)
+            fresh = self._current_joint_forces(joint_forces, now, wall)
+            ready = self._ready_joint_forces(fresh, now)
+            if ready:
+                started, cpu_started = time.perf_counter_ns(), time.thread_time_ns()
+                self._on_joint_forces(ready, now)
+                self.callback_time.add((time.perf_counter_ns() - started) // len(ready))
+                # running estimate of the work of answering one sample (for 'behind'): this
+                # thread's CPU time, so that being descheduled once does not count as cost
+                # (the age checks see that lateness)
+                per_sample = (time.thread_time_ns() - cpu_started) // len(ready)
+                self._sample_cost_ns += (per_sample - self._sample_cost_ns) * COST_SMOOTHING
+            if self._marker_job is not None:  # built by the marker thread, not on this path
+                self._marker_slot, self._marker_job = self._marker_job, None
+                self._marker_ready.set()
         if self._pending and not configurations and not joint_forces:
             self._input.wait(self._hold_ns / 1e9)  # a held sample's configuration may come
         return 0.0
 
+    def _current_configurations(self, items: list, now: int, wall: int) -> list:
+        """The configurations of ``items`` (serialized, received ns) worth deserializing.
+
+        With a bound on the output age, configurations received more than
+        ``max_output_age + max_time_difference`` ago cannot be paired with a
+        joint-force sample that will still be published: they are skipped
+        (counted), except the newest, so that pairing always has one.
+        """
+        for _ in items:
+            self.configuration_meter.tick(now)
+        if self._max_age_ns and len(items) > 1:
+            cutoff = wall - self._max_age_ns - self._hold_ns
+            kept = [item for item in items[:-1] if item[1] >= cutoff]
+            self.configurations_skipped += len(items) - 1 - len(kept)
+            kept.append(items[-1])
+            items = kept
+        return [deserialize_message(raw, JointState) for raw, _ in items]
+
+    def _current_joint_forces(self, items: list, now: int, wall: int) -> list:
+        """(message, received ns) of the joint forces of ``items`` not yet too old to answer."""
+        for _ in items:
+            self.joint_force_meter.tick(now)
+        if not items:
+            return []
+        if self._age_from_stamp:  # the origin of the age in wall-clock ns: the older of the two
+            offset = wall - now  # node clock -> wall clock
+            items = [(raw, self._origin(raw, received, now, offset)) for raw, received in items]
+        if self._max_age_ns:
+            cutoff = wall - self._max_age_ns
+            fresh = [item for item in items if item[1] >= cutoff]
+            if len(fresh) < len(items):
+                self._skip('backlog', len(items) - len(fresh),
+                           f'older than max_output_age = {self._max_age_ns / 1e9:g} s when the '
+                           'input loop could take them')
+            # Answer the newest: of the fresh samples keep the newest ones that can all be
+            # published before the oldest kept turns max_output_age old, at the measured cost
+            # per sample, and in at most half of max_output_age (what arrives meanwhile must
+            # still be current at the next pass); a longer backlog is not worked through.
+            first, cost = 0, self._sample_cost_ns
+            most = max(1, int(self._max_age_ns * PASS_BUDGET // max(cost, 1)))
+            first = max(0, len(fresh) - most)
+            while (len(fresh) - first > 1
+                   and wall - fresh[first][1] + (len(fresh) - first) * cost > self._max_age_ns):
+                first += 1
+            if first:
+                self._skip('behind', first, 'newer samples were answered instead: at '
+                           f'{cost / 1e3:.0f} us a sample it would have been older than '
+                           'max_output_age when its turn came')
+            items = fresh[first:]
+        return [(deserialize_message(raw, JointState), origin) for raw, origin in items]
+
+    @staticmethod
+    def _origin(raw: bytes, received: int, now: int, offset: int) -> int:
+        """Wall-clock ns the age of a serialized joint-force sample counts from.
+
+        The header stamp is read from the CDR bytes (encapsulation, then
+        ``header.stamp`` sec and nanosec) without deserializing; it counts when
+        it is on this node's clock (0 to 1 s before ``now``) and older than the
+        reception.
+        """
+        if len(raw) < 12:
+            return received
+        sec, nanosec = struct.unpack_from('<iI' if raw[1] & 1 else '>iI', raw, 4)
+        stamp_age = now - (sec * 1_000_000_000 + nanosec)
+        if 0 <= stamp_age < MAX_PLAUSIBLE_STAMP_AGE_NS:
+            return min(received, now - stamp_age + offset)  # the stamp on the wall clock
+        return received
+
     def _ready_joint_forces(self, joint_forces: list, now: int) -> list:
-        """The joint-force samples whose configuration has been taken, oldest first.
+        """The (joint-force sample, received ns) whose configuration has been taken, oldest first.
 
         Joint forces taken after the configurations of the same pass can be newer
         than every configuration taken (a thread delayed between the two takes):
@@ -298,17 +465,33 @@ class WrenchEstimatorNode(Node):
         """
         if self._configuration_sub is None:
             return joint_forces
-        self._pending.extend((msg, now) for msg in joint_forces)
+        self._pending.extend((msg, received, now) for msg, received in joint_forces)
         newest = self.pairing.buffer.newest_stamp_ns
         ready = 0
-        for msg, arrived in self._pending:  # stamps increase, so the ready ones are a prefix
+        for msg, _, arrived in self._pending:  # stamps increase, so the ready ones are a prefix
             if not ((newest is not None and stamp_to_ns(msg.header.stamp) <= newest)
                     or now - arrived > self._hold_ns or len(self._pending) - ready > INPUT_QUEUE_DEPTH):
                 break
             ready += 1
-        out = [msg for msg, _ in self._pending[:ready]]
+        out = [(msg, received) for msg, received, _ in self._pending[:ready]]
         del self._pending[:ready]
         return out
+
+    def _marker_step(self) -> float:
+        """The marker thread: publish the newest marker job handed over by the input loop."""
+        if self._marker_ready.wait(INPUT_WAIT_TIMEOUT):
+            self._marker_ready.clear()
+            job, self._marker_slot = self._marker_slot, None
+            if job is not None:
+                self.markers.publish(*job)
+        return 0.0
+
+    def _skip(self, reason: str, n: int, detail: str) -> None:
+        """Count ``n`` joint-force samples not answered for ``reason``; a throttled warning."""
+        for _ in range(n):
+            total = self.skipped.count(reason)
+        self._skip_logger.warn(f'skipped {n} joint-force samples ({reason}, {total} so far): {detail}',
+                               throttle_duration_sec=WARN_THROTTLE)
 
     def _on_loop_error(self, exc: BaseException) -> None:
         self.rejected.count('internal_error')
@@ -317,12 +500,12 @@ class WrenchEstimatorNode(Node):
 
     def destroy_node(self) -> None:
         self._loop.stop()
+        self._marker_thread.stop()
         self._input.destroy()
         super().destroy_node()
 
     # ---------------------------------------------------------------- callbacks
     def _on_configuration(self, msg: JointState, now: int) -> None:
-        self.configuration_meter.tick(now)
         try:
             psi = self.psi_order.values(msg.name, msg.position, 'position')
         except MessageError as exc:
@@ -338,19 +521,28 @@ class WrenchEstimatorNode(Node):
             self._release_held(now)
 
     def _release_held(self, now: int) -> None:
-        stamp, tau = self._held
+        job = self._take_held(now)
+        if job is not None:
+            self._estimate_jobs([job], now)
+
+    def _take_held(self, now: int) -> tuple | None:
+        stamp, tau, received = self._held
         self._held = None
-        self._estimate_paired(stamp, tau, now)
+        return self._paired_job(stamp, tau, received, now)
 
-    def _on_joint_forces(self, msg: JointState, now: int) -> None:
-        started = time.perf_counter_ns()
-        self._handle_joint_forces(msg, now)
-        self.callback_time.add(time.perf_counter_ns() - started)
+    def _on_joint_forces(self, items: list, now: int) -> None:
+        """Check and pair the (message, received ns) of one pass, then estimate them together."""
+        jobs: list = []
+        for msg, received in items:
+            self._prepare(msg, received, now, jobs)
+        self._estimate_jobs(jobs, now)
 
-    def _handle_joint_forces(self, msg: JointState, now: int) -> None:
-        self.joint_force_meter.tick(now)
+    def _prepare(self, msg: JointState, received: int, now: int, jobs: list) -> None:
+        """Append the (stamp, psi, tau, received) of one joint-force sample to ``jobs``, if usable."""
         if self._held is not None:  # no nearer configuration came: use what there is
-            self._release_held(now)
+            job = self._take_held(now)
+            if job is not None:
+                jobs.append(job)
         try:
             tau = self.tau_order.values(msg.name, msg.effort, 'effort')
             if self.from_joint_positions:
@@ -365,32 +557,63 @@ class WrenchEstimatorNode(Node):
         elif verdict != ACCEPTED:
             self._reject(verdict, f'joint_forces stamp {stamp} ns')
             return
-        if self.from_joint_positions:
-            self._estimate(stamp, configuration_from_joint_values(self.robot, q), tau, now)
+        if self.from_joint_positions:  # psi from q for the whole pass in _estimate_jobs
+            jobs.append((stamp, q, tau, received))
         elif self.pairing.should_wait(stamp):
-            self._held = (stamp, tau)
+            self._held = (stamp, tau, received)
         else:
-            self._estimate_paired(stamp, tau, now)
+            job = self._paired_job(stamp, tau, received, now)
+            if job is not None:
+                jobs.append(job)
 
-    def _estimate_paired(self, stamp: int, tau: np.ndarray, now: int) -> None:
+    def _paired_job(self, stamp: int, tau: np.ndarray, received: int, now: int) -> tuple | None:
         paired = self.pairing.pair(stamp, now)
         if not paired.ok:
             self._reject(paired.reason, f'no usable configuration for joint_forces '
                          f'stamped {stamp} ns')
-            return
-        self._estimate(stamp, paired.psi, tau, now)
+            return None
+        return (stamp, paired.psi, tau, received)
 
-    def _estimate(self, stamp: int, psi: np.ndarray, tau: np.ndarray, now: int) -> None:
-        estimate = estimate_wrench(self.robot, psi, tau, prior=self.prior,
-                                   tool_offset=self.tool_offset, direction=self.direction,
-                                   rcond=self.rcond)
-        self.last_rank = int(estimate.rank)
-        self.last_cond = float(estimate.cond)
-        if not estimate.valid:
-            self._reject('invalid_input', str(estimate.reason))
+    def _estimate_jobs(self, jobs: list, now: int) -> None:
+        """Estimate W_s (16)/(17) and chi (23) of ``jobs`` and publish them in order.
+
+        From :data:`BATCH_MIN_SAMPLES` samples on, one vectorized
+        ``estimate_wrench`` call over the (N, 2n) and (N, 3n) stacks costs less
+        than N single-sample calls; below that each sample is estimated and
+        published before the next, so the first wrench leaves earliest.
+        """
+        options = dict(prior=self.prior, tool_offset=self.tool_offset, direction=self.direction,
+                       rcond=self.rcond)
+        if self.from_joint_positions and jobs:  # jobs carry q: psi of all at once (closed form)
+            psis = configuration_from_joint_values(self.robot, np.array([job[1] for job in jobs]))
+            jobs = [(stamp, psi, tau, received)
+                    for (stamp, _, tau, received), psi in zip(jobs, psis)]
+        if len(jobs) >= BATCH_MIN_SAMPLES:
+            est = estimate_wrench(self.robot, np.array([job[1] for job in jobs]),
+                                  np.array([job[2] for job in jobs]), **options)
+            self.batched_estimates += 1
+            self.largest_batch = max(self.largest_batch, len(jobs))
+            for k, (stamp, psi, _, received) in enumerate(jobs):
+                self._publish_estimate(stamp, psi, received, est.wrench[k], est.chi[k], est.rank[k],
+                                       est.cond[k], est.residual[k], est.valid[k], est.reason[k], now)
             return
-        raw = estimate.wrench
-        chi = float(estimate.chi)
+        for stamp, psi, tau, received in jobs:
+            est = estimate_wrench(self.robot, psi, tau, **options)
+            self._publish_estimate(stamp, psi, received, est.wrench, est.chi, est.rank, est.cond,
+                                   est.residual, est.valid, est.reason, now)
+
+    def _publish_estimate(self, stamp: int, psi: np.ndarray, received: int, raw: np.ndarray, chi,
+                          rank, cond, residual, valid, reason, now: int) -> None:
+        self.last_rank = int(rank)
+        self.last_cond = float(cond)
+        if not valid:
+            self._reject('invalid_input', str(reason))
+            return
+        if self._max_age_ns and time.time_ns() - received > self._max_age_ns:
+            self._skip('expired', 1, 'estimated, but older than max_output_age = '
+                       f'{self._max_age_ns / 1e9:g} s by the time it could be published')
+            return
+        chi = float(chi)
         if not (wrench_is_plausible(raw, self.max_force, self.max_torque)
                 and math.isfinite(chi)):
             self._reject('implausible', f'estimate |f| = {np.linalg.norm(raw[:3]):.3g} N, '
@@ -404,15 +627,18 @@ class WrenchEstimatorNode(Node):
             return
         # the wrench first: it is the latency-critical output; the rest follows
         self.wrench_pub.publish(fill_wrench(self._wrench_msg, wrench.tolist(), stamp))
+        self.output_age.add(time.time_ns() - received)
         _yield_cpu()  # a subscriber on this machine (the haptic master) takes it before our other outputs
         self.last_chi = chi
-        self.last_residual = float(estimate.residual)
+        self.last_residual = float(residual)
         filtered = self.filter.update(stamp, wrench)
         self.filtered_pub.publish(fill_wrench(self._filtered_msg, filtered.tolist(), stamp))
         self._chi_msg.data = chi
         self.chi_pub.publish(self._chi_msg)
         self.published += 1
         self.wrench_meter.tick(now)
+        if self.markers.due(now):  # built and published at the end of the pass
+            self._marker_job = (stamp, psi, wrench)
         if self.tare.add(raw):
             self._publish_tare_offset()
             self.get_logger().info(f'tare done: offset {np.round(self.tare.offset, 6).tolist()}')
@@ -507,12 +733,25 @@ class WrenchEstimatorNode(Node):
             'tare': f'collecting {count}/{needed}' if needed else 'idle',
             'tare_offset': ' '.join(f'{v:.6g}' for v in self.tare.offset),
             'rejected_total': self.rejected.total,
+            'markers_published': self.markers.published,
+            'marker_errors': self.markers.errors,
         }
         mean_us, max_us = self.callback_time.read()
         values['joint_forces_callback_mean_us'] = mean_us
         values['joint_forces_callback_max_us'] = max_us
         for reason, n in self.rejected.items():
             values[f'rejected/{reason}'] = n
+        values['max_output_age_s'] = self._max_age_ns / 1e9
+        values['skipped_total'] = self.skipped.total
+        for reason in SKIP_REASONS:
+            values[f'skipped/{reason}'] = self.skipped[reason]
+        values['configurations_skipped'] = self.configurations_skipped
+        values['batched_estimates'] = self.batched_estimates
+        values['sample_cost_us'] = self._sample_cost_ns / 1e3
+        values['largest_batch'] = self.largest_batch
+        age_mean_us, age_max_us = self.output_age.read()
+        values['output_age_mean_us'] = age_mean_us
+        values['output_age_max_us'] = age_max_us
         status = make_status(f'{self.get_fully_qualified_name()}: wrench estimation', level,
                              message, values, hardware_id=self.robot.name)
         self.diagnostics_pub.publish(make_array([status], now))
@@ -520,6 +759,9 @@ class WrenchEstimatorNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``ros2 run contwrench_ros wrench_estimator``."""
+    # The marker thread holds the GIL for up to ~2.5 ms per marker message: a shorter switch
+    # interval (CPython's default is 5 ms) lets the input loop take it back sooner.
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL)
     # A bad configuration must not start an estimator: say what is wrong and stop (exit code 2).
     exit_with(run_node(WrenchEstimatorNode, NODE_NAME, args))
 
