@@ -20,6 +20,8 @@
     output_rate: 1000.0       # haptic/feedback rate [Hz]
     use_performance_index: true  # gate on chi from performance_index
     chi_threshold: 2.0        # chi (eq. 23) above this -> output ramps to zero
+    force_std_threshold: 0.0  # force 1-sigma from wrench_stddev above this -> ramps to zero [N]; 0 = off
+    force_std_fade: 0.0       # band below the threshold over which the force fades out [N]
     rotation: [0.0, 0.0, 0.0, 1.0]  # quaternion [x, y, z, w] of master_R_base
     frame_id: master_base     # frame_id of haptic/feedback
     publish_array: false      # also publish haptic/feedback_array

@@ -17,6 +17,8 @@
     seed: 0                # seed of the noise (same numbers as `contwrench synth --seed`)
     tool_offset: [0.0, 0.0, 0.0]  # point (end-disk frame) the truth is taken about [m]
     robot_file: ''         # robot description YAML; '' = installed Table II preset
+    model: ''              # '' = the description's model: (constant_curvature); cosserat = the rod
+    solve_rate: 50.0       # non-CC model: solved at this rate [Hz], interpolated in between
     loop: true             # start again at the end
     rate_factor: 1.0       # bag mode: playback speed
     restamp: false         # bag mode: stamp messages with the node-clock time they are due
@@ -24,3 +26,4 @@
     wait_for_subscribers: 0  # start only when each topic has this many subscribers
     reliable: false        # true: RELIABLE QoS (keep last 1000); false: sensor-data QoS
     tick_rate: 1000.0      # timer rate [Hz]; each tick publishes all samples that are due
+    max_publish_lag: 0.005 # a sample due longer ago is dropped and counted [s]; 0 = never drop

@@ -90,6 +90,12 @@ class WrenchCovariance:
         """1-sigma of each component (..., 6): the square roots of the diagonal (zero where not valid)."""
         return np.sqrt(np.maximum(np.diagonal(self.covariance, axis1=-2, axis2=-1), 0.0))
 
+    def __getitem__(self, index) -> "WrenchCovariance":
+        """The covariance of the samples ``index`` selects (for example one sample of a batch)."""
+        cm = self.configuration_map
+        return WrenchCovariance(self.covariance[index], self.valid[index], self.reason[index],
+                                self.joint_force_map[index], None if cm is None else cm[index])
+
 
 def noise_covariance(value, size: int, what: str) -> np.ndarray:
     """A noise covariance (size, size) from a std (one value or ``size`` values) or a (size, size) matrix.

@@ -6,10 +6,12 @@ is the long version with memory figures. Asserted:
 
 * no joint-force sample lost between the simulator and the estimator: the
   simulator plays a bounded scenario (``loop: false``) and reports how many
-  samples it published (and dropped as late, ``late_samples_dropped``, issue
-  19) when it has finished; the estimator's own counters (``published`` +
-  ``rejected_total`` + ``skipped_total`` from its diagnostics) must account
-  for every one of them, and at least a quarter must be answered; the only rejections allowed are ``no_configuration`` of
+  samples it published when it has finished; the estimator's own counters
+  (``published`` + ``rejected_total`` from its diagnostics) must account for
+  every one of them. Both run without their overload bounds
+  (``max_output_age: 0``, ``max_publish_lag: 0``, as for a recording), so
+  nothing may be skipped or dropped as late either (issue 19's skipping is
+  tested in test_wrench_estimator_overload_node.py); the only rejections allowed are ``no_configuration`` of
   the first few samples (the joint forces of the first sample can arrive
   before any configuration), at most ``STARTUP_REJECTIONS_ALLOWED``;
 * every wrench seen here carries the stamp of a sample, none twice;
@@ -81,7 +83,7 @@ def test_soak_no_drop_no_crash(launch_node, ros_node):
                              QoSProfile(depth=50))
     node.create_timer(0.05, drain)
 
-    estimator = launch_node("wrench_estimator")
+    estimator = launch_node("wrench_estimator", parameters={"max_output_age": 0.0})
     bridge = launch_node("haptic_bridge", parameters={"start_enabled": True})
     # start the source only once the estimator runs (its first diagnostics)
     assert ros_node.spin_until(lambda: "wrench_estimator" in latest, timeout=120.0), \
@@ -89,7 +91,7 @@ def test_soak_no_drop_no_crash(launch_node, ros_node):
     samples = int(round(SOAK_SECONDS * RATE))
     sim = launch_node("load_cell_sim", parameters={
         "mode": "synthetic", "scenario": "sweep", "rate": RATE, "duration": SOAK_SECONDS,
-        "loop": False, "wait_for_subscribers": 1})
+        "loop": False, "wait_for_subscribers": 1, "max_publish_lag": 0.0})
 
     def sim_finished() -> bool:
         values = latest.get("load_cell_sim", {})
@@ -111,11 +113,10 @@ def test_soak_no_drop_no_crash(launch_node, ros_node):
     published = int(est_values["published"])
     rejected = int(est_values["rejected_total"])
     rejections = {k: v for k, v in est_values.items() if k.startswith("rejected/")}
-    # issue 19: what the estimator skips as too old (max_output_age) and what the simulator
-    # drops as too late (max_publish_lag) is counted, not lost
+    # without their overload bounds neither may skip or drop anything (issue 19)
     skipped = int(est_values.get("skipped_total", 0))
     dropped_by_sim = int(sim_values.get("late_samples_dropped", 0))
-    lost = published_by_sim - published - rejected - skipped
+    lost = published_by_sim - published - rejected
 
     stamps = np.asarray(wrench_stamps, dtype=np.int64)
     first = stamps.min() if stamps.size else 0
@@ -139,11 +140,11 @@ def test_soak_no_drop_no_crash(launch_node, ros_node):
         problems.append(f"not alive at the end: {alive}")
     if any(code != 0 for code in exit_codes.values()):
         problems.append(f"exit codes on SIGINT (-9: killed after 20 s): {exit_codes}")
-    if published_by_sim + dropped_by_sim != samples:
+    if published_by_sim != samples or dropped_by_sim:
         problems.append(f"simulator published {published_by_sim} and dropped {dropped_by_sim} "
                         f"of {samples}: {sim_values}")
-    if published < samples // 4:  # issue 19: under overload still at least a quarter answered
-        problems.append(f"estimator answered {published} of {samples}")
+    if skipped:
+        problems.append(f"estimator skipped {skipped} samples with max_output_age 0")
     if lost != 0:
         problems.append(f"{lost} of {published_by_sim} joint-force samples never reached the "
                         "estimator (best-effort, depth-5 sensor-data reader)")

@@ -63,6 +63,11 @@ _DOUBLE_PARAMETERS = {
                     (1.0, 5000.0), True),
     'chi_threshold': (2.0, 'performance index chi (eq. 23) above which the output goes to '
                       'zero', (0.0, 1000.0), True),
+    'force_std_threshold': (0.0, 'force 1-sigma |[s_fx, s_fy, s_fz]| [N] from wrench_stddev above '
+                            'which the output ramps to zero like a stale wrench (an uncertain force '
+                            'is not rendered); 0 = off, wrench_stddev not read', (0.0, 100.0), True),
+    'force_std_fade': (0.0, 'band [N] below force_std_threshold over which the force fades out '
+                       'linearly; 0 = a hard gate', (0.0, 100.0), True),
     'diagnostics_period': (1.0, 'period of the diagnostics message [s]', (0.1, 60.0), True),
 }
 _BOOL_PARAMETERS = {
@@ -109,6 +114,7 @@ class HapticBridgeNode(Node):
             deadband_force=p['deadband_force'], deadband_torque=p['deadband_torque'],
             filter_cutoff=p['filter_cutoff'], input_timeout=p['input_timeout'],
             chi_threshold=p['chi_threshold'],
+            force_std_threshold=p['force_std_threshold'], force_std_fade=p['force_std_fade'],
             use_performance_index=p['use_performance_index'],
             rotation=tuple(p['rotation']), start_enabled=p['start_enabled'])
         self.bridge = HapticBridge(config)
@@ -139,6 +145,10 @@ class HapticBridgeNode(Node):
         self._chi_sub = (self._input.subscribe(Float64, 'performance_index', sensor_data_qos(INPUT_QUEUE_DEPTH),
                                                raw=True)
                          if config.use_performance_index else None)
+        # the uncertainty gate (issue 15) reads the estimator's wrench_stddev only when it is on
+        self._std_sub = (self._input.subscribe(WrenchStamped, 'wrench_stddev', sensor_data_qos(INPUT_QUEUE_DEPTH),
+                                               raw=True)
+                         if config.force_std_threshold > 0.0 else None)
         self.superseded_wrenches = 0  # taken in the same output period as a newer one: not used
         self.superseded_chis = 0
         self._period_ns = int(round(_NS_PER_S / p['output_rate']))
@@ -170,7 +180,10 @@ class HapticBridgeNode(Node):
         # on its newest input (issue 19); the older ones are counted as superseded.
         chis = [] if self._chi_sub is None else InputReader.take_all(self._chi_sub)
         wrenches = InputReader.take_all(self._wrench_sub)
+        stds = [] if self._std_sub is None else InputReader.take_all(self._std_sub)
         with self._lock:
+            if stds:  # the newest only, before its wrench
+                self._on_stddev(deserialize_message(stds[-1], WrenchStamped))
             if chis:
                 self.superseded_chis += len(chis) - 1
                 self._on_chi(deserialize_message(chis[-1], Float64))
@@ -204,6 +217,13 @@ class HapticBridgeNode(Node):
         if not verdict.accepted:
             self.get_logger().warning(
                 f'rejected wrench sample: {verdict.reason}', throttle_duration_sec=1.0)
+
+    def _on_stddev(self, msg: WrenchStamped) -> None:
+        stamp_ns = stamp_to_ns(msg.header.stamp) or self._now_ns()
+        verdict = self.bridge.update_stddev(self._seconds(stamp_ns), wrench_from_msg(msg)[:3])
+        if not verdict.accepted:
+            self.get_logger().warning(f'rejected wrench_stddev: {verdict.reason}',
+                                      throttle_duration_sec=1.0)
 
     def _on_chi(self, msg: Float64) -> None:
         verdict = self.bridge.update_chi(self._seconds(self._now_ns()), msg.data)

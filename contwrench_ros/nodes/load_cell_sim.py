@@ -84,6 +84,13 @@ _PARAMETERS: dict[str, tuple[Any, int, str, tuple | None]] = {
                     "(3 values; zeros = the end disk)", None),
     "robot_file": ("", ParameterType.PARAMETER_STRING,
                    "robot description YAML; '' = the installed Table II preset; only read", None),
+    "model": ("", ParameterType.PARAMETER_STRING,
+              "mechanics model that makes the synthetic data: '' = the robot description's "
+              "model: (constant_curvature unless it says otherwise); cosserat = the rod, "
+              "precomputed at start (see solve_rate)", None),
+    "solve_rate": (50.0, ParameterType.PARAMETER_DOUBLE,
+                   "synthetic mode with a model other than constant curvature: the rate [Hz] "
+                   "the model is solved at, interpolated smoothly in between", (0.1, 10000.0)),
     "loop": (True, ParameterType.PARAMETER_BOOL,
              "start again at the end of the scenario or bag", None),
     "rate_factor": (1.0, ParameterType.PARAMETER_DOUBLE,
@@ -143,6 +150,13 @@ class _SyntheticSource:
             robot = load_preset() if p["robot_file"] == "" else load_robot(p["robot_file"])
         except RobotDescriptionError as exc:
             raise ParameterError(f"robot_file: {exc}") from None
+        if p["model"]:
+            from contwrench_ros.models import MODELS
+
+            if p["model"] not in MODELS:
+                raise ParameterError(f"model: unknown model {p['model']!r}; the models are: "
+                                     f"{', '.join(sorted(MODELS))}")
+            robot = robot.replace(model=p["model"])
         tool = list(p["tool_offset"])
         if len(tool) != 3 or not all(math.isfinite(v) for v in tool):
             raise ParameterError(f"tool_offset: expected 3 finite numbers [m], got {tool}")
@@ -151,7 +165,10 @@ class _SyntheticSource:
                 p["scenario"], robot, rate=p["rate"], duration=p["duration"] or None,
                 load_cell=LoadCellModel(noise_std=p["noise_std"], resolution=p["resolution"],
                                         friction=p["friction"]),
-                seed=p["seed"], preload=p["preload"], tool_offset=tool)
+                seed=p["seed"], preload=p["preload"], tool_offset=tool, solve_rate=p["solve_rate"],
+                progress=lambda done, total: node.get_logger().info(
+                    f"precomputing the {robot.model} scenario: {done}/{total} solves",
+                    throttle_duration_sec=2.0))
         except ScenarioError as exc:
             raise ParameterError(str(exc)) from None
         self.robot = robot
@@ -167,7 +184,7 @@ class _SyntheticSource:
         self.truth = WrenchStamped()
         self.truth.header.frame_id = p["frame_id"]
         self.description = (f"scenario {p['scenario']}: {self.count} samples at {self.rate:g} Hz "
-                            f"({self.count / self.rate:g} s), robot {robot.name}, "
+                            f"({self.count / self.rate:g} s), robot {robot.name} ({robot.model} model makes the data), "
                             f"noise_std {p['noise_std']:g} N, seed {p['seed']}")
 
     def offset_ns(self, k: int) -> int:

@@ -44,8 +44,9 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from contwrench_ros.estimation import PRIORS, estimate_wrench
-from contwrench_ros.kinematics import configuration_from_joint_values
+from contwrench_ros.estimation import PRIORS
+from contwrench_ros.models import MODELS, get_model
+from contwrench_ros.nodes.covariance_messages import CovariancePublisher
 from contwrench_ros.nodes.marker_messages import RobotMarkerPublisher
 from contwrench_ros.nodes.diagnostics import (LEVEL_NAMES, DurationStats, RateMeter,
                                               estimator_level, make_array, make_status)
@@ -147,6 +148,14 @@ class WrenchEstimatorNode(Node):
         robot_file = self.declare_parameter('robot_file', '', _descriptor(
             "robot description YAML; '' = the installed Table II preset", S)).value
         self.robot = load_robot(robot_file or preset_path())
+        model = self.declare_parameter('model', '', _descriptor(
+            "mechanics model that estimates: '' = the robot description's model: "
+            f"(constant_curvature unless it says otherwise); one of {', '.join(sorted(MODELS))}",
+            S)).value
+        if model:
+            get_model(model)  # an unknown name: ValueError listing the models (exit 2)
+            self.robot = self.robot.replace(model=model)
+        self.model = get_model(self.robot.model)
         p = {}
         p['frame_id'] = self.declare_parameter('frame_id', 'b1', _descriptor(
             'frame_id of wrench, wrench_filtered and tare_offset: {b1}, the base disk '
@@ -213,6 +222,12 @@ class WrenchEstimatorNode(Node):
         self.direction = direction
         self.rcond: float = p['rcond']
         self.from_joint_positions = p['configuration_source'] == 'joint_positions'
+        if self.from_joint_positions:
+            try:
+                self.model.configuration_from_joint_values(self.robot, np.zeros(self.robot.n_joints))
+            except NotImplementedError as exc:  # the rod: q alone does not fix psi
+                raise ValueError(f'configuration_source: joint_positions with model '
+                                 f'{self.robot.model!r}: {exc}') from None
         self.tare_samples: int = p['tare_samples']
         self.max_force: float = p['max_wrench_force']
         self.max_torque: float = p['max_wrench_torque']
@@ -276,9 +291,11 @@ class WrenchEstimatorNode(Node):
         self.wrench_pub = self.create_publisher(WrenchStamped, 'wrench', output_qos)
         self.filtered_pub = self.create_publisher(WrenchStamped, 'wrench_filtered', output_qos)
         self.chi_pub = self.create_publisher(Float64, 'performance_index', output_qos)
+        # wrench_stddev / wrench_covariance (issue 15): only with joint_force_std or configuration_std > 0
+        self.covariance = CovariancePublisher.declare(self, self.robot, self.frame_id, output_qos)
         self.diagnostics_pub = self.create_publisher(
             # Relative (unlike the usual /diagnostics) so that a namespace moves it
-            # with the other topics, as design/interfaces.md asks.
+            # with the other topics, as docs/conventions.md asks.
             DiagnosticArray, 'diagnostics', QoSProfile(depth=10))
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.tare_pub = self.create_publisher(WrenchStamped, '~/tare_offset', latched)
@@ -320,13 +337,13 @@ class WrenchEstimatorNode(Node):
         options = dict(prior=self.prior, tool_offset=self.tool_offset, direction=self.direction,
                        rcond=self.rcond)
         try:
-            estimate_wrench(self.robot, psi, tau, **options)
-            estimate_wrench(self.robot, np.tile(psi, (BATCH_MIN_SAMPLES, 1)),
-                            np.tile(tau, (BATCH_MIN_SAMPLES, 1)), **options)
+            self.covariance.estimate(psi, tau, **options)
+            self.covariance.estimate(np.tile(psi, (BATCH_MIN_SAMPLES, 1)),
+                                     np.tile(tau, (BATCH_MIN_SAMPLES, 1)), **options)
             if self.markers.enabled:
                 self.markers.build(0, psi, np.zeros(6))
             if self.from_joint_positions:
-                configuration_from_joint_values(self.robot, np.zeros(self.robot.n_joints))
+                self.model.configuration_from_joint_values(self.robot, np.zeros(self.robot.n_joints))
         except (ValueError, ArithmeticError) as exc:  # never fatal: the real samples say what is wrong
             self.get_logger().debug(f'warm-up: {exc}')
 
@@ -585,25 +602,26 @@ class WrenchEstimatorNode(Node):
         options = dict(prior=self.prior, tool_offset=self.tool_offset, direction=self.direction,
                        rcond=self.rcond)
         if self.from_joint_positions and jobs:  # jobs carry q: psi of all at once (closed form)
-            psis = configuration_from_joint_values(self.robot, np.array([job[1] for job in jobs]))
+            psis = self.model.configuration_from_joint_values(self.robot, np.array([job[1] for job in jobs]))
             jobs = [(stamp, psi, tau, received)
                     for (stamp, _, tau, received), psi in zip(jobs, psis)]
         if len(jobs) >= BATCH_MIN_SAMPLES:
-            est = estimate_wrench(self.robot, np.array([job[1] for job in jobs]),
-                                  np.array([job[2] for job in jobs]), **options)
+            est, cov = self.covariance.estimate(np.array([job[1] for job in jobs]),
+                                                np.array([job[2] for job in jobs]), **options)
             self.batched_estimates += 1
             self.largest_batch = max(self.largest_batch, len(jobs))
             for k, (stamp, psi, _, received) in enumerate(jobs):
                 self._publish_estimate(stamp, psi, received, est.wrench[k], est.chi[k], est.rank[k],
-                                       est.cond[k], est.residual[k], est.valid[k], est.reason[k], now)
+                                       est.cond[k], est.residual[k], est.valid[k], est.reason[k], now,
+                                       None if cov is None else cov[k])
             return
         for stamp, psi, tau, received in jobs:
-            est = estimate_wrench(self.robot, psi, tau, **options)
+            est, cov = self.covariance.estimate(psi, tau, **options)
             self._publish_estimate(stamp, psi, received, est.wrench, est.chi, est.rank, est.cond,
-                                   est.residual, est.valid, est.reason, now)
+                                   est.residual, est.valid, est.reason, now, cov)
 
     def _publish_estimate(self, stamp: int, psi: np.ndarray, received: int, raw: np.ndarray, chi,
-                          rank, cond, residual, valid, reason, now: int) -> None:
+                          rank, cond, residual, valid, reason, now: int, cov=None) -> None:
         self.last_rank = int(rank)
         self.last_cond = float(cond)
         if not valid:
@@ -629,6 +647,8 @@ class WrenchEstimatorNode(Node):
         self.wrench_pub.publish(fill_wrench(self._wrench_msg, wrench.tolist(), stamp))
         self.output_age.add(time.time_ns() - received)
         _yield_cpu()  # a subscriber on this machine (the haptic master) takes it before our other outputs
+        if cov is not None:  # right after its wrench, same stamp (issue 15)
+            self.covariance.publish(cov, stamp)
         self.last_chi = chi
         self.last_residual = float(residual)
         filtered = self.filter.update(stamp, wrench)
@@ -735,6 +755,7 @@ class WrenchEstimatorNode(Node):
             'rejected_total': self.rejected.total,
             'markers_published': self.markers.published,
             'marker_errors': self.markers.errors,
+            'covariance_skipped': self.covariance.skipped,
         }
         mean_us, max_us = self.callback_time.read()
         values['joint_forces_callback_mean_us'] = mean_us
