@@ -260,7 +260,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         sim_args += ["-p", f"rate:={float(args.rate)!r}"]
     if args.model != "constant_curvature":
         sim_args += ["-p", f"model:={args.model}"]
-    extra = {"load_cell_sim": sim_args, "wrench_estimator": [],
+    # The demo shows every estimate: no output-age bound (a display, not a force loop; under
+    # overload its summary reports the lag instead of skipped samples)
+    extra = {"load_cell_sim": sim_args, "wrench_estimator": ["-p", "max_output_age:=0.0"],
              "haptic_bridge": ["-p", "start_enabled:=true"]}
     logdir = Path(tempfile.mkdtemp(prefix="contwrench_demo_"))
     children: dict[str, tuple[subprocess.Popen, Path]] = {}

@@ -81,6 +81,23 @@ class Harness:
         return {kv.key: kv.value for kv in self.diagnostics[-1].status[0].values}
 
 
+def _wait_stopped(pid: int, timeout: float = 2.0) -> bool:
+    """True once every thread of ``pid`` is in the stopped state (``T`` in /proc), within ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        states = []
+        for task in os.listdir(f"/proc/{pid}/task"):
+            try:
+                with open(f"/proc/{pid}/task/{task}/stat") as f:
+                    states.append(f.read().rsplit(")", 1)[1].split()[0])
+            except FileNotFoundError:
+                continue
+        if states and all(state in ("T", "t") for state in states):
+            return True
+        time.sleep(0.001)
+    return False
+
+
 def test_burst_after_a_stall_answers_the_newest_and_counts_the_rest(launch_node, ros_node):
     """The estimator is stopped (SIGSTOP) while hundreds of samples are published, then resumed.
 
@@ -98,6 +115,9 @@ def test_burst_after_a_stall_answers_the_newest_and_counts_the_rest(launch_node,
     before = len(h.wrenches)
     os.kill(proc.pid, signal.SIGSTOP)
     try:
+        # SIGSTOP is delivered asynchronously: a sample sent before every thread has stopped can
+        # still be answered at once (then it is no part of the burst), so wait for the stop
+        assert _wait_stopped(proc.pid), "the estimator did not stop on SIGSTOP"
         stamps = []
         # 450 samples at about 3 kHz over 150 ms: while the process is stopped its middleware
         # threads are too, so the transport buffers (about 500 such messages here) hold them

@@ -43,12 +43,12 @@ import math
 import os
 import select
 import sys
-from pathlib import Path
 from typing import IO, Any, Iterator
 
 import numpy as np
 
 from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from .json_lines import json_lines_io
 
 NAME = "estimate"
 DEFAULT_BATCH_SIZE = 4096
@@ -326,48 +326,14 @@ def run(args: argparse.Namespace) -> int:
     robot = load_robot_argument(args)
     noise = covariance_options(args, robot)
 
-    if args.input is None or args.input == "-":
-        source: IO[bytes] = sys.stdin.buffer
-        close_source = False
-    else:
-        try:
-            source = open(args.input, "rb")
-        except OSError as exc:
-            raise CommandError(f"{args.input}: cannot read input: {exc.strerror or exc}") from None
-        close_source = True
-
-    tmp_path: Path | None = None
-    if args.output is None or args.output == "-":
-        sink: IO[str] = sys.stdout
-    else:
-        target = Path(args.output)
-        if target.is_dir():
-            raise CommandError(f"{target}: is a directory, expected an output file name")
-        tmp_path = target.with_name(f".{target.name}.partial{os.getpid()}")
-        try:
-            sink = open(tmp_path, "w", encoding="utf-8")
-        except OSError as exc:
-            raise CommandError(f"{target}: cannot write output: {exc.strerror or exc}") from None
-
     n_read = n_ok = 0
-    completed = False
-    try:
+    with json_lines_io(args.input, args.output) as (source, sink):
         for batch in _batches(source, args.batch_size):
             records = process_batch(robot, batch, n_read + 1, options, noise)
             n_read += len(batch)
             n_ok += sum(1 for r in records if r["ok"])
             sink.write("".join(_ENCODER.encode(r) + "\n" for r in records))
             sink.flush()
-        completed = True
-    finally:
-        if close_source:
-            source.close()
-        if tmp_path is not None:
-            sink.close()
-            if completed:
-                os.replace(tmp_path, args.output)
-            else:
-                tmp_path.unlink(missing_ok=True)
     n_bad = n_read - n_ok
     print(f"contwrench estimate: read {n_read} lines: {n_ok} estimated, {n_bad} rejected",
           file=sys.stderr)

@@ -22,15 +22,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
-from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 
-from ..cli import CommandError, add_robot_argument, load_robot_argument
+from ..cli import add_robot_argument, load_robot_argument
 from .estimate import _DECODER, _ENCODER, LineError, _vector
+from .json_lines import json_lines_io
 
 NAME = "forward"
 
@@ -120,31 +119,9 @@ class ForwardStream:
 def run(args: argparse.Namespace) -> int:
     """Solve every line of the input; see the module docstring."""
     robot = load_robot_argument(args)
-    if args.input is None or args.input == "-":
-        source: IO[bytes] = sys.stdin.buffer
-        close_source = False
-    else:
-        try:
-            source = open(args.input, "rb")
-        except OSError as exc:
-            raise CommandError(f"{args.input}: cannot read input: {exc.strerror or exc}") from None
-        close_source = True
-    tmp_path: Path | None = None
-    if args.output is None or args.output == "-":
-        sink: IO[str] = sys.stdout
-    else:
-        target = Path(args.output)
-        if target.is_dir():
-            raise CommandError(f"{target}: is a directory, expected an output file name")
-        tmp_path = target.with_name(f".{target.name}.partial{os.getpid()}")
-        try:
-            sink = open(tmp_path, "w", encoding="utf-8")
-        except OSError as exc:
-            raise CommandError(f"{target}: cannot write output: {exc.strerror or exc}") from None
     stream = ForwardStream(robot)
     n_read = n_ok = 0
-    completed = False
-    try:
+    with json_lines_io(args.input, args.output) as (source, sink):
         for raw in source:
             n_read += 1
             try:
@@ -156,16 +133,6 @@ def run(args: argparse.Namespace) -> int:
                 record = {"ok": False, "error": f"line {n_read}: {exc}"}
             sink.write(_ENCODER.encode(record) + "\n")
             sink.flush()
-        completed = True
-    finally:
-        if close_source:
-            source.close()
-        if tmp_path is not None:
-            sink.close()
-            if completed:
-                os.replace(tmp_path, args.output)
-            else:
-                tmp_path.unlink(missing_ok=True)
     print(f"contwrench forward: read {n_read} lines: {n_ok} solved, {n_read - n_ok} rejected "
           f"(model {robot.model})", file=sys.stderr)
     return 0
