@@ -295,6 +295,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--seconds', type=float, default=30.0, help='measured time per process')
     parser.add_argument('--rate', type=float, default=1000.0, help='joint-force rate [Hz]')
+    parser.add_argument('--max-output-age', type=float, default=None,
+                        help="the estimator's max_output_age [s] (default: the node's)")
     parser.add_argument('--warmup', type=float, default=5.0,
                         help='unmeasured start [s]; longer than the DDS transient about 3 s after the '
                              'publisher joins (see the module docstring)')
@@ -323,7 +325,8 @@ def main(argv: list[str] | None = None) -> int:
                 block, args.rate, args.warmup, 'relay', workdir))
             runs['estimator'].append(measure(estimator_command() + [
                 '--ros-args', '-p', 'configuration_source:=joint_positions',
-                '-p', 'max_wrench_force:=1000.0', '-p', 'max_wrench_torque:=100.0'],
+                '-p', 'max_wrench_force:=1000.0', '-p', 'max_wrench_torque:=100.0',
+                *([] if args.max_output_age is None else ['-p', f'max_output_age:={args.max_output_age!r}'])],
                 'wrench', WrenchStamped, block, args.rate, args.warmup, 'estimator', workdir))
     base, est = (summarize(label, runs[label]) for label in ('relay', 'estimator'))
     print(f'bench_latency: {args.rate:g} Hz joint forces, {args.seconds:g} s per process '
