@@ -50,14 +50,12 @@ import math
 from typing import Sequence
 
 import numpy as np
-from scipy.linalg.lapack import dgesv
 
 from .estimation import DEFAULT_RCOND, estimate_wrench, model_of, solution_operator
 from .linalg import as_batch, as_samples
 from .models.base import Model, WrenchEstimate
 from .models.constant_curvature import kinematics as cc_kinematics
-from .models.constant_curvature.model import ConstantCurvature, _check_one, _system_components
-from .models.constant_curvature._one_sample import system_one
+from .models.constant_curvature.model import ConstantCurvature
 from .priors import get_prior
 from .robot import Robot
 
@@ -161,41 +159,8 @@ def _propagate(G: np.ndarray, S) -> np.ndarray:
     return G @ S @ Gt
 
 
-# ------------------------------------------------------------------ one sample, fused with the estimate
-_IDENTITY6 = [float(i == j) for i in range(6) for j in range(6)]
+# ------------------------------------------------------------------ one sample, with the estimate
 _RANK6, _NO_REASON = np.int64(6), np.str_("")
-
-
-def _fused_one(robot: Robot, psi: list, tau: list, tool_offset, rcond: float):
-    """Estimate and dW/dtau of one square constant-curvature sample in one pass, or None.
-
-    The same operations as the model's one-sample path (system (15) on
-    floats, one LAPACK ``dgesv`` for ``A [W | X] = [b | I]``), so W, chi,
-    cond and the residual equal :func:`~contwrench_ros.estimation.estimate_wrench`'s
-    bit for bit (a test holds it); ``X J_nq^T``, which chi (23) needs anyway,
-    is kept: ``G = -X J_nq^T``.  None where the general path is needed.
-    """
-    if robot.n_config != 6 or cc_kinematics.THETA_0 in psi[0::2]:
-        return None
-    system = system_one(robot, psi, tau, tool_offset)
-    entries, rhs, rows = (system if system is not None
-                          else _system_components(robot, psi, tau, tool_offset, vector=False))
-    buf = np.array(entries + rhs + _IDENTITY6 + rows)
-    a = buf[:36]
-    A = a.reshape(6, 6)
-    B = buf[36:78].reshape(7, 6).T
-    _, _, x, info = dgesv(A, B)
-    if info != 0:
-        return None
-    X = x[:, 1:]
-    cond = math.sqrt(np.vdot(a, a) * np.vdot(X, X))
-    if not cond * rcond < 1.0:
-        return None
-    W = x[:, 0]
-    Y = X @ (buf[78:].reshape(6, 1, 3) * robot.coupling_radii).reshape(6, 9)
-    r = A @ W
-    r -= B[:, 0]
-    return W, math.sqrt(np.vdot(Y, Y)), cond, math.sqrt(np.vdot(r, r)), Y, X
 
 
 def _one_sample(mech: Model, robot: Robot, psi, tau, tool_offset, rcond: float, subtract_offsets: bool):
@@ -209,14 +174,13 @@ def _one_sample(mech: Model, robot: Robot, psi, tau, tool_offset, rcond: float, 
         t = tau.tolist() if isinstance(tau, np.ndarray) else [float(v) for v in tau]
     except (TypeError, ValueError):
         return None
-    if not (isinstance(p[0], float) and isinstance(t[0], float)) or _check_one(p, t):
+    if not (isinstance(p[0], float) and isinstance(t[0], float)):
         return None
-    if subtract_offsets and robot.has_load_cell_offsets:
-        t = [v - o for v, o in zip(t, robot.load_cell_offsets.tolist())]
-    one = _fused_one(robot, p, t, tool_offset, rcond)
-    if one is None:
+    # the model's own one-sample path (checks, offsets, one dgesv) also gives X and Y = X J_nq^T
+    one = mech.solve_one(robot, p, t, tool_offset, rcond, subtract_offsets)
+    if one is None or one[1] is None:
         return None
-    W, chi, cond, residual, Y, X = one
+    W, chi, cond, residual, Y, X = one[1]
     est = WrenchEstimate(W, np.float64(chi), _RANK6, np.float64(min(cond, 1e16)), np.float64(residual),
                          np.True_, _NO_REASON, "min_norm", mech.name)
     return est, -Y, X

@@ -137,7 +137,7 @@ def _fast_single(model: Model, robot: Robot, psi, tau, tool_offset, rcond: float
     one = model.solve_one(robot, p, t, tool_offset, rcond, subtract_offsets)
     if one is None or one[1] is None:
         return None
-    W, chi, cond, residual = one[1]
+    W, chi, cond, residual, _, _ = one[1]
     # numpy scalars: 0-d like the batch fields of a single sample, cheaper than 0-d arrays;
     # positional, in field order (keywords cost more than the estimate's last steps)
     return WrenchEstimate(W, np.float64(chi), _RANK6, np.float64(min(cond, 1e16)), np.float64(residual),
@@ -247,7 +247,7 @@ def _estimate_flat(flat, tau_flat, mech: Model, robot, prior, options, tool_offs
         one = mech.solve_one(robot, psi1, tau1, tool_offset, rcond, subtract_offsets) if prior == "min_norm" \
             else None
         if one is not None and one[1] is not None:
-            W, chi, cond, residual = one[1]
+            W, chi, cond, residual, _, _ = one[1]
             return (W[None], np.array([chi]), np.array([6]), np.array([min(cond, 1e16)]),
                     np.array([residual]), np.array([True]), np.array([""], dtype=object))
         reason = one[0] if one is not None else mech.check(robot, flat, tau_flat)[0]

@@ -188,14 +188,18 @@ def _vector(sample: dict, key: str, size: int) -> list[float]:
     return out
 
 
-def parse_line(raw: bytes, n_config: int, n_joints: int) -> tuple[list[float], list[float]]:
-    """``(psi, tau)`` of one JSON Lines sample; :class:`LineError` naming the problem."""
+def decode_object(raw: bytes, expected: str) -> dict:
+    """The JSON object of one input line; :class:`LineError` naming the problem.
+
+    ``expected`` describes the object in the message for a blank line (for
+    example ``{"psi": [...], "tau": [...]}``).
+    """
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise LineError(f"not valid UTF-8 ({exc.reason} at byte {exc.start})") from None
     if not text.strip():
-        raise LineError("blank line (expected a JSON object {\"psi\": [...], \"tau\": [...]})")
+        raise LineError(f"blank line (expected a JSON object {expected})")
     try:
         sample = _DECODER.decode(text)
     except LineError:
@@ -208,6 +212,12 @@ def parse_line(raw: bytes, n_config: int, n_joints: int) -> tuple[list[float], l
         raise LineError(f"malformed JSON: {str(exc).splitlines()[0][:80]}") from None
     if not isinstance(sample, dict):
         raise LineError(f"expected a JSON object, got {type(sample).__name__}")
+    return sample
+
+
+def parse_line(raw: bytes, n_config: int, n_joints: int) -> tuple[list[float], list[float]]:
+    """``(psi, tau)`` of one JSON Lines sample; :class:`LineError` naming the problem."""
+    sample = decode_object(raw, '{"psi": [...], "tau": [...]}')
     return _vector(sample, "psi", n_config), _vector(sample, "tau", n_joints)
 
 

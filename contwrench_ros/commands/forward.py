@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from ..cli import add_robot_argument, load_robot_argument
-from .estimate import _DECODER, _ENCODER, LineError, _vector
+from .estimate import _ENCODER, LineError, _vector, decode_object
 from .json_lines import json_lines_io
 
 NAME = "forward"
@@ -57,20 +57,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def parse_case(raw: bytes, n_joints: int) -> tuple[list[float], list[float]]:
     """``(tau, wrench)`` of one input line; :class:`LineError` naming the problem."""
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise LineError(f"not valid UTF-8 ({exc.reason} at byte {exc.start})") from None
-    if not text.strip():
-        raise LineError("blank line (expected a JSON object {\"tau\": [...], \"wrench\": [...]})")
-    try:
-        case = _DECODER.decode(text)
-    except LineError:
-        raise
-    except (ValueError, RecursionError) as exc:
-        raise LineError(f"malformed JSON: {getattr(exc, 'msg', str(exc).splitlines()[0])[:80]}") from None
-    if not isinstance(case, dict):
-        raise LineError(f"expected a JSON object, got {type(case).__name__}")
+    case = decode_object(raw, '{"tau": [...], "wrench": [...]}')
     tau = _vector(case, "tau", n_joints)
     wrench = _vector(case, "wrench", 6) if case.get("wrench") is not None else [0.0] * 6
     return tau, wrench

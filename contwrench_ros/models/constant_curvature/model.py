@@ -123,7 +123,9 @@ def _estimate_single(psi: list, tau: list, robot: Robot, tool_offset, rcond: flo
     one sample each numpy call costs more than its arithmetic.  The LU
     result is accepted under the rule of the batch path (Frobenius condition
     below ``1 / rcond``); None when the sample needs the general path (not
-    square, a straight segment, ill-conditioned).
+    square, a straight segment, ill-conditioned).  Returns
+    ``(W, chi, cond, residual, Y, X)`` with ``Y = X J_nq^T``, which chi needs
+    anyway and the covariance uses (dW/dtau = -Y).
     """
     if robot.n_config != 6 or THETA_0 in psi[0::2]:
         return None
@@ -145,7 +147,7 @@ def _estimate_single(psi: list, tau: list, robot: Robot, tool_offset, rcond: flo
     Y = X @ (buf[78:].reshape(6, 1, 3) * robot.coupling_radii).reshape(6, 9)  # X J_nq^T
     r = A @ W
     r -= B[:, 0]
-    return W, _sqrt(_vdot(Y, Y)), cond, _sqrt(_vdot(r, r))
+    return W, _sqrt(_vdot(Y, Y)), cond, _sqrt(_vdot(r, r)), Y, X
 
 
 class ConstantCurvature(Model):
