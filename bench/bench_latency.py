@@ -242,6 +242,7 @@ def measure(command: list[str], out_topic: str, out_type, seconds: float, rate: 
         result.update(sent=int(sent.size), latencies=latencies)
         time.sleep(1.2)  # one more diagnostics message: the node's own counts
         result['counts'] = diagnostics_counts(last_diagnostics)
+        result['state'] = diagnostics_values(last_diagnostics, STATE_KEYS)
     finally:
         if publisher is not None:
             stop(publisher)
@@ -260,14 +261,24 @@ COUNT_KEYS = ('joint_forces_received', 'published', 'skipped_total', 'skipped/ba
               'skipped/expired', 'rejected_total')
 
 
-def diagnostics_counts(messages: list) -> dict[str, int]:
-    """The estimator's cumulative counts (COUNT_KEYS) from its last diagnostics message."""
+# how the node works, from the last diagnostics of each block (not summed)
+STATE_KEYS = ('sample_cost_us', 'batched_sample_cost_us', 'overloads', 'batched_estimates',
+              'largest_batch')
+
+
+def diagnostics_values(messages: list, keys: tuple[str, ...]) -> dict[str, str]:
+    """``keys`` of the estimator's last diagnostics message (as sent)."""
     for msg in reversed(messages):
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
             if 'joint_forces_received' in values:
-                return {k: int(values[k]) for k in COUNT_KEYS if k in values}
+                return {k: values[k] for k in keys if k in values}
     return {}
+
+
+def diagnostics_counts(messages: list) -> dict[str, int]:
+    """The estimator's cumulative counts (COUNT_KEYS) from its last diagnostics message."""
+    return {k: int(v) for k, v in diagnostics_values(messages, COUNT_KEYS).items()}
 
 
 def summarize(label: str, runs: list[dict]) -> dict:
@@ -284,6 +295,7 @@ def summarize(label: str, runs: list[dict]) -> dict:
         for key, value in r.get('counts', {}).items():
             counts[key] = counts.get(key, 0) + value
     result['counts'] = counts
+    result['runs'] = runs
     if latencies.size:
         result.update(median_ms=float(np.median(latencies)),
                       p99_ms=float(np.percentile(latencies, 99)),
@@ -297,6 +309,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--rate', type=float, default=1000.0, help='joint-force rate [Hz]')
     parser.add_argument('--max-output-age', type=float, default=None,
                         help="the estimator's max_output_age [s] (default: the node's)")
+    parser.add_argument('--no-markers', dest='markers', action='store_false',
+                        help='run the estimator with publish_markers false (robot_markers '
+                             'cost about 2.5 ms of CPU each, 30 a second)')
     parser.add_argument('--warmup', type=float, default=5.0,
                         help='unmeasured start [s]; longer than the DDS transient about 3 s after the '
                              'publisher joins (see the module docstring)')
@@ -326,7 +341,8 @@ def main(argv: list[str] | None = None) -> int:
             runs['estimator'].append(measure(estimator_command() + [
                 '--ros-args', '-p', 'configuration_source:=joint_positions',
                 '-p', 'max_wrench_force:=1000.0', '-p', 'max_wrench_torque:=100.0',
-                *([] if args.max_output_age is None else ['-p', f'max_output_age:={args.max_output_age!r}'])],
+                *([] if args.max_output_age is None else ['-p', f'max_output_age:={args.max_output_age!r}']),
+                *([] if args.markers else ['-p', 'publish_markers:=false'])],
                 'wrench', WrenchStamped, block, args.rate, args.warmup, 'estimator', workdir))
     base, est = (summarize(label, runs[label]) for label in ('relay', 'estimator'))
     print(f'bench_latency: {args.rate:g} Hz joint forces, {args.seconds:g} s per process '
@@ -352,6 +368,9 @@ def main(argv: list[str] | None = None) -> int:
         print('estimator diagnostics (whole blocks, warm-up included): '
               + ', '.join(f'{k} {v}' for k, v in counts.items())
               + f'; received but neither published nor counted: {unaccounted}')
+    for k, run in enumerate(est.get('runs', [])):
+        if run.get('state'):
+            print(f'estimator block {k + 1}: ' + ', '.join(f'{key} {v}' for key, v in run['state'].items()))
     answered = est['received'] / est['sent'] if est['sent'] else 0.0
     print(f'answered: {answered:.1%} of the recorded samples')
     if args.rate <= 2000.0:

@@ -25,9 +25,9 @@
     rcond: 1.0e-6                   # truncated-SVD cut-off of J_nx^T
     tare_samples: 100               # estimates averaged by ~/tare
     diagnostics_period: 1.0         # [s]
-    max_output_age: 0.005           # older samples are skipped and counted [s]; 0 = answer every one
+    max_output_age: 0.02            # older samples are skipped and counted [s]; 0 = answer every one
     output_age_reference: stamp     # stamp (on this clock) | reception
     joint_force_std: 0.0            # load-cell 1-sigma [N] (one or 3n values); 0 = no wrench_stddev/_covariance
     configuration_std: 0.0          # configuration 1-sigma [rad] (one or 2n values)
     publish_markers: true           # robot_markers (visualization_msgs/MarkerArray)
-    marker_rate: 30.0               # [Hz], at most 30
+    marker_rate: 10.0               # [Hz], at most 30

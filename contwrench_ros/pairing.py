@@ -336,8 +336,9 @@ class ReasonCounter:
     def __init__(self) -> None:
         self._counts: Counter[str] = Counter()
 
-    def count(self, reason: str) -> int:
-        self._counts[reason] += 1
+    def count(self, reason: str, n: int = 1) -> int:
+        """Add ``n`` to ``reason``; its new count."""
+        self._counts[reason] += n
         return self._counts[reason]
 
     def __getitem__(self, reason: str) -> int:

@@ -231,16 +231,16 @@ def test_publisher_declares_parameters_and_publishes(ros_node):
     node = ros_node.create_node("marker_test_estimator")
     pub = marker_messages.RobotMarkerPublisher.declare(node, PRESET, "b1", topic="robot_markers")
     assert node.get_parameter("publish_markers").value is True
-    assert node.get_parameter("marker_rate").value == 30.0
+    assert node.get_parameter("marker_rate").value == marker_messages.DEFAULT_MARKER_RATE
     assert pub.force_scale == node.get_parameter("marker_force_scale").value
     received = ros_node.collect("robot_markers", MarkerArray)
     psi = _configurations(PRESET)[6]
     assert ros_node.spin_until(lambda: node.count_subscribers("robot_markers") > 0, timeout=10.0)
-    published = sum(pub.offer(1000 + k, psi, [0.1, 0, 0, 0, 0, 0], k * 1_000_000) for k in range(100))
-    assert published == 3  # 100 ms at 1 kHz, 30 Hz: at k = 0, 34 and 68 ms
+    published = sum(pub.offer(1000 + k, psi, [0.1, 0, 0, 0, 0, 0], k * 1_000_000) for k in range(250))
+    assert published == 3  # 250 ms at 1 kHz, 10 Hz: at k = 0, 100 and 200 ms
     assert not pub.offer(2000, np.full(6, np.nan), None, 10**9) and pub.errors == 1
     # depth 1: a later marker array may replace an undelivered one; at least the last arrives
     assert ros_node.spin_until(lambda: len(received) >= 1 and received[-1].markers[0].header.stamp.nanosec
-                               == 1000 + 68, timeout=10.0)
+                               == 1000 + 200, timeout=10.0)
     assert received[0].markers[0].header.frame_id == "b1"
     assert received[-1].markers[0].points[-1].z == pytest.approx(forward_kinematics(PRESET, psi)[0][2])

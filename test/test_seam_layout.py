@@ -21,7 +21,7 @@ SOURCE = REPO / "contwrench_ros"
 
 # Import floors (docs/conventions.md): a module may import its own floor and the floors below.
 FLOORS = {
-    0: {"robot", "bags", "haptics", "linalg", "processes", "pairing", "names"},
+    0: {"robot", "bags", "haptics", "linalg", "processes", "pairing", "names", "staying_current"},
     1: {"models", "kinematics", "statics", "inverse_kinematics"},
     2: {"estimation", "priors", "parallel", "covariance"},
     3: {"simulation", "scenarios", "phantom", "lab_recordings"},

@@ -3,22 +3,47 @@
 * :class:`RateMeter` counts events and reports the rate since the last read.
 * :func:`make_status` builds a diagnostic_msgs/DiagnosticStatus from a dict.
 * :func:`make_array` wraps statuses in a stamped DiagnosticArray.
+* :class:`WarnThrottle` rate-limits warnings before they reach rclpy.
 * :func:`estimator_level` decides OK / WARN / ERROR / STALE for the wrench
   estimator from plain numbers (pure, tested without ROS).
 """
 from __future__ import annotations
 
+import time
 from typing import Mapping, Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from contwrench_ros.nodes.messages import ns_to_stamp
 
-__all__ = ["RateMeter", "DurationStats", "make_status", "make_array", "estimator_level", "LEVEL_NAMES"]
+__all__ = ["RateMeter", "DurationStats", "WarnThrottle", "make_status", "make_array", "estimator_level", "LEVEL_NAMES"]
 
 NS_PER_S = 1_000_000_000
 LEVEL_NAMES = {DiagnosticStatus.OK: "OK", DiagnosticStatus.WARN: "WARN",
                DiagnosticStatus.ERROR: "ERROR", DiagnosticStatus.STALE: "STALE"}
+
+
+class WarnThrottle:
+    """At most one warning per logger every ``period`` seconds, decided before rclpy is called.
+
+    rclpy's own ``throttle_duration_sec`` looks up the caller's frame and
+    source file on every call, throttled or not (about 0.5 ms measured here,
+    more than answering a sample): a node that warns on its hot path under
+    overload would slow itself down further.
+    """
+
+    def __init__(self, period: float) -> None:
+        self.period = period
+        self._last: dict = {}
+
+    def warn(self, logger, message: str, key: str | None = None) -> None:
+        """Log ``message`` at WARN on ``logger`` unless this logger (or ``key``) warned less than a period ago."""
+        now = time.monotonic()
+        key = id(logger) if key is None else key
+        last = self._last.get(key)
+        if last is None or now - last >= self.period:
+            self._last[key] = now
+            logger.warn(message)
 
 
 class RateMeter:

@@ -30,7 +30,7 @@ from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool
 
 from contwrench_ros.haptics import BridgeConfig, BridgeState, HapticBridge
-from contwrench_ros.nodes.diagnostics import RateMeter, make_array, make_status
+from contwrench_ros.nodes.diagnostics import RateMeter, WarnThrottle, make_array, make_status
 from contwrench_ros.nodes.polling import InputReader, LoopThread, sensor_data_qos
 from contwrench_ros.nodes.runner import exit_with, run_node
 from contwrench_ros.nodes.messages import stamp_to_ns, wrench_from_msg, wrench_to_msg
@@ -85,6 +85,7 @@ class HapticBridgeNode(Node):
 
     def __init__(self) -> None:
         super().__init__('haptic_bridge')
+        self._warnings = WarnThrottle(1.0)  # rejected inputs: one warning per kind a second
         for name, (default, description, bounds, read_only) in _DOUBLE_PARAMETERS.items():
             descriptor = ParameterDescriptor(
                 description=description, type=ParameterType.PARAMETER_DOUBLE,
@@ -215,21 +216,21 @@ class HapticBridgeNode(Node):
             self._seconds(stamp_ns), wrench[:3], wrench[3:], now=self._seconds(now_ns))
         self._last_verdict = verdict.reason
         if not verdict.accepted:
-            self.get_logger().warning(
-                f'rejected wrench sample: {verdict.reason}', throttle_duration_sec=1.0)
+            self._warnings.warn(self.get_logger(), f'rejected wrench sample: {verdict.reason}',
+                                'wrench')
 
     def _on_stddev(self, msg: WrenchStamped) -> None:
         stamp_ns = stamp_to_ns(msg.header.stamp) or self._now_ns()
         verdict = self.bridge.update_stddev(self._seconds(stamp_ns), wrench_from_msg(msg)[:3])
         if not verdict.accepted:
-            self.get_logger().warning(f'rejected wrench_stddev: {verdict.reason}',
-                                      throttle_duration_sec=1.0)
+            self._warnings.warn(self.get_logger(), f'rejected wrench_stddev: {verdict.reason}',
+                                'wrench_stddev')
 
     def _on_chi(self, msg: Float64) -> None:
         verdict = self.bridge.update_chi(self._seconds(self._now_ns()), msg.data)
         if not verdict.accepted:
-            self.get_logger().warning(
-                f'rejected performance_index {msg.data!r}', throttle_duration_sec=1.0)
+            self._warnings.warn(self.get_logger(), f'rejected performance_index {msg.data!r}',
+                                'performance_index')
 
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response
                    ) -> SetBool.Response:

@@ -30,7 +30,7 @@ How the estimator node uses it
 Parameters (declared by :meth:`RobotMarkerPublisher.declare`):
 ``publish_markers`` (bool, default true), ``marker_force_scale`` (m/N,
 default 0.01), ``marker_torque_scale`` (m/(N m), default 0.1),
-``marker_rate`` (Hz, default 30, at most :data:`MAX_MARKER_RATE`).  Topic
+``marker_rate`` (Hz, default 10, at most :data:`MAX_MARKER_RATE`).  Topic
 ``robot_markers`` (relative; reliable, depth 1)::
 
     # __init__, after self.robot, self.frame_id and self.tool_offset are set:
@@ -72,6 +72,9 @@ __all__ = [
 
 #: Highest marker rate a node accepts [Hz].
 MAX_MARKER_RATE = 30.0
+#: Default marker rate [Hz]: one marker message costs about 2.5 ms of CPU (holding the GIL),
+#: so 30 a second take from a 1-2 kHz input loop what 10 a second, smooth enough to watch, do not.
+DEFAULT_MARKER_RATE = 10.0
 NAMESPACES = ("backbone", "secondary_backbones", "disks", "force", "torque")
 BACKBONE_WIDTH = 0.0012   # m, line width of the primary backbone
 SECONDARY_WIDTH = 0.0004  # m
@@ -214,7 +217,8 @@ class RobotMarkerPublisher:
             type=ParameterType.PARAMETER_BOOL, read_only=True)).value
         force = double('marker_force_scale', 0.01, 'length of the force arrow per newton [m/N]', 1.0e3)
         torque = double('marker_torque_scale', 0.1, 'length of the torque arrow per N m [m/(N m)]', 1.0e3)
-        rate = double('marker_rate', MAX_MARKER_RATE, 'largest rate of robot_markers [Hz]', MAX_MARKER_RATE)
+        rate = double('marker_rate', DEFAULT_MARKER_RATE, 'largest rate of robot_markers [Hz]',
+                      MAX_MARKER_RATE)
         return cls(node, robot, frame_id, enabled=bool(enabled), force_scale=force, torque_scale=torque,
                    rate=rate, **kwargs)
 

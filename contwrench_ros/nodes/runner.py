@@ -12,9 +12,16 @@ parameter), or that is given a parameter it does not declare (a typo in a
 parameter file, a parameter of another node), is not started: one line on
 standard error (``<node>: error: invalid configuration: ...``) names the
 problem, and the process exits with code 2.
+
+Once the node is built, everything alive is moved out of the garbage
+collector's view (``gc.freeze``): the imports, the model, ROS types and
+caches are never garbage, and a full collection over them stalls every
+thread for about 30 ms, six times the estimator's ``max_output_age``
+(measured with a ``gc.callbacks`` probe at 1 kHz, docs/performance.md).
 """
 from __future__ import annotations
 
+import gc
 import signal
 import sys
 import threading
@@ -70,6 +77,8 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
     try:
         node = make_node()
         check_parameters(node)
+        gc.collect()
+        gc.freeze()  # what exists now lives as long as the node: later full collections skip it
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():

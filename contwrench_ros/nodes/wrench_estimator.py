@@ -48,7 +48,7 @@ from contwrench_ros.estimation import PRIORS
 from contwrench_ros.models import MODELS, get_model
 from contwrench_ros.nodes.covariance_messages import CovariancePublisher
 from contwrench_ros.nodes.marker_messages import RobotMarkerPublisher
-from contwrench_ros.nodes.diagnostics import (LEVEL_NAMES, DurationStats, RateMeter,
+from contwrench_ros.nodes.diagnostics import (LEVEL_NAMES, DurationStats, RateMeter, WarnThrottle,
                                               estimator_level, make_array, make_status)
 from contwrench_ros.nodes.polling import InputReader, LoopThread, sensor_data_qos
 from contwrench_ros.nodes.runner import exit_with, run_node
@@ -57,6 +57,7 @@ from contwrench_ros.nodes.messages import (MessageError, NameOrder, fill_wrench,
 from contwrench_ros.pairing import (ACCEPTED, TIME_JUMP, LowPassFilter, Pairing, ReasonCounter,
                                     TareAverager, wrench_is_plausible)
 from contwrench_ros.robot import load_robot, preset_path
+from contwrench_ros.staying_current import OverloadMonitor, SampleCost, select_current
 
 NODE_NAME = 'wrench_estimator'
 CONFIGURATION_SOURCES = ('topic', 'joint_positions')
@@ -73,8 +74,6 @@ INPUT_WAIT_TIMEOUT = 0.05     # s the input loop blocks at most before it checks
 BATCH_MIN_SAMPLES = 12
 SKIP_REASONS = ('backlog', 'behind', 'expired')  # see _current_joint_forces and _publish_estimate
 GIL_SWITCH_INTERVAL = 0.0005  # s, see main
-PASS_BUDGET = 0.5  # share of max_output_age one pass may spend answering samples
-COST_SMOOTHING = 0.2  # weight of the newest pass in the running cost per answered sample
 
 # name: (default, description, (min, max), read_only)
 _DOUBLES = {
@@ -98,7 +97,7 @@ _DOUBLES = {
     'rcond': (1e-6, 'relative cut-off of the singular values of J_nx^T (truncated SVD)',
               (1e-15, 1.0), True),
     'diagnostics_period': (1.0, 'period of the diagnostics message [s]', (0.05, 60.0), True),
-    'max_output_age': (0.005, 'a joint-force sample received longer ago than this is not '
+    'max_output_age': (0.02, 'a joint-force sample received longer ago than this is not '
                        "answered: skipped and counted in diagnostics ('skipped/backlog' when "
                        "taken, 'skipped/expired' when estimated too late); 0 = no bound, every "
                        'sample is answered however late [s]', (0.0, 60.0), True),
@@ -254,9 +253,11 @@ class WrenchEstimatorNode(Node):
         self.rejected = ReasonCounter()
         self.skipped = ReasonCounter()  # joint-force samples not answered: too old (max_output_age)
         self._skip_logger = self.get_logger().get_child('skipped')
+        self._warnings = WarnThrottle(WARN_THROTTLE)
         self.configurations_skipped = 0
         self.batched_estimates = 0
-        self._sample_cost_ns = 300_000  # answering one sample [ns], measured as the node runs
+        self._sample_cost = SampleCost(BATCH_MIN_SAMPLES)  # answering one sample [ns], measured as the node runs
+        self._load = OverloadMonitor()  # whether the input loop is overloaded (shorter passes)
         self.largest_batch = 0
         self._marker_job: tuple | None = None
         # robot_markers are built (about 2.5 ms) in their own thread from the newest due job,
@@ -357,13 +358,12 @@ class WrenchEstimatorNode(Node):
         logger = self._reason_loggers.get(reason)
         if logger is None:
             logger = self._reason_loggers[reason] = self.get_logger().get_child(reason)
-        logger.warn(f'rejected input ({reason}, {count} so far): {detail}',
-                    throttle_duration_sec=WARN_THROTTLE)
+        self._warnings.warn(logger, f'rejected input ({reason}, {count} so far): {detail}')
 
     def _time_jump(self, topic: str) -> None:
         self.filter.reset()
-        self.get_logger().warn(f'{topic}: time jumped backwards (looped bag?): configuration '
-                               'buffer and filter reset', throttle_duration_sec=WARN_THROTTLE)
+        self._warnings.warn(self.get_logger(), f'{topic}: time jumped backwards (looped bag?): '
+                            'configuration buffer and filter reset')
 
     # ---------------------------------------------------------------- input loop
     def _poll_inputs(self) -> float:
@@ -377,6 +377,7 @@ class WrenchEstimatorNode(Node):
         configurations = ([] if self._configuration_sub is None
                           else InputReader.take_all_received(self._configuration_sub))
         joint_forces = InputReader.take_all_received(self._joint_forces_sub)
+        self._load.add(bool(joint_forces), time.time_ns())  # no empty queue for long: overloaded
         if not configurations and not joint_forces and not self._pending:
             self._input.wait(INPUT_WAIT_TIMEOUT)  # until a message is queued
             return 0.0
@@ -392,11 +393,8 @@ class WrenchEstimatorNode(Node):
                 started, cpu_started = time.perf_counter_ns(), time.thread_time_ns()
                 self._on_joint_forces(ready, now)
                 self.callback_time.add((time.perf_counter_ns() - started) // len(ready))
-                # running estimate of the work of answering one sample (for 'behind'): this
-                # thread's CPU time, so that being descheduled once does not count as cost
-                # (the age checks see that lateness)
-                per_sample = (time.thread_time_ns() - cpu_started) // len(ready)
-                self._sample_cost_ns += (per_sample - self._sample_cost_ns) * COST_SMOOTHING
+                # the work of answering one sample, for 'behind' (thread CPU time)
+                self._sample_cost.add(time.thread_time_ns() - cpu_started, len(ready))
             if self._marker_job is not None:  # built by the marker thread, not on this path
                 self._marker_slot, self._marker_job = self._marker_job, None
                 self._marker_ready.set()
@@ -431,28 +429,18 @@ class WrenchEstimatorNode(Node):
         if self._age_from_stamp:  # the origin of the age in wall-clock ns: the older of the two
             offset = wall - now  # node clock -> wall clock
             items = [(raw, self._origin(raw, received, now, offset)) for raw, received in items]
-        if self._max_age_ns:
-            cutoff = wall - self._max_age_ns
-            fresh = [item for item in items if item[1] >= cutoff]
-            if len(fresh) < len(items):
-                self._skip('backlog', len(items) - len(fresh),
+        if self._max_age_ns:  # which to answer: contwrench_ros.staying_current
+            chosen = select_current([origin for _, origin in items], wall, self._max_age_ns,
+                                    self._sample_cost, self._load.budget(self._max_age_ns))
+            if chosen.backlog:
+                self._skip('backlog', chosen.backlog,
                            f'older than max_output_age = {self._max_age_ns / 1e9:g} s when the '
                            'input loop could take them')
-            # Answer the newest: of the fresh samples keep the newest ones that can all be
-            # published before the oldest kept turns max_output_age old, at the measured cost
-            # per sample, and in at most half of max_output_age (what arrives meanwhile must
-            # still be current at the next pass); a longer backlog is not worked through.
-            first, cost = 0, self._sample_cost_ns
-            most = max(1, int(self._max_age_ns * PASS_BUDGET // max(cost, 1)))
-            first = max(0, len(fresh) - most)
-            while (len(fresh) - first > 1
-                   and wall - fresh[first][1] + (len(fresh) - first) * cost > self._max_age_ns):
-                first += 1
-            if first:
-                self._skip('behind', first, 'newer samples were answered instead: at '
-                           f'{cost / 1e3:.0f} us a sample it would have been older than '
-                           'max_output_age when its turn came')
-            items = fresh[first:]
+            if chosen.behind:
+                self._skip('behind', chosen.behind, 'newer samples were answered instead: they '
+                           'would have been published older than max_output_age, or after this '
+                           'pass\'s time budget')
+            items = [items[i] for i in chosen.kept]
         return [(deserialize_message(raw, JointState), origin) for raw, origin in items]
 
     @staticmethod
@@ -505,10 +493,9 @@ class WrenchEstimatorNode(Node):
 
     def _skip(self, reason: str, n: int, detail: str) -> None:
         """Count ``n`` joint-force samples not answered for ``reason``; a throttled warning."""
-        for _ in range(n):
-            total = self.skipped.count(reason)
-        self._skip_logger.warn(f'skipped {n} joint-force samples ({reason}, {total} so far): {detail}',
-                               throttle_duration_sec=WARN_THROTTLE)
+        total = self.skipped.count(reason, n)
+        self._warnings.warn(self._skip_logger,
+                            f'skipped {n} joint-force samples ({reason}, {total} so far): {detail}')
 
     def _on_loop_error(self, exc: BaseException) -> None:
         self.rejected.count('internal_error')
@@ -768,7 +755,10 @@ class WrenchEstimatorNode(Node):
             values[f'skipped/{reason}'] = self.skipped[reason]
         values['configurations_skipped'] = self.configurations_skipped
         values['batched_estimates'] = self.batched_estimates
-        values['sample_cost_us'] = self._sample_cost_ns / 1e3
+        values['sample_cost_us'] = self._sample_cost.single_ns / 1e3
+        values['batched_sample_cost_us'] = self._sample_cost.batched_ns / 1e3
+        values['overloaded'] = self._load.overloaded
+        values['overloads'] = self._load.overloads
         values['largest_batch'] = self.largest_batch
         age_mean_us, age_max_us = self.output_age.read()
         values['output_age_mean_us'] = age_mean_us
