@@ -24,7 +24,7 @@ FLOORS = {
     0: {"robot", "bags", "haptics", "linalg", "processes", "pairing", "names", "staying_current"},
     1: {"models", "kinematics", "statics", "inverse_kinematics"},
     2: {"estimation", "priors", "parallel", "covariance"},
-    3: {"simulation", "scenarios", "phantom", "lab_recordings"},
+    3: {"simulation", "scenarios", "phantom", "lab_recordings", "online_rod"},
     4: {"experiments", "palpation", "calibration", "plots", "robot_markers"},
     5: {"cli", "commands", "nodes", "recordings", "__main__", "demo"},
 }

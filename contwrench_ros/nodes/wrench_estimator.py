@@ -14,7 +14,10 @@ Interfaces (relative names):
   stamp of the joint-force sample), ``performance_index`` (std_msgs/Float64),
   ``diagnostics`` (diagnostic_msgs/DiagnosticArray), ``~/tare_offset``
   (WrenchStamped, transient local) and ``robot_markers``
-  (visualization_msgs/MarkerArray, at most ``marker_rate`` Hz);
+  (visualization_msgs/MarkerArray, at most ``marker_rate`` Hz); with
+  ``rod_rate`` > 0 also ``wrench_rod``, ``wrench_rod_correction`` and
+  ``wrench_corrected`` (the Cosserat rod in a worker process beside the
+  constant-curvature stream, :mod:`contwrench_ros.nodes.rod_messages`);
 - services ``~/tare`` and ``~/clear_tare`` (std_srvs/Trigger).
 
 Under overload (issue 19) each pass of the input loop answers the newest
@@ -48,6 +51,7 @@ from contwrench_ros.estimation import PRIORS
 from contwrench_ros.models import MODELS, get_model
 from contwrench_ros.nodes.covariance_messages import CovariancePublisher
 from contwrench_ros.nodes.marker_messages import RobotMarkerPublisher
+from contwrench_ros.nodes.rod_messages import RodPublisher
 from contwrench_ros.nodes.diagnostics import (LEVEL_NAMES, DurationStats, RateMeter, WarnThrottle,
                                               estimator_level, make_array, make_status)
 from contwrench_ros.nodes.polling import InputReader, LoopThread, sensor_data_qos
@@ -294,6 +298,11 @@ class WrenchEstimatorNode(Node):
         self.chi_pub = self.create_publisher(Float64, 'performance_index', output_qos)
         # wrench_stddev / wrench_covariance (issue 15): only with joint_force_std or configuration_std > 0
         self.covariance = CovariancePublisher.declare(self, self.robot, self.frame_id, output_qos)
+        # wrench_rod / wrench_rod_correction / wrench_corrected (issue 14): only with rod_rate > 0
+        self.rod = RodPublisher.declare(
+            self, self.robot, self.frame_id, output_qos,
+            dict(prior=self.prior, direction=self.direction, tool_offset=self.tool_offset,
+                 rcond=self.rcond), self.max_force, self.max_torque)
         self.diagnostics_pub = self.create_publisher(
             # Relative (unlike the usual /diagnostics) so that a namespace moves it
             # with the other topics, as docs/conventions.md asks.
@@ -319,6 +328,7 @@ class WrenchEstimatorNode(Node):
         self._publish_tare_offset()
         self._warm_up()
         self._loop.start()
+        self.rod.start()
         if self.markers.enabled:
             self._marker_thread.start()
         self.get_logger().info(
@@ -505,6 +515,7 @@ class WrenchEstimatorNode(Node):
     def destroy_node(self) -> None:
         self._loop.stop()
         self._marker_thread.stop()
+        self.rod.stop()
         self._input.destroy()
         super().destroy_node()
 
@@ -592,50 +603,57 @@ class WrenchEstimatorNode(Node):
             psis = self.model.configuration_from_joint_values(self.robot, np.array([job[1] for job in jobs]))
             jobs = [(stamp, psi, tau, received)
                     for (stamp, _, tau, received), psi in zip(jobs, psis)]
+        newest = None  # the newest published job and its raw wrench, for the rod (issue 14)
         if len(jobs) >= BATCH_MIN_SAMPLES:
             est, cov = self.covariance.estimate(np.array([job[1] for job in jobs]),
                                                 np.array([job[2] for job in jobs]), **options)
             self.batched_estimates += 1
             self.largest_batch = max(self.largest_batch, len(jobs))
-            for k, (stamp, psi, _, received) in enumerate(jobs):
-                self._publish_estimate(stamp, psi, received, est.wrench[k], est.chi[k], est.rank[k],
-                                       est.cond[k], est.residual[k], est.valid[k], est.reason[k], now,
-                                       None if cov is None else cov[k])
-            return
-        for stamp, psi, tau, received in jobs:
-            est, cov = self.covariance.estimate(psi, tau, **options)
-            self._publish_estimate(stamp, psi, received, est.wrench, est.chi, est.rank, est.cond,
-                                   est.residual, est.valid, est.reason, now, cov)
+            for k, (stamp, psi, tau, received) in enumerate(jobs):
+                if self._publish_estimate(stamp, psi, received, est.wrench[k], est.chi[k], est.rank[k],
+                                          est.cond[k], est.residual[k], est.valid[k], est.reason[k], now,
+                                          None if cov is None else cov[k]):
+                    newest = (stamp, psi, tau, est.wrench[k])
+        else:
+            for stamp, psi, tau, received in jobs:
+                est, cov = self.covariance.estimate(psi, tau, **options)
+                if self._publish_estimate(stamp, psi, received, est.wrench, est.chi, est.rank, est.cond,
+                                          est.residual, est.valid, est.reason, now, cov):
+                    newest = (stamp, psi, tau, est.wrench)
+        if newest is not None:
+            self.rod.offer(*newest, now)
 
     def _publish_estimate(self, stamp: int, psi: np.ndarray, received: int, raw: np.ndarray, chi,
-                          rank, cond, residual, valid, reason, now: int, cov=None) -> None:
+                          rank, cond, residual, valid, reason, now: int, cov=None) -> bool:
+        """Publish one estimate and its companions; False if it was rejected or skipped."""
         self.last_rank = int(rank)
         self.last_cond = float(cond)
         if not valid:
             self._reject('invalid_input', str(reason))
-            return
+            return False
         if self._max_age_ns and time.time_ns() - received > self._max_age_ns:
             self._skip('expired', 1, 'estimated, but older than max_output_age = '
                        f'{self._max_age_ns / 1e9:g} s by the time it could be published')
-            return
+            return False
         chi = float(chi)
         if not (wrench_is_plausible(raw, self.max_force, self.max_torque)
                 and math.isfinite(chi)):
             self._reject('implausible', f'estimate |f| = {np.linalg.norm(raw[:3]):.3g} N, '
                          f'|m| = {np.linalg.norm(raw[3:]):.3g} N m, chi = {chi:.3g} beyond '
                          'max_wrench_force / max_wrench_torque')
-            return
+            return False
         wrench = self.tare.apply(raw)
         if not wrench_is_plausible(wrench, self.max_force, self.max_torque):
             self._reject('implausible', 'tared estimate beyond max_wrench_force / '
                          'max_wrench_torque')
-            return
+            return False
         # the wrench first: it is the latency-critical output; the rest follows
         self.wrench_pub.publish(fill_wrench(self._wrench_msg, wrench.tolist(), stamp))
         self.output_age.add(time.time_ns() - received)
         _yield_cpu()  # a subscriber on this machine (the haptic master) takes it before our other outputs
         if cov is not None:  # right after its wrench, same stamp (issue 15)
             self.covariance.publish(cov, stamp)
+        self.rod.publish_corrected(wrench, stamp)  # wrench + the rod's newest dW (issue 14)
         self.last_chi = chi
         self.last_residual = float(residual)
         filtered = self.filter.update(stamp, wrench)
@@ -649,6 +667,7 @@ class WrenchEstimatorNode(Node):
         if self.tare.add(raw):
             self._publish_tare_offset()
             self.get_logger().info(f'tare done: offset {np.round(self.tare.offset, 6).tolist()}')
+        return True
 
     def _on_tare(self, request: Trigger.Request, response: Trigger.Response
                  ) -> Trigger.Response:
@@ -754,6 +773,7 @@ class WrenchEstimatorNode(Node):
         for reason in SKIP_REASONS:
             values[f'skipped/{reason}'] = self.skipped[reason]
         values['configurations_skipped'] = self.configurations_skipped
+        values.update(self.rod.diagnostics())
         values['batched_estimates'] = self.batched_estimates
         values['sample_cost_us'] = self._sample_cost.single_ns / 1e3
         values['batched_sample_cost_us'] = self._sample_cost.batched_ns / 1e3

@@ -1,0 +1,214 @@
+"""``wrench_rod``, ``wrench_rod_correction``, ``wrench_corrected``: the rod beside the 1 kHz stream.
+
+With ``rod_rate`` > 0 the constant-curvature estimator also asks the
+Cosserat rod (:mod:`contwrench_ros.online_rod`, a worker process) for the
+wrench of one sample every ``1 / rod_rate`` s, and publishes
+(geometry_msgs/WrenchStamped, frame_id of ``wrench``, output QoS of ``wrench``):
+
+* ``wrench_rod``: the rod's estimate of that sample, stamped with the
+  sample's stamp, as soon as the worker answers (latency: the rod solve,
+  about 5 ms warm, plus up to one sample period of the input loop);
+* ``wrench_rod_correction``: ``dW = W_rod - W_cc`` of the same sample and
+  stamp: what the rod changes in the constant-curvature estimate there;
+* ``wrench_corrected``: at the rate of ``wrench`` (1 kHz) and right after
+  it, same stamp: ``wrench + dW``, dW the newest correction continued along
+  its change since the one before (linearly in the stamp, for at most one
+  rod period: the robot moves between two rod answers), as long as the
+  newest correction's sample is at most ``rod_timeout`` older than the one
+  corrected (older: not published, counted ``corrected_stale``).
+
+The tare offset is that of ``wrench`` (``wrench_corrected`` = tared CC +
+dW); ``wrench_rod`` and the correction are untared. A sample the rod cannot
+answer (not converged, implausible beyond ``max_wrench_force`` /
+``max_wrench_torque``, rejected input) publishes nothing and is counted by
+reason (``rod_failed/<reason>``); the next one starts cold. The worker
+starts with the node and needs about 1 s (numba's cache) to a minute (first
+compile) before its first answer; until then ``wrench_corrected`` is not
+published. ``rod_steps`` (default 32) sets the worker's RK4 steps per segment.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import numpy as np
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+
+from contwrench_ros.nodes.diagnostics import DurationStats, RateMeter
+from contwrench_ros.nodes.messages import fill_wrench, wrench_to_msg
+from contwrench_ros.nodes.polling import LoopThread
+from contwrench_ros.online_rod import ONLINE_STEPS, RodResult, RodWorker, RodWorkerError, correction
+from contwrench_ros.pairing import ReasonCounter
+
+__all__ = ["RodPublisher", "MAX_ROD_RATE"]
+
+MAX_ROD_RATE = 1000.0  # Hz; the worker answers about 180 samples a second here
+POLL_TIMEOUT = 0.05  # s the result thread waits for an answer before it checks for shutdown
+
+
+class RodPublisher:
+    """The rod worker, its three topics and its counts; ``enabled`` False: nothing at all."""
+
+    def __init__(self, node, robot, frame_id: str, qos, rate: float, timeout: float, options: dict,
+                 max_force: float, max_torque: float) -> None:
+        self.node = node
+        self.enabled = rate > 0.0
+        self.period_ns = int(1e9 / rate) if self.enabled else 0
+        self.timeout_ns = int(timeout * 1e9)
+        self.failed = ReasonCounter()
+        self.published = 0
+        self.offered = 0
+        self.corrected = 0
+        self.corrected_stale = 0
+        self.worker_errors = 0
+        self.solve = DurationStats()  # the worker's time per sample [ns]
+        self.latency = DurationStats()  # offer to publication of wrench_rod [ns]
+        self.meter = RateMeter(0)
+        self._lock = threading.Lock()
+        self._correction: tuple[int, np.ndarray] | None = None  # (sample stamp ns, dW)
+        self._previous: tuple[int, np.ndarray] | None = None  # the correction before it
+        self._next_offer_ns: int | None = None
+        self._rod_msg = wrench_to_msg(np.zeros(6), 0, frame_id)
+        self._correction_msg = wrench_to_msg(np.zeros(6), 0, frame_id)
+        self._corrected_msg = wrench_to_msg(np.zeros(6), 0, frame_id)
+        self.worker: RodWorker | None = None
+        self._thread: LoopThread | None = None
+        if not self.enabled:
+            return
+        self.rod_pub = node.create_publisher(WrenchStamped, "wrench_rod", qos)
+        self.correction_pub = node.create_publisher(WrenchStamped, "wrench_rod_correction", qos)
+        self.corrected_pub = node.create_publisher(WrenchStamped, "wrench_corrected", qos)
+        self.worker = RodWorker(robot, max_force=max_force, max_torque=max_torque, **options)
+        self._thread = LoopThread(self._step, "wrench_estimator_rod", error_pause=0.5,
+                                  on_error=self._on_error, context=node.context)
+
+    @classmethod
+    def declare(cls, node, robot, frame_id: str, qos, options: dict, max_force: float,
+                max_torque: float) -> "RodPublisher":
+        """Declare ``rod_rate`` and ``rod_timeout`` on ``node`` (read only)."""
+        def double(name: str, default: float, text: str, hi: float) -> float:
+            d = ParameterDescriptor(description=text, type=ParameterType.PARAMETER_DOUBLE, read_only=True,
+                                    floating_point_range=[FloatingPointRange(from_value=0.0, to_value=hi)])
+            return float(node.declare_parameter(name, default, d).value)
+
+        rate = double("rod_rate", 0.0, "rate of the rod-model wrench (wrench_rod, wrench_rod_correction, "
+                      "wrench_corrected) [Hz]; 0 = off", MAX_ROD_RATE)
+        timeout = double("rod_timeout", 0.25, "wrench_corrected uses a rod correction at most this much "
+                         "older than the sample it corrects [s]", 60.0)
+        steps = int(node.declare_parameter("rod_steps", ONLINE_STEPS, ParameterDescriptor(
+            description="RK4 steps per segment of the rod worker's shooting", read_only=True,
+            type=ParameterType.PARAMETER_INTEGER,
+            integer_range=[IntegerRange(from_value=4, to_value=1024, step=1)])).value)
+        if rate > 0.0 and robot.model != "constant_curvature":
+            raise ValueError(f"rod_rate: the rod corrects the constant-curvature stream; this estimator's "
+                             f"model is already {robot.model!r} (set rod_rate 0)")
+        if rate > 0.0 and not timeout > 0.0:
+            raise ValueError("rod_timeout: must be > 0 with rod_rate > 0")
+        return cls(node, robot, frame_id, qos, rate, timeout, dict(options, steps=steps), max_force,
+                   max_torque)
+
+    def start(self) -> None:
+        if self.enabled:
+            self.worker.start()
+            self._thread.start()
+
+    def stop(self) -> None:
+        if self.enabled:
+            self._thread.stop()
+            self.worker.stop()
+
+    # ------------------------------------------------------------ input loop side
+    def offer(self, stamp: int, psi: np.ndarray, tau: np.ndarray, cc_wrench: np.ndarray, now: int) -> None:
+        """Hand the worker this sample if it is idle and 1 / rod_rate has passed since the last (node ns)."""
+        if not self.enabled or (self._next_offer_ns is not None and now < self._next_offer_ns):
+            return
+        try:
+            taken = self.worker.offer(stamp, psi, tau, cc_wrench)
+        except RodWorkerError as exc:
+            self._on_error(exc)
+            return
+        if taken:  # on a grid of 1 / rod_rate: a late answer does not push the later ones back
+            due = now if self._next_offer_ns is None else self._next_offer_ns
+            self._next_offer_ns = max(due + self.period_ns, now)
+            self.offered += 1
+
+    def publish_corrected(self, wrench: np.ndarray, stamp: int) -> None:
+        """``wrench_corrected`` = ``wrench`` + the newest dW, right after ``wrench`` (same stamp)."""
+        if not self.enabled:
+            return
+        with self._lock:
+            current, previous = self._correction, self._previous
+        if current is None:
+            return
+        ahead = stamp - current[0]
+        if abs(ahead) > self.timeout_ns:
+            self.corrected_stale += 1
+            return
+        dW = current[1]
+        if previous is not None and 0 < ahead and current[0] > previous[0]:
+            # the robot moves: dW continued along its last change, for at most one rod period
+            span = current[0] - previous[0]
+            dW = dW + (current[1] - previous[1]) * (min(ahead, span) / span)
+        self.corrected_pub.publish(fill_wrench(self._corrected_msg, (wrench + dW).tolist(), stamp))
+        self.corrected += 1
+
+    # ------------------------------------------------------------ result thread
+    def _step(self) -> float:
+        result = self.worker.poll(POLL_TIMEOUT)
+        if result is not None:
+            self._on_result(result)
+        elif not self.worker.alive:
+            raise RodWorkerError("the rod worker exited")
+        return 0.0
+
+    def _on_result(self, result: RodResult) -> None:
+        self.solve.add(int(result.solve_s * 1e9))
+        if not result.ok:
+            self.failed.count(result.reason.split(":")[0] or "failed")
+            return
+        dW = correction(result)
+        if not (np.isfinite(result.wrench).all() and np.isfinite(dW).all()):  # the worker checks; a guard
+            self.failed.count("non-finite estimate")
+            return
+        with self._lock:
+            if self._correction is not None and result.stamp - self._correction[0] <= 2 * self.period_ns:
+                self._previous = self._correction
+            else:
+                self._previous = None  # a gap: no rate of change to continue
+            self._correction = (result.stamp, dW)
+        self.rod_pub.publish(fill_wrench(self._rod_msg, result.wrench.tolist(), result.stamp))
+        self.correction_pub.publish(fill_wrench(self._correction_msg, dW.tolist(), result.stamp))
+        self.latency.add(time.time_ns() - result.offered_wall_ns)
+        self.published += 1
+        self.meter.tick(time.monotonic_ns())
+
+    def _on_error(self, exc: BaseException) -> None:
+        self.worker_errors += 1
+        self.node.get_logger().error(f"rod worker: {exc}", throttle_duration_sec=5.0)
+
+    def diagnostics(self) -> dict:
+        """Values for the estimator's diagnostics (empty when off)."""
+        if not self.enabled:
+            return {}
+        solve_mean, solve_max = self.solve.read()
+        latency_mean, latency_max = self.latency.read()
+        values = {
+            "rod_rate_setting_hz": 1e9 / self.period_ns,
+            "rod_ready": self.worker.ready,
+            "rod_start_s": self.worker.start_s,
+            "rod_offered": self.offered,
+            "rod_published": self.published,
+            "rod_rate_hz": self.meter.rate(time.monotonic_ns()),
+            "rod_solve_mean_us": solve_mean,
+            "rod_solve_max_us": solve_max,
+            "rod_latency_mean_us": latency_mean,
+            "rod_latency_max_us": latency_max,
+            "rod_worker_errors": self.worker_errors,
+            "corrected_published": self.corrected,
+            "corrected_stale": self.corrected_stale,
+        }
+        for reason, n in self.failed.items():
+            values[f"rod_failed/{reason}"] = n
+        return values

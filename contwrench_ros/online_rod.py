@@ -1,0 +1,250 @@
+"""The rod's wrench beside the constant-curvature stream (issue 14), in a worker process.
+
+One rod estimate (shooting on the tendon-lumped Cosserat rod, compiled,
+warm-started from the previous sample) takes a few milliseconds: too long
+for the 1 kHz input loop of the estimator, and numba holds the GIL while it
+integrates. :class:`RodWorker` therefore runs it in a child process,
+``python -m contwrench_ros.online_rod``, started by the node, and keeps at
+most one sample in flight: the node offers a sample when the worker is idle
+and ``1 / rate`` has passed since the last offer, and reads the result when
+it comes. What crosses the pipe is JSON lines of plain numbers (the robot
+as ``robot_to_dict``, then one job and one answer per line), as in
+:mod:`contwrench_ros.parallel`.
+
+The answer to a job is the rod's wrench of that sample (``ok``) or the
+reason it has none (not converged, implausible, rejected input). A failed
+sample makes the next start cold. ``dW = W_rod - W_cc`` of the same
+sample is what the node adds to its 1 kHz stream (docs/wrench_estimator.md,
+*Rod wrench*).
+
+No rclpy here: the node (:mod:`contwrench_ros.nodes.wrench_estimator`)
+publishes what this returns.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import select
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Sequence
+
+import numpy as np
+
+from .models import get_model
+from .robot import Robot, robot_from_dict, robot_to_dict
+
+__all__ = ["ONLINE_STEPS", "ROD_MODEL", "RodResult", "RodWorker", "RodWorkerError", "correction"]
+
+ROD_MODEL = "cosserat"
+_ROOT = str(Path(__file__).resolve().parent.parent)  # the directory that holds this package
+# RK4 steps per segment online: against the rod at 128 steps the force error of an estimate is
+# 1.7e-5 mN median at 32 (1.0e-6 at 64, the offline default) and a warm estimate takes 2.8 ms
+# instead of 4.4 ms (12 random loaded poses, Table II robot, this machine)
+ONLINE_STEPS = 32
+
+
+class RodWorkerError(RuntimeError):
+    """The worker process could not be started or stopped answering."""
+
+
+@dataclass(frozen=True)
+class RodResult:
+    """The rod's answer for one offered sample (stamps in ns, the sample's own)."""
+
+    stamp: int
+    ok: bool
+    wrench: np.ndarray  # (6,) the rod's estimate; zeros when not ok
+    cc_wrench: np.ndarray  # (6,) the constant-curvature estimate of the same sample, as offered
+    reason: str  # '' when ok
+    solve_s: float  # the worker's time for this sample
+    offered_wall_ns: int  # when it was offered (time.time_ns of this process)
+
+
+def correction(result: RodResult) -> np.ndarray:
+    """dW = W_rod - W_cc of one sample: what the rod model changes in the CC estimate."""
+    return result.wrench - result.cc_wrench
+
+
+class RodWorker:
+    """A child process that estimates the wrench with the rod, one sample at a time.
+
+    ``options`` are those of the estimator (prior, direction, tool_offset,
+    rcond); ``max_force``/``max_torque`` bound what counts as a wrench
+    (beyond them the answer is ``implausible``, as for the node's own).
+    """
+
+    def __init__(self, robot: Robot, *, prior: str = "min_norm", direction: Sequence[float] | None = None,
+                 tool_offset: Sequence[float] | None = None, rcond: float = 1e-6,
+                 max_force: float = math.inf, max_torque: float = math.inf,
+                 steps: int = ONLINE_STEPS) -> None:
+        self.spec = {"robot": robot_to_dict(robot.replace(model=ROD_MODEL)), "prior": prior,
+                     "direction": None if direction is None else [float(v) for v in direction],
+                     "tool_offset": None if tool_offset is None else [float(v) for v in tool_offset],
+                     "rcond": float(rcond), "max_force": float(max_force), "max_torque": float(max_torque),
+                     "steps": int(steps)}
+        self.proc: subprocess.Popen | None = None
+        self.ready = False
+        self.start_s: float | None = None  # start-up (imports, compile, warm-up) as the worker measured it
+        self._in_flight: tuple[int, np.ndarray, int] | None = None  # (stamp, W_cc, offered wall ns)
+        self._buffer = b""
+
+    # ------------------------------------------------------------------ parent side
+    def start(self) -> None:
+        """Start the worker (returns at once; :attr:`ready` once it has compiled and warmed up)."""
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (_ROOT, env.get("PYTHONPATH")) if p)
+        env["OPENBLAS_NUM_THREADS"] = env["OMP_NUM_THREADS"] = "1"
+        try:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", __name__], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                env=env, cwd=_ROOT, start_new_session=True)  # its own group: a terminal's SIGINT is ours
+            self._write(self.spec)
+        except OSError as exc:
+            raise RodWorkerError(f"could not start the rod worker: {exc}") from exc
+
+    @property
+    def busy(self) -> bool:
+        """A sample is in flight."""
+        return self._in_flight is not None
+
+    @property
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def offer(self, stamp: int, psi: np.ndarray, tau: np.ndarray, cc_wrench: np.ndarray) -> bool:
+        """Send one sample if the worker is ready and idle; False if it was not taken."""
+        if not self.ready or self.busy or not self.alive:
+            return False
+        self._in_flight = (int(stamp), np.array(cc_wrench, float), time.time_ns())
+        try:
+            self._write({"stamp": int(stamp), "psi": np.asarray(psi, float).tolist(),
+                         "tau": np.asarray(tau, float).tolist()})
+        except OSError as exc:
+            self._in_flight = None
+            raise RodWorkerError(f"the rod worker stopped taking samples: {exc}") from exc
+        return True
+
+    def poll(self, timeout: float) -> RodResult | None:
+        """The answer to the sample in flight, if it comes within ``timeout`` s (else None).
+
+        Also takes the worker's ready line. Raises :class:`RodWorkerError` when
+        the worker has exited.
+        """
+        line = self._read_line(timeout)
+        if line is None:
+            return None
+        message = json.loads(line)
+        if "ready" in message:
+            self.ready, self.start_s = True, float(message["ready"])
+            return None
+        if "error" in message:
+            raise RodWorkerError(f"rod worker: {message['error']}")
+        stamp, cc, offered = self._in_flight or (int(message["stamp"]), np.zeros(6), time.time_ns())
+        self._in_flight = None
+        wrench = np.array(message["wrench"], float)
+        return RodResult(stamp=int(message["stamp"]), ok=bool(message["ok"]), wrench=wrench,
+                         cc_wrench=cc, reason=str(message["reason"]), solve_s=float(message["solve_s"]),
+                         offered_wall_ns=offered)
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """End the worker (closing its input ends it; killed if it does not go)."""
+        proc, self.proc = self.proc, None
+        if proc is None:
+            return
+        try:
+            proc.stdin.close()
+            proc.wait(timeout)
+        except (OSError, subprocess.TimeoutExpired):
+            proc.kill()
+            proc.wait()
+        finally:
+            proc.stdout.close()
+
+    def _write(self, message: dict) -> None:
+        self.proc.stdin.write(json.dumps(message).encode() + b"\n")
+        self.proc.stdin.flush()
+
+    def _read_line(self, timeout: float) -> bytes | None:
+        if self.proc is None:
+            raise RodWorkerError("the rod worker is not running")
+        while b"\n" not in self._buffer:
+            fd = self.proc.stdout.fileno()
+            readable, _, _ = select.select([fd], [], [], timeout)
+            if not readable:
+                return None
+            chunk = os.read(fd, 65536)
+            if not chunk:
+                code = self.proc.poll()
+                raise RodWorkerError(f"the rod worker exited (code {code})")
+            self._buffer += chunk
+            timeout = 0.0
+        line, _, self._buffer = self._buffer.partition(b"\n")
+        return line
+
+
+# ---------------------------------------------------------------------- worker side
+def _answer(model, robot: Robot, spec: dict, job: dict, warm):
+    """(answer dict, next warm start) for one job."""
+    started = time.perf_counter()
+    psi = np.asarray(job["psi"], float).reshape(1, -1)
+    tau = np.asarray(job["tau"], float).reshape(1, -1)
+    try:
+        est = model.estimate(robot, psi, tau, prior=spec["prior"], direction=spec["direction"],
+                             tool_offset=spec["tool_offset"], rcond=spec["rcond"], warm_start=warm,
+                             steps=spec["steps"])
+        wrench = np.asarray(est.wrench, float).reshape(-1, 6)[0]
+        ok, reason = bool(np.asarray(est.valid).reshape(-1)[0]), str(np.asarray(est.reason).reshape(-1)[0])
+    except (ValueError, ArithmeticError) as exc:  # bad input: said, the worker goes on
+        wrench, ok, reason, est = np.zeros(6), False, f"rejected: {exc}", None
+    if ok and not np.isfinite(wrench).all():
+        ok, reason = False, "non-finite estimate"
+    if ok and (np.linalg.norm(wrench[:3]) > spec["max_force"] or np.linalg.norm(wrench[3:]) > spec["max_torque"]):
+        ok, reason = False, (f"implausible: |f| = {np.linalg.norm(wrench[:3]):.3g} N, "
+                             f"|m| = {np.linalg.norm(wrench[3:]):.3g} N m")
+    if not ok:
+        wrench = np.zeros(6)
+    answer = {"stamp": job["stamp"], "ok": ok, "wrench": wrench.tolist(), "reason": "" if ok else reason,
+              "solve_s": time.perf_counter() - started}
+    return answer, (est if ok else None)  # a failed sample: the next starts cold
+
+
+def _serve(stdin: IO[bytes], stdout: IO[bytes]) -> None:
+    started = time.perf_counter()
+    spec = json.loads(stdin.readline())
+    robot = robot_from_dict(spec["robot"], source="robot sent to the rod worker")
+    model = get_model(ROD_MODEL)
+    n = robot.n_segments
+    # warm-up: compile (or load from numba's cache) the fast path on a bent, unloaded pose
+    warm_psi = np.tile([1.2, 0.3], n)
+    warm_tau = get_model("constant_curvature").joint_forces_for_wrench(robot, warm_psi, np.zeros(6))
+    _answer(model, robot, spec, {"stamp": 0, "psi": warm_psi.tolist(),
+                                 "tau": np.asarray(warm_tau, float).reshape(-1).tolist()}, None)
+    stdout.write(json.dumps({"ready": time.perf_counter() - started}).encode() + b"\n")
+    stdout.flush()
+    warm = None
+    for line in stdin:
+        answer, warm = _answer(model, robot, spec, json.loads(line), warm)
+        stdout.write(json.dumps(answer).encode() + b"\n")
+        stdout.flush()
+
+
+def _main() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent ends it by closing its input
+    out = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)  # anything printed goes to stderr, not into the answers
+    try:
+        _serve(sys.stdin.buffer, out)
+    except Exception as exc:  # noqa: BLE001 - said to the parent, which counts it
+        out.write(json.dumps({"error": f"{type(exc).__name__}: {exc}"}).encode() + b"\n")
+        out.flush()
+        raise SystemExit(1) from None
+
+
+if __name__ == "__main__":
+    _main()
