@@ -237,7 +237,7 @@ def _function_name(func: RowFunction) -> str:
 
 
 def map_rows(func: RowFunction, inputs: Sequence[np.ndarray], n_out: int,
-             args: tuple = ()) -> tuple[np.ndarray, dict]:
+             args: tuple = (), min_rows: int = MIN_PARALLEL_ROWS, wait: float = 0.0) -> tuple[np.ndarray, dict]:
     """``func(*inputs, *args)`` over a batch, split by rows between the ready helpers (and this process).
 
     ``func`` is a module-level function of this package that takes float
@@ -245,14 +245,17 @@ def map_rows(func: RowFunction, inputs: Sequence[np.ndarray], n_out: int,
     (n, n_out) and a dict {row: value} of extras (for instance the reasons
     of rejected rows), each row independent of the others.  Returns the
     outputs (N, n_out) and the extras of all rows, as if ``func`` had run on
-    the whole batch here.  Batches below MIN_PARALLEL_ROWS run here.
+    the whole batch here.  Batches below ``min_rows`` run here.  ``wait``:
+    seconds to wait for helpers that are still starting (worth it where a
+    row costs milliseconds, as for the rod), else only the ready ones help.
     """
     name = _function_name(func)
     N = inputs[0].shape[0]
     helpers = []
-    if N >= MIN_PARALLEL_ROWS and process_count() > 1:
+    if N >= min_rows and process_count() > 1:
+        deadline = time.monotonic() + wait
         helpers = [h for h in _live_helpers(process_count(), [func.__module__])
-                   if h.poll_ready() and h.lock.acquire(False)]
+                   if h.poll_ready(max(0.0, deadline - time.monotonic())) and h.lock.acquire(False)]
     if not helpers:
         return func(*inputs, *args)
     try:

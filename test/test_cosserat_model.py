@@ -11,6 +11,7 @@ import math
 import numpy as np
 import pytest
 
+from contwrench_ros.models import get_model
 from contwrench_ros.models.cosserat import MODEL, section_table
 from contwrench_ros.models.cosserat.ode import shoot
 from contwrench_ros.models.cosserat.section import rod_sections
@@ -302,3 +303,31 @@ def test_four_segments_least_squares_and_a_batch_stream():
     sols = MODEL.forward(robot, taus, W, steps=8)
     ests = MODEL.estimate(robot, sols.psi, taus, steps=8)
     assert ests.valid.all() and np.abs(ests.wrench - W).max() < 1e-7
+
+
+def test_a_large_rod_batch_is_split_between_helper_processes_with_the_same_results(monkeypatch):
+    """Issue 14: large offline batches use the helper processes, as constant curvature does."""
+    from contwrench_ros import parallel
+    from contwrench_ros.models import cosserat as cosserat_package
+
+    if parallel.process_count() < 2:
+        pytest.skip("one usable CPU: batches run in this process")
+    robot = load_preset().replace(model="cosserat")
+    rod = get_model("cosserat")
+    cc = get_model("constant_curvature")
+    t = np.linspace(0.0, 1.0, 64)[:, None]
+    psi = np.column_stack([np.pi / 2 - 0.5 - 0.3 * t[:, 0], 0.3 + t[:, 0], np.pi / 2 - 0.4 + 0.0 * t[:, 0],
+                           1.0 - t[:, 0], np.pi / 2 - 0.6 + 0.2 * t[:, 0], 2.0 + 0.0 * t[:, 0]])
+    tau = cc.joint_forces_for_wrench(robot, psi, np.array([0.2, -0.1, 0.1, 0.0, 0.0, 0.0])) + 0.3
+    psi[5] = np.nan  # a rejected row keeps its reason through the split
+    serial = rod.estimate(robot, psi, tau, parallel=False)
+    monkeypatch.setattr(cosserat_package, "PARALLEL_ROWS", 48)
+    split = rod.estimate(robot, psi, tau)
+    assert any(h.ready for h in parallel._helpers), "no helper process took part"
+    np.testing.assert_array_equal(split.valid, serial.valid)
+    assert list(split.reason) == list(serial.reason) and "finite" in split.reason[5]
+    # a share's first sample starts cold, the serial stream's is warm: equal to the solver's tolerance
+    np.testing.assert_allclose(split.wrench, serial.wrench, atol=1e-5)  # N, N m (0.01 mN)
+    np.testing.assert_allclose(split.chi, serial.chi, rtol=1e-3)
+    np.testing.assert_array_equal(split.rank, serial.rank)
+    np.testing.assert_allclose(split.base_wrench[serial.valid], serial.base_wrench[serial.valid], atol=1e-4)

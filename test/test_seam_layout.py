@@ -21,9 +21,9 @@ SOURCE = REPO / "contwrench_ros"
 
 # Import floors (docs/conventions.md): a module may import its own floor and the floors below.
 FLOORS = {
-    0: {"robot", "bags", "haptics", "linalg", "processes", "pairing", "names", "staying_current"},
+    0: {"robot", "bags", "haptics", "linalg", "processes", "pairing", "names", "staying_current", "parallel"},
     1: {"models", "kinematics", "statics", "inverse_kinematics"},
-    2: {"estimation", "priors", "parallel", "covariance"},
+    2: {"estimation", "priors", "covariance"},
     3: {"simulation", "scenarios", "phantom", "lab_recordings", "online_rod"},
     4: {"experiments", "palpation", "calibration", "plots", "robot_markers"},
     5: {"cli", "commands", "nodes", "recordings", "__main__", "demo"},

@@ -22,6 +22,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ... import parallel
 from ...robot import Robot
 from ..base import Model
 from .inverse import PRIORS, solve_inverse
@@ -35,6 +36,11 @@ __all__ = ["MODEL", "CosseratModel", "ForwardSolution", "WrenchEstimate", "RodSh
            "PRIORS", "DEFAULT_STEPS", "BLOCK_SIZE"]
 
 BLOCK_SIZE = 32  # samples solved together (vectorized) in a batch
+# From this many samples on a batch estimate is split between helper processes (contwrench_ros.parallel):
+# about 6 s of work in one process here, against 1-2 s for a helper to start (numba's cache)
+PARALLEL_ROWS = 1024
+HELPER_WAIT = 5.0  # s a large batch waits for helpers that are still starting
+_ROW_OUTPUTS = 17  # wrench (6), chi, rank, cond, residual, valid, base wrench (6)
 MIN_CHUNK = 16   # a stream is cut into at most BLOCK_SIZE chunks of at least this many samples
 
 
@@ -275,7 +281,7 @@ class CosseratModel(Model):
     def estimate(self, robot: Robot, psi, tau, prior: str = "min_norm", direction: Sequence[float] | None = None,
                  tool_offset: Sequence[float] | None = None, rcond: float = 1e-6, warm_start=None, *,
                  subtract_offsets: bool = True, steps: int = DEFAULT_STEPS, stream: bool = True,
-                 prior_options=None) -> WrenchEstimate:
+                 prior_options=None, parallel: bool = True) -> WrenchEstimate:
         """Tip wrench W (.., 6) with which the rod under tau (.., 3n) has psi (.., 2n).
 
         With ``stream`` (default) the batch is a time series: it is cut into
@@ -285,7 +291,11 @@ class CosseratModel(Model):
         start cold.  ``warm_start``: a previous estimate or base wrenches (.., 6).
         The result carries ``base_wrench`` (.., 6) for the next warm start.
         ``prior_options``: the estimator's options of the prior (its
-        ``direction`` is used when ``direction`` is not given).
+        ``direction`` is used when ``direction`` is not given).  A batch of
+        PARALLEL_ROWS samples or more without ``warm_start`` is split into
+        contiguous shares between helper processes (each share a stream of
+        its own; ``parallel`` False: all here); the results agree to the
+        solver's tolerance, not bit for bit (a share's first sample starts cold).
         """
         if direction is None and prior_options is not None:
             direction = getattr(prior_options, "direction", None)
@@ -312,6 +322,9 @@ class CosseratModel(Model):
         if subtract_offsets and robot.has_load_cell_offsets:
             tau_f = tau_f - robot.load_cell_offsets
         N = psi_f.shape[0]
+        if parallel and warm_start is None and N >= PARALLEL_ROWS:
+            return self._estimate_in_helpers(robot, psi_f, tau_f, shape, prior, u, tool_offset, rcond,
+                                             steps, stream)
         sec = rod_sections(robot)
         base0 = _warm_base(warm_start, N)
         fields = {"wrench": np.zeros((N, 6)), "chi": np.zeros(N), "rank": np.zeros(N, np.int64),
@@ -366,6 +379,36 @@ class CosseratModel(Model):
         # the sensitivities at each solution, reused by a warm start from this estimate
         est.rod_sensitivity = tuple(a.reshape(shape + a.shape[1:]) for a in lin)
         return est
+
+
+    def _estimate_in_helpers(self, robot, psi_f, tau_f, shape, prior, u, tool_offset, rcond, steps,
+                             stream) -> WrenchEstimate:
+        """A large batch split between helper processes (:func:`_estimate_rows` on each share)."""
+        out, why = parallel.map_rows(_estimate_rows, (psi_f, tau_f), _ROW_OUTPUTS,
+                                     (robot, prior, u, tool_offset, rcond, steps, stream),
+                                     min_rows=PARALLEL_ROWS, wait=HELPER_WAIT)
+        N = psi_f.shape[0]
+        reason = np.full(N, "", dtype=object)
+        reason[list(why)] = list(why.values())
+        fields = {"wrench": out[:, :6], "chi": out[:, 6], "rank": out[:, 7].astype(np.int64),
+                  "cond": out[:, 8], "residual": out[:, 9], "valid": out[:, 10] != 0.0, "reason": reason}
+        est = WrenchEstimate(**{k: v.reshape(shape + v.shape[1:]) for k, v in fields.items()}, prior=prior,
+                             model=self.name)
+        est.base_wrench = out[:, 11:17].reshape(shape + (6,))
+        est.rod_sensitivity = None  # not sent back: a warm start from it integrates its first Jacobian
+        return est
+
+
+def _estimate_rows(psi: np.ndarray, tau: np.ndarray, robot: Robot, prior: str, direction, tool_offset,
+                   rcond: float, steps: int, stream: bool):
+    """One share of a large batch, for :func:`~contwrench_ros.parallel.map_rows` (offsets already off)."""
+    est = CosseratModel().estimate(robot, psi, tau, prior=prior, direction=direction, tool_offset=tool_offset,
+                                   rcond=float(rcond), subtract_offsets=False, steps=int(steps),
+                                   stream=bool(stream), parallel=False)
+    out = np.column_stack([est.wrench, est.chi, est.rank, est.cond, est.residual, est.valid,
+                           est.base_wrench])
+    why = {int(j): str(est.reason[j]) for j in np.flatnonzero(~est.valid)}
+    return out, why
 
 
 def _warm_or_cold(solve, idx: np.ndarray, warm: np.ndarray, b0, flag: int):
