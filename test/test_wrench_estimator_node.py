@@ -111,7 +111,7 @@ def start_estimator(launch_node, ros, **parameters):
 
     These tests check what is estimated and counted, not how late: unless a
     test sets it, ``max_output_age`` is 0 (no bound), since on a loaded test
-    machine the node can be descheduled longer than the default 5 ms and skip
+    machine the node can be descheduled longer than the default 20 ms and skip
     samples the test counts on (test_wrench_estimator_overload_node.py tests
     the bound).
     """
