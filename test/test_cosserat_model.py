@@ -322,8 +322,11 @@ def test_a_large_rod_batch_is_split_between_helper_processes_with_the_same_resul
     psi[5] = np.nan  # a rejected row keeps its reason through the split
     serial = rod.estimate(robot, psi, tau, parallel=False)
     monkeypatch.setattr(cosserat_package, "PARALLEL_ROWS", 48)
-    split = rod.estimate(robot, psi, tau)
-    assert any(h.ready for h in parallel._helpers), "no helper process took part"
+    try:
+        split = rod.estimate(robot, psi, tau)
+        assert any(h.ready for h in parallel._helpers), "no helper process took part"
+    finally:
+        parallel.stop_helpers()  # the next tests time nodes: no idle rod helpers beside them
     np.testing.assert_array_equal(split.valid, serial.valid)
     assert list(split.reason) == list(serial.reason) and "finite" in split.reason[5]
     # a share's first sample starts cold, the serial stream's is warm: equal to the solver's tolerance

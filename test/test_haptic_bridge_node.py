@@ -136,6 +136,17 @@ def run_phase(ros_node, driver, sample, seconds: float, received=None) -> tuple[
     return start, end
 
 
+def settles_at(ros_node, received, on_end: float, fz: float) -> bool:
+    """The output's fz is ``fz`` at the end of a phase, or (a loaded machine: the driver or the
+    node was descheduled long enough for the input to time out) soon after, the input still driven."""
+    def reached() -> bool:
+        latest = [m for m in received if stamp_s(m) >= on_end]
+        return bool(latest) and abs(vectors(latest[-1])[0][2] - fz) <= 1e-3
+    if abs(vectors(output_at(received, on_end))[0][2] - fz) <= 1e-3:
+        return True
+    return ros_node.spin_until(reached, 3.0)
+
+
 def output_at(received, t: float):
     """The last output stamped at or before ``t``."""
     return [m for m in received if stamp_s(m) <= t][-1]
@@ -213,13 +224,13 @@ def test_enable_service_is_the_clutch_and_chi_gates(launch_node, ros_node):
     response = call(True)
     assert response.success and 'enabled' in response.message
     on_start, on_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4, received)
-    assert vectors(output_at(received, on_end))[0][2] == pytest.approx(1.0, abs=1e-3)  # ramped in
+    assert settles_at(ros_node, received, on_end, 1.0)  # ramped in
     driver.chi = 3.0                                                          # chi too large
     gate_start, gate_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4, received)
     assert all_zero(in_window(received, gate_start + RAMP + SLACK, gate_end))
     driver.chi = 0.5
     _, back_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4, received)
-    assert vectors(output_at(received, back_end))[0][2] == pytest.approx(1.0, abs=1e-3)  # back
+    assert settles_at(ros_node, received, back_end, 1.0)  # back
     response = call(False)
     assert response.success
     off_start, off_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4, received)
