@@ -31,3 +31,4 @@
     configuration_std: 0.0          # configuration 1-sigma [rad] (one or 2n values)
     publish_markers: true           # robot_markers (visualization_msgs/MarkerArray)
     marker_rate: 10.0               # [Hz], at most 30
+    marker_max_input_rate: 1500.0   # markers pause above this joint-force rate [Hz]; 0 = never

@@ -104,3 +104,28 @@ def test_bridge_gates_on_the_force_std(launch_node, ros_node):
     assert uncertain.size and certain.size
     assert np.abs(uncertain[-50:]).max() < 1e-9
     assert np.linalg.norm(certain[-1]) > 0.4
+
+
+def test_markers_pause_while_the_input_is_faster_than_marker_max_input_rate(launch_node, ros_node):
+    """Issue 19: a marker message costs about 2 ms of GIL-holding work; above the rate they pause."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from visualization_msgs.msg import MarkerArray
+
+    from test_wrench_estimator_node import status_of
+
+    start_estimator(launch_node, ros_node, marker_max_input_rate=50.0, marker_rate=20.0)
+    markers = ros_node.collect("robot_markers", MarkerArray)
+    diagnostics = ros_node.collect("diagnostics", DiagnosticArray)
+    wrenches = ros_node.collect("wrench", WrenchStamped, qos_profile_sensor_data)
+    driver = Driver(ros_node)
+    driver.run(0.5, rate=20.0)  # below the limit: markers come
+    assert ros_node.spin_until(lambda: len(markers) >= 1, timeout=10.0), "no robot_markers at 20 Hz input"
+    driver.run(2.0, rate=200.0)  # above it: they pause, the wrench goes on
+    ros_node.spin_for(0.3)
+    before = len(markers)
+    driver.run(1.5, rate=200.0)
+    assert ros_node.spin_until(lambda: diagnostics and int(status_of(diagnostics[-1])[2]["markers_paused"]) > 0,
+                               timeout=5.0)
+    assert len(markers) == before, "markers published while the input was above marker_max_input_rate"
+    assert float(status_of(diagnostics[-1])[2]["joint_forces_input_rate_hz"]) > 50.0
+    assert len(wrenches) > 300

@@ -78,6 +78,7 @@ INPUT_WAIT_TIMEOUT = 0.05     # s the input loop blocks at most before it checks
 BATCH_MIN_SAMPLES = 12
 SKIP_REASONS = ('backlog', 'behind', 'expired')  # see _current_joint_forces and _publish_estimate
 GIL_SWITCH_INTERVAL = 0.0005  # s, see main
+INPUT_RATE_WINDOW = 250_000_000  # ns over which the joint-force rate is measured (marker_max_input_rate)
 
 # name: (default, description, (min, max), read_only)
 _DOUBLES = {
@@ -101,6 +102,10 @@ _DOUBLES = {
     'rcond': (1e-6, 'relative cut-off of the singular values of J_nx^T (truncated SVD)',
               (1e-15, 1.0), True),
     'diagnostics_period': (1.0, 'period of the diagnostics message [s]', (0.05, 60.0), True),
+    'marker_max_input_rate': (1500.0, 'robot_markers pause while joint forces arrive faster than '
+                              'this (a marker message costs about 2 ms of GIL-holding CPU, the '
+                              "wrench's tail latency above 1 kHz); counted 'markers_paused' [Hz]; "
+                              '0 = never pause', (0.0, 1.0e6), True),
     'max_output_age': (0.02, 'a joint-force sample received longer ago than this is not '
                        "answered: skipped and counted in diagnostics ('skipped/backlog' when "
                        "taken, 'skipped/expired' when estimated too late); 0 = no bound, every "
@@ -241,6 +246,10 @@ class WrenchEstimatorNode(Node):
         self._age_from_stamp = p['output_age_reference'] == 'stamp'
         self.full_rank = min(6, self.robot.n_config)
         # robot_markers (issue 17): throttled to marker_rate, one comparison per sample otherwise
+        self._marker_max_rate = p['marker_max_input_rate']
+        self.markers_paused = 0
+        self._rate_window = (0, 0)  # (start node ns, samples since) of the input-rate estimate
+        self.input_rate_hz = 0.0  # joint forces per second over the last window of INPUT_RATE_WINDOW
         self.markers = RobotMarkerPublisher.declare(self, self.robot, self.frame_id,
                                                     topic='robot_markers',
                                                     tool_offset=self.tool_offset)
@@ -436,6 +445,12 @@ class WrenchEstimatorNode(Node):
             self.joint_force_meter.tick(now)
         if not items:
             return []
+        start, count = self._rate_window
+        count += len(items)
+        if now - start >= INPUT_RATE_WINDOW:
+            self.input_rate_hz = count * 1e9 / (now - start) if start else 0.0
+            start, count = now, 0
+        self._rate_window = (start, count)
         if self._age_from_stamp:  # the origin of the age in wall-clock ns: the older of the two
             offset = wall - now  # node clock -> wall clock
             items = [(raw, self._origin(raw, received, now, offset)) for raw, received in items]
@@ -663,7 +678,10 @@ class WrenchEstimatorNode(Node):
         self.published += 1
         self.wrench_meter.tick(now)
         if self.markers.due(now):  # built and published at the end of the pass
-            self._marker_job = (stamp, psi, wrench)
+            if self._marker_max_rate and self.input_rate_hz > self._marker_max_rate:
+                self.markers_paused += 1  # the wrench first: no marker build beside a fast input
+            else:
+                self._marker_job = (stamp, psi, wrench)
         if self.tare.add(raw):
             self._publish_tare_offset()
             self.get_logger().info(f'tare done: offset {np.round(self.tare.offset, 6).tolist()}')
@@ -761,6 +779,8 @@ class WrenchEstimatorNode(Node):
             'rejected_total': self.rejected.total,
             'markers_published': self.markers.published,
             'marker_errors': self.markers.errors,
+            'markers_paused': self.markers_paused,
+            'joint_forces_input_rate_hz': self.input_rate_hz,
             'covariance_skipped': self.covariance.skipped,
         }
         mean_us, max_us = self.callback_time.read()
