@@ -5,13 +5,29 @@ Two kinds of helpers:
 * component algebra: 3-vectors as 3-tuples and 3x3 matrices as row-major
   9-tuples whose entries are Python floats (one sample) or numpy vectors
   over the samples of a batch, so one formula serves both;
-* stacked matrices: the truncated-SVD pseudo-inverse of a stack (N, m, k).
+* stacked matrices: the truncated-SVD pseudo-inverse of a stack (N, m, k);
+* :func:`unit_direction`: a force direction checked and normalised (the
+  ``direction`` prior of every model).
 """
 from __future__ import annotations
 
+import math
+from typing import Sequence
+
 import numpy as np
 
-__all__ = ["truncated_pinv", "frobenius_inner", "as_batch", "as_samples"]
+__all__ = ["truncated_pinv", "frobenius_inner", "as_batch", "as_samples", "unit_direction"]
+
+
+def unit_direction(direction: Sequence[float] | None) -> np.ndarray:
+    """``direction`` (3 values, any nonzero length) as a unit vector; ValueError naming what is wrong."""
+    if direction is None:
+        raise ValueError("direction: the 'direction' prior needs a force direction")
+    u = np.asarray(direction, float).reshape(3)
+    norm = float(np.linalg.norm(u))
+    if not math.isfinite(norm) or norm == 0.0:
+        raise ValueError(f"direction: must be a finite nonzero vector, got {list(u)}")
+    return u / norm
 
 
 def _mv(R, v):

@@ -31,18 +31,17 @@ import subprocess
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import IO, Sequence
 
 import numpy as np
 
 from .models import get_model
+from .parallel import PACKAGE_ROOT, child_environment, write_json_line
 from .robot import Robot, robot_from_dict, robot_to_dict
 
 __all__ = ["ONLINE_STEPS", "ROD_MODEL", "RodResult", "RodWorker", "RodWorkerError", "correction"]
 
 ROD_MODEL = "cosserat"
-_ROOT = str(Path(__file__).resolve().parent.parent)  # the directory that holds this package
 # RK4 steps per segment online: against the rod at 128 steps the force error of an estimate is
 # 1.7e-5 mN median at 32 (1.0e-6 at 64, the offline default) and a warm estimate takes 2.8 ms
 # instead of 4.4 ms (12 random loaded poses, Table II robot, this machine)
@@ -97,13 +96,10 @@ class RodWorker:
     # ------------------------------------------------------------------ parent side
     def start(self) -> None:
         """Start the worker (returns at once; :attr:`ready` once it has compiled and warmed up)."""
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (_ROOT, env.get("PYTHONPATH")) if p)
-        env["OPENBLAS_NUM_THREADS"] = env["OMP_NUM_THREADS"] = "1"
         try:
             self.proc = subprocess.Popen(
                 [sys.executable, "-m", __name__], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                env=env, cwd=_ROOT, start_new_session=True)  # its own group: a terminal's SIGINT is ours
+                env=child_environment(), cwd=PACKAGE_ROOT, start_new_session=True)  # its own group: a terminal's SIGINT is ours
             self._write(self.spec)
         except OSError as exc:
             raise RodWorkerError(f"could not start the rod worker: {exc}") from exc
@@ -167,8 +163,7 @@ class RodWorker:
             proc.stdout.close()
 
     def _write(self, message: dict) -> None:
-        self.proc.stdin.write(json.dumps(message).encode() + b"\n")
-        self.proc.stdin.flush()
+        write_json_line(self.proc.stdin, message)
 
     def _read_line(self, timeout: float) -> bytes | None:
         if self.proc is None:
@@ -225,13 +220,11 @@ def _serve(stdin: IO[bytes], stdout: IO[bytes]) -> None:
     warm_tau = get_model("constant_curvature").joint_forces_for_wrench(robot, warm_psi, np.zeros(6))
     _answer(model, robot, spec, {"stamp": 0, "psi": warm_psi.tolist(),
                                  "tau": np.asarray(warm_tau, float).reshape(-1).tolist()}, None)
-    stdout.write(json.dumps({"ready": time.perf_counter() - started}).encode() + b"\n")
-    stdout.flush()
+    write_json_line(stdout, {"ready": time.perf_counter() - started})
     warm = None
     for line in stdin:
         answer, warm = _answer(model, robot, spec, json.loads(line), warm)
-        stdout.write(json.dumps(answer).encode() + b"\n")
-        stdout.flush()
+        write_json_line(stdout, answer)
 
 
 def _main() -> None:
@@ -241,8 +234,7 @@ def _main() -> None:
     try:
         _serve(sys.stdin.buffer, out)
     except Exception as exc:  # noqa: BLE001 - said to the parent, which counts it
-        out.write(json.dumps({"error": f"{type(exc).__name__}: {exc}"}).encode() + b"\n")
-        out.flush()
+        write_json_line(out, {"error": f"{type(exc).__name__}: {exc}"})
         raise SystemExit(1) from None
 
 

@@ -72,7 +72,7 @@ SHARED_MEMORY_DIR = "/dev/shm" if os.path.isdir("/dev/shm") else None  # None: t
 MAX_PROCESSES = 4
 HELPER_MALLOC = "glibc.malloc.trim_threshold=268435456:glibc.malloc.mmap_threshold=33554432"
 _READY = b"R"
-_ROOT = str(Path(__file__).resolve().parent.parent)  # the directory that holds this package
+PACKAGE_ROOT = str(Path(__file__).resolve().parent.parent)  # the directory that holds this package
 _log = logging.getLogger(__name__)
 
 RowFunction = Callable[..., "tuple[np.ndarray, dict[int, Any]]"]
@@ -99,6 +99,19 @@ def process_count() -> int:
     return max(1, min(MAX_PROCESSES, cpus))
 
 
+def child_environment() -> dict[str, str]:
+    """The environment of a ``python -m contwrench_ros...`` child (run with ``cwd=PACKAGE_ROOT``).
+
+    This package first on PYTHONPATH, one BLAS thread (one core per process).
+    The working directory matters: ``-m`` puts it first on sys.path, and a
+    source tree there must not shadow the package this process imported.
+    """
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (PACKAGE_ROOT, env.get("PYTHONPATH")) if p)
+    env["OPENBLAS_NUM_THREADS"] = env["OMP_NUM_THREADS"] = "1"
+    return env
+
+
 class HelperFailed(RuntimeError):
     """A helper reported an exception; the message is its traceback."""
 
@@ -111,14 +124,10 @@ class _Helper:
     """One helper process, the shared buffer it maps, and the lock that gives it one job at a time."""
 
     def __init__(self, modules: Sequence[str]) -> None:
-        env = dict(os.environ)
-        env["PYTHONPATH"] = os.pathsep.join(p for p in (_ROOT, env.get("PYTHONPATH")) if p)
-        env["OPENBLAS_NUM_THREADS"] = env["OMP_NUM_THREADS"] = "1"  # one core per process
+        env = child_environment()
         env["GLIBC_TUNABLES"] = ":".join(p for p in (env.get("GLIBC_TUNABLES"), HELPER_MALLOC) if p)
-        # cwd: ``-m`` puts the working directory first on sys.path, and a source tree there
-        # must not shadow the package this process imported
         self.proc = subprocess.Popen([sys.executable, "-m", __name__, *modules], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, env=env, cwd=_ROOT)
+                                     stdout=subprocess.PIPE, env=env, cwd=PACKAGE_ROOT)
         self.ready = False
         self.lock = threading.Lock()
         self.buffer = np.empty(0)
@@ -132,7 +141,7 @@ class _Helper:
         return self.ready and self.proc.poll() is None
 
     def send(self, message: dict) -> None:
-        _write(self.proc.stdin, message)
+        write_json_line(self.proc.stdin, message)
 
     def receive(self):
         line = self.proc.stdout.readline()
@@ -333,7 +342,8 @@ def _drop(h: _Helper, why: str) -> None:
     h.proc.wait()
 
 
-def _write(stream, message: dict) -> None:
+def write_json_line(stream, message: dict) -> None:
+    """``message`` as one JSON line on the binary ``stream``, flushed (the helpers' protocol)."""
     stream.write(json.dumps(message).encode() + b"\n")
     stream.flush()
 
@@ -394,7 +404,7 @@ def _serve(stdin, stdout) -> None:
                 reply = {"ok": sorted(extras.items())}
         except Exception:  # noqa: BLE001 - reported to the parent, which evaluates the rows itself
             reply = {"error": traceback.format_exc()}
-        _write(stdout, reply)
+        write_json_line(stdout, reply)
 
 
 def _main(modules: Sequence[str]) -> None:

@@ -27,13 +27,12 @@ Adding a prior: write its function, give it an options dataclass, add a
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .linalg import frobenius_inner, truncated_pinv
+from .linalg import frobenius_inner, truncated_pinv, unit_direction
 from .models.base import LinearSystem
 
 __all__ = ["REGISTRY", "PRIORS", "Prior", "PriorSolution", "NoOptions", "DirectionOptions", "get_prior"]
@@ -57,13 +56,7 @@ class DirectionOptions:
     @classmethod
     def build(cls, direction: Sequence[float] | None = None, **_: Any) -> "DirectionOptions":
         """Validated options; ``direction`` may have any nonzero length (it is normalised)."""
-        if direction is None:
-            raise ValueError("direction: the 'direction' prior needs a force direction")
-        u = np.asarray(direction, float).reshape(3)
-        norm = float(np.linalg.norm(u))
-        if not math.isfinite(norm) or norm == 0.0:
-            raise ValueError(f"direction: must be a finite nonzero vector, got {list(u)}")
-        return cls(tuple(float(v) for v in u / norm))
+        return cls(tuple(float(v) for v in unit_direction(direction)))
 
 
 @dataclass(eq=False)

@@ -205,20 +205,18 @@ class RobotMarkerPublisher:
                 **kwargs) -> "RobotMarkerPublisher":
         """Declare ``publish_markers`` (default ``enabled_default``), ``marker_force_scale``,
         ``marker_torque_scale``, ``marker_rate`` on ``node`` and build the publisher from their values."""
-        from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, ParameterType
+        from rcl_interfaces.msg import ParameterType
 
-        def double(name: str, default: float, text: str, hi: float) -> float:
-            d = ParameterDescriptor(description=text, type=ParameterType.PARAMETER_DOUBLE, read_only=True,
-                                    floating_point_range=[FloatingPointRange(from_value=0.0, to_value=hi)])
-            return float(node.declare_parameter(name, default, d).value)
+        from contwrench_ros.nodes.runner import declare_double, descriptor
 
-        enabled = node.declare_parameter('publish_markers', bool(enabled_default), ParameterDescriptor(
-            description='publish robot_markers (visualization_msgs/MarkerArray)',
-            type=ParameterType.PARAMETER_BOOL, read_only=True)).value
-        force = double('marker_force_scale', 0.01, 'length of the force arrow per newton [m/N]', 1.0e3)
-        torque = double('marker_torque_scale', 0.1, 'length of the torque arrow per N m [m/(N m)]', 1.0e3)
-        rate = double('marker_rate', DEFAULT_MARKER_RATE, 'largest rate of robot_markers [Hz]',
-                      MAX_MARKER_RATE)
+        enabled = node.declare_parameter('publish_markers', bool(enabled_default), descriptor(
+            'publish robot_markers (visualization_msgs/MarkerArray)', ParameterType.PARAMETER_BOOL)).value
+        force = declare_double(node, 'marker_force_scale', 0.01, 'length of the force arrow per newton [m/N]',
+                               1.0e3)
+        torque = declare_double(node, 'marker_torque_scale', 0.1,
+                                'length of the torque arrow per N m [m/(N m)]', 1.0e3)
+        rate = declare_double(node, 'marker_rate', DEFAULT_MARKER_RATE, 'largest rate of robot_markers [Hz]',
+                              MAX_MARKER_RATE)
         return cls(node, robot, frame_id, enabled=bool(enabled), force_scale=force, torque_scale=torque,
                    rate=rate, **kwargs)
 

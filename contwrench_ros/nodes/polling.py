@@ -117,18 +117,7 @@ class InputReader:
     @staticmethod
     def take_all(sub: PolledSubscription, limit: int = 10_000) -> list:
         """Every message queued on ``sub`` (oldest first), at most ``limit``."""
-        messages = []
-        try:
-            with sub.handle:
-                take = sub.handle.take_message
-                while len(messages) < limit:
-                    taken = take(sub.msg_type, sub.raw)
-                    if taken is None:
-                        break
-                    messages.append(taken[0])
-        except InvalidHandle:  # destroyed during shutdown
-            pass
-        return messages
+        return [message for message, _ in InputReader.take_all_received(sub, limit)]
 
     @staticmethod
     def take_all_received(sub: PolledSubscription, limit: int = 10_000) -> list[tuple]:

@@ -28,17 +28,17 @@ published. ``rod_steps`` (default 32) sets the worker's RK4 steps per segment.
 """
 from __future__ import annotations
 
-import math
 import threading
 import time
 
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import ParameterType
 
 from contwrench_ros.nodes.diagnostics import DurationStats, RateMeter
 from contwrench_ros.nodes.messages import fill_wrench, wrench_to_msg
 from contwrench_ros.nodes.polling import LoopThread
+from contwrench_ros.nodes.runner import declare_double, descriptor
 from contwrench_ros.online_rod import ONLINE_STEPS, RodResult, RodWorker, RodWorkerError, correction
 from contwrench_ros.pairing import ReasonCounter
 
@@ -65,7 +65,7 @@ class RodPublisher:
         self.worker_errors = 0
         self.solve = DurationStats()  # the worker's time per sample [ns]
         self.latency = DurationStats()  # offer to publication of wrench_rod [ns]
-        self.meter = RateMeter(0)
+        self.meter = RateMeter(time.monotonic_ns())
         self._lock = threading.Lock()
         self._correction: tuple[int, np.ndarray] | None = None  # (sample stamp ns, dW)
         self._previous: tuple[int, np.ndarray] | None = None  # the correction before it
@@ -87,20 +87,14 @@ class RodPublisher:
     @classmethod
     def declare(cls, node, robot, frame_id: str, qos, options: dict, max_force: float,
                 max_torque: float) -> "RodPublisher":
-        """Declare ``rod_rate`` and ``rod_timeout`` on ``node`` (read only)."""
-        def double(name: str, default: float, text: str, hi: float) -> float:
-            d = ParameterDescriptor(description=text, type=ParameterType.PARAMETER_DOUBLE, read_only=True,
-                                    floating_point_range=[FloatingPointRange(from_value=0.0, to_value=hi)])
-            return float(node.declare_parameter(name, default, d).value)
-
-        rate = double("rod_rate", 0.0, "rate of the rod-model wrench (wrench_rod, wrench_rod_correction, "
-                      "wrench_corrected) [Hz]; 0 = off", MAX_ROD_RATE)
-        timeout = double("rod_timeout", 0.25, "wrench_corrected uses a rod correction at most this much "
-                         "older than the sample it corrects [s]", 60.0)
-        steps = int(node.declare_parameter("rod_steps", ONLINE_STEPS, ParameterDescriptor(
-            description="RK4 steps per segment of the rod worker's shooting", read_only=True,
-            type=ParameterType.PARAMETER_INTEGER,
-            integer_range=[IntegerRange(from_value=4, to_value=1024, step=1)])).value)
+        """Declare ``rod_rate``, ``rod_timeout`` and ``rod_steps`` on ``node`` (read only)."""
+        rate = declare_double(node, "rod_rate", 0.0, "rate of the rod-model wrench (wrench_rod, "
+                              "wrench_rod_correction, wrench_corrected) [Hz]; 0 = off", MAX_ROD_RATE)
+        timeout = declare_double(node, "rod_timeout", 0.25, "wrench_corrected uses a rod correction at "
+                                 "most this much older than the sample it corrects [s]", 60.0)
+        steps = int(node.declare_parameter("rod_steps", ONLINE_STEPS, descriptor(
+            "RK4 steps per segment of the rod worker's shooting", ParameterType.PARAMETER_INTEGER,
+            bounds=(4, 1024), integer=True)).value)
         if rate > 0.0 and robot.model != "constant_curvature":
             raise ValueError(f"rod_rate: the rod corrects the constant-curvature stream; this estimator's "
                              f"model is already {robot.model!r} (set rod_rate 0)")

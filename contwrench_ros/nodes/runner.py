@@ -28,6 +28,7 @@ import threading
 from typing import Callable
 
 import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
@@ -37,6 +38,25 @@ CONFIGURATION_ERRORS: tuple[type[BaseException], ...] = (
     ValueError, InvalidParameterTypeException, InvalidParameterValueException)
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 SPIN_PERIOD = 0.1  # s: the executor wakes at least this often to see a stop signal
+
+
+def descriptor(description: str, kind: int, read_only: bool = True,
+               bounds: tuple[float, float] | None = None, integer: bool = False) -> ParameterDescriptor:
+    """A parameter's descriptor: its text, type, read-only flag and, with ``bounds``, its range."""
+    d = ParameterDescriptor(description=description, type=kind, read_only=read_only)
+    if bounds is not None:
+        if integer:
+            d.integer_range = [IntegerRange(from_value=bounds[0], to_value=bounds[1], step=1)]
+        else:
+            d.floating_point_range = [FloatingPointRange(from_value=bounds[0],
+                                                         to_value=bounds[1], step=0.0)]
+    return d
+
+
+def declare_double(node: Node, name: str, default: float, description: str, upper: float) -> float:
+    """Declare a read-only double parameter in [0, ``upper``] on ``node``; its value."""
+    return float(node.declare_parameter(name, float(default), descriptor(
+        description, ParameterType.PARAMETER_DOUBLE, bounds=(0.0, upper))).value)
 
 
 class UnknownParameterError(ValueError):

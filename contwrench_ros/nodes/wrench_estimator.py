@@ -38,8 +38,7 @@ import time
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
+from rcl_interfaces.msg import ParameterType, SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile
 from rclpy.serialization import deserialize_message
@@ -55,7 +54,7 @@ from contwrench_ros.nodes.rod_messages import RodPublisher
 from contwrench_ros.nodes.diagnostics import (LEVEL_NAMES, DurationStats, RateMeter, WarnThrottle,
                                               estimator_level, make_array, make_status)
 from contwrench_ros.nodes.polling import InputReader, LoopThread, sensor_data_qos
-from contwrench_ros.nodes.runner import exit_with, run_node
+from contwrench_ros.nodes.runner import descriptor, exit_with, run_node
 from contwrench_ros.nodes.messages import (MessageError, NameOrder, fill_wrench, stamp_to_ns,
                                            wrench_to_msg)
 from contwrench_ros.pairing import (ACCEPTED, TIME_JUMP, LowPassFilter, Pairing, ReasonCounter,
@@ -118,19 +117,6 @@ MAX_PLAUSIBLE_STAMP_AGE_NS = 1_000_000_000
 _LIVE = ('filter_cutoff', 'chi_warning_threshold', 'max_wrench_force', 'max_wrench_torque')
 
 
-def _descriptor(description: str, kind: int, read_only: bool = True,
-                bounds: tuple[float, float] | None = None, integer: bool = False
-                ) -> ParameterDescriptor:
-    d = ParameterDescriptor(description=description, type=kind, read_only=read_only)
-    if bounds is not None:
-        if integer:
-            d.integer_range = [IntegerRange(from_value=bounds[0], to_value=bounds[1], step=1)]
-        else:
-            d.floating_point_range = [FloatingPointRange(from_value=bounds[0],
-                                                         to_value=bounds[1], step=0.0)]
-    return d
-
-
 def _vector_parameter(value, size: int, name: str) -> np.ndarray:
     arr = np.asarray(list(value), dtype=float)
     if arr.shape != (size,) or not np.isfinite(arr).all():
@@ -153,10 +139,10 @@ class WrenchEstimatorNode(Node):
         super().__init__(NODE_NAME)
         S, SA, DA = (ParameterType.PARAMETER_STRING, ParameterType.PARAMETER_STRING_ARRAY,
                      ParameterType.PARAMETER_DOUBLE_ARRAY)
-        robot_file = self.declare_parameter('robot_file', '', _descriptor(
+        robot_file = self.declare_parameter('robot_file', '', descriptor(
             "robot description YAML; '' = the installed Table II preset", S)).value
         self.robot = load_robot(robot_file or preset_path())
-        model = self.declare_parameter('model', '', _descriptor(
+        model = self.declare_parameter('model', '', descriptor(
             "mechanics model that estimates: '' = the robot description's model: "
             f"(constant_curvature unless it says otherwise); one of {', '.join(sorted(MODELS))}",
             S)).value
@@ -165,7 +151,7 @@ class WrenchEstimatorNode(Node):
             self.robot = self.robot.replace(model=model)
         self.model = get_model(self.robot.model)
         p = {}
-        p['frame_id'] = self.declare_parameter('frame_id', 'b1', _descriptor(
+        p['frame_id'] = self.declare_parameter('frame_id', 'b1', descriptor(
             'frame_id of wrench, wrench_filtered and tare_offset: {b1}, the base disk '
             'frame of segment 1', S)).value
         # An empty list (``[]`` in a parameter file, read by rcl as "not set") means
@@ -178,30 +164,30 @@ class WrenchEstimatorNode(Node):
                  'names in configuration, canonical order theta_1, delta_1, ..')):
             given = self._parameter_overrides.get(key)
             p[key] = list(self.declare_parameter(
-                key, list(names), _descriptor(f"{what}; [] = the robot's names", SA),
+                key, list(names), descriptor(f"{what}; [] = the robot's names", SA),
                 ignore_override=given is not None and not given.value).value)
-        p['prior'] = self.declare_parameter('prior', 'min_norm', _descriptor(
+        p['prior'] = self.declare_parameter('prior', 'min_norm', descriptor(
             'null-space prior where J_nx^T is rank deficient: ' + ', '.join(PRIORS), S)).value
-        p['tool_offset'] = self.declare_parameter('tool_offset', [0.0, 0.0, 0.0], _descriptor(
+        p['tool_offset'] = self.declare_parameter('tool_offset', [0.0, 0.0, 0.0], descriptor(
             'wrench reference point in the distal end-disk frame [m]; zeros = end disk',
             DA)).value
         p['force_direction'] = self.declare_parameter(
-            'force_direction', [0.0, 0.0, 1.0], _descriptor(
+            'force_direction', [0.0, 0.0, 1.0], descriptor(
                 "unit force direction in {b1} for prior 'direction'", DA)).value
         p['configuration_source'] = self.declare_parameter(
-            'configuration_source', 'topic', _descriptor(
+            'configuration_source', 'topic', descriptor(
                 "'topic': psi from configuration; 'joint_positions': psi from the q in "
                 'joint_forces.position', S)).value
         p['output_age_reference'] = self.declare_parameter(
-            'output_age_reference', 'stamp', _descriptor(
+            'output_age_reference', 'stamp', descriptor(
                 "what max_output_age measures from: 'stamp' = the older of the joint-force "
                 "sample's header stamp (when it is on this node's clock: 0 to 1 s old) and its "
                 "reception; 'reception' = its reception by this process only", S)).value
-        p['tare_samples'] = self.declare_parameter('tare_samples', 100, _descriptor(
+        p['tare_samples'] = self.declare_parameter('tare_samples', 100, descriptor(
             'number of estimates ~/tare averages', ParameterType.PARAMETER_INTEGER,
             read_only=False, bounds=(1, 100000), integer=True)).value
         for name, (default, description, bounds, read_only) in _DOUBLES.items():
-            p[name] = self.declare_parameter(name, default, _descriptor(
+            p[name] = self.declare_parameter(name, default, descriptor(
                 description, ParameterType.PARAMETER_DOUBLE, read_only, bounds)).value
 
         if p['prior'] not in PRIORS:

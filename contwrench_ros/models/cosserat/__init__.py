@@ -23,6 +23,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from ... import parallel
+from ...linalg import unit_direction
 from ...robot import Robot
 from ..base import Model
 from .inverse import PRIORS, solve_inverse
@@ -304,15 +305,7 @@ class CosseratModel(Model):
         if not rcond > 0.0:
             raise ValueError(f"rcond: must be > 0, got {rcond}")
         steps = _steps(steps)
-        u = None
-        if prior == "direction":
-            if direction is None:
-                raise ValueError("direction: the 'direction' prior needs a force direction")
-            u = np.asarray(direction, float).reshape(3)
-            norm = float(np.linalg.norm(u))
-            if not math.isfinite(norm) or norm == 0.0:
-                raise ValueError(f"direction: must be a finite nonzero vector, got {list(u)}")
-            u = u / norm
+        u = unit_direction(direction) if prior == "direction" else None
         if tool_offset is not None:
             tool_offset = np.asarray(tool_offset, float).reshape(3)
             if not np.isfinite(tool_offset).all():
