@@ -25,10 +25,10 @@ import time
 
 import numpy as np
 
-from contwrench_ros.estimation import estimate_wrench
+from contwrench_ros.estimation.estimator import estimate_wrench
 from contwrench_ros.models.cosserat import MODEL, section_table
-from contwrench_ros.robot import RodSection, load_preset, robot_from_dict, robot_to_dict
-from contwrench_ros.statics import joint_forces_for_wrench
+from contwrench_ros.core.robot import RodSection, load_preset, robot_from_dict, robot_to_dict
+from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
 
 
 def first_segments(robot, n):

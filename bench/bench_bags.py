@@ -1,10 +1,10 @@
-"""Throughput of contwrench_ros.bags for a 100,000-message JointState bag.
+"""Throughput of contwrench_ros.io.bags for a 100,000-message JointState bag.
 
 Run:  python bench/bench_bags.py [--messages N] [--storage mcap|sqlite3|both]
 
 Writes N ``/joint_forces`` messages (9 efforts + 9 positions, names) with
-:func:`contwrench_ros.bags.write_bag`, reads them back with
-:func:`contwrench_ros.bags.read_bag`, and prints messages per second. As a
+:func:`contwrench_ros.io.bags.write_bag`, reads them back with
+:func:`contwrench_ros.io.bags.read_bag`, and prints messages per second. As a
 baseline measured in the same run, the same bag is also written and read
 with bare rosbags calls (serialize/deserialize per message, no arrays, no
 checks); the ratio shows what this module's bookkeeping costs.
@@ -24,7 +24,7 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from contwrench_ros.bags import JOINT_STATE, JointStateSeries, read_bag, write_bag  # noqa: E402
+from contwrench_ros.io.bags import JOINT_STATE, JointStateSeries, read_bag, write_bag  # noqa: E402
 
 NAMES = tuple(f'seg{s}_b{b}' for s in (1, 2, 3) for b in (1, 2, 3))
 TS = get_typestore(Stores.ROS2_JAZZY)

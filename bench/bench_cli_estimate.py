@@ -28,8 +28,8 @@ import numpy as np
 
 
 def _lines(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    from contwrench_ros.robot import load_preset
-    from contwrench_ros.statics import joint_forces_for_wrench
+    from contwrench_ros.core.robot import load_preset
+    from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
 
     robot = load_preset()
     rng = np.random.default_rng(seed)
@@ -45,8 +45,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--lines", type=int, default=100_000, help="JSON lines (default 100000)")
     parser.add_argument("--rounds", type=int, default=2, help="runs of the command, best kept (default 2)")
     args = parser.parse_args(argv)
-    from contwrench_ros.estimation import estimate_wrench
-    from contwrench_ros.robot import load_preset
+    from contwrench_ros.estimation.estimator import estimate_wrench
+    from contwrench_ros.core.robot import load_preset
 
     psi, tau = _lines(args.lines)
     robot = load_preset()

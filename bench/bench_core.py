@@ -21,7 +21,7 @@ Measures, in one run, on the Table II three-segment robot:
   (target: at most 1.30x the estimate), and with configuration noise (4n
   extra estimates by finite differences; reported, no target);
 * batch throughput for N samples (default 100,000) in one call, best of a
-  few repetitions, with the helper processes of :mod:`contwrench_ros.parallel`
+  few repetitions, with the helper processes of :mod:`contwrench_ros.core.parallel`
   (started and ready first; their start-up time is printed apart), and the
   same in one process (``CONTWRENCH_WORKERS=1``).
 
@@ -45,12 +45,12 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # paper_literal, also under python -P
 import paper_literal  # noqa: E402
 
-from contwrench_ros import parallel  # noqa: E402
-from contwrench_ros.covariance import estimate_with_covariance  # noqa: E402
-from contwrench_ros.estimation import estimate_wrench  # noqa: E402
-from contwrench_ros.kinematics import THETA_0, pose_components  # noqa: E402
-from contwrench_ros.robot import load_preset  # noqa: E402
-from contwrench_ros.statics import joint_forces_for_wrench, pose_energy  # noqa: E402
+from contwrench_ros.core import parallel  # noqa: E402
+from contwrench_ros.estimation.covariance import estimate_with_covariance  # noqa: E402
+from contwrench_ros.estimation.estimator import estimate_wrench  # noqa: E402
+from contwrench_ros.models.constant_curvature.kinematics import THETA_0, pose_components  # noqa: E402
+from contwrench_ros.core.robot import load_preset  # noqa: E402
+from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench, pose_energy  # noqa: E402
 
 
 def random_poses(robot, count: int, rng: np.random.Generator) -> np.ndarray:

@@ -30,9 +30,9 @@ import time
 
 import numpy as np
 
-from contwrench_ros.estimation import estimate_wrench
+from contwrench_ros.estimation.estimator import estimate_wrench
 from contwrench_ros.models.cosserat import MODEL, ode
-from contwrench_ros.robot import load_preset
+from contwrench_ros.core.robot import load_preset
 
 TARGETS = {"cold": ("<= 50 ms", lambda t: t <= 0.050), "forward": ("<= 5 ms/sample", lambda t: t <= 0.005),
            "estimate1": ("", None), "batch": (">= 100 samples/s", lambda t: t <= 0.010)}
@@ -107,7 +107,7 @@ def compile_times() -> tuple[float, float]:
     """First forward solve in a fresh process: with an empty numba cache, then with the filled one [s]."""
     code = ("import time; t0 = time.perf_counter()\n"
             "from contwrench_ros.models.cosserat import MODEL, ode\n"
-            "from contwrench_ros.robot import load_preset\n"
+            "from contwrench_ros.core.robot import load_preset\n"
             "r = load_preset(); t1 = time.perf_counter()\n"
             "MODEL.forward(r, [-1.0, 0.5, 0.5, 0.3, -0.6, 0.3, -0.2, -0.2, 0.4])\n"
             "assert ode.jit_enabled()\n"

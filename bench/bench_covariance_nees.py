@@ -30,10 +30,10 @@ import sys
 import numpy as np
 from scipy.stats import chi2
 
-from contwrench_ros.covariance import estimate_with_covariance, nees
-from contwrench_ros.kinematics import THETA_0
-from contwrench_ros.robot import load_preset
-from contwrench_ros.statics import joint_forces_for_wrench
+from contwrench_ros.estimation.covariance import estimate_with_covariance, nees
+from contwrench_ros.models.constant_curvature.kinematics import THETA_0
+from contwrench_ros.core.robot import load_preset
+from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
 
 
 def draws(robot, count: int, rng: np.random.Generator):

@@ -40,8 +40,8 @@ from scipy.linalg.lapack import dgesv
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # bench_core, also under python -P
 from bench_core import best_batch_time, random_poses  # noqa: E402
 
-from contwrench_ros.estimation import estimate_wrench  # noqa: E402
-from contwrench_ros.robot import load_preset  # noqa: E402
+from contwrench_ros.estimation.estimator import estimate_wrench  # noqa: E402
+from contwrench_ros.core.robot import load_preset  # noqa: E402
 from contwrench_ros.models.constant_curvature._one_sample import system_one  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent

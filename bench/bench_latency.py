@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 from contwrench_ros.nodes.polling import InputReader, sensor_data_qos
-from contwrench_ros.processes import stop_process_group
+from contwrench_ros.core.processes import stop_process_group
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -175,9 +175,9 @@ def measure(command: list[str], out_topic: str, out_type, seconds: float, rate: 
     """Start ``command``, drive it from a publisher process, time its ``out_topic``."""
     import rclpy
 
-    from contwrench_ros.kinematics import joint_values
-    from contwrench_ros.robot import load_preset
-    from contwrench_ros.statics import joint_forces_for_wrench
+    from contwrench_ros.models.constant_curvature.kinematics import joint_values
+    from contwrench_ros.core.robot import load_preset
+    from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
 
     robot = load_preset('xu_simaan_2010')
     psi = np.array([np.pi / 2 - 0.5, 0.3, np.pi / 2 - 0.4, 1.0, np.pi / 2 - 0.6, 2.0])

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from contwrench_ros.processes import install_prefix
+from contwrench_ros.core.processes import install_prefix
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_soak import cdr_stamp_ns, start_node, stop_node  # noqa: E402

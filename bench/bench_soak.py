@@ -49,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from contwrench_ros.processes import InstallNotFound, executable, install_prefix, \
+from contwrench_ros.core.processes import InstallNotFound, executable, install_prefix, \
     stop_process_group
 
 NODES = ('load_cell_sim', 'wrench_estimator', 'haptic_bridge')

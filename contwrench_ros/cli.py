@@ -45,13 +45,13 @@ def load_robot_argument(args: argparse.Namespace):
 
     CommandError on failure, naming the file or listing the models.
     """
-    from .robot import RobotDescriptionError, load_preset, load_robot
+    from contwrench_ros.core.robot import RobotDescriptionError, load_preset, load_robot
 
     try:
         robot = load_preset() if args.robot is None else load_robot(args.robot)
     except RobotDescriptionError as exc:
         raise CommandError(str(exc)) from None
-    from .models import MODELS
+    from contwrench_ros.models import MODELS
 
     name = getattr(args, "model", None)
     if name is not None:

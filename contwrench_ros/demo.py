@@ -34,7 +34,7 @@ from typing import Sequence
 
 import numpy as np
 
-from contwrench_ros.processes import PACKAGE, InstallNotFound, install_prefix, stop_process_group
+from contwrench_ros.core.processes import PACKAGE, InstallNotFound, install_prefix, stop_process_group
 
 NODES = ("load_cell_sim", "wrench_estimator", "haptic_bridge")
 NS_PER_S = 1_000_000_000

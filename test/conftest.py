@@ -65,7 +65,7 @@ from typing import Any
 
 import pytest
 
-from contwrench_ros.processes import stop_process_group
+from contwrench_ros.core.processes import stop_process_group
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = "contwrench_ros"

@@ -1,4 +1,4 @@
-"""Tests of contwrench_ros.bags: rosbag2 round trips, rejection, errors, streaming."""
+"""Tests of contwrench_ros.io.bags: rosbag2 round trips, rejection, errors, streaming."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import yaml
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from contwrench_ros import bags
-from contwrench_ros.bags import (
+from contwrench_ros.io import bags
+from contwrench_ros.io.bags import (
     BagError,
     JointStateSeries,
     ScalarSeries,

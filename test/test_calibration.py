@@ -6,10 +6,10 @@ import sys
 import numpy as np
 import pytest
 
-from contwrench_ros.calibration import apply_parameters, calibrate, nominal_parameters
-from contwrench_ros.estimation import performance_index
-from contwrench_ros.robot import load_preset, load_robot, save_robot
-from contwrench_ros.statics import joint_forces_for_wrench
+from contwrench_ros.research.calibration import apply_parameters, calibrate, nominal_parameters
+from contwrench_ros.estimation.estimator import performance_index
+from contwrench_ros.core.robot import load_preset, load_robot, save_robot
+from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
 
 SIGMA = 0.005
 ALL = ("kappa", "theta_c", "stiffness_scale", "bias")
@@ -98,7 +98,7 @@ def test_calibrate_command_on_a_synth_bag(tmp_path):
 
 
 def test_calibration_scenario_holds_near_singular_poses_and_known_wrenches():
-    from contwrench_ros.calibration import calibration_scenario
+    from contwrench_ros.research.calibration import calibration_scenario
 
     robot = load_preset()
     sc = calibration_scenario(robot, rate=100.0, seed=4)
@@ -122,7 +122,7 @@ def test_calibrate_command_errors(tmp_path):
 
 
 def _lab(seed, poses=150, samples=3):
-    from contwrench_ros.lab_recordings import lab_calibration_recording, lab_truth
+    from contwrench_ros.sim.lab_recordings import lab_calibration_recording, lab_truth
 
     nominal = _nominal()
     truth, bias = lab_truth(nominal, seed)  # the data come from this robot, not from the one fitted
@@ -138,7 +138,7 @@ def test_lab_unloaded_recording_with_per_pose_preload(seed):
     Data: lab_truth robot (kappa 1.03-1.15, theta_c 0.05-0.25 rad, biases ~30 mN), per-pose preload
     +-1 N per segment, 3 mN noise, 400 poses x 10 samples; fitted from kappa = 1, theta_c = 0.
     """
-    from contwrench_ros.calibration import validation_errors
+    from contwrench_ros.research.calibration import validation_errors
 
     nominal, truth, bias, cal, val = _lab(seed, poses=400, samples=10)
     common = cal.tau_true.reshape(-1, 3, 3).mean(axis=2)            # per sample and segment
@@ -156,7 +156,7 @@ def test_lab_unloaded_recording_with_per_pose_preload(seed):
 
 def test_fit_reaches_the_likelihood_minimum_and_theta_c_is_seen():
     """The weights follow the trial parameters (Cholesky of sigma^2 J_nq^T J_nq at each trial)."""
-    from contwrench_ros.calibration import _whitened_terms
+    from contwrench_ros.research.calibration import _whitened_terms
 
     nominal, truth, bias, cal, _ = _lab(0, poses=100)
     res = calibrate(nominal, cal.psi, cal.tau, None, sigma=0.003)
@@ -185,7 +185,7 @@ def test_scale_prior_and_bad_priors():
 
 
 def test_calibrate_command_validate_on_lab_bags(tmp_path):
-    from contwrench_ros.bags import write_bag
+    from contwrench_ros.io.bags import write_bag
     from contwrench_ros.commands.synth import scenario_series
 
     nominal, truth, bias, cal, val = _lab(3, poses=300, samples=5)
@@ -204,7 +204,7 @@ def test_calibrate_command_validate_on_lab_bags(tmp_path):
 
 
 def test_lab_recordings_command_writes_a_calibration_set(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "contwrench_ros.lab_recordings", "calibration", "--out",
+    out = subprocess.run([sys.executable, "-m", "contwrench_ros.sim.lab_recordings", "calibration", "--out",
                           str(tmp_path), "--poses", "40", "--samples-per-pose", "3", "--loaded-poses", "20"],
                          check=True, capture_output=True, text=True).stdout
     assert "unloaded (120 samples, 40 poses)" in out

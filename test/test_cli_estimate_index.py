@@ -15,9 +15,9 @@ import pytest
 import yaml
 
 import contwrench_ros
-from contwrench_ros.estimation import estimate_wrench, performance_index
-from contwrench_ros.robot import load_preset, preset_path, robot_to_dict
-from contwrench_ros.statics import joint_forces_for_wrench
+from contwrench_ros.estimation.estimator import estimate_wrench, performance_index
+from contwrench_ros.core.robot import load_preset, preset_path, robot_to_dict
+from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
 
 IMPORT_ROOT = Path(contwrench_ros.__file__).resolve().parents[1]
 SUMMARY = re.compile(r"read (\d+) lines: (\d+) estimated, (\d+) rejected")

@@ -8,10 +8,10 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from contwrench_ros.estimation import PRIORS, estimate_wrench, performance_index
-from contwrench_ros.kinematics import THETA_0, jacobian_q, jacobian_x
-from contwrench_ros.robot import robot_from_dict
-from contwrench_ros.statics import energy_gradient, joint_forces_for_wrench
+from contwrench_ros.estimation.estimator import PRIORS, estimate_wrench, performance_index
+from contwrench_ros.models.constant_curvature.kinematics import THETA_0, jacobian_q, jacobian_x
+from contwrench_ros.core.robot import robot_from_dict
+from contwrench_ros.models.constant_curvature.statics import energy_gradient, joint_forces_for_wrench
 from test_estimation import agreement, chi_agreement
 
 

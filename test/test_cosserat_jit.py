@@ -22,7 +22,7 @@ pytest.importorskip("numba")
 from contwrench_ros.models.cosserat import MODEL, ode  # noqa: E402
 from contwrench_ros.models.cosserat.section import rod_sections  # noqa: E402
 from contwrench_ros.models.cosserat.shooting import base_columns, jacobian_pass, straight_guess  # noqa: E402
-from contwrench_ros.robot import load_preset, robot_from_dict, robot_to_dict, simple_robot  # noqa: E402
+from contwrench_ros.core.robot import load_preset, robot_from_dict, robot_to_dict, simple_robot  # noqa: E402
 
 PRESET = load_preset()
 TAU = np.array([-1.0, 0.5, 0.5, 0.3, -0.6, 0.3, -0.2, -0.2, 0.4, 0.1, -0.05, -0.05])
@@ -136,7 +136,7 @@ def test_without_numba_the_model_runs_on_numpy_and_says_so_once():
         "sys.modules['numba'] = None\n"  # import numba now fails
         "logging.basicConfig(level=logging.WARNING)\n"
         "from contwrench_ros.models.cosserat import MODEL, ode\n"
-        "from contwrench_ros.robot import load_preset, robot_from_dict, robot_to_dict\n"
+        "from contwrench_ros.core.robot import load_preset, robot_from_dict, robot_to_dict\n"
         "d = robot_to_dict(load_preset()); d['segments'] = d['segments'][:1]\n"
         "r = robot_from_dict(d)\n"
         "a = MODEL.forward(r, [-0.5, 0.2, 0.3], [0.05, 0, 0, 0, 0, 0], steps=8)\n"

@@ -15,7 +15,7 @@ from contwrench_ros.models import get_model
 from contwrench_ros.models.cosserat import MODEL, section_table
 from contwrench_ros.models.cosserat.ode import shoot
 from contwrench_ros.models.cosserat.section import rod_sections
-from contwrench_ros.robot import RobotDescriptionError, RodSection, load_preset, robot_from_dict, robot_to_dict
+from contwrench_ros.core.robot import RobotDescriptionError, RodSection, load_preset, robot_from_dict, robot_to_dict
 
 BETA = 2 * math.pi / 3
 PRESET = load_preset()
@@ -155,8 +155,8 @@ def test_maxwell_betti_tip_compliance_is_symmetric():
 
 
 def test_agrees_with_constant_curvature_for_stiff_torsion_and_small_loads():
-    from contwrench_ros.estimation import estimate_wrench
-    from contwrench_ros.statics import joint_forces_for_wrench
+    from contwrench_ros.estimation.estimator import estimate_wrench
+    from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
 
     cc = PRESET.replace(nested_backbone_energy=True)
     d = robot_to_dict(cc)
@@ -290,7 +290,7 @@ def test_shape_follows_the_solution():
 
 
 def test_four_segments_least_squares_and_a_batch_stream():
-    from contwrench_ros.robot import simple_robot
+    from contwrench_ros.core.robot import simple_robot
 
     robot = simple_robot([0.03, 0.03, 0.025, 0.02])
     tau = np.array([-0.6, 0.3, 0.3, 0.2, -0.4, 0.2, 0.1, 0.1, -0.2, -0.1, 0.05, 0.05])
@@ -307,7 +307,7 @@ def test_four_segments_least_squares_and_a_batch_stream():
 
 def test_a_large_rod_batch_is_split_between_helper_processes_with_the_same_results(monkeypatch):
     """Issue 14: large offline batches use the helper processes, as constant curvature does."""
-    from contwrench_ros import parallel
+    from contwrench_ros.core import parallel
     from contwrench_ros.models import cosserat as cosserat_package
 
     if parallel.process_count() < 2:

@@ -1,4 +1,4 @@
-"""The wrench covariance (contwrench_ros.covariance): the linear map, the finite differences, the checks.
+"""The wrench covariance (contwrench_ros.estimation.covariance): the linear map, the finite differences, the checks.
 
 The Monte-Carlo consistency (NEES) tests are in test_covariance_nees.py.
 """
@@ -7,12 +7,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from contwrench_ros.covariance import (CONFIGURATION_STEP, estimate_with_covariance, noise_covariance)
-from contwrench_ros.estimation import estimate_wrench
-from contwrench_ros.kinematics import THETA_0
+from contwrench_ros.estimation.covariance import (CONFIGURATION_STEP, estimate_with_covariance, noise_covariance)
+from contwrench_ros.estimation.estimator import estimate_wrench
+from contwrench_ros.models.constant_curvature.kinematics import THETA_0
 from contwrench_ros.models import get_model
 from contwrench_ros.models.base import Model
-from contwrench_ros.robot import load_preset, simple_robot
+from contwrench_ros.core.robot import load_preset, simple_robot
 
 
 @pytest.fixture(scope="module")

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from contwrench_ros.bags import read_bag
+from contwrench_ros.io.bags import read_bag
 from contwrench_ros.cli import main as cli_main
-from contwrench_ros.covariance import estimate_with_covariance, nees
-from contwrench_ros.kinematics import THETA_0
-from contwrench_ros.robot import load_preset
+from contwrench_ros.estimation.covariance import estimate_with_covariance, nees
+from contwrench_ros.models.constant_curvature.kinematics import THETA_0
+from contwrench_ros.core.robot import load_preset
 
 ROBOT = load_preset("xu_simaan_2010")
 PSI = [1.0, 0.3, 0.9, -1.0, 1.2, 2.0]

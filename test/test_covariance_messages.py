@@ -11,11 +11,11 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
-from contwrench_ros.covariance import estimate_with_covariance
-from contwrench_ros.kinematics import THETA_0
+from contwrench_ros.estimation.covariance import estimate_with_covariance
+from contwrench_ros.models.constant_curvature.kinematics import THETA_0
 from contwrench_ros.nodes.covariance_messages import (CovariancePublisher, covariance_to_msg, fill_covariance,
                                                       stddev_to_msg)
-from contwrench_ros.robot import load_preset
+from contwrench_ros.core.robot import load_preset
 
 ROBOT = load_preset()
 PSI = [1.0, 0.3, 0.9, -1.0, 1.2, 2.0]

@@ -23,11 +23,11 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from contwrench_ros.covariance import estimate_with_covariance, nees
-from contwrench_ros.estimation import estimate_wrench
-from contwrench_ros.kinematics import THETA_0
-from contwrench_ros.robot import load_preset, simple_robot
-from contwrench_ros.statics import joint_forces_for_wrench
+from contwrench_ros.estimation.covariance import estimate_with_covariance, nees
+from contwrench_ros.estimation.estimator import estimate_wrench
+from contwrench_ros.models.constant_curvature.kinematics import THETA_0
+from contwrench_ros.core.robot import load_preset, simple_robot
+from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 import bench_covariance_nees as mc  # noqa: E402  (the benchmark's data: the same draws, more of them)

@@ -50,7 +50,7 @@ def test_index_prints_the_bare_number_docs_cli_shows():
 
 def test_palpation_bag_error_comes_from_its_large_chi_samples(tmp_path):
     """docs/cli.md, 'Large chi': 92 samples above chi 5 carry the 417 mN; the rest have a few mN."""
-    from contwrench_ros.bags import read_bag
+    from contwrench_ros.io.bags import read_bag
 
     out = subprocess.run(CLI + ["process", str(BAGS / "palpation"), "--out", str(tmp_path / "palp"), "--csv"],
                          capture_output=True, text=True, check=True).stdout

@@ -7,10 +7,10 @@ import warnings
 import numpy as np
 import pytest
 
-from contwrench_ros.estimation import PRIORS, check_samples, estimate_wrench
-from contwrench_ros.kinematics import THETA_0, jacobian_x
-from contwrench_ros.robot import load_preset, simple_robot
-from contwrench_ros.statics import joint_forces_for_wrench
+from contwrench_ros.estimation.estimator import PRIORS, check_samples, estimate_wrench
+from contwrench_ros.models.constant_curvature.kinematics import THETA_0, jacobian_x
+from contwrench_ros.core.robot import load_preset, simple_robot
+from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
 
 
 def agreement(one) -> float:

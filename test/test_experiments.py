@@ -5,11 +5,11 @@ import sys
 import numpy as np
 import pytest
 
-from contwrench_ros.experiments import (DEFAULT_LOAD_CELL, GRAM_FORCE, PAPER_STATISTICS, TABLE3_ACTUAL,
+from contwrench_ros.research.experiments import (DEFAULT_LOAD_CELL, GRAM_FORCE, PAPER_STATISTICS, TABLE3_ACTUAL,
                                         TABLE3_SENSED, format_table, paper_error_statistics,
                                         run_experiment1)
-from contwrench_ros.robot import load_preset
-from contwrench_ros.scenarios import LoadCellModel
+from contwrench_ros.core.robot import load_preset
+from contwrench_ros.sim.scenarios import LoadCellModel
 
 
 def test_actual_rows_are_forces_at_a_probe_tip():

@@ -24,7 +24,7 @@ import time
 import numpy as np
 import pytest
 
-from contwrench_ros.robot import load_preset
+from contwrench_ros.core.robot import load_preset
 
 NS = 1_000_000_000
 ROBOT = load_preset("xu_simaan_2010")
@@ -132,7 +132,7 @@ def test_no_wrench_after_configuration_timeout(launch_node, ros_node):
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import JointState
 
-    from contwrench_ros.scenarios import build_scenario
+    from contwrench_ros.sim.scenarios import build_scenario
 
     config_timeout = 0.2
     graph = Graph(ros_node)
@@ -194,8 +194,8 @@ def test_no_wrench_after_configuration_timeout(launch_node, ros_node):
 @pytest.fixture
 def looped_bag(tmp_path):
     """2.5 s at 100 Hz of the 'fixed' scenario (one pose, load steps), stamps from 100 s."""
-    from contwrench_ros.bags import JointStateSeries, WrenchSeries, write_bag
-    from contwrench_ros.scenarios import build_scenario
+    from contwrench_ros.io.bags import JointStateSeries, WrenchSeries, write_bag
+    from contwrench_ros.sim.scenarios import build_scenario
 
     s = build_scenario("fixed", ROBOT, rate=100.0, duration=2.5)
     stamps = (100 * NS + np.arange(len(s)) * (NS // 100)).astype(np.int64)
@@ -216,7 +216,7 @@ def test_looped_bag_with_sim_time_jumping_back(launch_node, ros_node, looped_bag
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
 
-    from contwrench_ros.estimation import estimate_wrench
+    from contwrench_ros.estimation.estimator import estimate_wrench
 
     path, stamps, samples = looped_bag
     graph = Graph(ros_node)

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from contwrench_ros.haptics import (BridgeConfig, BridgeState, HapticBridge, apply_deadband,
+from contwrench_ros.online.haptics import (BridgeConfig, BridgeState, HapticBridge, apply_deadband,
                                     first_order_alpha, quaternion_to_matrix, rate_limit,
                                     saturate)
 

@@ -1,9 +1,9 @@
 """Damped-least-squares IK on tool position + probe direction."""
 import numpy as np
 
-from contwrench_ros.inverse_kinematics import canonical_configuration, solve_ik
-from contwrench_ros.kinematics import forward_kinematics
-from contwrench_ros.robot import load_preset
+from contwrench_ros.models.constant_curvature.inverse_kinematics import canonical_configuration, solve_ik
+from contwrench_ros.models.constant_curvature.kinematics import forward_kinematics
+from contwrench_ros.core.robot import load_preset
 
 PROBE = [0.0, 0.0, 0.025]
 

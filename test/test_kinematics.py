@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from contwrench_ros.kinematics import (
+from contwrench_ros.models.constant_curvature.kinematics import (
     BETA,
     THETA_0,
     backbone_points,
@@ -17,7 +17,7 @@ from contwrench_ros.kinematics import (
     jacobian_x,
     joint_values,
 )
-from contwrench_ros.robot import load_preset, simple_robot
+from contwrench_ros.core.robot import load_preset, simple_robot
 
 STEP = 1e-6
 NEAR_STRAIGHT = (1e-3, 1e-6, 0.0)

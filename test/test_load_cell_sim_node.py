@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from contwrench_ros.bags import read_bag
-from contwrench_ros.robot import load_preset
-from contwrench_ros.scenarios import LoadCellModel, build_scenario
+from contwrench_ros.io.bags import read_bag
+from contwrench_ros.core.robot import load_preset
+from contwrench_ros.sim.scenarios import LoadCellModel, build_scenario
 
 BAGS = Path(__file__).resolve().parents[1] / "bags"
 ROBOT = load_preset("xu_simaan_2010")

@@ -6,8 +6,8 @@ import sys
 import numpy as np
 
 from contwrench_ros.commands.map import one_segment_grid, palpation_index, ratio_curves, scale_lengths
-from contwrench_ros.estimation import performance_index
-from contwrench_ros.robot import load_preset
+from contwrench_ros.estimation.estimator import performance_index
+from contwrench_ros.core.robot import load_preset
 
 
 def test_chi_proportional_to_r_at_fixed_geometry_and_pose():
@@ -73,7 +73,7 @@ def test_map_in_mm_does_not_compare_with_the_papers_si_span(tmp_path):
 
 
 def test_contour_labels_have_enough_decimals_to_differ():
-    from contwrench_ros.plots import _contour_format
+    from contwrench_ros.research.plots import _contour_format
 
     for levels in ([0.0040, 0.0042, 0.0044], [0.16, 0.17, 0.18], [10.0, 20.0], [0.5, 1.0]):
         labels = [_contour_format(levels) % v for v in levels]
@@ -82,7 +82,7 @@ def test_contour_labels_have_enough_decimals_to_differ():
 
 
 def test_log_axis_only_for_data_spanning_more_than_a_factor_of_20():
-    from contwrench_ros.plots import _wants_log
+    from contwrench_ros.research.plots import _wants_log
 
     theta, curves = ratio_curves(load_preset(), [5, 30], 9)  # SI: chi 0.004 .. 0.006
     assert not _wants_log(list(curves.values()))
@@ -90,7 +90,7 @@ def test_log_axis_only_for_data_spanning_more_than_a_factor_of_20():
 
 
 def test_bar_panels_hold_one_unit_each_with_a_legend():
-    from contwrench_ros.plots import bars_figure
+    from contwrench_ros.research.plots import bars_figure
 
     series = {"fx [g]": np.ones(3), "fy [g]": -np.ones(3), "mx [mN m]": 2 * np.ones(3)}
     fig = bars_figure(["c1 15g", "c1 25g", "c2 15g"], series, ylabel="sensed - actual", title="sim",

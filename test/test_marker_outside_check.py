@@ -22,7 +22,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker, MarkerArray
 
-from contwrench_ros.robot import load_preset
+from contwrench_ros.core.robot import load_preset
 
 NS = 1_000_000_000
 ROBOT = load_preset()

@@ -135,7 +135,7 @@ def test_fill_wrench_overwrites_in_place():
 
 
 def test_bags_and_nodes_match_names_by_one_rule():
-    from contwrench_ros.bags import reorder
+    from contwrench_ros.io.bags import reorder
 
     canonical = ["seg1_b1", "seg1_b2", "seg1_b3"]
     given = ["seg1_b3", "seg1_b1", "seg1_b2"]

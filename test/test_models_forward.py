@@ -12,10 +12,10 @@ import sys
 import numpy as np
 import pytest
 
-from contwrench_ros.estimation import estimate_wrench
+from contwrench_ros.estimation.estimator import estimate_wrench
 from contwrench_ros.models import MODELS, Model, WrenchEstimate, ForwardSolution
-from contwrench_ros.robot import load_preset
-from contwrench_ros.scenarios import table3_pose
+from contwrench_ros.core.robot import load_preset
+from contwrench_ros.sim.scenarios import table3_pose
 
 ROBOT = load_preset()
 CC, ROD = MODELS.get("constant_curvature"), MODELS.get("cosserat")

@@ -188,7 +188,7 @@ def test_shipped_estimator_file_works_with_every_preset(preset, launch_node, ros
         timeout=10.0), launch_node.read_log(proc)
     assert proc.poll() is None
     # [] in the file: the parameters hold the robot's own names
-    from contwrench_ros.robot import load_robot
+    from contwrench_ros.core.robot import load_robot
     robot = load_robot(config / f"{preset}.yaml")
     names = get_parameters(ros_node, "/robot/wrench_estimator",
                            ["joint_names", "configuration_names"])

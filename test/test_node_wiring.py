@@ -2,7 +2,7 @@
 
 * ``wrench_estimator`` with ``joint_force_std`` publishes ``wrench_stddev``
   and ``wrench_covariance`` with the stamp of their ``wrench``, equal to the
-  core's :func:`contwrench_ros.covariance.estimate_with_covariance` (issue 15);
+  core's :func:`contwrench_ros.estimation.covariance.estimate_with_covariance` (issue 15);
 * ``model`` on the estimator and the simulator: an unknown name stops the
   node (exit 2) listing the models; the rod with joint-position input is
   refused with a reason (issue 12/13);
@@ -16,7 +16,7 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Float64, Float64MultiArray
 
-from contwrench_ros.covariance import estimate_with_covariance
+from contwrench_ros.estimation.covariance import estimate_with_covariance
 from test_wrench_estimator_node import PSI, ROBOT, TAU, Driver, start_estimator, stamp_ns, wrench_of
 
 STD = 0.02  # N, every load cell

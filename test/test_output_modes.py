@@ -52,7 +52,7 @@ def test_every_research_output_follows_the_umask(tmp_path, umask, mode):
 
 
 def test_atomic_write_helper_follows_the_umask_and_replaces(tmp_path):
-    from contwrench_ros.plots import write_csv
+    from contwrench_ros.research.plots import write_csv
 
     old = os.umask(0o027)
     try:

@@ -1,4 +1,4 @@
-"""Unit tests of contwrench_ros.pairing (no ROS): stamps, pairing, tare, filter."""
+"""Unit tests of contwrench_ros.online.pairing (no ROS): stamps, pairing, tare, filter."""
 from __future__ import annotations
 
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from contwrench_ros.pairing import (NS_PER_S, TIME_JUMP, ConfigurationBuffer, LowPassFilter,
+from contwrench_ros.online.pairing import (NS_PER_S, TIME_JUMP, ConfigurationBuffer, LowPassFilter,
                                     Pairing, ReasonCounter, StampGate, TareAverager,
                                     wrench_is_plausible)
 

@@ -5,9 +5,9 @@ import sys
 import numpy as np
 import pytest
 
-from contwrench_ros.palpation import Phantom, locate_nodule, palpation_scenario, stiffness_map
-from contwrench_ros.robot import load_preset
-from contwrench_ros.scenarios import PAPER_RESOLUTION, LoadCellModel
+from contwrench_ros.research.palpation import Phantom, locate_nodule, palpation_scenario, stiffness_map
+from contwrench_ros.core.robot import load_preset
+from contwrench_ros.sim.scenarios import PAPER_RESOLUTION, LoadCellModel
 
 
 def test_phantom_geometry_and_stiffness():
@@ -98,7 +98,7 @@ def lab_forms():
 
     The stiffness map is judged against the phantom's own stiffness, which the estimator never sees.
     """
-    from contwrench_ros.lab_recordings import lab_palpation_recording
+    from contwrench_ros.sim.lab_recordings import lab_palpation_recording
 
     robot, ph = load_preset(), Phantom()
     return {"approach": lab_palpation_recording(robot, ph, "approach", seed=3),
@@ -139,7 +139,7 @@ def test_pressed_points_back_to_back_are_not_one_point(lab_forms):
 
 
 def test_palpation_command_prints_what_it_assumed(tmp_path, lab_forms):
-    from contwrench_ros.bags import write_bag
+    from contwrench_ros.io.bags import write_bag
     from contwrench_ros.commands.synth import scenario_series
 
     write_bag(str(tmp_path / "bag"), scenario_series(lab_forms["pressed"], load_preset(), 1_000_000_000))

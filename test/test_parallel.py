@@ -1,4 +1,4 @@
-"""Large batches split between this process and real helper processes (contwrench_ros.parallel)."""
+"""Large batches split between this process and real helper processes (contwrench_ros.core.parallel)."""
 from __future__ import annotations
 
 import glob
@@ -16,10 +16,10 @@ import os
 import numpy as np
 import pytest
 
-from contwrench_ros import parallel
-from contwrench_ros.estimation import estimate_wrench
-from contwrench_ros.kinematics import THETA_0
-from contwrench_ros.robot import load_preset
+from contwrench_ros.core import parallel
+from contwrench_ros.estimation.estimator import estimate_wrench
+from contwrench_ros.models.constant_curvature.kinematics import THETA_0
+from contwrench_ros.core.robot import load_preset
 
 N = parallel.MIN_PARALLEL_ROWS + 8_000  # large enough for the helpers, small enough to be quick
 FIELDS = ("wrench", "chi", "rank", "cond", "residual", "valid", "reason")
@@ -98,7 +98,7 @@ def test_dead_helper_loses_no_rows(batch, helpers, monkeypatch, caplog):
     helpers[0].proc.kill()
     helpers[0].proc.wait()
     before = cpu_ticks(survivor.proc.pid)
-    with caplog.at_level(logging.WARNING, logger="contwrench_ros.parallel"):
+    with caplog.at_level(logging.WARNING, logger="contwrench_ros.core.parallel"):
         est = estimate_wrench(robot, psi, tau)  # the survivor and this process share the rows
     assert "exited" in caplog.text
     assert cpu_ticks(survivor.proc.pid) > before
@@ -116,7 +116,7 @@ def test_helper_dying_during_a_job_loses_no_rows(batch, helpers, monkeypatch, ca
             self.proc.wait()
 
     monkeypatch.setattr(parallel._Helper, "send", send_then_die)
-    with caplog.at_level(logging.WARNING, logger="contwrench_ros.parallel"):
+    with caplog.at_level(logging.WARNING, logger="contwrench_ros.core.parallel"):
         est = estimate_wrench(robot, psi, tau)
     assert "job failed" in caplog.text
     assert parallel._helpers == []  # both dropped
@@ -126,8 +126,8 @@ def test_helper_dying_during_a_job_loses_no_rows(batch, helpers, monkeypatch, ca
 
 def test_helper_error_is_reported_and_rows_run_here(batch, helpers, monkeypatch, caplog):
     robot, psi, tau = batch
-    monkeypatch.setattr(parallel, "_function_name", lambda func: "contwrench_ros.estimation:no_such_function")
-    with caplog.at_level(logging.WARNING, logger="contwrench_ros.parallel"):
+    monkeypatch.setattr(parallel, "_function_name", lambda func: "contwrench_ros.estimation.estimator:no_such_function")
+    with caplog.at_level(logging.WARNING, logger="contwrench_ros.core.parallel"):
         est = estimate_wrench(robot, psi, tau)
     assert "AttributeError" in caplog.text and "no_such_function" in caplog.text
     monkeypatch.undo()
@@ -174,7 +174,7 @@ def test_helpers_end_with_their_parent(tmp_path, how):
     script.write_text(textwrap.dedent("""
         import os, sys, time
         os.environ["CONTWRENCH_WORKERS"] = "2"
-        from contwrench_ros import parallel
+        from contwrench_ros.core import parallel
         assert parallel.start_helpers(wait=60.0) == 2
         print(" ".join(str(h.proc.pid) for h in parallel._helpers), flush=True)
         time.sleep(120)
@@ -222,7 +222,7 @@ def test_no_shared_memory_runs_the_share_here(batch, helpers, monkeypatch, tmp_p
     for h in helpers:
         h.buffer = np.empty(0)  # force a new buffer
     monkeypatch.setattr(parallel, "SHARED_MEMORY_DIR", str(tmp_path / "missing"))
-    with caplog.at_level(logging.WARNING, logger="contwrench_ros.parallel"):
+    with caplog.at_level(logging.WARNING, logger="contwrench_ros.core.parallel"):
         est = estimate_wrench(robot, psi, tau)
     assert "no file for shared rows" in caplog.text
     assert parallel._helpers == helpers and len(helpers) == 2  # the helpers are kept
@@ -245,7 +245,7 @@ def test_a_helper_dying_in_the_first_round_is_left_out_of_the_next(batch, helper
         send(self, message)
 
     monkeypatch.setattr(parallel._Helper, "send", counting_send)
-    with caplog.at_level(logging.WARNING, logger="contwrench_ros.parallel"):
+    with caplog.at_level(logging.WARNING, logger="contwrench_ros.core.parallel"):
         est = estimate_wrench(robot, psi, tau)
     assert sent.count(victim) == 1 and sent.count(survivor) == 4  # four rounds; the victim only in the first
     assert caplog.text.count(f"process {victim.proc.pid}") == 1

@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from contwrench_ros.estimation import error_bound, estimate_wrench, performance_index
-from contwrench_ros.kinematics import THETA_0, jacobian_q, jacobian_x
-from contwrench_ros.robot import load_preset, simple_robot
+from contwrench_ros.estimation.estimator import error_bound, estimate_wrench, performance_index
+from contwrench_ros.models.constant_curvature.kinematics import THETA_0, jacobian_q, jacobian_x
+from contwrench_ros.core.robot import load_preset, simple_robot
 
 PROBE = (0.0, 0.0, 0.025)  # the paper's 25 mm probe
 

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from contwrench_ros.bags import WrenchSeries, ScalarSeries, read_bag, write_bag
+from contwrench_ros.io.bags import WrenchSeries, ScalarSeries, read_bag, write_bag
 from contwrench_ros.cli import main
 from contwrench_ros.commands.plot import OUTPUTS
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
-from contwrench_ros.robot import (
+from contwrench_ros.core.robot import (
     Backbone,
     RobotDescriptionError,
     load_preset,
@@ -396,7 +396,7 @@ def test_model_key_defaults_to_constant_curvature_and_is_checked(tmp_path):
     spec["model"] = "nosuch"  # a well-formed name: the registry rejects it where the model is looked up
     robot = robot_from_dict(spec)
     assert robot.model == "nosuch" and robot_from_dict(robot_to_dict(robot)).model == "nosuch"
-    from contwrench_ros.estimation import estimate_wrench
+    from contwrench_ros.estimation.estimator import estimate_wrench
 
     with pytest.raises(ValueError) as info:
         estimate_wrench(robot, np.full(robot.n_config, 1.0), np.zeros(robot.n_joints))

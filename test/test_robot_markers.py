@@ -6,10 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from contwrench_ros.haptics import quaternion_to_matrix
-from contwrench_ros.kinematics import disk_frames, forward_kinematics, joint_values
-from contwrench_ros.robot import load_preset, simple_robot
-from contwrench_ros.robot_markers import (MIN_ARROW_LENGTH, MIN_POINTS_PER_SEGMENT,
+from contwrench_ros.online.haptics import quaternion_to_matrix
+from contwrench_ros.models.constant_curvature.kinematics import disk_frames, forward_kinematics, joint_values
+from contwrench_ros.core.robot import load_preset, simple_robot
+from contwrench_ros.online.robot_markers import (MIN_ARROW_LENGTH, MIN_POINTS_PER_SEGMENT,
                                           constant_curvature_shape, robot_markers,
                                           rotation_to_quaternion)
 

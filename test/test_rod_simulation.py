@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from contwrench_ros.experiments import format_table, run_experiment1
+from contwrench_ros.research.experiments import format_table, run_experiment1
 from contwrench_ros.models import MODELS
-from contwrench_ros.robot import load_preset
-from contwrench_ros.scenarios import LoadCellModel, build_scenario
-from contwrench_ros.simulation import solve_knots
+from contwrench_ros.core.robot import load_preset
+from contwrench_ros.sim.scenarios import LoadCellModel, build_scenario
+from contwrench_ros.sim.simulation import solve_knots
 
 CC_ROBOT = load_preset()
 ROD_ROBOT = CC_ROBOT.replace(model="cosserat")

@@ -1,6 +1,6 @@
 """The rod's wrench beside the 1 kHz stream (issue 14): the worker process and the node's topics.
 
-* :class:`contwrench_ros.online_rod.RodWorker` on data made by the rod
+* :class:`contwrench_ros.online.rod_worker.RodWorker` on data made by the rod
   itself (forward solve with a known tip wrench, 128 steps a segment; the
   worker estimates with 64) gives the wrench back; a bad sample is answered
   with a reason and the worker goes on;
@@ -15,9 +15,9 @@ import numpy as np
 from geometry_msgs.msg import WrenchStamped
 from rclpy.qos import qos_profile_sensor_data
 
-from contwrench_ros.estimation import estimate_wrench
+from contwrench_ros.estimation.estimator import estimate_wrench
 from contwrench_ros.models import get_model
-from contwrench_ros.online_rod import RodWorker, correction
+from contwrench_ros.online.rod_worker import RodWorker, correction
 from test_wrench_estimator_node import PSI, ROBOT, TAU, Driver, start_estimator, stamp_ns, wrench_of
 
 ROD = get_model("cosserat")

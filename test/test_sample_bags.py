@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from contwrench_ros.bags import read_bag
+from contwrench_ros.io.bags import read_bag
 from contwrench_ros.commands.synth import SAMPLE_BAGS, make_sample_bags
-from contwrench_ros.estimation import estimate_wrench
-from contwrench_ros.robot import load_preset
-from contwrench_ros.scenarios import PAPER_LOADS_N, table3_pose
+from contwrench_ros.estimation.estimator import estimate_wrench
+from contwrench_ros.core.robot import load_preset
+from contwrench_ros.sim.scenarios import PAPER_LOADS_N, table3_pose
 
 BAGS = Path(__file__).resolve().parents[1] / "bags"
 ROBOT = load_preset("xu_simaan_2010")

@@ -1,16 +1,16 @@
-"""Scenarios and the load-cell model (contwrench_ros.scenarios); no ROS needed."""
+"""Scenarios and the load-cell model (contwrench_ros.sim.scenarios); no ROS needed."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from contwrench_ros.estimation import estimate_wrench, performance_index
-from contwrench_ros.kinematics import forward_kinematics, joint_values
-from contwrench_ros.robot import load_preset
-from contwrench_ros.scenarios import (
+from contwrench_ros.estimation.estimator import estimate_wrench, performance_index
+from contwrench_ros.models.constant_curvature.kinematics import forward_kinematics, joint_values
+from contwrench_ros.core.robot import load_preset
+from contwrench_ros.sim.scenarios import (
     LOAD_DIRECTION, PAPER_LOADS_N, PAPER_RESOLUTION, PROBE_OFFSET, SCENARIOS, LoadCellModel,
     ScenarioError, ScenarioSamples, build_scenario, table3_pose)
-from contwrench_ros.statics import joint_forces_for_wrench
+from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
 
 ROBOT = load_preset("xu_simaan_2010")
 BUILT_IN = ("fixed", "table3", "sweep", "zero")

@@ -10,23 +10,24 @@ import numpy as np
 import pytest
 
 import contwrench_ros
-from contwrench_ros.estimation import _estimate_flat, estimate_wrench
+from contwrench_ros.estimation.estimator import _estimate_flat, estimate_wrench
 from contwrench_ros.models import DEFAULT_MODEL, MODELS, Model, get_model
 from contwrench_ros.models.constant_curvature.kinematics import THETA_0
-from contwrench_ros.priors import REGISTRY, NoOptions
-from contwrench_ros.robot import load_preset, simple_robot
+from contwrench_ros.estimation.priors import REGISTRY, NoOptions
+from contwrench_ros.core.robot import load_preset, simple_robot
 
 REPO = Path(__file__).resolve().parent.parent
 SOURCE = REPO / "contwrench_ros"
 
-# Import floors (docs/conventions.md): a module may import its own floor and the floors below.
+# Import floors (docs/conventions.md): each subpackage is a floor; a module imports its own
+# package and the floors below, never a neighbour on its own floor.
 FLOORS = {
-    0: {"robot", "bags", "haptics", "linalg", "processes", "pairing", "names", "staying_current", "parallel"},
-    1: {"models", "kinematics", "statics", "inverse_kinematics"},
-    2: {"estimation", "priors", "covariance"},
-    3: {"simulation", "scenarios", "phantom", "lab_recordings", "online_rod"},
-    4: {"experiments", "palpation", "calibration", "plots", "robot_markers"},
-    5: {"cli", "commands", "nodes", "recordings", "__main__", "demo"},
+    0: {"core"},
+    1: {"io", "models"},
+    2: {"estimation"},
+    3: {"sim"},
+    4: {"research", "online"},
+    5: {"cli", "commands", "nodes", "__main__", "demo"},
 }
 FLOOR_OF = {name: floor for floor, names in FLOORS.items() for name in names}
 
@@ -72,6 +73,10 @@ def _graph():
     return {m: _imports(m, p, modules) for m, p in modules.items()}
 
 
+def _package(module: str) -> str:
+    return module.split(".")[1]
+
+
 def _floor(module: str) -> int | None:
     parts = module.split(".")
     return FLOOR_OF.get(parts[1]) if len(parts) > 1 else None
@@ -99,12 +104,10 @@ def test_no_import_circles():
     for m in sorted(graph):
         if m not in state:
             visit(m, [m])
-    # the historical names kinematics/statics are the model's modules themselves (one module, two names)
-    real = [c for c in cycles if not {"contwrench_ros.kinematics", "contwrench_ros.statics"} & set(c)]
-    assert not real, f"import circles: {real}"
+    assert not cycles, f"import circles: {cycles}"
 
 
-def test_imports_go_down_the_floors_only():
+def test_imports_go_down_the_floors_only_never_to_a_neighbour():
     graph = _graph()
     upward = []
     for m, deps in graph.items():
@@ -113,6 +116,8 @@ def test_imports_go_down_the_floors_only():
             fd = _floor(d)
             if fm is not None and fd is not None and fd > fm:
                 upward.append(f"{m} (floor {fm}) imports {d} (floor {fd})")
+            elif fm is not None and fd == fm and fm < 5 and _package(m) != _package(d):
+                upward.append(f"{m} imports {d}, its neighbour on floor {fm}")
     assert not upward, "\n".join(sorted(upward))
 
 
@@ -131,7 +136,7 @@ def test_no_rclpy_below_nodes_and_commands():
 
 
 def test_simulation_imports_without_research():
-    code = ("import sys, contwrench_ros.scenarios, contwrench_ros.phantom, contwrench_ros.simulation; "
+    code = ("import sys, contwrench_ros.sim.scenarios, contwrench_ros.sim.phantom, contwrench_ros.sim.simulation; "
             "print(sorted(m for m in sys.modules if m.split('.')[-1] in "
             "('palpation', 'experiments', 'calibration', 'plots', 'rclpy')))")
     out = subprocess.run([sys.executable, "-P", "-c", code], capture_output=True, text=True, check=True)

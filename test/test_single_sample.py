@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from contwrench_ros.models.constant_curvature.model import _system_components
-from contwrench_ros.kinematics import THETA_0
-from contwrench_ros.robot import load_preset, simple_robot
+from contwrench_ros.models.constant_curvature.kinematics import THETA_0
+from contwrench_ros.core.robot import load_preset, simple_robot
 from contwrench_ros.models.constant_curvature._one_sample import system_one
 
 

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from scipy.integrate import simpson
 
-from contwrench_ros.estimation import estimate_wrench
-from contwrench_ros.kinematics import BETA, THETA_0, jacobian_q, jacobian_x
-from contwrench_ros.robot import load_preset, simple_robot
-from contwrench_ros.statics import (
+from contwrench_ros.estimation.estimator import estimate_wrench
+from contwrench_ros.models.constant_curvature.kinematics import BETA, THETA_0, jacobian_q, jacobian_x
+from contwrench_ros.core.robot import load_preset, simple_robot
+from contwrench_ros.models.constant_curvature.statics import (
     energy_gradient,
     joint_forces_for_wrench,
     numerical_energy_gradient,

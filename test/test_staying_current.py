@@ -1,7 +1,7 @@
-"""Which queued samples the estimator answers (contwrench_ros.staying_current, issue 19)."""
+"""Which queued samples the estimator answers (contwrench_ros.online.staying_current, issue 19)."""
 from __future__ import annotations
 
-from contwrench_ros.staying_current import (OVERLOAD_AFTER_NS, OVERLOAD_BUDGET_NS, OverloadMonitor,
+from contwrench_ros.online.staying_current import (OVERLOAD_AFTER_NS, OVERLOAD_BUDGET_NS, OverloadMonitor,
                                             SampleCost, select_current)
 
 MS = 1_000_000

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from contwrench_ros.bags import JointStateSeries, read_bag, write_bag
+from contwrench_ros.io.bags import JointStateSeries, read_bag, write_bag
 from contwrench_ros.cli import main as cli_main
-from contwrench_ros.pairing import pair_nearest
-from contwrench_ros.robot import load_preset
-from contwrench_ros.scenarios import LoadCellModel, build_scenario
+from contwrench_ros.online.pairing import pair_nearest
+from contwrench_ros.core.robot import load_preset
+from contwrench_ros.sim.scenarios import LoadCellModel, build_scenario
 
 ROBOT = load_preset("xu_simaan_2010")
 T0 = 1_700_000_000 * 10**9

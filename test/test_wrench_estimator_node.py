@@ -18,10 +18,10 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from contwrench_ros.estimation import performance_index
-from contwrench_ros.kinematics import joint_values
-from contwrench_ros.robot import load_preset
-from contwrench_ros.statics import joint_forces_for_wrench
+from contwrench_ros.estimation.estimator import performance_index
+from contwrench_ros.models.constant_curvature.kinematics import joint_values
+from contwrench_ros.core.robot import load_preset
+from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
 
 ROBOT = load_preset("xu_simaan_2010")
 PSI = np.array([np.pi / 2 - 0.5, 0.3, np.pi / 2 - 0.4, 1.0, np.pi / 2 - 0.6, 2.0])

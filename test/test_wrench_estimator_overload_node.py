@@ -18,10 +18,10 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import JointState
 
-from contwrench_ros.kinematics import joint_values
+from contwrench_ros.models.constant_curvature.kinematics import joint_values
 from contwrench_ros.nodes.polling import InputReader, sensor_data_qos
-from contwrench_ros.robot import load_preset
-from contwrench_ros.statics import joint_forces_for_wrench
+from contwrench_ros.core.robot import load_preset
+from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
 
 ROBOT = load_preset("xu_simaan_2010")
 PSI = np.array([np.pi / 2 - 0.5, 0.3, np.pi / 2 - 0.4, 1.0, np.pi / 2 - 0.6, 2.0])

@@ -1,6 +1,6 @@
 """``contwrench calibrate BAG --out ROBOT.yaml``: fit the model corrections to recorded data.
 
-Section IV of Xu & Simaan (2010) as a tool (see :mod:`contwrench_ros.calibration`):
+Section IV of Xu & Simaan (2010) as a tool (see :mod:`contwrench_ros.research.calibration`):
 fits kappa_t, theta_tc, the load-cell biases (and, on request, a
 bending-stiffness scale) by maximum-likelihood weighted least squares in
 the generalized-force space of (13), prints what it assumed about the
@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
 
 NAME = "calibrate"
 
@@ -71,10 +71,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Run the fit and write the description."""
-    from ..bags import read_bag
-    from ..calibration import COMMON_MODE_NOTE, calibrate
-    from ..robot import save_robot
-    from ..recordings import load_bag_samples
+    from contwrench_ros.io.bags import read_bag
+    from contwrench_ros.research.calibration import COMMON_MODE_NOTE, calibrate
+    from contwrench_ros.core.robot import save_robot
+    from contwrench_ros.commands.recordings import load_bag_samples
 
     for key in ("sigma", "max_time_difference", "scale_prior"):
         value = getattr(args, key)
@@ -91,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
     tool = None if args.tool_offset is None else parse_vector(args.tool_offset, 3, "--tool-offset")
     use_truth = args.wrench == "truth"
     if args.wrench == "auto":
-        from ..bags import BagError
+        from contwrench_ros.io.bags import BagError
 
         try:
             truth = read_bag(args.bag, topics=["/wrench_truth"]).wrench_truth
@@ -149,8 +149,8 @@ def run(args: argparse.Namespace) -> int:
         save_robot(result.robot.replace(name=robot.name + "_calibrated"), out, header=header)
     except OSError as exc:
         raise CommandError(f"{out}: cannot write: {exc.strerror or exc}", 1) from None
-    from ..estimation import performance_index
-    from ..plots import save_scatter
+    from contwrench_ros.estimation.estimator import performance_index
+    from contwrench_ros.research.plots import save_scatter
 
     chi = performance_index(result.robot, samples.psi[pick][result.pose_first], tool_offset=tool)  # one per pose
     stem = out.with_name(out.stem + ".residuals")
@@ -171,7 +171,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _validate(bag: str, samples, nominal, fitted, tool) -> None:
     """Print the wrench errors of the input and the fitted robot on a loaded recording."""
-    from ..calibration import validation_errors
+    from contwrench_ros.research.calibration import validation_errors
 
     print(f"validation on {bag}: {samples.psi.shape[0]} samples with /wrench_truth "
           f"(estimated about {'the end disk' if tool is None else 'the tool offset'})")

@@ -13,7 +13,7 @@ With ``--joint-force-std S`` (N: one value for every load cell, or 3n
 comma-separated values) and optionally ``--configuration-std S`` (rad: one
 value or 2n) each ok line also has ``"covariance"``: the 6x6 first-order
 covariance of ``[force, torque]`` (nested rows, N^2 / N^2 m / N^2 m^2; see
-:mod:`contwrench_ros.covariance`).  Where the estimate is fine but the
+:mod:`contwrench_ros.estimation.covariance`).  Where the estimate is fine but the
 covariance is undefined (configuration noise at a straight segment) the
 line stays ok, without ``"covariance"``, and says why in
 ``"covariance_error"``.
@@ -26,7 +26,7 @@ the problem; it never stops the run and is never dropped.
 
 Lines are read in batches (``--batch-size``, cut short when no more input
 is waiting, so a slow producer is answered line by line); each batch is validated line by
-line and the valid rows go to :func:`contwrench_ros.estimation.estimate_wrench`
+line and the valid rows go to :func:`contwrench_ros.estimation.estimator.estimate_wrench`
 in one vectorized call; the batch's output is written and flushed before the
 next batch is read.  With ``--output FILE`` the output goes to a hidden
 temporary sibling that is renamed to FILE only when the run completes.
@@ -47,8 +47,8 @@ from typing import IO, Any, Iterator
 
 import numpy as np
 
-from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
-from .json_lines import json_lines_io
+from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from contwrench_ros.commands.json_lines import json_lines_io
 
 NAME = "estimate"
 DEFAULT_BATCH_SIZE = 4096
@@ -57,7 +57,7 @@ EXIT_REJECTED = 3
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``contwrench estimate``."""
-    from ..estimation import PRIORS
+    from contwrench_ros.estimation.estimator import PRIORS
 
     p = subparsers.add_parser(
         NAME,
@@ -102,7 +102,7 @@ def add_covariance_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def covariance_options(args: argparse.Namespace, robot) -> dict[str, Any] | None:
-    """``joint_force_std`` / ``configuration_std`` for :func:`~contwrench_ros.covariance.estimate_with_covariance`,
+    """``joint_force_std`` / ``configuration_std`` for :func:`~contwrench_ros.estimation.covariance.estimate_with_covariance`,
     or None when no covariance was asked for; a CommandError names a bad option."""
     if args.joint_force_std is None:
         if args.configuration_std is not None:
@@ -135,7 +135,7 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
 
 def model_options(args: argparse.Namespace) -> dict[str, Any]:
     """``tool_offset`` and ``rcond`` keyword arguments from :func:`add_model_arguments`."""
-    from ..estimation import DEFAULT_RCOND
+    from contwrench_ros.estimation.estimator import DEFAULT_RCOND
 
     rcond = DEFAULT_RCOND if args.rcond is None else args.rcond
     if not (math.isfinite(rcond) and 0.0 < rcond < 1.0):
@@ -279,8 +279,8 @@ def process_batch(robot, lines: list[bytes], first_line: int, options: dict,
                   noise: dict | None = None) -> list[dict[str, Any]]:
     """Output records for one batch, in order; one ``estimate_wrench`` call on the valid rows
     (``estimate_with_covariance`` with ``noise``)."""
-    from ..covariance import estimate_with_covariance
-    from ..estimation import estimate_wrench
+    from contwrench_ros.estimation.covariance import estimate_with_covariance
+    from contwrench_ros.estimation.estimator import estimate_wrench
 
     records: list[dict[str, Any] | None] = [None] * len(lines)
     rows, psis, taus = [], [], []

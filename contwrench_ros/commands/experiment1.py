@@ -1,7 +1,7 @@
 """``contwrench experiment1``: Experiment I of Xu & Simaan (2010) (Table III) in simulation.
 
 Applies the actual wrenches of Table III (the first row of each pair, see
-:mod:`contwrench_ros.experiments`) to the robot model in the three
+:mod:`contwrench_ros.research.experiments`) to the robot model in the three
 configurations, passes the joint forces through a load-cell model, estimates
 the wrench with (17) and prints the table in the layout of Table III, followed
 by the error statistics beside the paper's.  ``--out DIR`` also writes
@@ -24,14 +24,14 @@ from typing import Any
 
 import numpy as np
 
-from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
 
 NAME = "experiment1"
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``contwrench experiment1``."""
-    from ..experiments import DEFAULT_LOAD_CELL, GRAM_FORCE
+    from contwrench_ros.research.experiments import DEFAULT_LOAD_CELL, GRAM_FORCE
 
     lc = DEFAULT_LOAD_CELL
     p = subparsers.add_parser(
@@ -75,8 +75,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Run the simulated experiment and print the table."""
-    from ..experiments import format_table, run_experiment1
-    from ..scenarios import LoadCellModel, ScenarioError
+    from contwrench_ros.research.experiments import format_table, run_experiment1
+    from contwrench_ros.sim.scenarios import LoadCellModel, ScenarioError
 
     robot = load_robot_argument(args)
     for key in ("resolution", "noise_std", "friction", "preload"):
@@ -123,8 +123,8 @@ def compare_estimators(results) -> str:
 
 
 def _write_outputs(out: Path, result) -> None:
-    from ..experiments import PAPER_LOADS_G, TABLE3_SENSED
-    from ..plots import save_bars, write_csv
+    from contwrench_ros.research.experiments import PAPER_LOADS_G, TABLE3_SENSED
+    from contwrench_ros.research.plots import save_bars, write_csv
 
     if out.exists() and not out.is_dir():
         raise CommandError(f"--out: {out} exists and is not a directory")

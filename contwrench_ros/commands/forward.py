@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from ..cli import add_robot_argument, load_robot_argument
-from .estimate import _ENCODER, LineError, _vector, decode_object
-from .json_lines import json_lines_io
+from contwrench_ros.cli import add_robot_argument, load_robot_argument
+from contwrench_ros.commands.estimate import _ENCODER, LineError, _vector, decode_object
+from contwrench_ros.commands.json_lines import json_lines_io
 
 NAME = "forward"
 
@@ -81,7 +81,7 @@ class ForwardStream:
     """Forward statics of a stream of cases, each warm-started from the previous converged one."""
 
     def __init__(self, robot) -> None:
-        from ..models import get_model
+        from contwrench_ros.models import get_model
 
         self.robot = robot
         self.model = get_model(robot.model)

@@ -14,8 +14,8 @@ from typing import Any
 
 import numpy as np
 
-from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
-from .estimate import add_model_arguments, model_options
+from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from contwrench_ros.commands.estimate import add_model_arguments, model_options
 
 NAME = "index"
 
@@ -40,7 +40,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Print chi (or the JSON object) for ``--psi``."""
-    from ..estimation import check_samples, estimate_wrench, performance_index
+    from contwrench_ros.estimation.estimator import check_samples, estimate_wrench, performance_index
 
     options = model_options(args)
     robot = load_robot_argument(args)

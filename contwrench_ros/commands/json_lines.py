@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 from typing import IO, Iterator
 
-from ..cli import CommandError
+from contwrench_ros.cli import CommandError
 
 __all__ = ["json_lines_io"]
 

@@ -7,7 +7,7 @@ Writes, each as PNG plus the CSV behind it (Xu & Simaan 2010, Figs. 3, 4):
 * ``chi_ratio`` (Fig. 4(b)): chi against theta_1L (delta_1 = 0) for several
   L_1/r ratios (pitch radius r of ``--robot``'s first segment, L_1 = ratio r);
 * ``chi_palpation`` (Fig. 3): chi over the surface points of a 50 x 40 mm
-  palpation scan of the default phantom (:class:`~contwrench_ros.palpation.Phantom`,
+  palpation scan of the default phantom (:class:`~contwrench_ros.research.palpation.Phantom`,
   placed at a distance scaled to the robot's length), with the probe tip on
   the surface and along its normal (IK; of ``--ik-solutions`` solutions per
   point the one with the smallest chi is kept).
@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
 
 NAME = "map"
 
@@ -73,7 +73,7 @@ def scale_lengths(robot, factor: float):
 
 def one_segment_grid(robot, resolution: int):
     """theta_1L (rad), delta_1 (rad) axes and chi (delta x theta) of ``robot``'s first segment alone."""
-    from ..estimation import performance_index
+    from contwrench_ros.estimation.estimator import performance_index
 
     single = robot.replace(segments=robot.segments[:1], load_cell_offsets=None)
     theta = np.radians(np.linspace(5.0, 85.0, resolution))
@@ -85,7 +85,7 @@ def one_segment_grid(robot, resolution: int):
 
 def ratio_curves(robot, ratios, resolution: int):
     """theta_1L axis (rad) and {ratio: chi(theta)} for one segment with L = ratio * r, delta = 0."""
-    from ..estimation import performance_index
+    from contwrench_ros.estimation.estimator import performance_index
 
     seg = robot.segments[0]
     theta = np.radians(np.linspace(5.0, 85.0, resolution))
@@ -109,9 +109,9 @@ def palpation_index(robot, grid: tuple[int, int], probe, index_point: str = "end
     ``unit`` is the number of length units per metre in which chi is
     evaluated (1 = SI, 1000 = mm).
     """
-    from ..estimation import performance_index
-    from ..palpation import Phantom
-    from ..inverse_kinematics import solve_ik
+    from contwrench_ros.estimation.estimator import performance_index
+    from contwrench_ros.research.palpation import Phantom
+    from contwrench_ros.models.constant_curvature.inverse_kinematics import solve_ik
 
     reach = float(np.sum(robot.lengths)) + float(np.asarray(probe)[2])
     phantom = Phantom(apex_z=Phantom().apex_z * reach / 0.145)
@@ -139,7 +139,7 @@ def _paper_span(chi: np.ndarray, length_unit: str) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Compute and draw the charts."""
-    from ..plots import save_curves, save_grid_map, save_point_map
+    from contwrench_ros.research.plots import save_curves, save_grid_map, save_point_map
 
     robot = load_robot_argument(args)
     out = Path(args.out)

@@ -16,16 +16,16 @@ from typing import Any
 
 import numpy as np
 
-from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
-from ..recordings import BagSamples, load_bag_samples  # noqa: F401 (moved there; calibrate uses it too)
+from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from contwrench_ros.commands.recordings import BagSamples, load_bag_samples  # noqa: F401 (moved there; calibrate uses it too)
 
 NAME = "palpation"
 
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """Register ``contwrench palpation``."""
-    from ..palpation import DEFAULT_DEPTH
-    from ..scenarios import PROBE_OFFSET
+    from contwrench_ros.research.palpation import DEFAULT_DEPTH
+    from contwrench_ros.sim.scenarios import PROBE_OFFSET
 
     p = subparsers.add_parser(
         NAME,
@@ -69,8 +69,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     """Compute and write the stiffness map."""
-    from ..palpation import locate_nodule, stiffness_map
-    from ..plots import save_point_map
+    from contwrench_ros.research.palpation import locate_nodule, stiffness_map
+    from contwrench_ros.research.plots import save_point_map
 
     for key in ("depth", "min_force", "hold_fraction", "radius", "max_chi", "max_time_difference"):
         value = getattr(args, key)

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
 
 NAME = "plot"
 OUTPUTS = ("wrench.png", "quality.png", "shape.png")
@@ -45,8 +45,8 @@ _AXES = ("x", "y", "z")
 
 def add_parser(subparsers) -> None:
     """Register ``plot`` and its arguments."""
-    from ..estimation import PRIORS
-    from .process import DEFAULT_MAX_TIME_DIFFERENCE
+    from contwrench_ros.estimation.estimator import PRIORS
+    from contwrench_ros.commands.process import DEFAULT_MAX_TIME_DIFFERENCE
 
     p = subparsers.add_parser(
         NAME, help="PNG pictures of a bag: wrench (and truth) over time, chi, rejections, shape",
@@ -155,8 +155,8 @@ def _recorded(data, jf_stamp) -> _Estimates:
 
 def _offline(args, robot, data, psi, found, tool) -> _Estimates:
     """Estimate every paired sample in one vectorized call, as ``contwrench process``."""
-    from ..estimation import estimate_wrench
-    from .process import bag_columns
+    from contwrench_ros.estimation.estimator import estimate_wrench
+    from contwrench_ros.commands.process import bag_columns
 
     jf = data.joint_forces
     tau = bag_columns(jf, "effort", robot.joint_names, f"{args.bag}: /joint_forces")
@@ -179,9 +179,9 @@ def _offline(args, robot, data, psi, found, tool) -> _Estimates:
 
 def _configurations(args, robot, data):
     """psi (N, 2n) for every joint-force sample and the mask of those that have one."""
-    from ..kinematics import configuration_from_joint_values
-    from ..pairing import pair_nearest
-    from .process import bag_columns
+    from contwrench_ros.models.constant_curvature.kinematics import configuration_from_joint_values
+    from contwrench_ros.online.pairing import pair_nearest
+    from contwrench_ros.commands.process import bag_columns
 
     jf = data.joint_forces
     if args.configuration_source == "joint_positions":
@@ -198,7 +198,7 @@ def _configurations(args, robot, data):
 
 
 def _wrench_figure(est: _Estimates, truth, t0: int, title: str):
-    from ..plots import _figure
+    from contwrench_ros.research.plots import _figure
 
     fig = _figure(9.0, 6.4)
     colors = ("tab:red", "tab:green", "tab:blue")
@@ -223,7 +223,7 @@ def _wrench_figure(est: _Estimates, truth, t0: int, title: str):
 
 
 def _quality_figure(est: _Estimates, t0: int, title: str):
-    from ..plots import _figure
+    from contwrench_ros.research.plots import _figure
 
     fig = _figure(9.0, 6.0)
     ax = fig.add_subplot(2, 1, 1)
@@ -261,8 +261,8 @@ def _quality_figure(est: _Estimates, t0: int, title: str):
 
 def _shape_figure(robot, snapshots, tool, title: str):
     """Backbone, disks and force arrow at each snapshot, on three projections [mm]."""
-    from ..plots import _figure
-    from ..robot_markers import robot_markers
+    from contwrench_ros.research.plots import _figure
+    from contwrench_ros.online.robot_markers import robot_markers
 
     fig = _figure(12.0, 4.6)
     axes = [fig.add_subplot(1, 3, k + 1) for k in range(3)]
@@ -298,8 +298,8 @@ def _shape_figure(robot, snapshots, tool, title: str):
 
 def run(args: argparse.Namespace) -> int:
     """Draw the pictures; prints their paths; exit 0, or 1/2 with a one-line error."""
-    from ..bags import BagError, read_bag
-    from ..plots import _save_png
+    from contwrench_ros.io.bags import BagError, read_bag
+    from contwrench_ros.research.plots import _save_png
 
     robot = load_robot_argument(args)
     tool = None if args.tool_offset is None else parse_vector(args.tool_offset, 3, "--tool-offset")

@@ -13,7 +13,7 @@ inputs rejected, rejections by reason) and, when the bag has
 With ``--joint-force-std S`` (N; one value or 3n) and optionally
 ``--configuration-std S`` (rad; one value or 2n), as for ``contwrench
 estimate``, each estimate also gets its first-order covariance
-(:mod:`contwrench_ros.covariance`): the output bag gets ``/wrench_stddev``
+(:mod:`contwrench_ros.estimation.covariance`): the output bag gets ``/wrench_stddev``
 (``geometry_msgs/WrenchStamped`` of the 1-sigma of each component, same
 stamps and frame as ``/wrench``), the CSV the columns ``std_fx .. std_mz``
 and the 36 entries ``cov_fx_fx, cov_fx_fy, .., cov_mz_mz`` of the 6x6
@@ -37,10 +37,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
-from .estimate import add_covariance_arguments, covariance_options
-from ..pairing import pair_nearest
-from ..recordings import bag_columns
+from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from contwrench_ros.commands.estimate import add_covariance_arguments, covariance_options
+from contwrench_ros.online.pairing import pair_nearest
+from contwrench_ros.commands.recordings import bag_columns
 
 NAME = "process"
 DEFAULT_MAX_TIME_DIFFERENCE = 0.01  # s, as the wrench_estimator node
@@ -50,7 +50,7 @@ _COMPONENTS = ("fx", "fy", "fz", "mx", "my", "mz")
 
 def add_parser(subparsers) -> None:
     """Register ``process`` and its arguments."""
-    from ..estimation import PRIORS
+    from contwrench_ros.estimation.estimator import PRIORS
 
     p = subparsers.add_parser(
         NAME, help="estimate the tip wrench of every sample of a bag (offline, vectorized)",
@@ -133,10 +133,10 @@ def _csv_text(stamp_ns: np.ndarray, wrench: np.ndarray, chi: np.ndarray, rank: n
 
 def run(args: argparse.Namespace) -> int:
     """Process the bag; prints the summary; exit 0, or 1/2 with a one-line error."""
-    from ..bags import BagError, ScalarSeries, WrenchSeries, read_bag, write_bag
-    from ..covariance import estimate_with_covariance
-    from ..estimation import estimate_wrench
-    from ..models import get_model
+    from contwrench_ros.io.bags import BagError, ScalarSeries, WrenchSeries, read_bag, write_bag
+    from contwrench_ros.estimation.covariance import estimate_with_covariance
+    from contwrench_ros.estimation.estimator import estimate_wrench
+    from contwrench_ros.models import get_model
 
     robot = load_robot_argument(args)
     noise = covariance_options(args, robot)

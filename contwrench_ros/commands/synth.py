@@ -1,6 +1,6 @@
 """``contwrench synth``: write a simulated experiment to a rosbag2 bag.
 
-The scenario (``contwrench_ros.scenarios``) is built exactly as the live
+The scenario (``contwrench_ros.sim.scenarios``) is built exactly as the live
 ``load_cell_sim`` node builds it, so the same scenario, settings and seed give
 the same numbers.  Topics: ``/joint_forces`` (effort = measured tau [N],
 position = q [m]), ``/configuration`` (position = psi [rad]) and
@@ -11,7 +11,7 @@ With ``--model cosserat`` the scenario's poses are targets: their
 constant-curvature actuation forces (zero load, plus ``--preload``) drive
 the Cosserat rod, solved at ``--solve-rate`` Hz (and at every edge of a held
 or jumping stretch) and interpolated in between
-(:func:`contwrench_ros.simulation.plant_samples`); a progress bar goes to
+(:func:`contwrench_ros.sim.simulation.plant_samples`); a progress bar goes to
 standard error.  The constant-curvature default is unchanged.
 """
 from __future__ import annotations
@@ -21,7 +21,7 @@ import math
 from pathlib import Path
 import numpy as np
 
-from ..cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
 
 NAME = "synth"
 DEFAULT_START_TIME = 1_700_000_000.0  # s; header stamp of the first sample
@@ -40,7 +40,7 @@ SAMPLE_BAGS = {
 
 def add_parser(subparsers) -> None:
     """Register ``synth`` and its arguments."""
-    from ..scenarios import SCENARIOS
+    from contwrench_ros.sim.scenarios import SCENARIOS
 
     p = subparsers.add_parser(
         NAME, help="write a simulated experiment (joint forces, configuration, truth) to a bag",
@@ -83,7 +83,7 @@ def add_parser(subparsers) -> None:
 
 def scenario_series(samples, robot, start_time_ns: int, frame_id: str = DEFAULT_FRAME_ID) -> dict:
     """Bag series ``{topic: series}`` of a :class:`ScenarioSamples` (also used by tests)."""
-    from ..bags import JointStateSeries, WrenchSeries
+    from contwrench_ros.io.bags import JointStateSeries, WrenchSeries
 
     stamp = start_time_ns + np.round(samples.time * 1e9).astype(np.int64)
     return {
@@ -104,8 +104,8 @@ def _check_finite(value: float, what: str, minimum: float = 0.0, strict: bool = 
 
 def run(args: argparse.Namespace) -> int:
     """Build the scenario and write the bag; prints one summary line."""
-    from ..bags import BagError, write_bag
-    from ..scenarios import LoadCellModel, ScenarioError, build_scenario
+    from contwrench_ros.io.bags import BagError, write_bag
+    from contwrench_ros.sim.scenarios import LoadCellModel, ScenarioError, build_scenario
 
     robot = load_robot_argument(args)
     _check_finite(args.rate, "--rate", strict=True)
@@ -168,7 +168,7 @@ class ProgressBar:
 
 def make_sample_bags(directory, overwrite: bool = True) -> list[Path]:
     """(Re)write the :data:`SAMPLE_BAGS` into ``directory``; returns their paths."""
-    from ..cli import main as cli_main
+    from contwrench_ros.cli import main as cli_main
 
     paths = []
     for name, arguments in SAMPLE_BAGS.items():

@@ -7,9 +7,9 @@ and ``--model NAME`` on the command line overrides it.  See
 """
 from __future__ import annotations
 
-from .base import ForwardSolution, LinearSystem, Model, WrenchEstimate
-from .constant_curvature import MODEL as _CONSTANT_CURVATURE
-from .cosserat import MODEL as _COSSERAT
+from contwrench_ros.models.base import ForwardSolution, LinearSystem, Model, WrenchEstimate
+from contwrench_ros.models.constant_curvature import MODEL as _CONSTANT_CURVATURE
+from contwrench_ros.models.cosserat import MODEL as _COSSERAT
 
 __all__ = ["MODELS", "DEFAULT_MODEL", "get_model", "Model", "WrenchEstimate", "ForwardSolution",
            "LinearSystem"]

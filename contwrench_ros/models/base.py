@@ -2,7 +2,7 @@
 
 A model is an object (one per model, registered by name in
 :data:`contwrench_ros.models.MODELS`) that answers questions about a robot
-description (:class:`~contwrench_ros.robot.Robot`) at a configuration psi.
+description (:class:`~contwrench_ros.core.robot.Robot`) at a configuration psi.
 Arrays are flat batches: psi (N, 2n), tau and q (N, 3n), a wrench (N, 6);
 frames, signs and orderings are those of ``docs/conventions.md``.
 
@@ -20,7 +20,7 @@ What a model answers (method names the estimator and the simulation call):
   or None when the model has none, with ``X = (J_nx^T)^-1`` and
   ``Y = X J_nq^T`` (the covariance's dW/dtau is ``-Y``).  It must equal the general path (a test holds it).
 * ``estimate``: None for a model that is linear in W (then
-  :func:`contwrench_ros.estimation.estimate_wrench` solves its
+  :func:`contwrench_ros.estimation.estimator.estimate_wrench` solves its
   ``linear_system``); a model that is not linear in W sets it to a callable
   ``estimate(robot, psi, tau, *, prior, prior_options, tool_offset, rcond,
   subtract_offsets) -> WrenchEstimate`` with the same meaning.

@@ -2,7 +2,7 @@
 
 geometry_msgs has no wrench-with-covariance message, so the estimator
 publishes two companions of ``wrench`` (same stamp, published right after
-it; see :mod:`contwrench_ros.covariance` for what is computed):
+it; see :mod:`contwrench_ros.estimation.covariance` for what is computed):
 
 * ``wrench_stddev`` (geometry_msgs/WrenchStamped): the 1-sigma of each
   component, sqrt of the covariance's diagonal [N, N m], same stamp and
@@ -46,8 +46,8 @@ from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from contwrench_ros.covariance import WrenchCovariance, estimate_with_covariance, noise_covariance
-from contwrench_ros.estimation import estimate_wrench
+from contwrench_ros.estimation.covariance import WrenchCovariance, estimate_with_covariance, noise_covariance
+from contwrench_ros.estimation.estimator import estimate_wrench
 from contwrench_ros.nodes.messages import fill_wrench, wrench_to_msg
 
 __all__ = ["stddev_to_msg", "covariance_to_msg", "fill_covariance", "CovariancePublisher"]

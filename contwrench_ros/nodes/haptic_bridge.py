@@ -1,6 +1,6 @@
 """ROS 2 node ``haptic_bridge``: estimated wrench -> safe force feedback for a master.
 
-Thin adapter around :class:`contwrench_ros.haptics.HapticBridge` (which holds
+Thin adapter around :class:`contwrench_ros.online.haptics.HapticBridge` (which holds
 every limit and safe state). Interfaces (relative names, remap as needed):
 
 - subscribes ``wrench`` (geometry_msgs/WrenchStamped, robot base frame) and,
@@ -29,7 +29,7 @@ from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool
 
-from contwrench_ros.haptics import BridgeConfig, BridgeState, HapticBridge
+from contwrench_ros.online.haptics import BridgeConfig, BridgeState, HapticBridge
 from contwrench_ros.nodes.diagnostics import RateMeter, WarnThrottle, make_array, make_status
 from contwrench_ros.nodes.polling import InputReader, LoopThread, sensor_data_qos
 from contwrench_ros.nodes.runner import exit_with, run_node

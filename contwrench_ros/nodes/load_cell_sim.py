@@ -12,7 +12,7 @@ Publishes (relative names):
   ``marker_rate`` Hz;
 - ``diagnostics`` (diagnostic_msgs/DiagnosticArray) about once a second.
 
-``mode: synthetic`` precomputes a scenario of ``contwrench_ros.scenarios``
+``mode: synthetic`` precomputes a scenario of ``contwrench_ros.sim.scenarios``
 (forward statics (13) of Xu & Simaan 2010 plus a load-cell model; the same
 numbers as ``contwrench synth`` for the same settings and seed) and publishes
 sample k at node-clock time ``start + k / rate``, stamped with that time.
@@ -124,7 +124,7 @@ class ParameterError(ValueError):
 
 
 def _preset():
-    from contwrench_ros.robot import load_preset
+    from contwrench_ros.core.robot import load_preset
 
     return load_preset()
 
@@ -143,8 +143,8 @@ class _SyntheticSource:
     """Precomputed scenario arrays; ``item(k)`` fills the preallocated messages."""
 
     def __init__(self, node: "LoadCellSimNode", p: dict[str, Any]) -> None:
-        from contwrench_ros.robot import RobotDescriptionError, load_preset, load_robot
-        from contwrench_ros.scenarios import LoadCellModel, ScenarioError, build_scenario
+        from contwrench_ros.core.robot import RobotDescriptionError, load_preset, load_robot
+        from contwrench_ros.sim.scenarios import LoadCellModel, ScenarioError, build_scenario
 
         try:
             robot = load_preset() if p["robot_file"] == "" else load_robot(p["robot_file"])
@@ -219,7 +219,7 @@ class _BagSource:
     TOPICS = ("joint_forces", "configuration", "wrench_truth")
 
     def __init__(self, node: "LoadCellSimNode", p: dict[str, Any]) -> None:
-        from contwrench_ros.bags import BagError, read_bag
+        from contwrench_ros.io.bags import BagError, read_bag
 
         self.path = p["bag_path"]
         if not self.path:
@@ -252,7 +252,7 @@ class _BagSource:
                             f"restamp {str(self.restamp).lower()}")
 
     def _open(self) -> None:
-        from contwrench_ros.bags import iter_messages
+        from contwrench_ros.io.bags import iter_messages
 
         self.messages = iter_messages(self.path, list(self.topics))
 
@@ -283,7 +283,7 @@ class _BagSource:
         return self.loop_base_ns + int((log_ns - self.first_log_ns) / self.rate_factor)
 
     def publish(self, node: "LoadCellSimNode", stamp_ns: int) -> None:
-        from contwrench_ros.bags import to_plain
+        from contwrench_ros.io.bags import to_plain
 
         topic, _log_ns, raw = self.pending
         self.pending = None
@@ -413,7 +413,7 @@ class LoadCellSimNode(Node):
         if self.synthetic is not None:
             self._tick_synthetic(now_ns)
             return
-        from contwrench_ros.bags import BagError
+        from contwrench_ros.io.bags import BagError
 
         try:
             self._tick_bag(now_ns)

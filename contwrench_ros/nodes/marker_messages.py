@@ -1,7 +1,7 @@
 """visualization_msgs/MarkerArray of the robot's shape and wrench, for RViz and Foxglove.
 
 :func:`markers_to_msg` converts the plain geometry of
-:func:`contwrench_ros.robot_markers.robot_markers` into a MarkerArray;
+:func:`contwrench_ros.online.robot_markers.robot_markers` into a MarkerArray;
 :class:`MarkerThrottle` limits the rate; :class:`RobotMarkerPublisher`
 puts both behind one call for a node.  Only message classes are imported
 (no DDS is needed to build messages).
@@ -20,7 +20,7 @@ namespace                  ids     type         what
 =========================  ======  ===========  =====================================
 
 An arrow too short to draw (zero force or torque, see
-:data:`~contwrench_ros.robot_markers.MIN_ARROW_LENGTH`) is sent as a DELETE
+:data:`~contwrench_ros.online.robot_markers.MIN_ARROW_LENGTH`) is sent as a DELETE
 of its namespace and id, so the previous arrow disappears.  The ``truth``
 palette (the simulator's ``robot_markers_truth``) draws the same markers in
 green, half transparent.
@@ -57,8 +57,8 @@ from geometry_msgs.msg import Point, Pose
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
-from contwrench_ros.robot import Robot
-from contwrench_ros.robot_markers import (Arrow, RobotMarkers, ShapeFunction, constant_curvature_shape,
+from contwrench_ros.core.robot import Robot
+from contwrench_ros.online.robot_markers import (Arrow, RobotMarkers, ShapeFunction, constant_curvature_shape,
                                           robot_markers, rotation_to_quaternion)
 
 __all__ = [

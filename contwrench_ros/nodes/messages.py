@@ -3,7 +3,7 @@
 * :class:`NameOrder` maps the ``name`` array of a sensor_msgs/JointState to
   the canonical order (backbones ``seg1_b1, seg1_b2, ...`` or configuration
   ``theta_1, delta_1, ...``, see docs/conventions.md; the class lives in
-  :mod:`contwrench_ros.names`, shared with the bag reader). A message without
+  :mod:`contwrench_ros.core.names`, shared with the bag reader). A message without
   names is taken in canonical order; one that cannot be matched raises
   :class:`MessageError` with a short ``reason`` (counted by the node) and a
   ``detail`` saying what was wrong.
@@ -21,7 +21,7 @@ import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import WrenchStamped
 
-from contwrench_ros.names import MessageError, NameOrder
+from contwrench_ros.core.names import MessageError, NameOrder
 
 __all__ = [
     "MessageError",

@@ -1,7 +1,7 @@
 """``wrench_rod``, ``wrench_rod_correction``, ``wrench_corrected``: the rod beside the 1 kHz stream.
 
 With ``rod_rate`` > 0 the constant-curvature estimator also asks the
-Cosserat rod (:mod:`contwrench_ros.online_rod`, a worker process) for the
+Cosserat rod (:mod:`contwrench_ros.online.rod_worker`, a worker process) for the
 wrench of one sample every ``1 / rod_rate`` s, and publishes
 (geometry_msgs/WrenchStamped, frame_id of ``wrench``, output QoS of ``wrench``):
 
@@ -39,8 +39,8 @@ from contwrench_ros.nodes.diagnostics import DurationStats, RateMeter
 from contwrench_ros.nodes.messages import fill_wrench, wrench_to_msg
 from contwrench_ros.nodes.polling import LoopThread
 from contwrench_ros.nodes.runner import declare_double, descriptor
-from contwrench_ros.online_rod import ONLINE_STEPS, RodResult, RodWorker, RodWorkerError, correction
-from contwrench_ros.pairing import ReasonCounter
+from contwrench_ros.online.rod_worker import ONLINE_STEPS, RodResult, RodWorker, RodWorkerError, correction
+from contwrench_ros.online.pairing import ReasonCounter
 
 __all__ = ["RodPublisher", "MAX_ROD_RATE"]
 

@@ -1,8 +1,8 @@
 """ROS 2 node ``wrench_estimator``: intrinsic wrench estimation online.
 
 Thin adapter: messages are parsed by :mod:`contwrench_ros.nodes.messages`,
-time pairing, tare and filtering live in :mod:`contwrench_ros.pairing`, the
-wrench is the core's :func:`contwrench_ros.estimation.estimate_wrench`
+time pairing, tare and filtering live in :mod:`contwrench_ros.online.pairing`, the
+wrench is the core's :func:`contwrench_ros.estimation.estimator.estimate_wrench`
 (W_s from (15)-(17) of Xu & Simaan 2010, chi from (23)).
 
 Interfaces (relative names):
@@ -46,7 +46,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from contwrench_ros.estimation import PRIORS
+from contwrench_ros.estimation.estimator import PRIORS
 from contwrench_ros.models import MODELS, get_model
 from contwrench_ros.nodes.covariance_messages import CovariancePublisher
 from contwrench_ros.nodes.marker_messages import RobotMarkerPublisher
@@ -57,10 +57,10 @@ from contwrench_ros.nodes.polling import InputReader, LoopThread, sensor_data_qo
 from contwrench_ros.nodes.runner import descriptor, exit_with, run_node
 from contwrench_ros.nodes.messages import (MessageError, NameOrder, fill_wrench, stamp_to_ns,
                                            wrench_to_msg)
-from contwrench_ros.pairing import (ACCEPTED, TIME_JUMP, LowPassFilter, Pairing, ReasonCounter,
+from contwrench_ros.online.pairing import (ACCEPTED, TIME_JUMP, LowPassFilter, Pairing, ReasonCounter,
                                     TareAverager, wrench_is_plausible)
-from contwrench_ros.robot import load_robot, preset_path
-from contwrench_ros.staying_current import OverloadMonitor, SampleCost, select_current
+from contwrench_ros.core.robot import load_robot, preset_path
+from contwrench_ros.online.staying_current import OverloadMonitor, SampleCost, select_current
 
 NODE_NAME = 'wrench_estimator'
 CONFIGURATION_SOURCES = ('topic', 'joint_positions')
@@ -440,7 +440,7 @@ class WrenchEstimatorNode(Node):
         if self._age_from_stamp:  # the origin of the age in wall-clock ns: the older of the two
             offset = wall - now  # node clock -> wall clock
             items = [(raw, self._origin(raw, received, now, offset)) for raw, received in items]
-        if self._max_age_ns:  # which to answer: contwrench_ros.staying_current
+        if self._max_age_ns:  # which to answer: contwrench_ros.online.staying_current
             chosen = select_current([origin for _, origin in items], wall, self._max_age_ns,
                                     self._sample_cost, self._load.budget(self._max_age_ns))
             if chosen.backlog:

@@ -1,4 +1,4 @@
 """The constant-curvature model of the paper; :data:`MODEL` is its interface object."""
-from .model import MODEL, ConstantCurvature
+from contwrench_ros.models.constant_curvature.model import MODEL, ConstantCurvature
 
 __all__ = ["MODEL", "ConstantCurvature"]

@@ -1,8 +1,8 @@
 """The linear system (15) of one sample on Python floats: the estimator's fast path.
 
 The wrench estimator node solves one joint-force sample at a time, at up to
-1 kHz. The component formulas of :mod:`~contwrench_ros.kinematics` and
-:mod:`~contwrench_ros.statics` (``pose_components``, ``pose_energy_gradient``,
+1 kHz. The component formulas of :mod:`~contwrench_ros.models.constant_curvature.kinematics` and
+:mod:`~contwrench_ros.models.constant_curvature.statics` (``pose_components``, ``pose_energy_gradient``,
 ``joint_forces_projection``) run on floats for one sample, but their
 generality (a container for every intermediate, helper calls, the vector
 backend) costs more than the arithmetic itself. :func:`system_one` evaluates
@@ -17,8 +17,8 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
-from .kinematics import _H3, SERIES_LIMIT, THETA_0, _arc_series
-from ...robot import Robot
+from contwrench_ros.models.constant_curvature.kinematics import _H3, SERIES_LIMIT, THETA_0, _arc_series
+from contwrench_ros.core.robot import Robot
 
 __all__ = ["system_one"]
 

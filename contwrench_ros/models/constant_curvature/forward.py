@@ -25,9 +25,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...robot import Robot
-from ..base import ForwardSolution
-from . import kinematics
+from contwrench_ros.core.robot import Robot
+from contwrench_ros.models.base import ForwardSolution
+from contwrench_ros.models.constant_curvature import kinematics
 
 __all__ = ["forward_statics", "MAX_ITERATIONS"]
 
@@ -91,7 +91,7 @@ def _cold_start(robot: Robot, tau: np.ndarray) -> np.ndarray:
     generalized force ``hypot(A, B) kappa / (0.5 kappa - theta_c)``,
     balanced by the bending stiffness ``dE/dphi / phi`` at that bend.
     """
-    from .statics import energy_gradient
+    from contwrench_ros.models.constant_curvature.statics import energy_gradient
 
     N, n = tau.shape[0], robot.n_segments
     base = np.tile([np.pi / 2, 0.0], n)

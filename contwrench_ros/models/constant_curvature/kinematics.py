@@ -33,9 +33,9 @@ from typing import Any
 
 import numpy as np
 
-from ...linalg import _add, _dot, _mm, _mv, as_samples
-from ...linalg import as_batch as _as_batch
-from ...robot import Robot
+from contwrench_ros.core.linalg import _add, _dot, _mm, _mv, as_samples
+from contwrench_ros.core.linalg import as_batch as _as_batch
+from contwrench_ros.core.robot import Robot
 
 __all__ = [
     "THETA_0",

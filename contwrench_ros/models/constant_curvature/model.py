@@ -15,13 +15,13 @@ from typing import Sequence
 import numpy as np
 from scipy.linalg.lapack import dgesv
 
-from ...linalg import frobenius_inner
-from ...robot import Robot
-from ..base import LinearSystem, Model
-from . import kinematics, statics
-from ._one_sample import system_one
-from .forward import forward_solution
-from .kinematics import THETA_0, joint_forces_projection, pose_components
+from contwrench_ros.core.linalg import frobenius_inner
+from contwrench_ros.core.robot import Robot
+from contwrench_ros.models.base import LinearSystem, Model
+from contwrench_ros.models.constant_curvature import kinematics, statics
+from contwrench_ros.models.constant_curvature._one_sample import system_one
+from contwrench_ros.models.constant_curvature.forward import forward_solution
+from contwrench_ros.models.constant_curvature.kinematics import THETA_0, joint_forces_projection, pose_components
 
 __all__ = ["ConstantCurvature", "MODEL", "MAX_BENDING_ANGLE"]
 

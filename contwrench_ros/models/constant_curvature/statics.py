@@ -22,10 +22,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kinematics import (ConfigurationState, PoseComponents, _dg1_poly, _dg2_poly, _g1_poly, _g2_poly,
+from contwrench_ros.models.constant_curvature.kinematics import (ConfigurationState, PoseComponents, _dg1_poly, _dg2_poly, _g1_poly, _g2_poly,
                          as_samples, evaluate)
-from ...linalg import _add, _cross, _dot, _mtv, _mv, _sub
-from ...robot import Robot
+from contwrench_ros.core.linalg import _add, _cross, _dot, _mtv, _mv, _sub
+from contwrench_ros.core.robot import Robot
 
 __all__ = [
     "potential_energy",

@@ -22,22 +22,22 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ... import parallel
-from ...linalg import unit_direction
-from ...robot import Robot
-from ..base import Model
-from .inverse import PRIORS, solve_inverse
-from .ode import DEFAULT_STEPS, shoot
-from .outputs import psi_from_rotations, relative_rotations, twist_from_rotations
-from .results import ForwardSolution, RodShape, WrenchEstimate
-from .section import rod_sections, section_table
-from .shooting import solve_base
+from contwrench_ros.core import parallel
+from contwrench_ros.core.linalg import unit_direction
+from contwrench_ros.core.robot import Robot
+from contwrench_ros.models.base import Model
+from contwrench_ros.models.cosserat.inverse import PRIORS, solve_inverse
+from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS, shoot
+from contwrench_ros.models.cosserat.outputs import psi_from_rotations, relative_rotations, twist_from_rotations
+from contwrench_ros.models.cosserat.results import ForwardSolution, RodShape, WrenchEstimate
+from contwrench_ros.models.cosserat.section import rod_sections, section_table
+from contwrench_ros.models.cosserat.shooting import solve_base
 
 __all__ = ["MODEL", "CosseratModel", "ForwardSolution", "WrenchEstimate", "RodShape", "section_table",
            "PRIORS", "DEFAULT_STEPS", "BLOCK_SIZE"]
 
 BLOCK_SIZE = 32  # samples solved together (vectorized) in a batch
-# From this many samples on a batch estimate is split between helper processes (contwrench_ros.parallel):
+# From this many samples on a batch estimate is split between helper processes (contwrench_ros.core.parallel):
 # about 6 s of work in one process here, against 1-2 s for a helper to start (numba's cache)
 PARALLEL_ROWS = 1024
 HELPER_WAIT = 5.0  # s a large batch waits for helpers that are still starting
@@ -394,7 +394,7 @@ class CosseratModel(Model):
 
 def _estimate_rows(psi: np.ndarray, tau: np.ndarray, robot: Robot, prior: str, direction, tool_offset,
                    rcond: float, steps: int, stream: bool):
-    """One share of a large batch, for :func:`~contwrench_ros.parallel.map_rows` (offsets already off)."""
+    """One share of a large batch, for :func:`~contwrench_ros.core.parallel.map_rows` (offsets already off)."""
     est = CosseratModel().estimate(robot, psi, tau, prior=prior, direction=direction, tool_offset=tool_offset,
                                    rcond=float(rcond), subtract_offsets=False, steps=int(steps),
                                    stream=bool(stream), parallel=False)

@@ -24,10 +24,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .ode import DEFAULT_STEPS
-from .outputs import relative_rotations, tilt_from_psi, tilt_from_rotations
-from .section import RodSections
-from .shooting import (base_columns, jacobian_pass, nominal_pass, scales, sensitivity_pass, solve_base,
+from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS
+from contwrench_ros.models.cosserat.outputs import relative_rotations, tilt_from_psi, tilt_from_rotations
+from contwrench_ros.models.cosserat.section import RodSections
+from contwrench_ros.models.cosserat.shooting import (base_columns, jacobian_pass, nominal_pass, scales, sensitivity_pass, solve_base,
                        straight_guess)
 
 __all__ = ["solve_inverse", "PRIORS", "MAX_ITERATIONS", "STEP_TOL"]

@@ -32,7 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .section import RodSections
+from contwrench_ros.models.cosserat.section import RodSections
 
 __all__ = ["Shot", "shoot", "DEFAULT_STEPS", "jit_enabled", "NO_JIT_ENV"]
 
@@ -45,7 +45,7 @@ def _jit_module():
     """The compiled kernels (:mod:`.jit`), or None when numba is unavailable (said once)."""
     if not _JIT:
         try:
-            from . import jit as mod
+            from contwrench_ros.models.cosserat import jit as mod
             _JIT[:] = [mod, ""]
         except Exception as exc:  # ImportError, or numba's RuntimeError when no cache locator works
             _JIT[:] = [None, f"{type(exc).__name__}: {exc}"]

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import base
+from contwrench_ros.models import base
 
 __all__ = ["WrenchEstimate", "ForwardSolution", "RodShape"]
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ...robot import Robot, RobotDescriptionError
+from contwrench_ros.core.robot import Robot, RobotDescriptionError
 
 __all__ = ["RodSections", "rod_sections", "SHEAR_FACTOR"]
 

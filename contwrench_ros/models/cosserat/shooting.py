@@ -14,8 +14,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .ode import DEFAULT_STEPS, Shot, shoot
-from .section import RodSections
+from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS, Shot, shoot
+from contwrench_ros.models.cosserat.section import RodSections
 
 __all__ = ["BaseSolve", "solve_base", "straight_guess", "DEFAULT_TOL", "MAX_ITERATIONS", "FD_STEP"]
 

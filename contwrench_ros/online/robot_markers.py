@@ -19,8 +19,8 @@ the backbone tangent), point ``t * points_per_segment`` being disk t
 (base = 0, distal end disk = n).  This is the method ``shape`` of a
 mechanics model; :func:`constant_curvature_shape` is the paper's model
 (arcs, eqs. (1)-(5) of Xu & Simaan 2010) built on
-:func:`contwrench_ros.kinematics.backbone_points` and
-:func:`~contwrench_ros.kinematics.disk_frames`.
+:func:`contwrench_ros.models.constant_curvature.kinematics.backbone_points` and
+:func:`~contwrench_ros.models.constant_curvature.kinematics.disk_frames`.
 
 Degenerate inputs: an arrow shorter than :data:`MIN_ARROW_LENGTH` (a zero
 or tiny force or torque, or a zero scale) is kept with ``visible = False``
@@ -37,7 +37,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .robot import Robot
+from contwrench_ros.core.robot import Robot
 
 __all__ = [
     "MIN_ARROW_LENGTH",
@@ -117,14 +117,14 @@ def constant_curvature_shape(robot: Robot, psi: Sequence[float], points_per_segm
                              ) -> tuple[np.ndarray, np.ndarray]:
     """Shape of the paper's constant-curvature model: backbone points and their frames.
 
-    Points from :func:`~contwrench_ros.kinematics.backbone_points`; the disk
-    frames from :func:`~contwrench_ros.kinematics.disk_frames`.  Inside
+    Points from :func:`~contwrench_ros.models.constant_curvature.kinematics.backbone_points`; the disk
+    frames from :func:`~contwrench_ros.models.constant_curvature.kinematics.disk_frames`.  Inside
     segment t the frame at arc fraction s is ``R_bt Rz(-delta) Ry(s phi)
     Rz(delta)`` (eq. (4) with phi scaled by s), i.e. a rotation by ``s phi``
     about ``[sin delta, cos delta, 0]`` of {b_t}; at s = 1 it is the end
     disk's rotation.
     """
-    from .kinematics import THETA_0, backbone_points, disk_frames
+    from contwrench_ros.models.constant_curvature.kinematics import THETA_0, backbone_points, disk_frames
 
     psi = np.asarray(psi, dtype=float).reshape(robot.n_config)
     m = int(points_per_segment)

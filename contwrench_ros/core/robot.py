@@ -422,7 +422,7 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
     """The YAML mapping of a robot (per-segment radii and moduli written out).
 
     ``robot_from_dict(robot_to_dict(r))`` equals r bit for bit (a test holds it):
-    the helper processes of :mod:`~contwrench_ros.parallel` receive robots this way.
+    the helper processes of :mod:`~contwrench_ros.core.parallel` receive robots this way.
     """
     segments = []
     for seg in robot.segments:
@@ -495,7 +495,7 @@ def preset_path(name: str = DEFAULT_PRESET) -> Path:
         candidates.append(Path(get_package_share_directory("contwrench_ros")) / "config")
     except Exception:  # noqa: BLE001 - any failure means "not installed"
         pass
-    candidates.append(Path(__file__).resolve().parent.parent / "config")
+    candidates.append(Path(__file__).resolve().parents[2] / "config")
     for folder in candidates:
         candidate = folder / f"{name}.yaml"
         if candidate.is_file():

@@ -48,9 +48,9 @@ from typing import Sequence
 
 import numpy as np
 
-from .kinematics import evaluate
-from .robot import Backbone, Robot
-from .statics import state_energy_gradient
+from contwrench_ros.models.constant_curvature.kinematics import evaluate
+from contwrench_ros.core.robot import Backbone, Robot
+from contwrench_ros.models.constant_curvature.statics import state_energy_gradient
 
 __all__ = ["CalibrationResult", "calibrate", "parameter_names", "apply_parameters", "nominal_parameters",
            "calibration_scenario", "group_poses", "validation_errors", "COMMON_MODE_NOTE"]
@@ -98,10 +98,10 @@ def calibration_scenario(robot: Robot, *, rate: float = 100.0, duration: float |
     so some poses lie near singular surfaces of J_nx (chi > 10 for the
     Table II robot).  Wrench: Gaussian, ``force_std`` [N] and ``torque_std``
     [N m] per axis, about ``tool_offset``.  ``duration`` defaults to 5 s.
-    Same keywords as the scenarios of :mod:`contwrench_ros.scenarios`;
-    returns a :class:`~contwrench_ros.scenarios.ScenarioSamples`.
+    Same keywords as the scenarios of :mod:`contwrench_ros.sim.scenarios`;
+    returns a :class:`~contwrench_ros.sim.scenarios.ScenarioSamples`.
     """
-    from .scenarios import samples_from_truth
+    from contwrench_ros.sim.scenarios import samples_from_truth
 
     duration = 5.0 if duration is None else float(duration)
     count = int(round(rate * duration))
@@ -313,7 +313,7 @@ def validation_errors(robot: Robot, psi, tau, wrench, tool_offset: Sequence[floa
     Returns ``{"force": (N,), "moment": (N,), "valid": (N,) bool}``; samples the
     estimator rejects get NaN.
     """
-    from .estimation import estimate_wrench
+    from contwrench_ros.estimation.estimator import estimate_wrench
 
     est = estimate_wrench(robot, psi, tau, tool_offset=tool_offset)
     wrench = np.asarray(wrench, float)

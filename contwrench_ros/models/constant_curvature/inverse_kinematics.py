@@ -23,8 +23,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .kinematics import THETA_0, evaluate
-from .robot import Robot
+from contwrench_ros.models.constant_curvature.kinematics import THETA_0, evaluate
+from contwrench_ros.core.robot import Robot
 
 __all__ = ["IKResult", "solve_ik", "canonical_configuration", "probe_axis"]
 

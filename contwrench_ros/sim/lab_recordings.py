@@ -1,6 +1,6 @@
 """Recordings as a lab makes them, for testing calibration and palpation (simulation floor).
 
-The scenarios of :mod:`contwrench_ros.scenarios` are made by the same model
+The scenarios of :mod:`contwrench_ros.sim.scenarios` are made by the same model
 and parameters that then estimate.  A lab's recordings differ in ways that
 matter to the research tools, and this module makes such recordings from a
 *truth robot that is not the one being fitted or used*:
@@ -20,15 +20,15 @@ Calibration (:func:`lab_truth`, :func:`lab_calibration_recording`)
 Palpation (:func:`lab_palpation_recording`)
     Three forms of the same raster over a phantom: ``"approach"`` (move,
     press along the normal, hold, release: what the scenario of
-    :mod:`contwrench_ros.palpation` makes), ``"pressed"`` (only the pressed
+    :mod:`contwrench_ros.research.palpation` makes), ``"pressed"`` (only the pressed
     samples are kept, ``samples_per_point`` per point, back to back, so the
     force never drops between points) and ``"sliding"`` (the probe stays
     pressed at ``depth`` while it slides along the raster rows, a sample
     every ``step`` metres).  The phantom is passed in (any object with the
-    :class:`~contwrench_ros.palpation.Phantom` surface methods), so this
+    :class:`~contwrench_ros.research.palpation.Phantom` surface methods), so this
     module imports nothing from the research modules.
 
-Every function returns a :class:`~contwrench_ros.scenarios.ScenarioSamples`
+Every function returns a :class:`~contwrench_ros.sim.scenarios.ScenarioSamples`
 (``contwrench_ros.commands.synth.scenario_series`` turns it into bag series).
 """
 from __future__ import annotations
@@ -38,9 +38,9 @@ from typing import Sequence
 
 import numpy as np
 
-from .kinematics import evaluate
-from .robot import Robot
-from .scenarios import PROBE_OFFSET, LoadCellModel, ScenarioError, ScenarioSamples, probe_tip_wrench, \
+from contwrench_ros.models.constant_curvature.kinematics import evaluate
+from contwrench_ros.core.robot import Robot
+from contwrench_ros.sim.scenarios import PROBE_OFFSET, LoadCellModel, ScenarioError, ScenarioSamples, probe_tip_wrench, \
     samples_from_truth
 
 __all__ = ["lab_truth", "lab_calibration_recording", "lab_palpation_recording", "PALPATION_FORMS"]
@@ -119,7 +119,7 @@ def lab_calibration_recording(truth: Robot, bias: Sequence[float], *, poses: int
 def _ik_chain(robot: Robot, points: np.ndarray, normals: np.ndarray, probe_offset) -> np.ndarray:
     """psi (M, 2n) with the probe tip at ``points`` along ``normals``, each solve started from the previous
     (so that neighbours share the IK branch)."""
-    from .inverse_kinematics import solve_ik
+    from contwrench_ros.models.constant_curvature.inverse_kinematics import solve_ik
 
     rows = []
     for k in range(points.shape[0]):
@@ -136,7 +136,7 @@ def _ik_chain(robot: Robot, points: np.ndarray, normals: np.ndarray, probe_offse
 
 def _lifted(robot: Robot, points, normals, probe_offset, pressed: np.ndarray) -> np.ndarray:
     """Lifted keyframes solved from the pressed ones, so that pressing and lifting stay on one IK branch."""
-    from .inverse_kinematics import solve_ik
+    from contwrench_ros.models.constant_curvature.inverse_kinematics import solve_ik
 
     res = solve_ik(robot, points, normals, tool_offset=probe_offset, psi0=pressed)
     if not res.converged.all():
@@ -216,7 +216,7 @@ def lab_palpation_recording(robot: Robot, phantom, form: str = "pressed", *, gri
 
 
 def _series(samples: ScenarioSamples, robot: Robot, start_ns: int = 1_700_000_000_000_000_000) -> dict:
-    from .bags import JointStateSeries, WrenchSeries
+    from contwrench_ros.io.bags import JointStateSeries, WrenchSeries
 
     stamp = start_ns + np.round(samples.time * 1e9).astype(np.int64)
     return {"/joint_forces": JointStateSeries(stamp_ns=stamp, names=tuple(robot.joint_names), position=samples.q,
@@ -228,7 +228,7 @@ def _series(samples: ScenarioSamples, robot: Robot, start_ns: int = 1_700_000_00
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m contwrench_ros.lab_recordings calibration --out DIR``: write a lab-like calibration set.
+    """``python -m contwrench_ros.sim.lab_recordings calibration --out DIR``: write a lab-like calibration set.
 
     calibration: DIR/nominal.yaml (the robot given, kappa = 1 and theta_c = 0),
     DIR/truth.yaml (drawn corrections; its header lists the load-cell biases),
@@ -239,10 +239,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     import argparse
     from pathlib import Path
 
-    from .bags import write_bag
-    from .robot import load_preset, load_robot, save_robot
+    from contwrench_ros.io.bags import write_bag
+    from contwrench_ros.core.robot import load_preset, load_robot, save_robot
 
-    p = argparse.ArgumentParser(prog="python -m contwrench_ros.lab_recordings", description=main.__doc__)
+    p = argparse.ArgumentParser(prog="python -m contwrench_ros.sim.lab_recordings", description=main.__doc__)
     p.add_argument("kind", choices=("calibration",))
     p.add_argument("--out", required=True, help="directory to create")
     p.add_argument("--robot", default=None, help="robot description (default: the Table II preset)")

@@ -8,7 +8,7 @@ singular value:
 * full rank with n = 3: the inverse (17);
 * n > 3: least squares, ``(J_nx J_nx^T)^-1 J_nx`` (17);
 * rank deficient (n < 3, or a straight segment): the minimum-norm part of
-  (16), plus a null-space part chosen by a prior (:mod:`~contwrench_ros.priors`:
+  (16), plus a null-space part chosen by a prior (:mod:`~contwrench_ros.estimation.priors`:
   ``min_norm``, ``force``, ``direction``; a prior whose unknowns are not
   observable at a pose rejects that sample).
 
@@ -34,13 +34,13 @@ from typing import Sequence
 
 import numpy as np
 
-from . import parallel
-from .linalg import as_batch as _as_batch, as_samples, frobenius_inner, truncated_pinv
-from .models import MODELS, get_model
-from .models.base import LinearSystem, Model, WrenchEstimate
-from .models.constant_curvature.model import MAX_BENDING_ANGLE  # re-exported: the constant-curvature range
-from .priors import PRIORS, REGISTRY, get_prior
-from .robot import Robot
+from contwrench_ros.core import parallel
+from contwrench_ros.core.linalg import as_batch as _as_batch, as_samples, frobenius_inner, truncated_pinv
+from contwrench_ros.models import MODELS, get_model
+from contwrench_ros.models.base import LinearSystem, Model, WrenchEstimate
+from contwrench_ros.models.constant_curvature.model import MAX_BENDING_ANGLE  # re-exported: the constant-curvature range
+from contwrench_ros.estimation.priors import PRIORS, REGISTRY, get_prior
+from contwrench_ros.core.robot import Robot
 
 __all__ = [
     "PRIORS",
@@ -175,7 +175,7 @@ def estimate_wrench(
     input, or whose prior is not observable, get ``valid = False``, a reason
     and a zero wrench.  A batch runs in blocks of CHUNK_SIZE samples; one of
     ``parallel.MIN_PARALLEL_ROWS`` or more is split between helper processes
-    (:mod:`~contwrench_ros.parallel`), with the same results.
+    (:mod:`~contwrench_ros.core.parallel`), with the same results.
     """
     mech = model_of(robot, model)
     if prior == "min_norm" and mech.estimate is None:
@@ -215,7 +215,7 @@ _ROW_OUTPUTS = 11  # wrench (6), chi, rank, cond, residual, valid
 
 def _estimate_rows(flat: np.ndarray, tau_flat: np.ndarray, model_name: str, robot: Robot, prior: str,
                    options: dict, tool_offset, rcond, subtract_offsets):
-    """One share of a large batch, for :func:`~contwrench_ros.parallel.map_rows`.
+    """One share of a large batch, for :func:`~contwrench_ros.core.parallel.map_rows`.
 
     Gets the model's name, the robot (sent as its description) and the
     prior's options as a mapping.  Returns the float outputs
@@ -279,7 +279,7 @@ def solution_operator(system: LinearSystem, prior: str, options, rcond: float):
     """The estimator's linear map of a batch: ``(Y, X, rank, solution)`` with ``W = Y b``.
 
     X is the truncated pseudo-inverse of J_nx^T (N, 6, 2n), ``rank`` its
-    numerical rank, ``solution`` the prior's :class:`~contwrench_ros.priors.PriorSolution`
+    numerical rank, ``solution`` the prior's :class:`~contwrench_ros.estimation.priors.PriorSolution`
     and Y (N, 6, 2n) the operator that made its wrench (the prior's, else X);
     so ``dW/dtau = -Y J_nq^T`` (15), the map chi (23) and the covariance use.
     """

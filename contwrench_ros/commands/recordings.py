@@ -10,14 +10,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .cli import CommandError
+from contwrench_ros.cli import CommandError
 
 __all__ = ["bag_columns", "BagSamples", "load_bag_samples"]
 
 
 def bag_columns(series, field: str, names: list[str], what: str) -> np.ndarray:
     """``series.<field>`` with columns in ``names`` order; CommandError when impossible."""
-    from .bags import reorder
+    from contwrench_ros.io.bags import reorder
 
     values = getattr(series, field)
     if values is None:
@@ -53,8 +53,8 @@ def load_bag_samples(bag: str, robot, *, max_time_difference: float = 0.005,
     Counts every joint-force message that cannot be used, by reason, so that
     ``read == used + sum(rejected)``.
     """
-    from .bags import BagError, read_bag
-    from .pairing import pair_nearest
+    from contwrench_ros.io.bags import BagError, read_bag
+    from contwrench_ros.online.pairing import pair_nearest
 
     topics = ["/joint_forces", "/configuration"] + (["/wrench_truth"] if need_truth else [])
     try:

@@ -32,8 +32,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from .linalg import frobenius_inner, truncated_pinv, unit_direction
-from .models.base import LinearSystem
+from contwrench_ros.core.linalg import frobenius_inner, truncated_pinv, unit_direction
+from contwrench_ros.models.base import LinearSystem
 
 __all__ = ["REGISTRY", "PRIORS", "Prior", "PriorSolution", "NoOptions", "DirectionOptions", "get_prior"]
 

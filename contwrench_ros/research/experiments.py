@@ -26,7 +26,7 @@ Simulated experiment
 For every configuration and load, the actual wrench of the table (force and
 moment about the end disk, converted to SI) is applied to the robot model:
 forward statics (13) gives the joint forces, a load-cell model
-(:class:`~contwrench_ros.simulation.LoadCellModel`: bias, friction-like error,
+(:class:`~contwrench_ros.sim.simulation.LoadCellModel`: bias, friction-like error,
 Gaussian noise, quantization) turns them into readings, and the estimator
 (17) senses the wrench again.  The friction-like error is that of a backbone
 that last moved in a random direction before the pose was held: each channel
@@ -46,10 +46,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .estimation import estimate_wrench, performance_index
-from .models import get_model
-from .robot import Robot
-from .scenarios import (PAPER_LOADS_G, PAPER_RESOLUTION, STANDARD_GRAVITY, TABLE3_POSES_DEG,
+from contwrench_ros.estimation.estimator import estimate_wrench, performance_index
+from contwrench_ros.models import get_model
+from contwrench_ros.core.robot import Robot
+from contwrench_ros.sim.scenarios import (PAPER_LOADS_G, PAPER_RESOLUTION, STANDARD_GRAVITY, TABLE3_POSES_DEG,
                         LoadCellModel, table3_pose)
 
 __all__ = [

@@ -3,7 +3,7 @@
 The estimate (16)/(17) is ``W = Y(psi) b(psi, tau)`` with
 ``b = grad E - J_nq^T (tau - tau_0)`` (15), tau_0 the load-cell offsets and
 Y the solution operator the estimator used
-(:func:`~contwrench_ros.estimation.solution_operator`: the truncated
+(:func:`~contwrench_ros.estimation.estimator.solution_operator`: the truncated
 pseudo-inverse ``X = (J_nx^T)^+`` for ``min_norm``, the prior's own
 operator otherwise).  To first order, with independent zero-mean noise on
 tau (covariance ``S_tau``, 3n x 3n) and on psi (``S_psi``, 2n x 2n)::
@@ -51,13 +51,13 @@ from typing import Sequence
 
 import numpy as np
 
-from .estimation import DEFAULT_RCOND, estimate_wrench, model_of, solution_operator
-from .linalg import as_batch, as_samples
-from .models.base import Model, WrenchEstimate
-from .models.constant_curvature import kinematics as cc_kinematics
-from .models.constant_curvature.model import ConstantCurvature
-from .priors import get_prior
-from .robot import Robot
+from contwrench_ros.estimation.estimator import DEFAULT_RCOND, estimate_wrench, model_of, solution_operator
+from contwrench_ros.core.linalg import as_batch, as_samples
+from contwrench_ros.models.base import Model, WrenchEstimate
+from contwrench_ros.models.constant_curvature import kinematics as cc_kinematics
+from contwrench_ros.models.constant_curvature.model import ConstantCurvature
+from contwrench_ros.estimation.priors import get_prior
+from contwrench_ros.core.robot import Robot
 
 __all__ = ["WrenchCovariance", "estimate_with_covariance", "noise_covariance", "nees", "CONFIGURATION_STEP",
            "JOINT_FORCE_STEP"]
@@ -293,7 +293,7 @@ def estimate_with_covariance(
     model: str | Model | None = None,
     prior_options=None,
 ) -> tuple[WrenchEstimate, WrenchCovariance]:
-    """The estimate of :func:`~contwrench_ros.estimation.estimate_wrench` and its covariance.
+    """The estimate of :func:`~contwrench_ros.estimation.estimator.estimate_wrench` and its covariance.
 
     Noise (independent between tau and psi): ``joint_force_std`` [N] one
     value or 3n (one per load cell), or ``joint_force_covariance`` (3n x 3n)

@@ -2,7 +2,7 @@
 
 The simulated phantom (a two-lobed dome with a hard nodule), its contact
 model and the raster scan live in the simulation floor,
-:mod:`contwrench_ros.phantom`; they are re-exported here.  This module is the
+:mod:`contwrench_ros.sim.phantom`; they are re-exported here.  This module is the
 analysis of a recording.
 
 Stiffness map
@@ -29,11 +29,11 @@ from typing import Sequence
 
 import numpy as np
 
-from .estimation import estimate_wrench, performance_index
-from .kinematics import evaluate
-from .phantom import DEFAULT_DEPTH, PalpationPlan, Phantom, palpation_scenario, plan_palpation
-from .robot import Robot
-from .simulation import PROBE_OFFSET
+from contwrench_ros.estimation.estimator import estimate_wrench, performance_index
+from contwrench_ros.models.constant_curvature.kinematics import evaluate
+from contwrench_ros.sim.phantom import DEFAULT_DEPTH, PalpationPlan, Phantom, palpation_scenario, plan_palpation
+from contwrench_ros.core.robot import Robot
+from contwrench_ros.sim.simulation import PROBE_OFFSET
 
 __all__ = [
     "Phantom",

@@ -27,7 +27,7 @@ lies inside it too: the output norm never exceeds the limits.
 
 Uncertainty gate (optional, off by default: ``force_std_threshold = 0``).
 The estimator can publish the 1-sigma of each wrench component
-(``wrench_stddev``, :mod:`contwrench_ros.covariance`); the bridge takes the
+(``wrench_stddev``, :mod:`contwrench_ros.estimation.covariance`); the bridge takes the
 force uncertainty ``s = |[s_fx, s_fy, s_fz]|`` (the RMS length of the force
 error, sqrt of the trace of the force covariance), robot side, N.  With a
 threshold set, ``s`` above it is a safe state (FORCE_UNCERTAIN), and a

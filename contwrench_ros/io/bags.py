@@ -48,7 +48,7 @@ from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
 from rosbags.typesys import Stores, get_typestore
 
-from .names import match_names
+from contwrench_ros.core.names import match_names
 
 __all__ = [
     'BAG_VERSION',
@@ -307,7 +307,7 @@ def reorder(names_in: Sequence[str], names_wanted: Sequence[str]) -> npt.NDArray
     """Indices that put values given in ``names_in`` order into ``names_wanted`` order.
 
     ``values_in[reorder(names_in, names_wanted)]`` lists the values in the
-    wanted order; the rule is :func:`contwrench_ros.names.match_names`, the
+    wanted order; the rule is :func:`contwrench_ros.core.names.match_names`, the
     one the nodes use.
 
     Raises:

@@ -21,9 +21,9 @@ Trajectory
 A boustrophedon raster of ``grid`` points over the scan area; at each point
 the probe approaches along the surface normal, presses to ``depth``, holds,
 retracts (four equal phases).  Keyframes come from the IK of
-:mod:`contwrench_ros.inverse_kinematics`, psi is interpolated between them
+:mod:`contwrench_ros.models.constant_curvature.inverse_kinematics`, psi is interpolated between them
 with a smooth step.  This module is simulation: the analysis of a recording
-(stiffness map) is in :mod:`contwrench_ros.palpation`, which imports this one.
+(stiffness map) is in :mod:`contwrench_ros.research.palpation`, which imports this one.
 """
 from __future__ import annotations
 
@@ -32,10 +32,10 @@ from typing import Sequence
 
 import numpy as np
 
-from .inverse_kinematics import solve_ik
-from .kinematics import evaluate
-from .robot import Robot
-from .simulation import PROBE_OFFSET, LoadCellModel, ScenarioError, ScenarioSamples, probe_tip_wrench, \
+from contwrench_ros.models.constant_curvature.inverse_kinematics import solve_ik
+from contwrench_ros.models.constant_curvature.kinematics import evaluate
+from contwrench_ros.core.robot import Robot
+from contwrench_ros.sim.simulation import PROBE_OFFSET, LoadCellModel, ScenarioError, ScenarioSamples, probe_tip_wrench, \
     samples_from_truth
 
 __all__ = ["Phantom", "PalpationPlan", "plan_palpation", "palpation_scenario", "DEFAULT_DEPTH"]
@@ -155,7 +155,7 @@ def plan_palpation(robot: Robot, phantom: Phantom, *, grid: tuple[int, int] = (1
 
 
 def _stack_results(rows):
-    from .inverse_kinematics import IKResult
+    from contwrench_ros.models.constant_curvature.inverse_kinematics import IKResult
 
     return IKResult(np.concatenate([r.psi for r in rows]), np.concatenate([r.position_error for r in rows]),
                     np.concatenate([r.direction_error for r in rows]), np.concatenate([r.converged for r in rows]),

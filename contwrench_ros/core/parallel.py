@@ -6,7 +6,7 @@ second process doubles the throughput (``bench/bench_floor.py`` measures
 both).  :func:`map_rows` therefore splits a large batch by rows between
 helper processes, one per CPU:
 
-* a helper is ``python -m contwrench_ros.parallel MODULE...``, started on the
+* a helper is ``python -m contwrench_ros.core.parallel MODULE...``, started on the
   first batch that is large enough and kept for the life of this process; it
   imports the modules it will run, says it is ready, then reads jobs (JSON
   lines) on its stdin and answers on its stdout.  The arguments of a job are
@@ -61,7 +61,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .robot import Robot, robot_from_dict, robot_to_dict
+from contwrench_ros.core.robot import Robot, robot_from_dict, robot_to_dict
 
 __all__ = ["MIN_PARALLEL_ROWS", "ROUND_ROWS_PER_HELPER", "NoSharedMemory", "HelperFailed", "process_count", "map_rows",
            "start_helpers", "stop_helpers"]
@@ -72,7 +72,7 @@ SHARED_MEMORY_DIR = "/dev/shm" if os.path.isdir("/dev/shm") else None  # None: t
 MAX_PROCESSES = 4
 HELPER_MALLOC = "glibc.malloc.trim_threshold=268435456:glibc.malloc.mmap_threshold=33554432"
 _READY = b"R"
-PACKAGE_ROOT = str(Path(__file__).resolve().parent.parent)  # the directory that holds this package
+PACKAGE_ROOT = str(Path(__file__).resolve().parents[2])  # the directory that holds this package
 _log = logging.getLogger(__name__)
 
 RowFunction = Callable[..., "tuple[np.ndarray, dict[int, Any]]"]
@@ -217,7 +217,7 @@ def _live_helpers(wanted: int, modules: Sequence[str] = ()) -> list[_Helper]:
         return list(_helpers[:wanted])
 
 
-def start_helpers(wait: float = 0.0, modules: Sequence[str] = ("contwrench_ros.estimation",)) -> int:
+def start_helpers(wait: float = 0.0, modules: Sequence[str] = ("contwrench_ros.estimation.estimator",)) -> int:
     """Start the helpers now rather than on the first large batch; wait up to ``wait`` s; how many are ready."""
     helpers = _live_helpers(process_count(), modules) if process_count() > 1 else []
     deadline = time.monotonic() + wait

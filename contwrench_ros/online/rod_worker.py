@@ -4,12 +4,12 @@ One rod estimate (shooting on the tendon-lumped Cosserat rod, compiled,
 warm-started from the previous sample) takes a few milliseconds: too long
 for the 1 kHz input loop of the estimator, and numba holds the GIL while it
 integrates. :class:`RodWorker` therefore runs it in a child process,
-``python -m contwrench_ros.online_rod``, started by the node, and keeps at
+``python -m contwrench_ros.online.rod_worker``, started by the node, and keeps at
 most one sample in flight: the node offers a sample when the worker is idle
 and ``1 / rate`` has passed since the last offer, and reads the result when
 it comes. What crosses the pipe is JSON lines of plain numbers (the robot
 as ``robot_to_dict``, then one job and one answer per line), as in
-:mod:`contwrench_ros.parallel`.
+:mod:`contwrench_ros.core.parallel`.
 
 The answer to a job is the rod's wrench of that sample (``ok``) or the
 reason it has none (not converged, implausible, rejected input). A failed
@@ -35,9 +35,9 @@ from typing import IO, Sequence
 
 import numpy as np
 
-from .models import get_model
-from .parallel import PACKAGE_ROOT, child_environment, write_json_line
-from .robot import Robot, robot_from_dict, robot_to_dict
+from contwrench_ros.models import get_model
+from contwrench_ros.core.parallel import PACKAGE_ROOT, child_environment, write_json_line
+from contwrench_ros.core.robot import Robot, robot_from_dict, robot_to_dict
 
 __all__ = ["ONLINE_STEPS", "ROD_MODEL", "RodResult", "RodWorker", "RodWorkerError", "correction"]
 

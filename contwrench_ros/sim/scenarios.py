@@ -3,7 +3,7 @@
 A scenario is a precomputed time series of a robot configuration psi and of a
 wrench applied by the environment (the truth), from which forward statics (13)
 gives the noise-free joint forces ``tau_true`` (the robot's model's
-``joint_forces_for_wrench``, one vectorized call, in :mod:`~contwrench_ros.simulation`) and a :class:`LoadCellModel` the measured ``tau``.  The
+``joint_forces_for_wrench``, one vectorized call, in :mod:`~contwrench_ros.sim.simulation`) and a :class:`LoadCellModel` the measured ``tau``.  The
 live simulator node and ``contwrench synth`` both call :func:`build_scenario`,
 so the same name, settings and seed give the same numbers in both.
 
@@ -31,10 +31,10 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-from .phantom import palpation_scenario
-from .robot import Robot
-from .models import get_model
-from .simulation import (DEFAULT_SOLVE_RATE, PAPER_RESOLUTION, PROBE_OFFSET, STANDARD_GRAVITY, TARGET_MODEL,
+from contwrench_ros.sim.phantom import palpation_scenario
+from contwrench_ros.core.robot import Robot
+from contwrench_ros.models import get_model
+from contwrench_ros.sim.simulation import (DEFAULT_SOLVE_RATE, PAPER_RESOLUTION, PROBE_OFFSET, STANDARD_GRAVITY, TARGET_MODEL,
                          LoadCellModel, ScenarioError, ScenarioSamples, plant_samples, probe_tip_wrench,
                          samples_from_truth)
 
@@ -146,7 +146,7 @@ def _zero(robot: Robot, *, rate: float, duration: float | None, **kw) -> Scenari
 
 
 def _palpation(robot: Robot, **kw) -> ScenarioSamples:
-    """The phantom's palpation scan, :func:`contwrench_ros.phantom.palpation_scenario` (same keywords)."""
+    """The phantom's palpation scan, :func:`contwrench_ros.sim.phantom.palpation_scenario` (same keywords)."""
     return palpation_scenario(robot, **kw)
 
 
@@ -167,7 +167,7 @@ def build_scenario(name: str, robot: Robot, *, rate: float = 1000.0, duration: f
 
     With ``robot.model`` constant curvature, the truth poses are held by its
     statics (13) directly.  With another model (the Cosserat rod) the poses
-    are targets: :func:`~contwrench_ros.simulation.plant_samples` solves
+    are targets: :func:`~contwrench_ros.sim.simulation.plant_samples` solves
     the robot's model under the targets' actuation forces at ``solve_rate``
     Hz (and at every edge of a held or jumping stretch) and interpolates;
     ``progress(done, total)`` follows its solves.

@@ -9,8 +9,8 @@ from psi alone (the Cosserat rod) is simulated by :func:`plant_samples`:
 the constant-curvature targets become actuation forces and the rod is
 solved under them (forward statics), so the data are not made by the
 estimator's own model.  Scenarios
-(:mod:`~contwrench_ros.scenarios`) and the palpation phantom
-(:mod:`~contwrench_ros.phantom`) build on this module.  No rclpy here.
+(:mod:`~contwrench_ros.sim.scenarios`) and the palpation phantom
+(:mod:`~contwrench_ros.sim.phantom`) build on this module.  No rclpy here.
 """
 from __future__ import annotations
 
@@ -21,8 +21,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .models import get_model
-from .robot import Robot
+from contwrench_ros.models import get_model
+from contwrench_ros.core.robot import Robot
 
 __all__ = ["ScenarioSamples", "LoadCellModel", "ScenarioError", "samples_from_truth", "probe_tip_wrench",
            "plant_samples", "solve_knots", "TARGET_MODEL", "DEFAULT_SOLVE_RATE",
