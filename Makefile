@@ -34,7 +34,7 @@ SOAK_SECONDS ?= 60
 # Which benchmarks `make bench` runs
 BENCH ?= bench/bench_*.py
 PYTEST_ARGS ?=
-# What pytest collects; narrow it with e.g. TESTS=test/test_launch_file.py
+# What pytest collects; narrow it with e.g. TESTS=test/package/test_launch_file.py
 TESTS ?= test
 
 INSTALL_BASE := install

@@ -17,7 +17,7 @@ chi-square(6): mean 6, 95 % of the samples below 12.59), not the model's
 accuracy.  Poses where J_nx^T is singular (rank 5: about 0.1 % of them)
 are counted apart: there the estimate is the minimum-norm part of the
 wrench, and its covariance is judged on rank-deficient robots in
-``test/test_covariance_nees.py``.
+``test/estimation/test_covariance_nees.py``.
 
 Run: ``python bench/bench_covariance_nees.py [--poses 1500] [--joint-force-std 0.005]
 [--configuration-std 5e-4] [--seed 15]``.

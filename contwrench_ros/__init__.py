@@ -6,7 +6,7 @@ the wrench at the distal end disk is estimated from the axial forces measured
 on the backbones.
 
 The tree is its architecture: each subpackage is a floor and imports only
-the floors below it (``test/test_seam_layout.py`` holds the rule).
+the floors below it (``test/package/test_seam_layout.py`` holds the rule).
 
 ====  ==========================  ==================================================
 floor package                     what

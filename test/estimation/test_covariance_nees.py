@@ -29,7 +29,7 @@ from contwrench_ros.models.constant_curvature.kinematics import THETA_0
 from contwrench_ros.core.robot import load_preset, simple_robot
 from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
 import bench_covariance_nees as mc  # noqa: E402  (the benchmark's data: the same draws, more of them)
 
 K = 2000

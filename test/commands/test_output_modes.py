@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-BAGS = Path(__file__).resolve().parents[1] / "bags"
+BAGS = Path(__file__).resolve().parents[2] / "bags"
 
 
 def _run(umask: int, *args: str) -> str:

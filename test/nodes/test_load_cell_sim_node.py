@@ -11,7 +11,7 @@ from contwrench_ros.io.bags import read_bag
 from contwrench_ros.core.robot import load_preset
 from contwrench_ros.sim.scenarios import LoadCellModel, build_scenario
 
-BAGS = Path(__file__).resolve().parents[1] / "bags"
+BAGS = Path(__file__).resolve().parents[2] / "bags"
 ROBOT = load_preset("xu_simaan_2010")
 NS = 1_000_000_000
 

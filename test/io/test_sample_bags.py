@@ -15,7 +15,7 @@ from contwrench_ros.estimation.estimator import estimate_wrench
 from contwrench_ros.core.robot import load_preset
 from contwrench_ros.sim.scenarios import PAPER_LOADS_N, table3_pose
 
-BAGS = Path(__file__).resolve().parents[1] / "bags"
+BAGS = Path(__file__).resolve().parents[2] / "bags"
 ROBOT = load_preset("xu_simaan_2010")
 TYPES = {"/joint_forces": "sensor_msgs/msg/JointState",
          "/configuration": "sensor_msgs/msg/JointState",

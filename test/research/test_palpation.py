@@ -82,7 +82,7 @@ def test_sample_bag_gives_the_documented_map(tmp_path):
 
     from contwrench_ros.commands.palpation import load_bag_samples
 
-    bag = Path(__file__).resolve().parents[1] / "bags" / "palpation"
+    bag = Path(__file__).resolve().parents[2] / "bags" / "palpation"
     assert sum(p.stat().st_size for p in bag.iterdir()) < 5 * 2**20
     samples = load_bag_samples(str(bag), load_preset())
     assert samples.psi.shape == (3960, 6) and not samples.rejected.total()

@@ -16,7 +16,7 @@ from contwrench_ros.models.constant_curvature.kinematics import THETA_0
 from contwrench_ros.estimation.priors import REGISTRY, NoOptions
 from contwrench_ros.core.robot import load_preset, simple_robot
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 SOURCE = REPO / "contwrench_ros"
 
 # Import floors (docs/conventions.md): each subpackage is a floor; a module imports its own
@@ -156,7 +156,7 @@ def _repository_text_files():
     for name in listed.stdout.splitlines():
         path = REPO / name
         if path.suffix in {".py", ".md", ".rst", ".yaml", ".yml", ".txt", ".cfg", ".xml", ".sh", ""} \
-                and path.is_file() and name != "test/test_seam_layout.py":
+                and path.is_file() and name != "test/package/test_seam_layout.py":
             yield name, path
 
 

@@ -13,7 +13,7 @@ import pytest
 
 from test_package_layout import NODE_EXECUTABLES, console_scripts
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 LAUNCH_FILE = REPO / "launch" / "contwrench.launch.py"
 
 

@@ -10,7 +10,7 @@ import json
 import numpy as np
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 BAGS = REPO / "bags"
 CLI = [sys.executable, "-m", "contwrench_ros"]
 

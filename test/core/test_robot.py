@@ -23,7 +23,7 @@ from contwrench_ros.core.robot import (
     simple_robot,
 )
 
-PACKAGE_DIR = Path(__file__).resolve().parents[1] / "contwrench_ros"
+PACKAGE_DIR = Path(__file__).resolve().parents[2] / "contwrench_ros"
 
 # A valid two-segment description in the documented format (docs/conventions.md).
 BASE = {
