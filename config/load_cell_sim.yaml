@@ -3,27 +3,75 @@
 # Every parameter is read-only (read at start-up). Write doubles as doubles (1.0, not 1).
 # The key /** applies the file to the node under any name and namespace;
 # an unknown parameter or a value of the wrong type stops it with exit code 2.
+# Generated from contwrench_ros.online.simulator_parameters by `python -m contwrench_ros.nodes.schema --write`;
+# edit the schema, not this file (a test compares them).
 /**:
   ros__parameters:
-    mode: synthetic        # 'synthetic' (simulate a scenario) or 'bag' (play bag_path)
-    bag_path: ''           # bag mode: rosbag2 directory (MCAP or sqlite3), only read
-    rate: 1000.0           # synthetic mode: sample rate of the three topics [Hz]
-    scenario: table3       # fixed | table3 | sweep | zero | palpation
-    duration: 0.0          # scenario length [s]; 0.0 = the scenario's default
-    noise_std: 0.0         # load-cell Gaussian noise [N]
-    resolution: 0.0        # load-cell quantization step [N]; the paper's +-0.5 g is 0.0049
-    friction: 0.0          # friction-like offset [N], sign of each backbone's last motion
-    preload: 0.0           # common-mode backbone tension [N]
-    seed: 0                # seed of the noise (same numbers as `contwrench synth --seed`)
-    tool_offset: [0.0, 0.0, 0.0]  # point (end-disk frame) the truth is taken about [m]
-    robot_file: ''         # robot description YAML; '' = installed Table II preset
-    model: ''              # '' = the description's model: (constant_curvature); cosserat = the rod
-    solve_rate: 50.0       # non-CC model: solved at this rate [Hz], interpolated in between
-    loop: true             # start again at the end
-    rate_factor: 1.0       # bag mode: playback speed
-    restamp: false         # bag mode: stamp messages with the node-clock time they are due
-    frame_id: b1           # frame_id of wrench_truth
-    wait_for_subscribers: 0  # start only when each topic has this many subscribers
-    reliable: false        # true: RELIABLE QoS (keep last 1000); false: sensor-data QoS
-    tick_rate: 1000.0      # timer rate [Hz]; each tick publishes all samples that are due
-    max_publish_lag: 0.005 # a sample due longer ago is dropped and counted [s]; 0 = never drop
+    # 'synthetic' (simulate a scenario) or 'bag' (play bag_path) (read-only)
+    mode: synthetic
+    # rosbag2 directory (MCAP or sqlite3) played in bag mode; only read (read-only)
+    bag_path: ''
+    # synthetic mode: sample rate [Hz] of the three topics (range 1 .. 20000, read-only)
+    rate: 1000.0
+    # synthetic mode: fixed, table3, sweep, zero or palpation (read-only)
+    scenario: table3
+    # synthetic mode: scenario length [s]; 0 = the scenario's default (range 0 .. 3600,
+    #   read-only)
+    duration: 0.0
+    # load-cell Gaussian noise [N] (range 0 .. 100, read-only)
+    noise_std: 0.0
+    # load-cell quantization step [N] (paper: 0.0049 = 0.5 g); 0 = none (range 0 .. 10,
+    #   read-only)
+    resolution: 0.0
+    # friction-like load-cell offset [N], sign of each backbone's last motion (range 0 .. 100,
+    #   read-only)
+    friction: 0.0
+    # common-mode backbone tension [N] (null space of J_nq^T) (range -1000 .. 1000, read-only)
+    preload: 0.0
+    # seed of the load-cell noise (the same numbers as `contwrench synth --seed`) (range 0 ..
+    #   2.14748e+09, read-only)
+    seed: 0
+    # point of the end-disk frame [m] the truth wrench is taken about (3 values; zeros = the end
+    #   disk) (read-only)
+    tool_offset: [0.0, 0.0, 0.0]
+    # robot description YAML; '' = the installed Table II preset; only read (read-only)
+    robot_file: ''
+    # mechanics model that makes the synthetic data: '' = the robot description's model:
+    #   (constant_curvature unless it says otherwise); cosserat = the rod, precomputed at start
+    #   (see solve_rate); an unknown name stops the node (exit 2) (read-only)
+    model: ''
+    # synthetic mode with a model other than constant curvature: the rate [Hz] the model is
+    #   solved at, interpolated smoothly in between (range 0.1 .. 10000, read-only)
+    solve_rate: 50.0
+    # start again at the end of the scenario or bag (read-only)
+    loop: true
+    # bag mode: playback speed (2 = twice as fast) (range 0.01 .. 100, read-only)
+    rate_factor: 1.0
+    # bag mode: replace header stamps by the node-clock time each message is due (always done in
+    #   synthetic mode) (read-only)
+    restamp: false
+    # frame_id of wrench_truth (the robot base frame {b1}) (read-only)
+    frame_id: b1
+    # do not start before joint_forces and configuration each have this many subscribers (0 =
+    #   start at once); tests use it so no sample is missed (range 0 .. 100, read-only)
+    wait_for_subscribers: 0
+    # publish with RELIABLE QoS (keep last 1000) instead of sensor-data QoS (best effort);
+    #   reliable subscribers then lose nothing (read-only)
+    reliable: false
+    # a sample due longer ago than this when a tick comes (the publisher was descheduled or the
+    #   machine is overloaded) is dropped and counted (late_samples_dropped) instead of sent in
+    #   a catch-up burst [s]; 0 = never drop; not with reliable: true (nothing is lost there)
+    #   (range 0 .. 1, read-only)
+    max_publish_lag: 0.005
+    # timer rate [Hz]; each tick publishes every sample that is due (range 10 .. 5000,
+    #   read-only)
+    tick_rate: 1000.0
+    # publish robot_markers_truth (the simulated shape and applied wrench, green; synthetic mode
+    #   only) (read-only)
+    publish_markers: false
+    # length of the force arrow per newton [m/N] (range 0 .. 1000, read-only)
+    marker_force_scale: 0.01
+    # length of the torque arrow per N m [m/(N m)] (range 0 .. 1000, read-only)
+    marker_torque_scale: 0.1
+    # largest rate of robot_markers_truth [Hz] (range 0 .. 30, read-only)
+    marker_rate: 10.0

@@ -52,6 +52,11 @@ __all__ = [
 
 #: Arrows shorter than this [m] are not drawn (``Arrow.visible`` False).
 MIN_ARROW_LENGTH = 1.0e-6
+#: Highest marker rate a node accepts [Hz].
+MAX_MARKER_RATE = 30.0
+#: Default marker rate [Hz]: a marker message costs milliseconds of GIL-holding CPU
+#: (docs/performance.md), so 10 a second, smooth enough to watch, take little from a 1-2 kHz input loop.
+DEFAULT_MARKER_RATE = 10.0
 #: The backbone polyline has at least this many points per segment.
 MIN_POINTS_PER_SEGMENT = 10
 #: Disk diameter as a multiple of the pitch radius (the disk reaches past its secondary backbones).
