@@ -7,9 +7,11 @@ and the node is destroyed while the context is still valid, then
 because they shut the context down at once, under the loop threads' feet
 (a publish in flight then fails with "publisher's context is invalid").
 
-A node that raises a configuration error while it is built (a bad
-parameter), or that is given a parameter it does not declare (a typo in a
-parameter file, a parameter of another node), is not started: one line on
+A node declares its parameters from its schema (:func:`declare_schema`,
+:mod:`contwrench_ros.online.parameters`). A node that raises a configuration
+error while it is built (a bad parameter), or that is given a parameter its
+schema does not list (a typo in a parameter file, a parameter of another
+node; :func:`check_parameters`, public rclpy API only), is not started: one line on
 standard error (``<node>: error: invalid configuration: ...``) names the
 problem, and the process exits with code 2.
 
@@ -22,10 +24,13 @@ thread for about 30 ms, six times the estimator's ``max_output_age``
 from __future__ import annotations
 
 import gc
+import re
 import signal
 import sys
 import threading
-from typing import Callable
+from typing import Callable, Iterable, Sequence
+
+import yaml
 
 import rclpy
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
@@ -33,6 +38,8 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+
+from contwrench_ros.online.parameters import Parameter, Schema
 
 CONFIGURATION_ERRORS: tuple[type[BaseException], ...] = (
     ValueError, InvalidParameterTypeException, InvalidParameterValueException)
@@ -53,36 +60,124 @@ def descriptor(description: str, kind: int, read_only: bool = True,
     return d
 
 
-def declare_double(node: Node, name: str, default: float, description: str, upper: float) -> float:
-    """Declare a read-only double parameter in [0, ``upper``] on ``node``; its value."""
-    return float(node.declare_parameter(name, float(default), descriptor(
-        description, ParameterType.PARAMETER_DOUBLE, bounds=(0.0, upper))).value)
-
-
 class UnknownParameterError(ValueError):
     """A parameter override (file or ``-p``) names a parameter the node does not declare."""
 
 
-def unknown_parameters(node: Node) -> list[str]:
-    """Names given to ``node`` (``--params-file``, ``-p``) that it did not declare.
+#: Parameters rclpy declares on every node itself (in no schema, never unknown).
+RCLPY_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
+_KINDS = {'bool': ParameterType.PARAMETER_BOOL, 'integer': ParameterType.PARAMETER_INTEGER,
+          'double': ParameterType.PARAMETER_DOUBLE, 'string': ParameterType.PARAMETER_STRING,
+          'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY,
+          'string_array': ParameterType.PARAMETER_STRING_ARRAY}
 
-    ``qos_overrides.*`` are left to rclpy. The overrides are the node's own
-    (``Node._parameter_overrides``: rclpy keeps those applying to this node by
-    name and namespace, wildcards included).
+
+def schema_descriptor(parameter: Parameter) -> ParameterDescriptor:
+    """The ROS descriptor of one schema entry (type, description, range, read-only unless live)."""
+    kind = _KINDS[parameter.type]
+    ranged = parameter.range is not None and parameter.type in ('double', 'integer')
+    d = descriptor(parameter.description, kind, read_only=not parameter.live,
+                   bounds=parameter.range if ranged else None, integer=parameter.type == 'integer')
+    d.dynamic_typing = parameter.dynamic
+    return d
+
+
+def _empty(value: object) -> bool:
+    return value is None or (isinstance(value, (list, tuple)) and len(value) == 0)
+
+
+def declare_schema(node: Node, schema: Schema, names: Iterable[str] | None = None,
+                   defaults: dict[str, object] | None = None) -> dict[str, object]:
+    """Declare the parameters ``names`` (default: all) of ``schema`` on ``node``; their values by name.
+
+    ``defaults`` replaces a schema default at run time (the robot's joint names); for
+    such a parameter an empty array given to the node (``[]`` in a file, which rcl
+    reads as "not set") means that default: it is declared once with dynamic typing
+    to see what was given, then again with its schema descriptor. A value of the
+    wrong type or out of range raises rclpy's exception, which names the parameter
+    (the node then stops with exit code 2).
     """
-    overrides = getattr(node, '_parameter_overrides', {}) or {}
-    return sorted(name for name in overrides
-                  if not node.has_parameter(name) and not name.startswith('qos_overrides.'))
+    defaults = defaults or {}
+    values: dict[str, object] = {}
+    for name in (schema.names if names is None else names):
+        parameter = schema[name]
+        ignore = False
+        if name in defaults:
+            probe = ParameterDescriptor(dynamic_typing=True)
+            ignore = _empty(node.declare_parameter(name, defaults[name], probe).value)
+            node.undeclare_parameter(name)
+        values[name] = node.declare_parameter(
+            name, defaults.get(name, parameter.default), schema_descriptor(parameter),
+            ignore_override=ignore).value
+    return values
 
 
-def check_parameters(node: Node) -> None:
-    """Raise :class:`UnknownParameterError` naming each undeclared parameter given to ``node``."""
-    unknown = unknown_parameters(node)
+def _ros_arguments(argv: Sequence[str]) -> list[str]:
+    """The arguments inside ``--ros-args ... [--]`` sections of ``argv``."""
+    out, inside = [], False
+    for arg in argv:
+        if arg == '--ros-args':
+            inside = True
+        elif arg == '--' and inside:
+            inside = False
+        elif inside:
+            out.append(arg)
+    return out
+
+
+def _node_pattern(key: str) -> re.Pattern:
+    """rcl's node-name match of a parameter file key: ``*`` one name token, ``**`` any number."""
+    tokens = [t for t in key.strip().split('/') if t]
+    parts = ['(?:/[^/]+)*' if t == '**' else '/[^/]+' if t == '*' else '/' + re.escape(t) for t in tokens]
+    return re.compile(''.join(parts) or '/')
+
+
+def given_parameters(argv: Sequence[str], node_name: str) -> list[str]:
+    """Names of the parameters ``argv`` gives the node ``node_name`` (fully qualified).
+
+    Read as rcl reads them: ``-p``/``--param name:=value`` and the ``ros__parameters``
+    of each ``--params-file`` key that matches the node (``/**``, ``/ns/*``, ``node``, ...).
+    """
+    names: set[str] = set()
+    args = _ros_arguments(argv)
+    for option, value in zip(args, args[1:] + ['']):
+        if option in ('-p', '--param') and ':=' in value:
+            names.add(value.split(':=', 1)[0].rsplit(':', 1)[-1])
+        elif option == '--params-file':
+            with open(value, encoding='utf-8') as stream:
+                document = yaml.safe_load(stream) or {}
+            for key, section in document.items():
+                if (isinstance(section, dict) and _node_pattern(str(key)).fullmatch(node_name)
+                        and isinstance(section.get('ros__parameters'), dict)):
+                    names.update(_flat_names(section['ros__parameters']))
+    return sorted(names)
+
+
+def _flat_names(parameters: dict, prefix: str = '') -> list[str]:
+    out = []
+    for key, value in parameters.items():
+        name = f'{prefix}{key}'
+        out += _flat_names(value, name + '.') if isinstance(value, dict) else [name]
+    return out
+
+
+def unknown_parameters(node: Node, schema: Schema, argv: Sequence[str]) -> list[str]:
+    """Names ``argv`` gives ``node`` that are neither in its ``schema`` nor rclpy's own.
+
+    ``qos_overrides.*`` are left to rclpy.
+    """
+    known = set(schema.names) | RCLPY_PARAMETERS
+    return [name for name in given_parameters(argv, node.get_fully_qualified_name())
+            if name not in known and not name.startswith('qos_overrides.')]
+
+
+def check_parameters(node: Node, schema: Schema, argv: Sequence[str]) -> None:
+    """Raise :class:`UnknownParameterError` naming each parameter ``argv`` gives ``node`` not in ``schema``."""
+    unknown = unknown_parameters(node, schema, argv)
     if unknown:
         raise UnknownParameterError(
             f"unknown parameter{'s' if len(unknown) > 1 else ''} {', '.join(unknown)} "
-            f"(node {node.get_fully_qualified_name()} declares: "
-            f"{', '.join(sorted(node._parameters))})")
+            f"(node {node.get_fully_qualified_name()} declares: {', '.join(sorted(schema.names))})")
 
 
 def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = None,
@@ -96,7 +191,9 @@ def run_node(make_node: Callable[[], Node], name: str, args: list[str] | None = 
     executor = None
     try:
         node = make_node()
-        check_parameters(node)
+        schema = getattr(node, 'schema', None)
+        if schema is not None:
+            check_parameters(node, schema, sys.argv if args is None else args)
         gc.collect()
         gc.freeze()  # what exists now lives as long as the node: later full collections skip it
         executor = SingleThreadedExecutor()
