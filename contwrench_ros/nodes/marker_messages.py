@@ -27,7 +27,8 @@ green, half transparent.
 
 How the estimator node uses it
 ------------------------------
-Parameters (declared by :meth:`RobotMarkerPublisher.declare`):
+Parameters (declared by :meth:`RobotMarkerPublisher.declare` from the node's
+schema, :mod:`contwrench_ros.online.estimator_parameters`):
 ``publish_markers`` (bool, default true), ``marker_force_scale`` (m/N,
 default 0.01), ``marker_torque_scale`` (m/(N m), default 0.1),
 ``marker_rate`` (Hz, default 10, at most :data:`MAX_MARKER_RATE`).  Topic
@@ -58,8 +59,11 @@ from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from contwrench_ros.core.robot import Robot
-from contwrench_ros.online.robot_markers import (Arrow, RobotMarkers, ShapeFunction, constant_curvature_shape,
-                                          robot_markers, rotation_to_quaternion)
+from contwrench_ros.online.estimator_parameters import SCHEMA as ESTIMATOR_SCHEMA
+from contwrench_ros.online.parameters import Schema
+from contwrench_ros.online.robot_markers import (DEFAULT_MARKER_RATE, MAX_MARKER_RATE, Arrow, RobotMarkers,
+                                                 ShapeFunction, constant_curvature_shape, robot_markers,
+                                                 rotation_to_quaternion)
 
 __all__ = [
     "MAX_MARKER_RATE",
@@ -70,11 +74,8 @@ __all__ = [
     "markers_to_msg",
 ]
 
-#: Highest marker rate a node accepts [Hz].
-MAX_MARKER_RATE = 30.0
-#: Default marker rate [Hz]: one marker message costs about 2.5 ms of CPU (holding the GIL),
-#: so 30 a second take from a 1-2 kHz input loop what 10 a second, smooth enough to watch, do not.
-DEFAULT_MARKER_RATE = 10.0
+#: The node parameters of a marker publisher (in each node's schema).
+PARAMETERS = ('publish_markers', 'marker_force_scale', 'marker_torque_scale', 'marker_rate')
 NAMESPACES = ("backbone", "secondary_backbones", "disks", "force", "torque")
 BACKBONE_WIDTH = 0.0012   # m, line width of the primary backbone
 SECONDARY_WIDTH = 0.0004  # m
@@ -201,24 +202,16 @@ class RobotMarkerPublisher:
         self.publisher = node.create_publisher(MarkerArray, topic, 1) if self.enabled else None
 
     @classmethod
-    def declare(cls, node, robot: Robot, frame_id: str, *, enabled_default: bool = True,
+    def declare(cls, node, robot: Robot, frame_id: str, *, schema: Schema = ESTIMATOR_SCHEMA,
                 **kwargs) -> "RobotMarkerPublisher":
-        """Declare ``publish_markers`` (default ``enabled_default``), ``marker_force_scale``,
-        ``marker_torque_scale``, ``marker_rate`` on ``node`` and build the publisher from their values."""
-        from rcl_interfaces.msg import ParameterType
+        """Declare :data:`PARAMETERS` on ``node`` from its ``schema`` (default: the estimator's) and
+        build the publisher from their values."""
+        from contwrench_ros.nodes.runner import declare_schema
 
-        from contwrench_ros.nodes.runner import declare_double, descriptor
-
-        enabled = node.declare_parameter('publish_markers', bool(enabled_default), descriptor(
-            'publish robot_markers (visualization_msgs/MarkerArray)', ParameterType.PARAMETER_BOOL)).value
-        force = declare_double(node, 'marker_force_scale', 0.01, 'length of the force arrow per newton [m/N]',
-                               1.0e3)
-        torque = declare_double(node, 'marker_torque_scale', 0.1,
-                                'length of the torque arrow per N m [m/(N m)]', 1.0e3)
-        rate = declare_double(node, 'marker_rate', DEFAULT_MARKER_RATE, 'largest rate of robot_markers [Hz]',
-                              MAX_MARKER_RATE)
-        return cls(node, robot, frame_id, enabled=bool(enabled), force_scale=force, torque_scale=torque,
-                   rate=rate, **kwargs)
+        p = declare_schema(node, schema, PARAMETERS)
+        return cls(node, robot, frame_id, enabled=bool(p['publish_markers']),
+                   force_scale=p['marker_force_scale'], torque_scale=p['marker_torque_scale'],
+                   rate=p['marker_rate'], **kwargs)
 
     def build(self, stamp_ns: int, psi: Sequence[float], wrench: Sequence[float] | None) -> MarkerArray:
         """The MarkerArray of one configuration and wrench (ValueError on non-finite input)."""
