@@ -16,7 +16,8 @@ Only message classes are imported (no DDS is needed to build them).
 
 How the estimator node uses it
 ------------------------------
-Parameters (declared by :meth:`CovariancePublisher.declare`, read only):
+Parameters (declared by :meth:`CovariancePublisher.declare` from the estimator's
+schema, :mod:`contwrench_ros.online.estimator_parameters`; read only):
 ``joint_force_std`` (N; one value, or 3n values, one per load cell) and
 ``configuration_std`` (rad; one value or 2n); 0 (the default) means the
 topics are not published.  Both topics use the output QoS of ``wrench``::
@@ -43,12 +44,12 @@ from typing import Sequence
 
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from contwrench_ros.estimation.covariance import WrenchCovariance, estimate_with_covariance, noise_covariance
 from contwrench_ros.estimation.estimator import estimate_wrench
 from contwrench_ros.nodes.messages import fill_wrench, wrench_to_msg
+from contwrench_ros.online.estimator_parameters import SCHEMA as ESTIMATOR_SCHEMA
 
 __all__ = ["stddev_to_msg", "covariance_to_msg", "fill_covariance", "CovariancePublisher"]
 
@@ -95,6 +96,8 @@ def _noise_parameter(value, size: int, name: str):
 class CovariancePublisher:
     """The estimator's ``wrench_stddev`` / ``wrench_covariance`` outputs (see the module docstring)."""
 
+    PARAMETERS = ("joint_force_std", "configuration_std")  # in the estimator's schema
+
     def __init__(self, node, robot, frame_id: str, qos, joint_force_std, configuration_std) -> None:
         self.robot = robot
         self.joint_force_std = joint_force_std
@@ -111,16 +114,13 @@ class CovariancePublisher:
 
     @classmethod
     def declare(cls, node, robot, frame_id: str, qos) -> "CovariancePublisher":
-        """Declare ``joint_force_std`` and ``configuration_std`` on ``node``; the publishers if either is set."""
-        def declare(name: str, what: str, size: int, unit: str):
-            d = ParameterDescriptor(
-                description=f"{what} noise, 1-sigma [{unit}]: one value or {size} (one per entry); "
-                            f"0 = wrench_stddev / wrench_covariance not published",
-                type=ParameterType.PARAMETER_DOUBLE, read_only=True, dynamic_typing=True)
-            return _noise_parameter(node.declare_parameter(name, 0.0, d).value, size, name)
+        """Declare ``joint_force_std`` and ``configuration_std`` on ``node`` from the estimator's schema;
+        the publishers if either is set."""
+        from contwrench_ros.nodes.runner import declare_schema
 
-        jf = declare("joint_force_std", "load-cell", robot.n_joints, "N")
-        cfg = declare("configuration_std", "configuration", robot.n_config, "rad")
+        p = declare_schema(node, ESTIMATOR_SCHEMA, cls.PARAMETERS)
+        jf = _noise_parameter(p["joint_force_std"], robot.n_joints, "joint_force_std")
+        cfg = _noise_parameter(p["configuration_std"], robot.n_config, "configuration_std")
         return cls(node, robot, frame_id, qos, jf, cfg)
 
     def estimate(self, psi, tau, **options):
