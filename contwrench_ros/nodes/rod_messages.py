@@ -33,23 +33,24 @@ import time
 
 import numpy as np
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import ParameterType
 
 from contwrench_ros.nodes.diagnostics import DurationStats, RateMeter
 from contwrench_ros.nodes.messages import fill_wrench, wrench_to_msg
 from contwrench_ros.nodes.polling import LoopThread
-from contwrench_ros.nodes.runner import declare_double, descriptor
+from contwrench_ros.nodes.runner import declare_schema
+from contwrench_ros.online.estimator_parameters import MAX_ROD_RATE, SCHEMA as ESTIMATOR_SCHEMA
 from contwrench_ros.online.rod_worker import ONLINE_STEPS, RodResult, RodWorker, RodWorkerError, correction
 from contwrench_ros.online.pairing import ReasonCounter
 
 __all__ = ["RodPublisher", "MAX_ROD_RATE"]
 
-MAX_ROD_RATE = 1000.0  # Hz; the worker answers about 180 samples a second here
 POLL_TIMEOUT = 0.05  # s the result thread waits for an answer before it checks for shutdown
 
 
 class RodPublisher:
     """The rod worker, its three topics and its counts; ``enabled`` False: nothing at all."""
+
+    PARAMETERS = ("rod_rate", "rod_timeout", "rod_steps")  # in the estimator's schema
 
     def __init__(self, node, robot, frame_id: str, qos, rate: float, timeout: float, options: dict,
                  max_force: float, max_torque: float) -> None:
@@ -87,14 +88,9 @@ class RodPublisher:
     @classmethod
     def declare(cls, node, robot, frame_id: str, qos, options: dict, max_force: float,
                 max_torque: float) -> "RodPublisher":
-        """Declare ``rod_rate``, ``rod_timeout`` and ``rod_steps`` on ``node`` (read only)."""
-        rate = declare_double(node, "rod_rate", 0.0, "rate of the rod-model wrench (wrench_rod, "
-                              "wrench_rod_correction, wrench_corrected) [Hz]; 0 = off", MAX_ROD_RATE)
-        timeout = declare_double(node, "rod_timeout", 0.25, "wrench_corrected uses a rod correction at "
-                                 "most this much older than the sample it corrects [s]", 60.0)
-        steps = int(node.declare_parameter("rod_steps", ONLINE_STEPS, descriptor(
-            "RK4 steps per segment of the rod worker's shooting", ParameterType.PARAMETER_INTEGER,
-            bounds=(4, 1024), integer=True)).value)
+        """Declare ``rod_rate``, ``rod_timeout`` and ``rod_steps`` on ``node`` from the estimator's schema."""
+        p = declare_schema(node, ESTIMATOR_SCHEMA, cls.PARAMETERS)
+        rate, timeout, steps = float(p["rod_rate"]), float(p["rod_timeout"]), int(p["rod_steps"])
         if rate > 0.0 and robot.model != "constant_curvature":
             raise ValueError(f"rod_rate: the rod corrects the constant-curvature stream; this estimator's "
                              f"model is already {robot.model!r} (set rod_rate 0)")
