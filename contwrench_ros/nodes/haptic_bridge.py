@@ -21,93 +21,33 @@ import threading
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
-                                SetParametersResult)
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool
 
+from contwrench_ros.online.bridge_parameters import SCHEMA
 from contwrench_ros.online.haptics import BridgeConfig, BridgeState, HapticBridge
 from contwrench_ros.nodes.diagnostics import RateMeter, WarnThrottle, make_array, make_status
 from contwrench_ros.nodes.polling import InputReader, LoopThread, sensor_data_qos
-from contwrench_ros.nodes.runner import exit_with, run_node
+from contwrench_ros.nodes.runner import declare_schema, exit_with, run_node
 from contwrench_ros.nodes.messages import stamp_to_ns, wrench_from_msg, wrench_to_msg
 
 _NS_PER_S = 1_000_000_000
 INPUT_QUEUE_DEPTH = 100  # wrench / performance_index samples kept between two output ticks
 
-# name: (default, description, (min, max) or None, read_only)
-_DOUBLE_PARAMETERS = {
-    'force_scale': (1.0, 'master force per robot force (dimensionless); may be changed live',
-                    (0.0, 100.0), False),
-    'torque_scale': (1.0, 'master torque per robot torque (dimensionless); may be changed live',
-                     (0.0, 100.0), False),
-    'max_force': (3.0, 'saturation of the output force norm [N], direction kept',
-                  (0.0, 100.0), True),
-    'max_torque': (0.1, 'saturation of the output torque norm [N m], direction kept',
-                   (0.0, 10.0), True),
-    'rate_limit_force': (30.0, 'largest rate of change of the output force vector [N/s]',
-                         (0.0, 10000.0), True),
-    'rate_limit_torque': (1.0, 'largest rate of change of the output torque vector [N m/s]',
-                          (0.0, 1000.0), True),
-    'deadband_force': (0.05, 'norm deadband on the robot-side force [N]', (0.0, 10.0), True),
-    'deadband_torque': (0.001, 'norm deadband on the robot-side torque [N m]',
-                        (0.0, 1.0), True),
-    'filter_cutoff': (30.0, 'first-order low-pass cutoff [Hz]; 0 disables the filter',
-                      (0.0, 1000.0), True),
-    'input_timeout': (0.1, 'input older than this [s] sends the output to zero',
-                      (0.001, 10.0), True),
-    'output_rate': (1000.0, 'rate of haptic/feedback [Hz], independent of the input rate',
-                    (1.0, 5000.0), True),
-    'chi_threshold': (2.0, 'performance index chi (eq. 23) above which the output goes to '
-                      'zero', (0.0, 1000.0), True),
-    'force_std_threshold': (0.0, 'force 1-sigma |[s_fx, s_fy, s_fz]| [N] from wrench_stddev above '
-                            'which the output ramps to zero like a stale wrench (an uncertain force '
-                            'is not rendered); 0 = off, wrench_stddev not read', (0.0, 100.0), True),
-    'force_std_fade': (0.0, 'band [N] below force_std_threshold over which the force fades out '
-                       'linearly; 0 = a hard gate', (0.0, 100.0), True),
-    'diagnostics_period': (1.0, 'period of the diagnostics message [s]', (0.1, 60.0), True),
-}
-_BOOL_PARAMETERS = {
-    'start_enabled': (False, 'clutch state at start-up; ~/enable changes it', True),
-    'use_performance_index': (True, 'subscribe performance_index and gate on chi_threshold '
-                              '(no valid chi within input_timeout also gives zero)', True),
-    'publish_array': (False, 'also publish haptic/feedback_array '
-                      '(Float64MultiArray [fx, fy, fz, tx, ty, tz])', True),
-}
-_LIVE_PARAMETERS = ('force_scale', 'torque_scale')
-
 
 class HapticBridgeNode(Node):
     """Runs a HapticBridge on the node's clock and talks to the ROS graph."""
 
+    schema = SCHEMA  # every parameter (contwrench_ros.online.bridge_parameters)
+
     def __init__(self) -> None:
         super().__init__('haptic_bridge')
         self._warnings = WarnThrottle(1.0)  # rejected inputs: one warning per kind a second
-        for name, (default, description, bounds, read_only) in _DOUBLE_PARAMETERS.items():
-            descriptor = ParameterDescriptor(
-                description=description, type=ParameterType.PARAMETER_DOUBLE,
-                read_only=read_only)
-            if bounds is not None:
-                descriptor.floating_point_range = [
-                    FloatingPointRange(from_value=bounds[0], to_value=bounds[1], step=0.0)]
-            self.declare_parameter(name, default, descriptor)
-        for name, (default, description, read_only) in _BOOL_PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=description, type=ParameterType.PARAMETER_BOOL,
-                read_only=read_only))
-        self.declare_parameter('rotation', [0.0, 0.0, 0.0, 1.0], ParameterDescriptor(
-            description='quaternion [x, y, z, w] of master_R_base: a vector v in the robot '
-                        'base frame is R v in the master frame; must have unit norm',
-            type=ParameterType.PARAMETER_DOUBLE_ARRAY, read_only=True))
-        self.declare_parameter('frame_id', 'master_base', ParameterDescriptor(
-            description='frame_id of haptic/feedback (the master frame)',
-            type=ParameterType.PARAMETER_STRING, read_only=True))
-
-        p = {name: self.get_parameter(name).value
-             for name in (*_DOUBLE_PARAMETERS, *_BOOL_PARAMETERS, 'rotation', 'frame_id')}
+        p = declare_schema(self, SCHEMA)
         config = BridgeConfig(
             force_scale=p['force_scale'], torque_scale=p['torque_scale'],
             max_force=p['max_force'], max_torque=p['max_torque'],
@@ -245,7 +185,7 @@ class HapticBridgeNode(Node):
     def _on_set_parameters(self, parameters) -> SetParametersResult:
         scales = {}
         for parameter in parameters:
-            if parameter.name in _LIVE_PARAMETERS:
+            if parameter.name in SCHEMA.live:
                 value = parameter.value
                 if not isinstance(value, float) or not math.isfinite(value) or value < 0.0:
                     return SetParametersResult(
