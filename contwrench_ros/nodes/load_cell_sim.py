@@ -39,85 +39,19 @@ import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import WrenchStamped
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
-from contwrench_ros.nodes.marker_messages import RobotMarkerPublisher
+from contwrench_ros.nodes.marker_messages import PARAMETERS as MARKER_PARAMETERS, RobotMarkerPublisher
 from contwrench_ros.nodes.polling import LoopThread, sensor_data_qos
-from contwrench_ros.nodes.runner import run_node
+from contwrench_ros.nodes.runner import declare_schema, run_node
+from contwrench_ros.online.simulator_parameters import MODES, SCHEMA
 
 NS_PER_S = 1_000_000_000
-MODES = ("synthetic", "bag")
 _MAX_BURST = 2000  # samples per tick at most, so the executor stays responsive
 _MAX_LAG_S = 1.0   # further behind schedule than this: restart the schedule (counted)
-
-# name: (default, type, description, range or None)
-_PARAMETERS: dict[str, tuple[Any, int, str, tuple | None]] = {
-    "mode": ("synthetic", ParameterType.PARAMETER_STRING,
-             "'synthetic' (simulate a scenario) or 'bag' (play bag_path)", None),
-    "bag_path": ("", ParameterType.PARAMETER_STRING,
-                 "rosbag2 directory (MCAP or sqlite3) played in bag mode; only read", None),
-    "rate": (1000.0, ParameterType.PARAMETER_DOUBLE,
-             "synthetic mode: sample rate [Hz] of the three topics", (1.0, 20000.0)),
-    "scenario": ("table3", ParameterType.PARAMETER_STRING,
-                 "synthetic mode: fixed, table3, sweep, zero or palpation", None),
-    "duration": (0.0, ParameterType.PARAMETER_DOUBLE,
-                 "synthetic mode: scenario length [s]; 0 = the scenario's default",
-                 (0.0, 3600.0)),
-    "noise_std": (0.0, ParameterType.PARAMETER_DOUBLE,
-                  "load-cell Gaussian noise [N]", (0.0, 100.0)),
-    "resolution": (0.0, ParameterType.PARAMETER_DOUBLE,
-                   "load-cell quantization step [N] (paper: 0.0049 = 0.5 g); 0 = none",
-                   (0.0, 10.0)),
-    "friction": (0.0, ParameterType.PARAMETER_DOUBLE,
-                 "friction-like load-cell offset [N], sign of each backbone's last motion",
-                 (0.0, 100.0)),
-    "preload": (0.0, ParameterType.PARAMETER_DOUBLE,
-                "common-mode backbone tension [N] (null space of J_nq^T)", (-1000.0, 1000.0)),
-    "seed": (0, ParameterType.PARAMETER_INTEGER,
-             "seed of the load-cell noise", (0, 2**31 - 1)),
-    "tool_offset": ([0.0, 0.0, 0.0], ParameterType.PARAMETER_DOUBLE_ARRAY,
-                    "point of the end-disk frame [m] the truth wrench is taken about "
-                    "(3 values; zeros = the end disk)", None),
-    "robot_file": ("", ParameterType.PARAMETER_STRING,
-                   "robot description YAML; '' = the installed Table II preset; only read", None),
-    "model": ("", ParameterType.PARAMETER_STRING,
-              "mechanics model that makes the synthetic data: '' = the robot description's "
-              "model: (constant_curvature unless it says otherwise); cosserat = the rod, "
-              "precomputed at start (see solve_rate)", None),
-    "solve_rate": (50.0, ParameterType.PARAMETER_DOUBLE,
-                   "synthetic mode with a model other than constant curvature: the rate [Hz] "
-                   "the model is solved at, interpolated smoothly in between", (0.1, 10000.0)),
-    "loop": (True, ParameterType.PARAMETER_BOOL,
-             "start again at the end of the scenario or bag", None),
-    "rate_factor": (1.0, ParameterType.PARAMETER_DOUBLE,
-                    "bag mode: playback speed (2 = twice as fast)", (0.01, 100.0)),
-    "restamp": (False, ParameterType.PARAMETER_BOOL,
-                "bag mode: replace header stamps by the node-clock time each message is "
-                "due (always done in synthetic mode)", None),
-    "frame_id": ("b1", ParameterType.PARAMETER_STRING,
-                 "frame_id of wrench_truth (the robot base frame {b1})", None),
-    "wait_for_subscribers": (0, ParameterType.PARAMETER_INTEGER,
-                             "do not start before each of the three topics has this many "
-                             "subscribers (0 = start at once); tests use it so no sample is missed",
-                             (0, 100)),
-    "reliable": (False, ParameterType.PARAMETER_BOOL,
-                 "publish with RELIABLE QoS (keep last 1000) instead of sensor-data QoS "
-                 "(best effort); reliable subscribers then lose nothing", None),
-    "max_publish_lag": (0.005, ParameterType.PARAMETER_DOUBLE,
-                        "a sample due longer ago than this when a tick comes (the publisher was "
-                        "descheduled or the machine is overloaded) is dropped and counted "
-                        "(late_samples_dropped) instead of sent in a catch-up burst [s]; "
-                        "0 = never drop; not with reliable: true (nothing is lost there)",
-                        (0.0, 1.0)),
-    "tick_rate": (1000.0, ParameterType.PARAMETER_DOUBLE,
-                  "timer rate [Hz]; each tick publishes every sample that is due",
-                  (10.0, 5000.0)),
-}
-
 
 class ParameterError(ValueError):
     """A parameter value the node cannot start with; the message names it."""
@@ -311,18 +245,11 @@ class _BagSource:
 class LoadCellSimNode(Node):
     """Publishes a scenario or a bag on the node clock, by schedule."""
 
+    schema = SCHEMA  # every parameter (contwrench_ros.online.simulator_parameters)
+
     def __init__(self) -> None:
         super().__init__("load_cell_sim")
-        for name, (default, ptype, description, bounds) in _PARAMETERS.items():
-            descriptor = ParameterDescriptor(description=description, type=ptype, read_only=True)
-            if bounds is not None and ptype == ParameterType.PARAMETER_DOUBLE:
-                descriptor.floating_point_range = [
-                    FloatingPointRange(from_value=float(bounds[0]), to_value=float(bounds[1]), step=0.0)]
-            elif bounds is not None and ptype == ParameterType.PARAMETER_INTEGER:
-                descriptor.integer_range = [
-                    IntegerRange(from_value=int(bounds[0]), to_value=int(bounds[1]), step=1)]
-            self.declare_parameter(name, default, descriptor)
-        p = {name: self.get_parameter(name).value for name in _PARAMETERS}
+        p = declare_schema(self, SCHEMA, [n for n in SCHEMA.names if n not in MARKER_PARAMETERS])
         self.params = p
         if p["mode"] not in MODES:
             raise ParameterError(f"mode: must be one of {', '.join(MODES)}, got {p['mode']!r}")
@@ -347,7 +274,7 @@ class LoadCellSimNode(Node):
         self.truth_markers: RobotMarkerPublisher | None = None
         markers = RobotMarkerPublisher.declare(
             self, self.synthetic.robot if self.synthetic else _preset(), p["frame_id"],
-            topic="robot_markers_truth", palette="truth", enabled_default=False,
+            topic="robot_markers_truth", palette="truth", schema=SCHEMA,
             tool_offset=list(p["tool_offset"]) if any(p["tool_offset"]) else None)
         if markers.enabled and self.synthetic is not None:
             self.truth_markers = markers
