@@ -7,11 +7,11 @@ and ``--model NAME`` on the command line overrides it.  See
 """
 from __future__ import annotations
 
-from contwrench_ros.models.base import ForwardSolution, LinearSystem, Model, WrenchEstimate
+from contwrench_ros.models.base import CAPABILITIES, ForwardSolution, LinearSystem, Model, WrenchEstimate
 from contwrench_ros.models.constant_curvature import MODEL as _CONSTANT_CURVATURE
 from contwrench_ros.models.cosserat import MODEL as _COSSERAT
 
-__all__ = ["MODELS", "DEFAULT_MODEL", "get_model", "Model", "WrenchEstimate", "ForwardSolution",
+__all__ = ["MODELS", "DEFAULT_MODEL", "get_model", "require_capability", "CAPABILITIES", "Model", "WrenchEstimate", "ForwardSolution",
            "LinearSystem"]
 
 DEFAULT_MODEL = "constant_curvature"
@@ -35,3 +35,17 @@ def get_model(name: str | Model | None = None) -> Model:
         return MODELS[name]
     except (KeyError, TypeError):
         raise ValueError(f"model: unknown model {name!r}; the models are: {', '.join(sorted(MODELS))}") from None
+
+
+def require_capability(name: str | Model | None, capability: str, where: str) -> Model:
+    """The model ``name`` if it provides ``capability`` (a name of :data:`CAPABILITIES`).
+
+    Otherwise ValueError ``"<where> with model '<name>': model '<name>' does not
+    provide ..."``; an unknown name raises :func:`get_model`'s ValueError.
+    """
+    model = get_model(name)
+    if capability not in CAPABILITIES:
+        raise ValueError(f"capability: unknown {capability!r}; one of {', '.join(CAPABILITIES)}")
+    if not model.provides(capability):
+        raise ValueError(f"{where} with model {model.name!r}: {model.lacks(capability)}")
+    return model

@@ -39,11 +39,12 @@ What a model answers (method names the estimator and the simulation call):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable, ClassVar, Sequence
+from typing import Any, Callable, ClassVar, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
-__all__ = ["Model", "LinearSystem", "WrenchEstimate", "ForwardSolution"]
+__all__ = ["Model", "LinearSystem", "WrenchEstimate", "ForwardSolution", "CAPABILITIES", "ForwardStatics",
+           "EstimatesWrench", "ShapeFromConfiguration", "ConfigurationFromJoints"]
 
 
 @dataclass(eq=False)
@@ -123,14 +124,55 @@ class LinearSystem:
     singular: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
 
 
+@runtime_checkable
+class ForwardStatics(Protocol):
+    """Capability ``forward``: forward statics (13), joint forces (and a wrench) to the configuration."""
+
+    def forward(self, robot, tau, wrench=None, warm_start=None) -> "ForwardSolution": ...
+
+
+@runtime_checkable
+class EstimatesWrench(Protocol):
+    """Capability ``estimate``: the wrench from psi and tau (its ``linear_system`` (15) or ``estimate``)."""
+
+    def check(self, robot, psi: np.ndarray, tau: np.ndarray | None = None) -> np.ndarray: ...
+
+
+@runtime_checkable
+class ShapeFromConfiguration(Protocol):
+    """Capability ``shape``: backbone points and disk frames from psi alone."""
+
+    def shape(self, robot, psi, points_per_segment: int = 20) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+@runtime_checkable
+class ConfigurationFromJoints(Protocol):
+    """Capability ``configuration``: psi from the joint values q alone (``configuration_source: joint_positions``)."""
+
+    def configuration_from_joint_values(self, robot, q) -> np.ndarray: ...
+
+
+#: What a model can do, by name: the protocol it then implements and what it means.
+CAPABILITIES: dict[str, tuple[type, str]] = {
+    "forward": (ForwardStatics, "forward statics"),
+    "estimate": (EstimatesWrench, "the wrench estimate"),
+    "shape": (ShapeFromConfiguration, "its shape from the configuration psi alone"),
+    "configuration": (ConfigurationFromJoints, "the configuration psi from the joint values q alone "
+                                               "(use the configuration topic)"),
+}
+
+
 class Model:
     """Base class of the mechanics models; see the module docstring for the methods.
 
-    Subclasses set ``name`` and implement the methods; those left out raise
+    Subclasses set ``name``, list what they can do in ``capabilities`` (names of
+    :data:`CAPABILITIES`; :func:`contwrench_ros.models.require_capability` checks
+    them where a model is chosen) and implement the methods; those left out raise
     NotImplementedError naming the model and the method.
     """
 
     name: ClassVar[str] = ""
+    capabilities: ClassVar[frozenset[str]] = frozenset()
     estimate: ClassVar[Callable[..., WrenchEstimate] | None] = None  # None: linear in W
 
     def _missing(self, what: str):
@@ -164,6 +206,15 @@ class Model:
 
     def shape(self, robot, psi, points_per_segment: int = 20) -> tuple[np.ndarray, np.ndarray]:
         raise self._missing("its shape")
+
+    def provides(self, capability: str) -> bool:
+        """True when this model can do ``capability`` (a name of :data:`CAPABILITIES`)."""
+        protocol, _ = CAPABILITIES[capability]
+        return capability in self.capabilities and isinstance(self, protocol)
+
+    def lacks(self, capability: str) -> str:
+        """A sentence saying that this model does not provide ``capability``."""
+        return f"model {self.name!r} does not provide {CAPABILITIES[capability][1]}"
 
     def __repr__(self) -> str:
         return f"<mechanics model {self.name}>"

@@ -154,6 +154,7 @@ class ConstantCurvature(Model):
     """The paper's model: every segment a circular arc, backbones at a fixed pitch radius."""
 
     name = "constant_curvature"
+    capabilities = frozenset({"forward", "estimate", "shape", "configuration"})
 
     def check(self, robot: Robot, psi: np.ndarray, tau: np.ndarray | None = None) -> np.ndarray:
         return check_samples(robot, psi, tau)
