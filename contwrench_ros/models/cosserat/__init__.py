@@ -138,6 +138,7 @@ class CosseratModel(Model):
     """
 
     name = "cosserat"
+    capabilities = frozenset({"forward", "estimate"})  # shape and q <-> psi need a solution, not psi
     priors = PRIORS
 
     # ------------------------------------------------------------------ the seam's psi-only questions
