@@ -136,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
     from contwrench_ros.io.bags import BagError, ScalarSeries, WrenchSeries, read_bag, write_bag
     from contwrench_ros.estimation.covariance import estimate_with_covariance
     from contwrench_ros.estimation.estimator import estimate_wrench
-    from contwrench_ros.models import get_model
+    from contwrench_ros.models import require_capability
 
     robot = load_robot_argument(args)
     noise = covariance_options(args, robot)
@@ -186,11 +186,12 @@ def run(args: argparse.Namespace) -> int:
         reasons["no configuration within max_time_difference"] += int((~found).sum())
     else:
         q = bag_columns(jf, "position", robot.joint_names, f"{bag_in}: /joint_forces (joint positions)")
-        try:
-            with np.errstate(all="ignore"):
-                psi = get_model(robot.model).configuration_from_joint_values(robot, q)
-        except NotImplementedError as exc:  # the rod: q alone does not fix its configuration
-            raise CommandError(f"--configuration-source joint_positions: {exc}", 2) from None
+        try:  # the rod: q alone does not fix its configuration
+            model = require_capability(robot.model, "configuration", "--configuration-source joint_positions")
+        except ValueError as exc:
+            raise CommandError(str(exc), 2) from None
+        with np.errstate(all="ignore"):
+            psi = model.configuration_from_joint_values(robot, q)
         found = np.ones(len(jf), bool)
 
     rows = np.flatnonzero(found)
