@@ -49,6 +49,8 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 
+from contwrench_ros.core.filters import first_order_alpha
+
 __all__ = [
     'BridgeConfig',
     'BridgeState',
@@ -160,21 +162,6 @@ def rate_limit(previous: np.ndarray, target: np.ndarray, max_change: float) -> n
     if max_change <= 0.0:
         return previous.copy()
     return previous + change * (max_change / norm)
-
-
-def first_order_alpha(cutoff_hz: float, dt: float) -> float:
-    """Smoothing factor of a discretised first-order low-pass filter.
-
-    ``y += alpha (x - y)`` with ``alpha = 1 - exp(-2 pi f_c dt)`` is the exact
-    step response of ``tau dy/dt = x - y`` (``tau = 1/(2 pi f_c)``) for an input
-    held over ``dt``, so it is right for any tick interval. ``cutoff_hz = 0``
-    disables the filter (alpha = 1).
-    """
-    if cutoff_hz <= 0.0:
-        return 1.0
-    if dt <= 0.0:
-        return 0.0
-    return 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt)
 
 
 def _check_non_negative(name: str, value: float, *, positive: bool = False) -> float:

@@ -29,6 +29,9 @@ from typing import Iterator, Sequence
 
 import numpy as np
 
+from contwrench_ros.core.filters import first_order_alpha
+from contwrench_ros.core.units import NS_PER_S
+
 __all__ = [
     "NS_PER_S",
     "ACCEPTED",
@@ -42,7 +45,6 @@ __all__ = [
     "wrench_is_plausible",
 ]
 
-NS_PER_S = 1_000_000_000
 ACCEPTED = ""
 TIME_JUMP = "time_jump"
 
@@ -324,7 +326,7 @@ class LowPassFilter:
             return self.state.copy()
         dt = (stamp_ns - self._last_ns) / NS_PER_S
         if dt > 0.0:
-            a = -math.expm1(-2.0 * math.pi * self._cutoff * dt)
+            a = first_order_alpha(self._cutoff, dt)
             self.state = self.state + a * (x - self.state)
             self._last_ns = stamp_ns
         return self.state.copy()
