@@ -34,10 +34,10 @@ from typing import Sequence
 
 import numpy as np
 
+from contwrench_ros.core.units import NS_PER_S
 from contwrench_ros.core.processes import PACKAGE, InstallNotFound, install_prefix, stop_process_group
 
 NODES = ("load_cell_sim", "wrench_estimator", "haptic_bridge")
-NS_PER_S = 1_000_000_000
 _TRUTH_MEMORY = 20000  # truth samples kept for pairing by stamp
 
 

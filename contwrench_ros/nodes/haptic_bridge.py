@@ -28,6 +28,7 @@ from rclpy.qos import QoSProfile
 from std_msgs.msg import Float64, Float64MultiArray, MultiArrayDimension
 from std_srvs.srv import SetBool
 
+from contwrench_ros.core.units import NS_PER_S
 from contwrench_ros.online.bridge_parameters import SCHEMA
 from contwrench_ros.online.haptics import BridgeConfig, BridgeState, HapticBridge
 from contwrench_ros.nodes.diagnostics import RateMeter, WarnThrottle, make_array, make_status
@@ -35,7 +36,6 @@ from contwrench_ros.nodes.polling import InputReader, LoopThread, sensor_data_qo
 from contwrench_ros.nodes.runner import declare_schema, exit_with, run_node
 from contwrench_ros.nodes.messages import stamp_to_ns, wrench_from_msg, wrench_to_msg
 
-_NS_PER_S = 1_000_000_000
 INPUT_QUEUE_DEPTH = 100  # wrench / performance_index samples kept between two output ticks
 
 
@@ -92,7 +92,7 @@ class HapticBridgeNode(Node):
                          if config.force_std_threshold > 0.0 else None)
         self.superseded_wrenches = 0  # taken in the same output period as a newer one: not used
         self.superseded_chis = 0
-        self._period_ns = int(round(_NS_PER_S / p['output_rate']))
+        self._period_ns = int(round(NS_PER_S / p['output_rate']))
         self._next_tick_ns = self._now_ns()
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -107,7 +107,7 @@ class HapticBridgeNode(Node):
 
     # ------------------------------------------------------------- callbacks
     def _seconds(self, nanoseconds: int) -> float:
-        return (nanoseconds - self._origin_ns) / _NS_PER_S
+        return (nanoseconds - self._origin_ns) / NS_PER_S
 
     def _now_ns(self) -> int:
         return self.get_clock().now().nanoseconds
@@ -116,7 +116,7 @@ class HapticBridgeNode(Node):
         """Take the queued inputs, publish one output when it is due; the pause until the next."""
         now_ns = self._now_ns()
         if now_ns < self._next_tick_ns:
-            return (self._next_tick_ns - now_ns) / _NS_PER_S
+            return (self._next_tick_ns - now_ns) / NS_PER_S
         # Everything queued is taken, only the newest of each input is used: the bridge acts
         # on its newest input (issue 19); the older ones are counted as superseded.
         chis = [] if self._chi_sub is None else InputReader.take_all(self._chi_sub)
@@ -135,7 +135,7 @@ class HapticBridgeNode(Node):
         self._next_tick_ns += self._period_ns
         if self._next_tick_ns < now_ns:  # late (a stall): keep the rate, do not catch up
             self._next_tick_ns = now_ns + self._period_ns
-        return max(0.0, (self._next_tick_ns - self._now_ns()) / _NS_PER_S)
+        return max(0.0, (self._next_tick_ns - self._now_ns()) / NS_PER_S)
 
     def _on_loop_error(self, exc: BaseException) -> None:
         self.get_logger().error(f'output loop: {type(exc).__name__}: {exc}',

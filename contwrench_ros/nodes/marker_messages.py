@@ -58,6 +58,7 @@ from geometry_msgs.msg import Point, Pose
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
+from contwrench_ros.core.units import NS_PER_S
 from contwrench_ros.core.robot import Robot
 from contwrench_ros.online.estimator_parameters import SCHEMA as ESTIMATOR_SCHEMA
 from contwrench_ros.online.parameters import Schema
@@ -66,6 +67,7 @@ from contwrench_ros.online.robot_markers import (DEFAULT_MARKER_RATE, MAX_MARKER
                                                  rotation_to_quaternion)
 
 __all__ = [
+    "DEFAULT_MARKER_RATE",
     "MAX_MARKER_RATE",
     "NAMESPACES",
     "PALETTES",
@@ -89,7 +91,6 @@ PALETTES: dict[str, dict[str, tuple[float, float, float, float]]] = {
               "disks": (0.2, 0.8, 0.3, 0.35), "force": (0.1, 0.7, 0.2, 0.6),
               "torque": (0.4, 0.8, 0.2, 0.6)},
 }
-_NS_PER_S = 1_000_000_000
 
 
 def _color(rgba: tuple[float, float, float, float]) -> ColorRGBA:
@@ -104,7 +105,7 @@ def _marker(ns: str, marker_id: int, kind: int, stamp_ns: int, frame_id: str,
             rgba: tuple[float, float, float, float]) -> Marker:
     m = Marker()
     m.header.frame_id = frame_id
-    m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(stamp_ns), _NS_PER_S)
+    m.header.stamp.sec, m.header.stamp.nanosec = divmod(int(stamp_ns), NS_PER_S)
     m.ns = ns
     m.id = marker_id
     m.type = kind
@@ -170,7 +171,7 @@ class MarkerThrottle:
     def __init__(self, rate: float) -> None:
         if not (isinstance(rate, (int, float)) and math.isfinite(rate) and 0.0 < rate <= MAX_MARKER_RATE):
             raise ValueError(f"marker_rate: must be in (0, {MAX_MARKER_RATE:g}] Hz, got {rate}")
-        self.period_ns = int(round(_NS_PER_S / float(rate)))
+        self.period_ns = int(round(NS_PER_S / float(rate)))
         self._last: int | None = None
 
     def due(self, now_ns: int) -> bool:

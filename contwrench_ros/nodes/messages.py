@@ -21,6 +21,7 @@ import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import WrenchStamped
 
+from contwrench_ros.core.units import NS_PER_S
 from contwrench_ros.core.names import MessageError, NameOrder
 
 __all__ = [
@@ -33,7 +34,6 @@ __all__ = [
     "wrench_from_msg",
 ]
 
-NS_PER_S = 1_000_000_000
 
 
 def stamp_to_ns(stamp) -> int:

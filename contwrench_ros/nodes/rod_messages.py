@@ -39,7 +39,7 @@ from contwrench_ros.nodes.messages import fill_wrench, wrench_to_msg
 from contwrench_ros.nodes.polling import LoopThread
 from contwrench_ros.nodes.runner import declare_schema
 from contwrench_ros.online.estimator_parameters import MAX_ROD_RATE, SCHEMA as ESTIMATOR_SCHEMA
-from contwrench_ros.online.rod_worker import ONLINE_STEPS, RodResult, RodWorker, RodWorkerError, correction
+from contwrench_ros.online.rod_worker import RodResult, RodWorker, RodWorkerError, correction
 from contwrench_ros.online.pairing import ReasonCounter
 
 __all__ = ["RodPublisher", "MAX_ROD_RATE"]
