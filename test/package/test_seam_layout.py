@@ -149,6 +149,36 @@ OUTSIDE = ("shared/design", "../shared", "model.md", "interfaces.md", "architect
 OWNED_ELSEWHERE = {"contwrench_ros/nodes/messages.py", "contwrench_ros/nodes/wrench_estimator.py"}
 
 
+MAX_MODULE_LINES = 500  # issue 24: no module above this
+MAX_NODE_LINES = 300  # issue 24: a node file is its parameters, its ROS wiring and main()
+
+
+def test_modules_and_node_files_are_small():
+    big = {str(path.relative_to(REPO)): n for path in SOURCE.rglob("*.py")
+           if (n := len(path.read_text(encoding="utf-8").splitlines())) > MAX_MODULE_LINES}
+    assert not big, f"modules above {MAX_MODULE_LINES} lines: {big}"
+    nodes = {str(path.relative_to(REPO)): n for path in (SOURCE / "nodes").glob("*.py")
+             if (n := len(path.read_text(encoding="utf-8").splitlines())) > MAX_NODE_LINES}
+    assert not nodes, f"node files above {MAX_NODE_LINES} lines: {nodes}"
+
+
+def test_models_state_their_capabilities_and_implement_them():
+    from contwrench_ros.models import CAPABILITIES, require_capability
+
+    for model in MODELS.values():
+        assert model.capabilities <= set(CAPABILITIES), model.name
+        for capability, (protocol, _) in CAPABILITIES.items():
+            assert model.provides(capability) == (capability in model.capabilities)
+            if capability in model.capabilities:
+                assert isinstance(model, protocol)
+    assert require_capability("constant_curvature", "configuration", "x") is MODELS["constant_curvature"]
+    with pytest.raises(ValueError, match="configuration_source: joint_positions with model 'cosserat': "
+                                         "model 'cosserat' does not provide the configuration psi"):
+        require_capability("cosserat", "configuration", "configuration_source: joint_positions")
+    with pytest.raises(ValueError, match="unknown model 'nosuch'"):
+        require_capability("nosuch", "forward", "x")
+
+
 def _repository_text_files():
     listed = subprocess.run(["git", "ls-files"], cwd=REPO, capture_output=True, text=True)
     if listed.returncode != 0:
