@@ -18,8 +18,8 @@ problem, and the process exits with code 2.
 Once the node is built, everything alive is moved out of the garbage
 collector's view (``gc.freeze``): the imports, the model, ROS types and
 caches are never garbage, and a full collection over them stalls every
-thread for about 30 ms, six times the estimator's ``max_output_age``
-(measured with a ``gc.callbacks`` probe at 1 kHz, docs/performance.md).
+thread for longer than the estimator's ``max_output_age`` (the figure and
+how it was measured: docs/performance.md).
 """
 from __future__ import annotations
 

@@ -12,8 +12,8 @@ class WarnThrottle:
     """At most one warning per logger every ``period`` seconds, decided before rclpy is called.
 
     rclpy's own ``throttle_duration_sec`` looks up the caller's frame and
-    source file on every call, throttled or not (about 0.5 ms measured here,
-    more than answering a sample): a node that warns on its hot path under
+    source file on every call, throttled or not (more than answering a
+    sample, docs/performance.md): a node that warns on its hot path under
     overload would slow itself down further.
     """
 

@@ -83,8 +83,8 @@ class SampleCost:
     """Running estimates of the work of answering one sample [ns], singly and in a batch.
 
     A pass of ``batch_min`` samples or more is estimated in one vectorized
-    call, which costs far less per sample (about 60 us against 150-300 us
-    here); each path has its own estimate, from the passes' CPU time. The
+    call, which costs far less per sample (docs/performance.md has the
+    figures); each path has its own estimate, from the passes' CPU time. The
     input thread's CPU time (not wall time) is used, so that a pass
     descheduled once does not raise the cost (the age checks see that
     lateness already).
