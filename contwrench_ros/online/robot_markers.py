@@ -37,6 +37,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from contwrench_ros.core.arcs import arc_frames
 from contwrench_ros.core.robot import Robot
 
 __all__ = [
@@ -110,14 +111,6 @@ class RobotMarkers:
     points_per_segment: int
 
 
-def _axis_angle_rotations(axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula: rotations (m, 3, 3) by ``angles`` (m,) about the unit ``axis`` (3,)."""
-    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    s = np.sin(angles)[:, None, None]
-    c = np.cos(angles)[:, None, None]
-    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
-
-
 def constant_curvature_shape(robot: Robot, psi: Sequence[float], points_per_segment: int = 20
                              ) -> tuple[np.ndarray, np.ndarray]:
     """Shape of the paper's constant-curvature model: backbone points and their frames.
@@ -136,13 +129,10 @@ def constant_curvature_shape(robot: Robot, psi: Sequence[float], points_per_segm
     points = backbone_points(robot, psi, m)
     _, R_disks = disk_frames(robot, psi)
     s = np.linspace(0.0, 1.0, m + 1)[1:]
+    _, local = arc_frames(THETA_0 - psi[0::2], psi[1::2], robot.lengths, s)  # (n, m, 3, 3)
     rotations = [R_disks[0][None]]
     for t in range(robot.n_segments):
-        phi, delta = THETA_0 - psi[2 * t], psi[2 * t + 1]
-        axis = np.array([math.sin(delta), math.cos(delta), 0.0])
-        local = _axis_angle_rotations(axis, s * phi)
-        frames = R_disks[t] @ local
-        rotations.append(frames)
+        rotations.append(R_disks[t] @ local[t])
     return points, np.concatenate(rotations, axis=0)
 
 

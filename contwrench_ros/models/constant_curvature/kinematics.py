@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from contwrench_ros.core.arcs import arc_frames
 from contwrench_ros.core.linalg import _add, _dot, _mm, _mv, as_samples
 from contwrench_ros.core.linalg import as_batch as _as_batch
 from contwrench_ros.core.robot import Robot
@@ -487,13 +488,9 @@ def backbone_points(robot: Robot, psi, points_per_segment: int = 20) -> np.ndarr
     R_base = state.base_rotations
     P_base = state.base_positions
     for t, seg in enumerate(state.pose.segments):
-        L = robot.lengths[t]
-        phi_s = np.asarray(seg.phi)[:, None] * s  # (N, m)
-        small = np.abs(phi_s) < 1e-9
-        safe = np.where(small, 1.0, phi_s)
-        lateral = np.where(small, 0.5 * phi_s, (1.0 - np.cos(phi_s)) / safe) * (L * s)
-        axial = np.where(small, 1.0, np.sin(phi_s) / safe) * (L * s)
-        local = np.stack([np.asarray(seg.cd)[:, None] * lateral, -np.asarray(seg.sd)[:, None] * lateral,
-                          axial], axis=-1)
+        phi = np.broadcast_to(np.asarray(seg.phi, float), (N,))
+        delta = np.arctan2(np.broadcast_to(np.asarray(seg.sd, float), (N,)),
+                           np.broadcast_to(np.asarray(seg.cd, float), (N,)))
+        local, _ = arc_frames(phi, delta, robot.lengths[t], s, rotations=False)  # (N, m, 3)
         parts.append(np.einsum("nij,nmj->nmi", R_base[:, t], local) + P_base[:, t, None])
     return state.restore(np.concatenate(parts, axis=1))
