@@ -22,6 +22,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from contwrench_ros.core.arcs import arc_frames
 from contwrench_ros.core import parallel
 from contwrench_ros.core.linalg import unit_direction
 from contwrench_ros.core.robot import Robot
@@ -465,25 +466,7 @@ def _arc_shape(psi: np.ndarray, L: np.ndarray, m: int, s_all: np.ndarray, shape:
     P0, R0 = P[:, 0], R[:, 0]
     frac = np.arange(1, m + 1) / m
     for t in range(len(L)):
-        phi = (np.pi / 2 - psi[:, 2 * t])[:, None] * frac
-        d = psi[:, 2 * t + 1][:, None] * np.ones_like(frac)
-        cd, sd, cp, sp = np.cos(d), np.sin(d), np.cos(phi), np.sin(phi)
-        small = np.abs(phi) < 1e-8
-        safe = np.where(small, 1.0, phi)
-        lat = np.where(small, 0.5 * phi, (1 - cp) / safe) * L[t] * frac
-        ax = np.where(small, 1.0, sp / safe) * L[t] * frac
-        local = np.stack([cd * lat, -sd * lat, ax], -1)
-        Rl = np.empty(phi.shape + (3, 3))
-        # Rz(-d) Ry(phi) Rz(d)
-        Rl[..., 0, 0] = cd * cd * cp + sd * sd
-        Rl[..., 0, 1] = -cd * sd * cp + cd * sd
-        Rl[..., 0, 2] = cd * sp
-        Rl[..., 1, 0] = -sd * cd * cp + sd * cd
-        Rl[..., 1, 1] = sd * sd * cp + cd * cd
-        Rl[..., 1, 2] = -sd * sp
-        Rl[..., 2, 0] = -sp * cd
-        Rl[..., 2, 1] = sp * sd
-        Rl[..., 2, 2] = cp
+        local, Rl = arc_frames(np.pi / 2 - psi[:, 2 * t], psi[:, 2 * t + 1], L[t], frac)
         Pg = P0[:, None] + np.einsum("nij,nmj->nmi", R0, local)
         Rg = np.einsum("nij,nmjk->nmik", R0, Rl)
         pos += list(np.moveaxis(Pg, 1, 0))
