@@ -66,8 +66,8 @@
     # timer rate [Hz]; each tick publishes every sample that is due (range 10 .. 5000,
     #   read-only)
     tick_rate: 1000.0
-    # publish robot_markers_truth (the simulated shape and applied wrench, green; synthetic mode
-    #   only) (read-only)
+    # publish robot_markers_truth, the simulated shape and applied wrench in green (synthetic
+    #   mode only) (visualization_msgs/MarkerArray; docs/visualization.md) (read-only)
     publish_markers: false
     # length of the force arrow per newton [m/N] (range 0 .. 1000, read-only)
     marker_force_scale: 0.01

@@ -8,7 +8,7 @@ from __future__ import annotations
 from contwrench_ros.estimation.priors import PRIORS
 from contwrench_ros.models import MODELS
 from contwrench_ros.online.parameters import Parameter, Schema
-from contwrench_ros.online.robot_markers import DEFAULT_MARKER_RATE, MAX_MARKER_RATE
+from contwrench_ros.online.robot_markers import marker_parameters
 from contwrench_ros.online.rod_worker import ONLINE_STEPS
 
 CONFIGURATION_SOURCES = ("topic", "joint_positions")
@@ -92,14 +92,7 @@ SCHEMA = Schema(
                   "configuration noise, 1-sigma [rad]: one value or 2n (one per entry); > 0 publishes "
                   "wrench_stddev and wrench_covariance (about 15x the estimate's cost per sample); "
                   "0 = not published", dynamic=True),
-        Parameter("publish_markers", "bool", True,
-                  "publish robot_markers (visualization_msgs/MarkerArray; docs/visualization.md)"),
-        Parameter("marker_force_scale", "double", 0.01, "length of the force arrow per newton [m/N]",
-                  (0.0, 1.0e3)),
-        Parameter("marker_torque_scale", "double", 0.1, "length of the torque arrow per N m [m/(N m)]",
-                  (0.0, 1.0e3)),
-        Parameter("marker_rate", "double", DEFAULT_MARKER_RATE, "largest rate of robot_markers [Hz]",
-                  (0.0, MAX_MARKER_RATE)),
+        *marker_parameters(True, "robot_markers"),
         Parameter("marker_max_input_rate", "double", 1500.0,
                   "robot_markers pause while joint forces arrive faster than this (measured over 0.25 s "
                   "windows, joint_forces_input_rate_hz; counted 'markers_paused') [Hz]; 0 = never pause",

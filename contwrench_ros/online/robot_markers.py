@@ -234,3 +234,18 @@ def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
         q[3] = (R[l, j] - R[j, l]) / (4 * v)
     q /= np.linalg.norm(q)
     return -q if q[3] < 0 else q
+
+
+def marker_parameters(enabled: bool, topic: str, about: str = "") -> tuple:
+    """The four marker parameters of a node's schema (:mod:`contwrench_ros.online.parameters`)."""
+    from contwrench_ros.online.parameters import Parameter
+
+    return (
+        Parameter("publish_markers", "bool", enabled, f"publish {topic}{about} (visualization_msgs/MarkerArray; "
+                  "docs/visualization.md)"),
+        Parameter("marker_force_scale", "double", 0.01, "length of the force arrow per newton [m/N]", (0.0, 1.0e3)),
+        Parameter("marker_torque_scale", "double", 0.1, "length of the torque arrow per N m [m/(N m)]",
+                  (0.0, 1.0e3)),
+        Parameter("marker_rate", "double", DEFAULT_MARKER_RATE, f"largest rate of {topic} [Hz]",
+                  (0.0, MAX_MARKER_RATE)),
+    )

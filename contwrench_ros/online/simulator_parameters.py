@@ -6,7 +6,7 @@ are those of the estimator's ``robot_markers``, here for ``robot_markers_truth``
 from __future__ import annotations
 
 from contwrench_ros.online.parameters import Parameter, Schema
-from contwrench_ros.online.robot_markers import DEFAULT_MARKER_RATE, MAX_MARKER_RATE
+from contwrench_ros.online.robot_markers import marker_parameters
 
 MODES = ("synthetic", "bag")
 
@@ -73,14 +73,7 @@ SCHEMA = Schema(
                   "there)", (0.0, 1.0)),
         Parameter("tick_rate", "double", 1000.0,
                   "timer rate [Hz]; each tick publishes every sample that is due", (10.0, 5000.0)),
-        Parameter("publish_markers", "bool", False,
-                  "publish robot_markers_truth (the simulated shape and applied wrench, green; synthetic "
-                  "mode only)"),
-        Parameter("marker_force_scale", "double", 0.01, "length of the force arrow per newton [m/N]",
-                  (0.0, 1.0e3)),
-        Parameter("marker_torque_scale", "double", 0.1, "length of the torque arrow per N m [m/(N m)]",
-                  (0.0, 1.0e3)),
-        Parameter("marker_rate", "double", DEFAULT_MARKER_RATE, "largest rate of robot_markers_truth [Hz]",
-                  (0.0, MAX_MARKER_RATE)),
+        *marker_parameters(False, "robot_markers_truth",
+                           ", the simulated shape and applied wrench in green (synthetic mode only)"),
     ),
 )
