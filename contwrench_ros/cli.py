@@ -51,16 +51,14 @@ def load_robot_argument(args: argparse.Namespace):
         robot = load_preset() if args.robot is None else load_robot(args.robot)
     except RobotDescriptionError as exc:
         raise CommandError(str(exc)) from None
-    from contwrench_ros.models import MODELS
+    from contwrench_ros.models import get_model
 
     name = getattr(args, "model", None)
-    if name is not None:
-        if name not in MODELS:
-            raise CommandError(f"--model: unknown model {name!r}; the models are: {', '.join(sorted(MODELS))}")
-        robot = robot.replace(model=name)
-    elif robot.model not in MODELS:
-        raise CommandError(f"{args.robot or 'the default preset'}: model: unknown model {robot.model!r}; "
-                           f"the models are: {', '.join(sorted(MODELS))}")
+    where = "--" if name is not None else f"{args.robot or 'the default preset'}: "
+    try:  # get_model's ValueError: "model: unknown model 'x'; the models are: ..."
+        robot = robot.replace(model=get_model(robot.model if name is None else name).name)
+    except ValueError as exc:
+        raise CommandError(f"{where}{exc}") from None
     return robot
 
 
