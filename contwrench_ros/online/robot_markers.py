@@ -37,6 +37,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from contwrench_ros.core.arcs import arc_frames
 from contwrench_ros.core.robot import Robot
 
 __all__ = [
@@ -52,6 +53,11 @@ __all__ = [
 
 #: Arrows shorter than this [m] are not drawn (``Arrow.visible`` False).
 MIN_ARROW_LENGTH = 1.0e-6
+#: Highest marker rate a node accepts [Hz].
+MAX_MARKER_RATE = 30.0
+#: Default marker rate [Hz]: a marker message costs milliseconds of GIL-holding CPU
+#: (docs/performance.md), so 10 a second, smooth enough to watch, take little from a 1-2 kHz input loop.
+DEFAULT_MARKER_RATE = 10.0
 #: The backbone polyline has at least this many points per segment.
 MIN_POINTS_PER_SEGMENT = 10
 #: Disk diameter as a multiple of the pitch radius (the disk reaches past its secondary backbones).
@@ -105,14 +111,6 @@ class RobotMarkers:
     points_per_segment: int
 
 
-def _axis_angle_rotations(axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula: rotations (m, 3, 3) by ``angles`` (m,) about the unit ``axis`` (3,)."""
-    K = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    s = np.sin(angles)[:, None, None]
-    c = np.cos(angles)[:, None, None]
-    return np.eye(3) + s * K + (1.0 - c) * (K @ K)
-
-
 def constant_curvature_shape(robot: Robot, psi: Sequence[float], points_per_segment: int = 20
                              ) -> tuple[np.ndarray, np.ndarray]:
     """Shape of the paper's constant-curvature model: backbone points and their frames.
@@ -131,13 +129,10 @@ def constant_curvature_shape(robot: Robot, psi: Sequence[float], points_per_segm
     points = backbone_points(robot, psi, m)
     _, R_disks = disk_frames(robot, psi)
     s = np.linspace(0.0, 1.0, m + 1)[1:]
+    _, local = arc_frames(THETA_0 - psi[0::2], psi[1::2], robot.lengths, s)  # (n, m, 3, 3)
     rotations = [R_disks[0][None]]
     for t in range(robot.n_segments):
-        phi, delta = THETA_0 - psi[2 * t], psi[2 * t + 1]
-        axis = np.array([math.sin(delta), math.cos(delta), 0.0])
-        local = _axis_angle_rotations(axis, s * phi)
-        frames = R_disks[t] @ local
-        rotations.append(frames)
+        rotations.append(R_disks[t] @ local[t])
     return points, np.concatenate(rotations, axis=0)
 
 
@@ -239,3 +234,18 @@ def rotation_to_quaternion(R: np.ndarray) -> np.ndarray:
         q[3] = (R[l, j] - R[j, l]) / (4 * v)
     q /= np.linalg.norm(q)
     return -q if q[3] < 0 else q
+
+
+def marker_parameters(enabled: bool, topic: str, about: str = "") -> tuple:
+    """The four marker parameters of a node's schema (:mod:`contwrench_ros.online.parameters`)."""
+    from contwrench_ros.online.parameters import Parameter
+
+    return (
+        Parameter("publish_markers", "bool", enabled, f"publish {topic}{about} (visualization_msgs/MarkerArray; "
+                  "docs/visualization.md)"),
+        Parameter("marker_force_scale", "double", 0.01, "length of the force arrow per newton [m/N]", (0.0, 1.0e3)),
+        Parameter("marker_torque_scale", "double", 0.1, "length of the torque arrow per N m [m/(N m)]",
+                  (0.0, 1.0e3)),
+        Parameter("marker_rate", "double", DEFAULT_MARKER_RATE, f"largest rate of {topic} [Hz]",
+                  (0.0, MAX_MARKER_RATE)),
+    )
