@@ -338,6 +338,7 @@ class CosseratModel(Model):
         lin = [np.zeros((N, n2, 6)), np.zeros((N, 6, 6)), np.zeros((N, n2, 6)), np.zeros((N, 6, 6))]
         lin_given = _warm_sensitivity(warm_start, N, n2)
         lin_from = [None]  # rows whose sensitivities the current step's warm rows reuse
+        sens = np.zeros((N, 6, robot.n_joints + robot.n_config))
 
         def solve(rows_, b0):
             lin0 = None
@@ -359,8 +360,9 @@ class CosseratModel(Model):
                 warm, b0 = np.zeros(idx.size, bool), None
             lin_from[0] = prev if prev is not None and base0 is None and warm.all() else None
             res = _warm_or_cold(solve, idx, warm, b0, 5)
-            for a, val in zip(lin, res[8:]):
+            for a, val in zip(lin, res[8:12]):
                 a[idx] = val
+            sens[idx] = res[12]
             W, chi, rank, cond, residual, conv, reason, base = res[:8]
             for key, val in zip(("wrench", "chi", "rank", "cond", "residual", "valid", "reason", "base"), res[:8]):
                 fields[key][idx] = val
@@ -371,6 +373,9 @@ class CosseratModel(Model):
         est.base_wrench = base.reshape(shape + (6,))
         # the sensitivities at each solution, reused by a warm start from this estimate
         est.rod_sensitivity = tuple(a.reshape(shape + a.shape[1:]) for a in lin)
+        # dW/d[tau, psi] at each solution (models/cosserat/sensitivity.py; zero where not valid)
+        sens[~fields["valid"]] = 0.0
+        est.wrench_sensitivity = sens.reshape(shape + sens.shape[1:])
         return est
 
 
@@ -389,6 +394,7 @@ class CosseratModel(Model):
                              model=self.name)
         est.base_wrench = out[:, 11:17].reshape(shape + (6,))
         est.rod_sensitivity = None  # not sent back: a warm start from it integrates its first Jacobian
+        est.wrench_sensitivity = None  # not sent back either (a stream of one process has it)
         return est
 
 

@@ -27,6 +27,7 @@ import numpy as np
 from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS
 from contwrench_ros.models.cosserat.outputs import relative_rotations, tilt_from_psi, tilt_from_rotations
 from contwrench_ros.models.cosserat.section import RodSections
+from contwrench_ros.models.cosserat.sensitivity import wrench_sensitivity
 from contwrench_ros.models.cosserat.shooting import (base_columns, jacobian_pass, nominal_pass, scales, sensitivity_pass, solve_base,
                        straight_guess)
 
@@ -115,7 +116,9 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
                   direction=None, tool_offset=None, rcond: float = 1e-6, base0: np.ndarray | None = None,
                   steps: int = DEFAULT_STEPS, max_iterations: int = MAX_ITERATIONS, *,
                   tilt_target: np.ndarray | None = None, final: bool = True, lin0: tuple | None = None):
-    """N samples at once; returns (W_ref, chi, rank, cond, residual, converged, reason, base) + LIN_KEYS arrays.
+    """N samples at once; returns (W_ref, chi, rank, cond, residual, converged, reason, base) + LIN_KEYS + (G,).
+
+    G (N, 6, 3n + 2n) is dW_ref/d[tau, psi] at the solution (:mod:`.sensitivity`; zero where not converged).
 
     ``lin0``: the LIN_KEYS sensitivities of a previous solution near ``base0``
     (a stream); the first pass then integrates no Jacobian columns.  The
@@ -235,6 +238,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     rank = np.zeros(N, np.int64)
     cond = np.full(N, 1e16)
     residual = np.zeros(N)
+    G = np.zeros((N, 6, tau.shape[1] + psi.shape[1]))
     good = np.flatnonzero(converged)
     if good.size:
         # at b: W and the tilts of the nominal pass, S from the last Jacobian pass (at b, or a chord step or
@@ -253,9 +257,9 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
         P = cur["P"][good]
         X, rk = _pinv(S @ P, rcond)
         dw_dtau_W = dw_dt - S @ dW_dt                 # dw/dtau at fixed W
-        dWref_dtau = -np.linalg.solve(T, P @ (X @ dw_dtau_W)) if prior == "min_norm" else \
-            -(np.linalg.inv(T) @ P) @ (X @ dw_dtau_W)
-        chi[good] = np.sqrt(np.sum(dWref_dtau ** 2, axis=(1, 2)))
+        G_good = wrench_sensitivity(T, P, X, dw_dtau_W, psi[good])  # dW_ref/d[tau, psi] (issue 25)
+        chi[good] = np.sqrt(np.sum(G_good[:, :, :tau.shape[1]] ** 2, axis=(1, 2)))
+        G[good] = G_good
         rank[good] = rk
         sv = np.linalg.svd(S @ T, compute_uv=False)
         full = (sv.shape[1] == 6) & (sv[:, -1] > rcond * sv[:, 0]) if sv.shape[1] == 6 else np.zeros(len(good), bool)
@@ -269,5 +273,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
             reason[bad] = "no convergence: non-finite result"
             W_ref[bad] = 0.0
             chi[bad] = 0.0
+            G[bad] = 0.0
+    G[~np.isfinite(G).all(axis=(1, 2))] = 0.0
     return (W_ref, chi, rank, np.minimum(cond, 1e16), residual, converged, reason, b) + \
-        tuple(cur[key] for key in LIN_KEYS)
+        tuple(cur[key] for key in LIN_KEYS) + (G,)
