@@ -11,11 +11,20 @@ wrench of one sample every ``1 / rod_rate`` s, and publishes
 * ``wrench_rod_correction``: ``dW = W_rod - W_cc`` of the same sample and
   stamp: what the rod changes in the constant-curvature estimate there;
 * ``wrench_corrected``: at the rate of ``wrench`` (1 kHz) and right after
-  it, same stamp: ``wrench + dW``, dW the newest correction continued along
-  its change since the one before (linearly in the stamp, for at most one
-  rod period: the robot moves between two rod answers), as long as the
-  newest correction's sample is at most ``rod_timeout`` older than the one
-  corrected (older: not published, counted ``corrected_stale``).
+  it, same stamp: ``wrench + dW(x)``, the rod's newest answer continued in
+  the state to this sample x = [tau, psi] with its sensitivity (issue 25,
+  :mod:`contwrench_ros.online.rod_continuation`: ``W_rod(x0) + G (x - x0)``
+  within the trusted radius, counted ``corrected_state``; beyond it the
+  first-order step is cut at the radius, ``corrected_extrapolated``; an
+  answer without sensitivity: the correction continued linearly in the
+  stamp, ``corrected_time``), as long as the newest answer's sample is at
+  most ``rod_timeout`` older than the one corrected (older: not published,
+  counted ``corrected_stale``).  A rod answer at chi above ``max_chi`` (the
+  estimator's, else 100) or more than ``rod_jump_force`` from the
+  continued answer is published on ``wrench_rod`` but not used (counted
+  ``rod_flagged/<chi|jump>``); ``rod_trust_force`` is the second-order error
+  the trusted radius allows.  ``rod_behind`` is true while the worker
+  answers fewer than 80 % of ``rod_rate`` samples a second.
 
 The tare offset is that of ``wrench`` (``wrench_corrected`` = tared CC +
 dW); ``wrench_rod`` and the correction are untared. A sample the rod cannot
@@ -39,6 +48,7 @@ from contwrench_ros.nodes.diagnostics import DurationStats, RateMeter
 from contwrench_ros.nodes.messages import fill_wrench, wrench_to_msg
 from contwrench_ros.nodes.polling import LoopThread
 from contwrench_ros.nodes.runner import declare_double, descriptor
+from contwrench_ros.online.rod_continuation import JUMP_FORCE, MAX_CHI, TRUST_FORCE, StateContinuation, state_of
 from contwrench_ros.online.rod_worker import ONLINE_STEPS, RodResult, RodWorker, RodWorkerError, correction
 from contwrench_ros.online.pairing import ReasonCounter
 
@@ -46,13 +56,14 @@ __all__ = ["RodPublisher", "MAX_ROD_RATE"]
 
 MAX_ROD_RATE = 1000.0  # Hz; the worker answers about 180 samples a second here
 POLL_TIMEOUT = 0.05  # s the result thread waits for an answer before it checks for shutdown
+BEHIND = 0.8  # the worker answers fewer than this share of rod_rate: rod_behind
 
 
 class RodPublisher:
     """The rod worker, its three topics and its counts; ``enabled`` False: nothing at all."""
 
     def __init__(self, node, robot, frame_id: str, qos, rate: float, timeout: float, options: dict,
-                 max_force: float, max_torque: float) -> None:
+                 max_force: float, max_torque: float, continuation: dict | None = None) -> None:
         self.node = node
         self.enabled = rate > 0.0
         self.period_ns = int(1e9 / rate) if self.enabled else 0
@@ -62,13 +73,15 @@ class RodPublisher:
         self.offered = 0
         self.corrected = 0
         self.corrected_stale = 0
+        self.served = dict.fromkeys(("state", "extrapolated", "time"), 0)  # which continuation served
+        self.flagged = ReasonCounter()
+        self.continuation = StateContinuation(timeout_ns=self.timeout_ns, max_gap_ns=2 * self.period_ns,
+                                              **(continuation or {}))
         self.worker_errors = 0
         self.solve = DurationStats()  # the worker's time per sample [ns]
         self.latency = DurationStats()  # offer to publication of wrench_rod [ns]
         self.meter = RateMeter(time.monotonic_ns())
         self._lock = threading.Lock()
-        self._correction: tuple[int, np.ndarray] | None = None  # (sample stamp ns, dW)
-        self._previous: tuple[int, np.ndarray] | None = None  # the correction before it
         self._next_offer_ns: int | None = None
         self._rod_msg = wrench_to_msg(np.zeros(6), 0, frame_id)
         self._correction_msg = wrench_to_msg(np.zeros(6), 0, frame_id)
@@ -87,7 +100,7 @@ class RodPublisher:
     @classmethod
     def declare(cls, node, robot, frame_id: str, qos, options: dict, max_force: float,
                 max_torque: float) -> "RodPublisher":
-        """Declare ``rod_rate``, ``rod_timeout`` and ``rod_steps`` on ``node`` (read only)."""
+        """Declare ``rod_rate``, ``rod_timeout``, ``rod_steps``, ``rod_trust_force``, ``rod_jump_force`` (read only)."""
         rate = declare_double(node, "rod_rate", 0.0, "rate of the rod-model wrench (wrench_rod, "
                               "wrench_rod_correction, wrench_corrected) [Hz]; 0 = off", MAX_ROD_RATE)
         timeout = declare_double(node, "rod_timeout", 0.25, "wrench_corrected uses a rod correction at "
@@ -95,13 +108,28 @@ class RodPublisher:
         steps = int(node.declare_parameter("rod_steps", ONLINE_STEPS, descriptor(
             "RK4 steps per segment of the rod worker's shooting", ParameterType.PARAMETER_INTEGER,
             bounds=(4, 1024), integer=True)).value)
+        trust = declare_double(node, "rod_trust_force", TRUST_FORCE, "wrench_corrected continues the rod's "
+                               "answer to first order where its second-order error is estimated below this [N]",
+                               1e3)
+        jump = declare_double(node, "rod_jump_force", JUMP_FORCE, "a rod answer this far from the continued "
+                              "one is flagged and not used until the next confirms it [N]", 1e6)
+        # issue 23's max_chi when the estimator has it, else the local constant
+        max_chi = float(node.get_parameter("max_chi").value) if node.has_parameter("max_chi") else MAX_CHI
         if rate > 0.0 and robot.model != "constant_curvature":
             raise ValueError(f"rod_rate: the rod corrects the constant-curvature stream; this estimator's "
                              f"model is already {robot.model!r} (set rod_rate 0)")
         if rate > 0.0 and not timeout > 0.0:
             raise ValueError("rod_timeout: must be > 0 with rod_rate > 0")
         return cls(node, robot, frame_id, qos, rate, timeout, dict(options, steps=steps), max_force,
-                   max_torque)
+                   max_torque, dict(trust_force=trust, jump_force=jump, max_chi=max_chi))
+
+    def set_limits(self, max_force: float, max_torque: float) -> None:
+        """Live ``max_wrench_force`` / ``max_wrench_torque`` for the worker's answers."""
+        if self.enabled:
+            try:
+                self.worker.set_limits(max_force, max_torque)
+            except RodWorkerError as exc:
+                self._on_error(exc)
 
     def start(self) -> None:
         if self.enabled:
@@ -128,23 +156,23 @@ class RodPublisher:
             self._next_offer_ns = max(due + self.period_ns, now)
             self.offered += 1
 
-    def publish_corrected(self, wrench: np.ndarray, stamp: int) -> None:
-        """``wrench_corrected`` = ``wrench`` + the newest dW, right after ``wrench`` (same stamp)."""
+    def publish_corrected(self, wrench: np.ndarray, stamp: int, psi: np.ndarray | None = None,
+                          tau: np.ndarray | None = None, raw: np.ndarray | None = None) -> None:
+        """``wrench_corrected`` = ``wrench`` + dW(x), right after ``wrench`` (same stamp).
+
+        ``psi``, ``tau`` (the sample) and ``raw`` (its untared CC wrench) let the
+        rod's answer be continued in the state; without them, in time.
+        """
         if not self.enabled:
             return
+        x = None if psi is None or tau is None or raw is None else state_of(psi, tau)
         with self._lock:
-            current, previous = self._correction, self._previous
-        if current is None:
+            dW, how = self.continuation.correct(stamp, x, None if raw is None else np.asarray(raw, float))
+        if dW is None:
+            if how == "stale":
+                self.corrected_stale += 1
             return
-        ahead = stamp - current[0]
-        if abs(ahead) > self.timeout_ns:
-            self.corrected_stale += 1
-            return
-        dW = current[1]
-        if previous is not None and 0 < ahead and current[0] > previous[0]:
-            # the robot moves: dW continued along its last change, for at most one rod period
-            span = current[0] - previous[0]
-            dW = dW + (current[1] - previous[1]) * (min(ahead, span) / span)
+        self.served[how] += 1
         self.corrected_pub.publish(fill_wrench(self._corrected_msg, (wrench + dW).tolist(), stamp))
         self.corrected += 1
 
@@ -166,12 +194,12 @@ class RodPublisher:
         if not (np.isfinite(result.wrench).all() and np.isfinite(dW).all()):  # the worker checks; a guard
             self.failed.count("non-finite estimate")
             return
+        x = None if result.psi is None or result.tau is None else state_of(result.psi, result.tau)
         with self._lock:
-            if self._correction is not None and result.stamp - self._correction[0] <= 2 * self.period_ns:
-                self._previous = self._correction
-            else:
-                self._previous = None  # a gap: no rate of change to continue
-            self._correction = (result.stamp, dW)
+            flag = self.continuation.add(result.stamp, x, result.wrench, result.cc_wrench, result.sensitivity,
+                                         result.chi)
+        if flag:
+            self.flagged.count(flag)
         self.rod_pub.publish(fill_wrench(self._rod_msg, result.wrench.tolist(), result.stamp))
         self.correction_pub.publish(fill_wrench(self._correction_msg, dW.tolist(), result.stamp))
         self.latency.add(time.time_ns() - result.offered_wall_ns)
@@ -202,7 +230,18 @@ class RodPublisher:
             "rod_worker_errors": self.worker_errors,
             "corrected_published": self.corrected,
             "corrected_stale": self.corrected_stale,
+            "rod_behind": bool(self.worker.ready and self.published > 0
+                               and self.meter.rate(time.monotonic_ns()) < BEHIND * 1e9 / self.period_ns),
         }
+        with self._lock:
+            radius, last, largest = (self.continuation.radius, self.continuation.last_error,
+                                     self.continuation.largest_error)
+        values.update({f"corrected_{how}": n for how, n in self.served.items()})
+        values.update({"rod_trusted_radius_n": radius if np.isfinite(radius) else -1.0,
+                       "rod_continuation_error_last_mn": last * 1e3 if np.isfinite(last) else -1.0,
+                       "rod_continuation_error_max_mn": largest * 1e3})
         for reason, n in self.failed.items():
             values[f"rod_failed/{reason}"] = n
+        for flag, n in self.flagged.items():
+            values[f"rod_flagged/{flag}"] = n
         return values

@@ -613,19 +613,19 @@ class WrenchEstimatorNode(Node):
             for k, (stamp, psi, tau, received) in enumerate(jobs):
                 if self._publish_estimate(stamp, psi, received, est.wrench[k], est.chi[k], est.rank[k],
                                           est.cond[k], est.residual[k], est.valid[k], est.reason[k], now,
-                                          None if cov is None else cov[k]):
+                                          None if cov is None else cov[k], tau):
                     newest = (stamp, psi, tau, est.wrench[k])
         else:
             for stamp, psi, tau, received in jobs:
                 est, cov = self.covariance.estimate(psi, tau, **options)
                 if self._publish_estimate(stamp, psi, received, est.wrench, est.chi, est.rank, est.cond,
-                                          est.residual, est.valid, est.reason, now, cov):
+                                          est.residual, est.valid, est.reason, now, cov, tau):
                     newest = (stamp, psi, tau, est.wrench)
         if newest is not None:
             self.rod.offer(*newest, now)
 
     def _publish_estimate(self, stamp: int, psi: np.ndarray, received: int, raw: np.ndarray, chi,
-                          rank, cond, residual, valid, reason, now: int, cov=None) -> bool:
+                          rank, cond, residual, valid, reason, now: int, cov=None, tau=None) -> bool:
         """Publish one estimate and its companions; False if it was rejected or skipped."""
         self.last_rank = int(rank)
         self.last_cond = float(cond)
@@ -654,7 +654,7 @@ class WrenchEstimatorNode(Node):
         _yield_cpu()  # a subscriber on this machine (the haptic master) takes it before our other outputs
         if cov is not None:  # right after its wrench, same stamp (issue 15)
             self.covariance.publish(cov, stamp)
-        self.rod.publish_corrected(wrench, stamp)  # wrench + the rod's newest dW (issue 14)
+        self.rod.publish_corrected(wrench, stamp, psi, tau, raw)  # the rod's answer continued (issues 14, 25)
         self.last_chi = chi
         self.last_residual = float(residual)
         filtered = self.filter.update(stamp, wrench)
@@ -720,6 +720,8 @@ class WrenchEstimatorNode(Node):
                 self.max_force = value
             elif name == 'max_wrench_torque':
                 self.max_torque = value
+            if name in ('max_wrench_force', 'max_wrench_torque'):
+                self.rod.set_limits(self.max_force, self.max_torque)  # the rod worker's answers too
             elif name == 'tare_samples':
                 self.tare_samples = int(value)
 

@@ -15,7 +15,10 @@ The answer to a job is the rod's wrench of that sample (``ok``) or the
 reason it has none (not converged, implausible, rejected input). A failed
 sample makes the next start cold. ``dW = W_rod - W_cc`` of the same
 sample is what the node adds to its 1 kHz stream (docs/wrench_estimator.md,
-*Rod wrench*).
+*Rod wrench*); with it come the rod's chi and its sensitivity
+G = dW/d[tau, psi] at the sample, from which the node continues the rod's
+answer to every sample in between (:mod:`contwrench_ros.online.rod_continuation`).
+:meth:`RodWorker.set_limits` changes ``max_force``/``max_torque`` while it runs.
 
 No rclpy here: the node (:mod:`contwrench_ros.nodes.wrench_estimator`)
 publishes what this returns.
@@ -38,6 +41,7 @@ import numpy as np
 from contwrench_ros.models import get_model
 from contwrench_ros.core.parallel import PACKAGE_ROOT, child_environment, write_json_line
 from contwrench_ros.core.robot import Robot, robot_from_dict, robot_to_dict
+from contwrench_ros.online.pairing import wrench_is_plausible
 
 __all__ = ["ONLINE_STEPS", "ROD_MODEL", "RodResult", "RodWorker", "RodWorkerError", "correction"]
 
@@ -63,6 +67,11 @@ class RodResult:
     reason: str  # '' when ok
     solve_s: float  # the worker's time for this sample
     offered_wall_ns: int  # when it was offered (time.time_ns of this process)
+    # issue 25: the sample as offered and the rod's sensitivity there (None when not sent or not ok)
+    psi: np.ndarray | None = None
+    tau: np.ndarray | None = None
+    sensitivity: np.ndarray | None = None  # (6, 3n + 2n) dW/d[tau, psi] (models/cosserat/sensitivity.py)
+    chi: float = math.nan  # the rod's chi (23) of this sample
 
 
 def correction(result: RodResult) -> np.ndarray:
@@ -90,7 +99,7 @@ class RodWorker:
         self.proc: subprocess.Popen | None = None
         self.ready = False
         self.start_s: float | None = None  # start-up (imports, compile, warm-up) as the worker measured it
-        self._in_flight: tuple[int, np.ndarray, int] | None = None  # (stamp, W_cc, offered wall ns)
+        self._in_flight: tuple | None = None  # (stamp, W_cc, offered wall ns, psi, tau)
         self._buffer = b""
 
     # ------------------------------------------------------------------ parent side
@@ -117,7 +126,8 @@ class RodWorker:
         """Send one sample if the worker is ready and idle; False if it was not taken."""
         if not self.ready or self.busy or not self.alive:
             return False
-        self._in_flight = (int(stamp), np.array(cc_wrench, float), time.time_ns())
+        self._in_flight = (int(stamp), np.array(cc_wrench, float), time.time_ns(), np.array(psi, float),
+                           np.array(tau, float))
         try:
             self._write({"stamp": int(stamp), "psi": np.asarray(psi, float).tolist(),
                          "tau": np.asarray(tau, float).tolist()})
@@ -141,12 +151,30 @@ class RodWorker:
             return None
         if "error" in message:
             raise RodWorkerError(f"rod worker: {message['error']}")
-        stamp, cc, offered = self._in_flight or (int(message["stamp"]), np.zeros(6), time.time_ns())
+        stamp, cc, offered, psi, tau = self._in_flight or (int(message["stamp"]), np.zeros(6), time.time_ns(),
+                                                           None, None)
         self._in_flight = None
         wrench = np.array(message["wrench"], float)
-        return RodResult(stamp=int(message["stamp"]), ok=bool(message["ok"]), wrench=wrench,
-                         cc_wrench=cc, reason=str(message["reason"]), solve_s=float(message["solve_s"]),
-                         offered_wall_ns=offered)
+        ok, reason = bool(message["ok"]), str(message["reason"])
+        if ok and not wrench_is_plausible(wrench, self.spec["max_force"], self.spec["max_torque"]):
+            ok, reason = False, _implausible(wrench)  # the limits may have changed since the worker answered
+        sens = message.get("sensitivity")
+        sens = np.array(sens, float) if ok and sens is not None else None
+        if not ok:
+            wrench = np.zeros(6)
+        return RodResult(stamp=int(message["stamp"]), ok=ok, wrench=wrench,
+                         cc_wrench=cc, reason=reason, solve_s=float(message["solve_s"]),
+                         offered_wall_ns=offered, psi=psi, tau=tau, sensitivity=sens,
+                         chi=float(message.get("chi", math.nan)))
+
+    def set_limits(self, max_force: float, max_torque: float) -> None:
+        """New ``max_force``/``max_torque`` (a live parameter change): from the next answer on."""
+        self.spec["max_force"], self.spec["max_torque"] = float(max_force), float(max_torque)
+        if self.alive:
+            try:
+                self._write({"limits": [self.spec["max_force"], self.spec["max_torque"]]})
+            except OSError as exc:
+                raise RodWorkerError(f"the rod worker stopped taking samples: {exc}") from exc
 
     def stop(self, timeout: float = 2.0) -> None:
         """End the worker (closing its input ends it; killed if it does not go)."""
@@ -183,6 +211,10 @@ class RodWorker:
         return line
 
 
+def _implausible(wrench: np.ndarray) -> str:
+    return f"implausible: |f| = {np.linalg.norm(wrench[:3]):.3g} N, |m| = {np.linalg.norm(wrench[3:]):.3g} N m"
+
+
 # ---------------------------------------------------------------------- worker side
 def _answer(model, robot: Robot, spec: dict, job: dict, warm):
     """(answer dict, next warm start) for one job."""
@@ -199,13 +231,17 @@ def _answer(model, robot: Robot, spec: dict, job: dict, warm):
         wrench, ok, reason, est = np.zeros(6), False, f"rejected: {exc}", None
     if ok and not np.isfinite(wrench).all():
         ok, reason = False, "non-finite estimate"
-    if ok and (np.linalg.norm(wrench[:3]) > spec["max_force"] or np.linalg.norm(wrench[3:]) > spec["max_torque"]):
-        ok, reason = False, (f"implausible: |f| = {np.linalg.norm(wrench[:3]):.3g} N, "
-                             f"|m| = {np.linalg.norm(wrench[3:]):.3g} N m")
+    if ok and not wrench_is_plausible(wrench, spec["max_force"], spec["max_torque"]):
+        ok, reason = False, _implausible(wrench)
     if not ok:
         wrench = np.zeros(6)
     answer = {"stamp": job["stamp"], "ok": ok, "wrench": wrench.tolist(), "reason": "" if ok else reason,
               "solve_s": time.perf_counter() - started}
+    if ok:  # issue 25: chi and G = dW/d[tau, psi] at the sample
+        G = np.asarray(getattr(est, "wrench_sensitivity", None) if est is not None else None, float)
+        answer["chi"] = float(np.asarray(est.chi).reshape(-1)[0])
+        if G.shape[-2:] == (6, robot.n_joints + robot.n_config) and np.isfinite(G).all():
+            answer["sensitivity"] = G.reshape(6, -1).tolist()
     return answer, (est if ok else None)  # a failed sample: the next starts cold
 
 
@@ -223,7 +259,11 @@ def _serve(stdin: IO[bytes], stdout: IO[bytes]) -> None:
     write_json_line(stdout, {"ready": time.perf_counter() - started})
     warm = None
     for line in stdin:
-        answer, warm = _answer(model, robot, spec, json.loads(line), warm)
+        job = json.loads(line)
+        if "limits" in job:  # a live change of max_force / max_torque: no answer
+            spec["max_force"], spec["max_torque"] = (float(v) for v in job["limits"])
+            continue
+        answer, warm = _answer(model, robot, spec, job, warm)
         write_json_line(stdout, answer)
 
 

@@ -18,7 +18,8 @@ from rclpy.qos import qos_profile_sensor_data
 from contwrench_ros.estimation.estimator import estimate_wrench
 from contwrench_ros.models import get_model
 from contwrench_ros.online.rod_worker import RodWorker, correction
-from test_wrench_estimator_node import PSI, ROBOT, TAU, Driver, start_estimator, stamp_ns, wrench_of
+from test_wrench_estimator_node import (PSI, ROBOT, TAU, Driver, diagnostics_collector, start_estimator, stamp_ns,
+                                        status_of, wrench_of)
 
 ROD = get_model("cosserat")
 APPLIED = np.array([0.25, -0.15, 0.1, 0.001, 0.0005, -0.001])
@@ -98,3 +99,44 @@ def test_rod_rate_with_the_rod_as_the_estimators_model_is_refused(launch_node):
     proc = launch_node("wrench_estimator", parameters={"model": "cosserat", "rod_rate": 100.0})
     assert proc.wait(timeout=60) == 2
     assert "rod_rate" in launch_node.read_log(proc)
+
+
+def test_the_corrected_stream_says_which_continuation_served_and_the_worker_takes_live_limits(launch_node,
+                                                                                              ros_node):
+    """Issue 25 diagnostics (corrected_state, the trusted radius, rod_behind); issue 23's live limits."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    start_estimator(launch_node, ros_node, rod_rate=50.0, diagnostics_period=0.25)
+    diagnostics = diagnostics_collector(ros_node)
+    driver = Driver(ros_node)
+
+    def values():
+        return status_of(diagnostics[-1])[2] if diagnostics else {}
+
+    def drive_until(predicate, seconds: float) -> bool:
+        for _ in range(int(seconds / 0.02)):
+            driver.pair()
+            ros_node.spin_for(0.02)
+            if predicate():
+                return True
+        return False
+
+    assert drive_until(lambda: int(values().get("corrected_state", 0)) >= 20, 60.0), values()
+    got = values()
+    for key in ("corrected_extrapolated", "corrected_time", "rod_trusted_radius_n", "rod_behind",
+                "rod_continuation_error_max_mn"):
+        assert key in got, key
+    # the same inputs throughout: x = x0, the first-order step is zero, the state continuation serves
+    assert int(got["corrected_time"]) == 0
+    client = ros_node.node.create_client(SetParameters, "wrench_estimator/set_parameters")
+    assert client.wait_for_service(timeout_sec=10.0)
+    # a torque limit between CC's |m| (which stays published) and the rod's (now implausible)
+    rod_torque = np.linalg.norm(ROD.estimate(ROBOT.replace(model="cosserat"), PSI, TAU).wrench[3:])
+    cc_torque = np.linalg.norm(estimate_wrench(ROBOT, PSI, TAU).wrench[3:])
+    limit = 0.5 * (rod_torque + cc_torque)
+    assert cc_torque < limit < rod_torque
+    value = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(limit))
+    future = client.call_async(SetParameters.Request(parameters=[Parameter(name="max_wrench_torque", value=value)]))
+    assert ros_node.spin_until(future.done, timeout=10.0) and future.result().results[0].successful
+    assert drive_until(lambda: int(values().get("rod_failed/implausible", 0)) >= 2, 30.0), values()

@@ -1,0 +1,56 @@
+"""The rod worker's answers carry chi and the sensitivity G (issue 25); its limits change live (issue 23)."""
+from __future__ import annotations
+
+import numpy as np
+
+from contwrench_ros.core.robot import load_preset
+from contwrench_ros.estimation.estimator import estimate_wrench
+from contwrench_ros.models.cosserat import MODEL
+from contwrench_ros.online.rod_worker import RodWorker
+
+ROBOT = load_preset()
+TAU = np.array([-1.0, 0.5, 0.5, 0.3, -0.6, 0.3, -0.2, -0.2, 0.4])
+APPLIED = np.array([0.25, -0.15, 0.1, 0.001, 0.0005, -0.001])
+
+
+def _answer(worker: RodWorker, timeout: float = 120.0):
+    waited = 0.0
+    while waited < timeout:
+        result = worker.poll(0.5)
+        if result is not None:
+            return result
+        waited += 0.5
+    raise AssertionError("the rod worker did not answer")
+
+
+def test_worker_answers_with_the_sensitivity_and_takes_new_limits_while_running():
+    rod = ROBOT.replace(model="cosserat")
+    sol = MODEL.forward(rod, TAU, APPLIED, steps=128)
+    psi = np.asarray(sol.psi, float)
+    cc = estimate_wrench(ROBOT, psi, TAU).wrench
+    worker = RodWorker(ROBOT, max_force=50.0, max_torque=5.0, steps=32)
+    worker.start()
+    try:
+        waited = 0.0
+        while not worker.ready and waited < 240.0:
+            worker.poll(0.5)
+            waited += 0.5
+        assert worker.ready
+        assert worker.offer(1, psi, TAU, cc)
+        result = _answer(worker)
+        assert result.ok
+        same = MODEL.estimate(rod, psi, TAU, steps=32)
+        # the worker warm-started nowhere (its warm-up pose is another): the same solve to its tolerance
+        assert np.abs(result.sensitivity - same.wrench_sensitivity).max() <= 1e-6 * np.abs(same.wrench_sensitivity).max()
+        assert abs(result.chi - same.chi) <= 1e-6 * same.chi
+        assert np.array_equal(result.psi, psi) and np.array_equal(result.tau, TAU)
+        worker.set_limits(0.1, 5.0)  # |f| of APPLIED is 0.31 N
+        assert worker.offer(2, psi, TAU, cc)
+        low = _answer(worker)
+        assert not low.ok and low.reason.startswith("implausible") and low.sensitivity is None
+        assert not low.wrench.any()
+        worker.set_limits(50.0, 5.0)
+        assert worker.offer(3, psi, TAU, cc)
+        assert _answer(worker).ok
+    finally:
+        worker.stop()
