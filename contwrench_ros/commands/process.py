@@ -77,6 +77,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--frame-id", default=None,
                    help=f"frame_id of /wrench (default: that of /wrench_truth, else {DEFAULT_FRAME_ID})")
     add_covariance_arguments(p)
+    p.add_argument("--stride", type=int, default=1, metavar="K",
+                   help="with --model cosserat: the rod solves every K-th sample, the rest are its answer "
+                        "continued with its sensitivity (issue 25; default 1: every sample)")
     p.add_argument("--csv", action="store_true", help="also write OUT.csv")
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="output storage")
     p.add_argument("--overwrite", action="store_true", help="replace existing outputs")
@@ -96,6 +99,9 @@ def error_statistics(estimate: np.ndarray, truth: np.ndarray) -> dict:
         "force_rms": float(np.sqrt((np.sum(err[:, :3] ** 2, axis=1)).mean())),
         "torque_rms": float(np.sqrt((np.sum(err[:, 3:] ** 2, axis=1)).mean())),
     }
+    force = np.linalg.norm(err[:, :3], axis=1)
+    stats.update({f"force_{name}": float(np.percentile(force, q)) for name, q in
+                  (("median", 50), ("p90", 90), ("p99", 99))})
     return stats
 
 
@@ -194,9 +200,14 @@ def run(args: argparse.Namespace) -> int:
         found = np.ones(len(jf), bool)
 
     rows = np.flatnonzero(found)
+    stride = _stride(args, robot, noise)
+    stride_info = None
     try:
         kw = dict(prior=args.prior, tool_offset=tool, direction=direction)
-        if noise is None:
+        if stride > 1:
+            from contwrench_ros.online.rod_stride import strided_rod_estimate
+            (est, stride_info), cov = strided_rod_estimate(robot, psi[rows], tau[rows], stride, **kw), None
+        elif noise is None:
             est, cov = estimate_wrench(robot, psi[rows], tau[rows], **kw), None
         else:
             est, cov = estimate_with_covariance(robot, psi[rows], tau[rows], **noise, **kw)
@@ -229,6 +240,8 @@ def run(args: argparse.Namespace) -> int:
         "balanced": n_read == n_written + n_rejected,
         "chi": {"min": float(chi.min()), "median": float(np.median(chi)), "max": float(chi.max())},
     }
+    if stride_info is not None:
+        summary["stride"] = {"K": stride, **stride_info}
     cov_out = None
     if cov is not None:
         P, cov_ok = cov.covariance[ok], cov.valid[ok]
@@ -281,6 +294,17 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _stride(args: argparse.Namespace, robot, noise) -> int:
+    stride = int(getattr(args, "stride", 1))
+    if stride < 1:
+        raise CommandError(f"--stride: must be an integer >= 1, got {stride}")
+    if stride > 1 and robot.model != "cosserat":
+        raise CommandError(f"--stride {stride}: only with the rod (--model cosserat); the model is {robot.model!r}")
+    if stride > 1 and noise is not None:
+        raise CommandError(f"--stride {stride}: not with a covariance (--joint-force-std / --configuration-std)")
+    return stride
+
+
 def _print_summary(summary: dict) -> None:
     rejected = ", ".join(f"{k}: {v}" for k, v in summary["rejected_by_reason"].items()) or "none"
     print(f"contwrench process: {summary['input']} -> {summary['output']} "
@@ -289,6 +313,11 @@ def _print_summary(summary: dict) -> None:
           f"+ inputs rejected {summary['inputs_rejected']} ({rejected})")
     c = summary["chi"]
     print(f"  chi min {c['min']:.4g}  median {c['median']:.4g}  max {c['max']:.4g}")
+    st = summary.get("stride")
+    if st:
+        print(f"  stride {st['K']}: {st['rod_solves']} rod solves; samples served "
+              + ", ".join(f"{k} {v}" for k, v in st["served"].items())
+              + ("; flagged " + ", ".join(f"{k} {v}" for k, v in st["flagged"].items()) if st["flagged"] else ""))
     err = summary.get("error")
     if err:
         print(f"  error vs /wrench_truth over {err['count']} samples "
@@ -296,5 +325,7 @@ def _print_summary(summary: dict) -> None:
         print("    " + " ".join(f"{name:>9}" for name in ("", *_COMPONENTS)))
         for key in ("mean", "std", "rms"):
             print("    " + f"{key:>9} " + " ".join(f"{1e3 * v:9.4f}" for v in err[key]))
+        print(f"    |force| median {1e3 * err['force_median']:.4f} mN, p90 {1e3 * err['force_p90']:.4f} mN, "
+              f"p99 {1e3 * err['force_p99']:.4f} mN")
         print(f"    |force| RMS {1e3 * err['force_rms']:.4f} mN, "
               f"|torque| RMS {1e3 * err['torque_rms']:.4f} mN m")

@@ -1,0 +1,83 @@
+"""Every K-th sample with the rod, the rest by the state continuation (issue 25; ``process --stride K``).
+
+A long recording estimated with the rod costs one rod solve per sample.
+:func:`strided_rod_estimate` solves only every K-th usable sample (a stream:
+each warm-started from the one K samples before) with its sensitivity G,
+and gives each sample in between the rod's answer continued from the
+newest anchor before it, exactly as the estimator's ``wrench_corrected``
+does online (:class:`~contwrench_ros.online.rod_continuation.StateContinuation`:
+``W_rod(x0) + G (x - x0)`` within the trusted radius, the step cut at the
+radius beyond it, flagged anchors not used).  Rows that are anchors keep the
+rod's own estimate; a continued row takes chi, rank, cond and residual of
+its anchor.  Rows before the first valid anchor, or whose anchor was
+rejected with no earlier one, get ``valid`` False and a reason.
+"""
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+
+from contwrench_ros.core.robot import Robot
+from contwrench_ros.models.base import WrenchEstimate
+from contwrench_ros.online.rod_continuation import StateContinuation, state_of
+
+__all__ = ["strided_rod_estimate"]
+
+
+def strided_rod_estimate(robot: Robot, psi: np.ndarray, tau: np.ndarray, stride: int, *,
+                         prior: str = "min_norm", tool_offset=None, direction=None,
+                         continuation: dict | None = None) -> tuple[WrenchEstimate, dict]:
+    """(estimate of every row of psi (N, 2n), tau (N, 3n), the counts) with rod solves at every stride-th row.
+
+    The counts: ``rod_solves``, ``served`` ({anchor, state, extrapolated,
+    time}) and ``flagged`` ({chi, jump}).
+    """
+    from contwrench_ros.models.cosserat import MODEL
+
+    if not isinstance(stride, (int, np.integer)) or stride < 1:
+        raise ValueError(f"stride: expected a positive integer, got {stride!r}")
+    rod = robot.replace(model="cosserat")
+    psi = np.asarray(psi, float).reshape(-1, robot.n_config)
+    tau = np.asarray(tau, float).reshape(-1, robot.n_joints)
+    N = psi.shape[0]
+    anchors = np.arange(0, N, int(stride))
+    # one process: the helpers of a large batch do not send G back
+    est = MODEL.estimate(rod, psi[anchors], tau[anchors], prior=prior, tool_offset=tool_offset,
+                         direction=direction, parallel=False)
+    G = est.wrench_sensitivity
+    out = {"wrench": np.zeros((N, 6)), "chi": np.zeros(N), "rank": np.zeros(N, np.int64),
+           "cond": np.full(N, 1e16), "residual": np.zeros(N), "valid": np.zeros(N, bool),
+           "reason": np.full(N, "", dtype=object)}
+    served, flagged = Counter(), Counter()
+    cont = StateContinuation(**(continuation or {}))
+    zero = np.zeros(6)
+    latest = -1  # the newest anchor the continuation serves from
+    for a, row in enumerate(anchors):
+        stop = min(row + int(stride), N)
+        if est.valid[a]:
+            flag = cont.add(int(row), state_of(psi[row], tau[row]), est.wrench[a], zero, G[a], float(est.chi[a]))
+            if flag:
+                flagged[flag] += 1
+            else:
+                latest = a
+            for key in out:
+                out[key][row] = getattr(est, key)[a]
+            served["anchor"] += 1
+        else:
+            out["reason"][row] = est.reason[a]
+        for k in range(row + 1, stop):
+            if latest < 0:
+                out["reason"][k] = "stride: no valid rod estimate before this sample to continue"
+                continue
+            if not (np.isfinite(psi[k]).all() and np.isfinite(tau[k]).all()):
+                out["reason"][k] = "input: psi or tau is not finite"
+                continue
+            dW, how = cont.correct(k, state_of(psi[k], tau[k]), zero)
+            served[how] += 1
+            out["wrench"][k] = dW
+            out["valid"][k] = True
+            for key in ("chi", "rank", "cond", "residual"):
+                out[key][k] = getattr(est, key)[latest]
+    result = WrenchEstimate(**out, prior=prior, model="cosserat")
+    return result, {"rod_solves": int(anchors.size), "served": dict(served), "flagged": dict(flagged)}
