@@ -76,7 +76,7 @@ class RodPublisher:
         self.served = dict.fromkeys(("state", "extrapolated", "time"), 0)  # which continuation served
         self.flagged = ReasonCounter()
         self.continuation = StateContinuation(timeout_ns=self.timeout_ns, max_gap_ns=2 * self.period_ns,
-                                              **(continuation or {}))
+                                              angles_from=robot.n_joints, **(continuation or {}))
         self.worker_errors = 0
         self.solve = DurationStats()  # the worker's time per sample [ns]
         self.latency = DurationStats()  # offer to publication of wrench_rod [ns]

@@ -52,7 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-__all__ = ["Anchor", "StateContinuation", "state_of", "MAX_CHI", "TRUST_FORCE",
+__all__ = ["Anchor", "StateContinuation", "state_of", "state_step", "MAX_CHI", "TRUST_FORCE",
            "JUMP_FORCE", "NOISE_FORCE", "CURVATURE_MEMORY", "SERVED"]
 
 MAX_CHI = 100.0  # until the estimator's max_chi (issue 23) is passed in: rod answers above are flagged
@@ -69,6 +69,17 @@ def state_of(psi: np.ndarray, tau: np.ndarray) -> np.ndarray:
     return np.concatenate([np.asarray(tau, float).reshape(-1), np.asarray(psi, float).reshape(-1)])
 
 
+def state_step(x: np.ndarray, x0: np.ndarray, angles_from: int | None) -> np.ndarray:
+    """x - x0 with the angles (entries from ``angles_from`` on: psi) wrapped into [-pi, pi).
+
+    delta jumps by 2 pi where it wraps; the rod does not (theta never moves by pi).
+    """
+    dx = x - x0
+    if angles_from is not None:
+        dx[angles_from:] = (dx[angles_from:] + np.pi) % (2 * np.pi) - np.pi
+    return dx
+
+
 @dataclass(frozen=True)
 class Anchor:
     """One rod answer the stream is continued from (x = [tau, psi], stamp in ns)."""
@@ -79,20 +90,26 @@ class Anchor:
     dW: np.ndarray  # (6,) W_rod - W_cc at x (the continuation in time)
     G: np.ndarray | None  # (6, m) dW_rod/dx at x; None: no sensitivity (time continuation)
     scale: np.ndarray | None  # (m,) force size of G's columns [N per unit of x_i]
+    angles_from: int | None = None  # x[angles_from:] are angles (psi)
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        return state_step(x, self.x, self.angles_from)
 
     def distance(self, x: np.ndarray) -> float:
-        return float(np.linalg.norm(self.scale * (x - self.x)))
+        return float(np.linalg.norm(self.scale * self.step(x)))
 
     def predict(self, x: np.ndarray) -> np.ndarray:
         """The rod's first-order answer at x."""
-        return self.wrench + self.G @ (x - self.x)
+        return self.wrench + self.G @ self.step(x)
 
 
 class StateContinuation:
     """The anchors of one stream and the correction of every sample (no rclpy, no clock of its own)."""
 
     def __init__(self, *, trust_force: float = TRUST_FORCE, jump_force: float = JUMP_FORCE,
-                 max_chi: float = MAX_CHI, timeout_ns: int | None = None, max_gap_ns: int | None = None) -> None:
+                 max_chi: float = MAX_CHI, timeout_ns: int | None = None, max_gap_ns: int | None = None,
+                 angles_from: int | None = None) -> None:
+        self.angles_from = angles_from  # x[angles_from:] are angles (psi: 3n for x = state_of)
         self.trust_force = float(trust_force)
         self.jump_force = float(jump_force)
         self.max_chi = float(max_chi)
@@ -124,7 +141,8 @@ class StateContinuation:
             x = np.asarray(x, float)
             scale = np.linalg.norm(G[:3], axis=0)
             scale = np.where(scale > SCALE_FLOOR, scale, 0.0)
-        new = Anchor(int(stamp), x, W_rod, W_rod - np.asarray(W_cc, float), G if usable else None, scale)
+        new = Anchor(int(stamp), x, W_rod, W_rod - np.asarray(W_cc, float), G if usable else None, scale,
+                     self.angles_from)
         if math.isfinite(chi) and chi > self.max_chi:
             return "chi"
         if self.anchor is not None and self.anchor.G is not None and usable:
@@ -160,7 +178,7 @@ class StateContinuation:
         if self.timeout_ns is not None and abs(ahead) > self.timeout_ns:
             return None, "stale"
         if a.G is not None and x is not None and W_cc is not None:
-            dx = np.asarray(x, float) - a.x
+            dx = a.step(np.asarray(x, float))
             d = float(np.linalg.norm(a.scale * dx))
             r = self.radius
             if d <= r:

@@ -50,7 +50,7 @@ def strided_rod_estimate(robot: Robot, psi: np.ndarray, tau: np.ndarray, stride:
            "cond": np.full(N, 1e16), "residual": np.zeros(N), "valid": np.zeros(N, bool),
            "reason": np.full(N, "", dtype=object)}
     served, flagged = Counter(), Counter()
-    cont = StateContinuation(**(continuation or {}))
+    cont = StateContinuation(angles_from=robot.n_joints, **(continuation or {}))
     zero = np.zeros(6)
     latest = -1  # the newest anchor the continuation serves from
     for a, row in enumerate(anchors):

@@ -147,3 +147,16 @@ def test_on_the_rod_the_continued_answer_matches_full_estimates_and_beats_the_cc
             cc_form.append(np.linalg.norm((other - full.wrench[k])[:3]))
     assert max(errors) <= 5e-3  # N: beyond the radius the step is cut, never more than the rod's own change
     assert np.median(errors) <= 1e-2 * np.median(cc_form)
+
+
+def test_a_bending_direction_that_wraps_by_two_pi_is_a_small_step():
+    c = StateContinuation(angles_from=9)
+    x0 = np.zeros(M)
+    x0[10] = np.pi - 0.01  # delta_1 just below pi
+    W_rod, W_cc, G = _affine(x0)
+    c.add(0, x0, W_rod, W_cc, G)
+    x1 = x0.copy()
+    x1[10] = -np.pi + 0.01  # 0.02 rad further on, written 2 pi lower
+    step = c.anchor.step(x1)
+    assert abs(step[10] - 0.02) <= 1e-12 and not np.delete(step, 10).any()
+    assert c.anchor.distance(x1) <= 0.02 * np.linalg.norm(B_ROD[:3, 10]) * (1 + 1e-12)
