@@ -17,12 +17,20 @@ reached 100 N over 6 samples of a slow sweep where the rod's own stayed below
 1 mN, ``test/online/test_rod_continuation.py``), so the rod's answer is
 continued by itself and no CC gradient is needed.
 
-**Where the first-order term is trusted.**  Its error is of second order,
-``e(x) ~ kappa |x - x0|^2`` in the norm ``|dx| = |s * dx|`` where
+**Along the motion, second order.**  With two anchors (x_prev, G_prev)
+and (x0, G0), ``G0 - G_prev ~ H u`` for u = x0 - x_prev (H the rod's
+second derivative), so the curvature term along the last motion is
+``0.5 alpha (G0 - G_prev) dx`` with ``alpha = (u . dx) / (u . u)`` in the
+norm below (clipped to [-1, 1]); it is exact for dx along u and costs no
+solve.  On the 1 kHz sweep it cut the median error from 0.45 to 0.11 mN
+(``bench/bench_rod_continuation.py``).
+
+**Where the continued answer is trusted.**  Its error is of second order (or
+higher), ``e(x) ~ kappa |x - x0|^2`` in the norm ``|dx| = |s * dx|`` where
 ``s_i`` is the force size of column i of G (N per unit of x_i: the norm is
 the first-order change of the rod's force).  Each new anchor x1 measures
 kappa: the continued answer's error at x1 is
-``e1 = |W_rod(x1) - W_rod(x0) - G (x1 - x0)|`` (force), so
+``e1 = |W_rod(x1) - continued(x1)|`` (force), so
 ``kappa = (e1 - NOISE_FORCE) / |x1 - x0|^2``.  The trusted radius is
 ``r = sqrt(trust_force / max kappa)`` over the last CURVATURE_MEMORY pairs:
 within r the first-order answer is used as is (``state``); beyond it the
@@ -56,7 +64,9 @@ __all__ = ["Anchor", "StateContinuation", "state_of", "state_step", "MAX_CHI", "
            "JUMP_FORCE", "NOISE_FORCE", "CURVATURE_MEMORY", "SERVED"]
 
 MAX_CHI = 100.0  # until the estimator's max_chi (issue 23) is passed in: rod answers above are flagged
-TRUST_FORCE = 2e-3  # N: the second-order error the trusted radius allows
+# N: the error the trusted radius allows; on the 1 kHz sweep at rod_rate 100 (bench/bench_rod_continuation.py)
+# 2 mN gave p99 16.3 mN, 5 mN 14.8 mN, 20 mN 15.1 mN, no bound 50 mN
+TRUST_FORCE = 5e-3
 JUMP_FORCE = 0.5  # N: a rod answer this far from the anchor's prediction is flagged
 NOISE_FORCE = 1e-5  # N: the rod solver's own scatter, not counted as curvature
 CURVATURE_MEMORY = 8  # anchor pairs whose largest kappa sets the trusted radius
@@ -108,7 +118,8 @@ class StateContinuation:
 
     def __init__(self, *, trust_force: float = TRUST_FORCE, jump_force: float = JUMP_FORCE,
                  max_chi: float = MAX_CHI, timeout_ns: int | None = None, max_gap_ns: int | None = None,
-                 angles_from: int | None = None) -> None:
+                 angles_from: int | None = None, second_order: bool = True) -> None:
+        self.second_order = second_order  # add the curvature along the last motion (two anchors' G)
         self.angles_from = angles_from  # x[angles_from:] are angles (psi: 3n for x = state_of)
         self.trust_force = float(trust_force)
         self.jump_force = float(jump_force)
@@ -146,7 +157,8 @@ class StateContinuation:
         if math.isfinite(chi) and chi > self.max_chi:
             return "chi"
         if self.anchor is not None and self.anchor.G is not None and usable:
-            error = float(np.linalg.norm((W_rod - self.anchor.predict(x))[:3]))
+            error = float(np.linalg.norm((W_rod - self._continued(self.anchor, self.previous,
+                                                                  self.anchor.step(x)))[:3]))
             if error > self.jump_force:
                 if self.candidate is not None and self.candidate.G is not None and \
                         np.linalg.norm((W_rod - self.candidate.predict(x))[:3]) <= self.jump_force:
@@ -167,6 +179,18 @@ class StateContinuation:
         self.anchor = new
         return ""
 
+    def _continued(self, a: Anchor, p: Anchor | None, dx: np.ndarray) -> np.ndarray:
+        """W_rod(x0) + G dx, plus (``second_order``) the curvature along the last motion from two anchors' G."""
+        W = a.wrench + a.G @ dx
+        if self.second_order and p is not None and p.G is not None and p.x is not None:
+            # u = x0 - x_prev: H u ~ G0 - G_prev, so H[dx, dx] ~ (G0 - G_prev) dx (u.dx) / (u.u) along u
+            u = a.scale * p.step(a.x)
+            uu = float(u @ u)
+            if uu > 0.0:
+                alpha = float(np.clip(u @ (a.scale * dx) / uu, -1.0, 1.0))
+                W = W + 0.5 * alpha * ((a.G - p.G) @ dx)
+        return W
+
     def correct(self, stamp: int, x: np.ndarray | None, W_cc: np.ndarray | None = None
                 ) -> tuple[np.ndarray | None, str]:
         """(dW, how) for a sample x whose raw CC wrench is W_cc: how is one of SERVED, or 'stale' / 'none'
@@ -181,9 +205,9 @@ class StateContinuation:
             dx = a.step(np.asarray(x, float))
             d = float(np.linalg.norm(a.scale * dx))
             r = self.radius
-            if d <= r:
-                return a.wrench + a.G @ dx - W_cc, "state"
-            return a.wrench + a.G @ dx * (r / d) - W_cc, "extrapolated"
+            if d > r:
+                return a.wrench + a.G @ dx * (r / d) - W_cc, "extrapolated"
+            return self._continued(a, self.previous, dx) - W_cc, "state"
         dW = a.dW
         p = self.previous
         if p is not None and 0 < ahead and a.stamp > p.stamp:

@@ -160,3 +160,23 @@ def test_a_bending_direction_that_wraps_by_two_pi_is_a_small_step():
     step = c.anchor.step(x1)
     assert abs(step[10] - 0.02) <= 1e-12 and not np.delete(step, 10).any()
     assert c.anchor.distance(x1) <= 0.02 * np.linalg.norm(B_ROD[:3, 10]) * (1 + 1e-12)
+
+
+def test_the_second_order_term_along_the_last_motion_is_exact_for_a_quadratic_field():
+    kappa = 0.05
+    c = StateContinuation(trust_force=1e3)  # trust everything: the term itself is tested
+    u = 0.1 * RNG.normal(size=M)
+    c.add(0, np.zeros(M), *_quadratic(np.zeros(M), kappa))
+    c.add(1, u, *_quadratic(u, kappa))
+    x = u + 0.7 * u  # on along the same line
+    W_rod, W_cc, _ = _quadratic(x, kappa)
+    dW, how = c.correct(2, x, W_cc)
+    assert how == "state"
+    first = c.anchor.wrench + c.anchor.G @ (x - u)
+    assert np.linalg.norm((first - W_rod)[:3]) > 1e-4  # the first-order answer misses by kappa |s 0.7 u|^2
+    # H u = G(u) - G(0) exactly for a quadratic: only rounding remains
+    assert np.abs(W_cc + dW - W_rod).max() <= 1e-12 * (1 + np.abs(W_rod).max())
+    off = StateContinuation(trust_force=1e3, second_order=False)
+    off.add(0, np.zeros(M), *_quadratic(np.zeros(M), kappa))
+    off.add(1, u, *_quadratic(u, kappa))
+    assert np.abs(W_cc + off.correct(2, x, W_cc)[0] - first).max() <= 1e-12 * (1 + np.abs(first).max())
