@@ -24,7 +24,9 @@ wrench of one sample every ``1 / rod_rate`` s, and publishes
   continued answer is published on ``wrench_rod`` but not used (counted
   ``rod_flagged/<chi|jump>``); ``rod_trust_force`` is the second-order error
   the trusted radius allows.  ``rod_behind`` is true while the worker
-  answers fewer than 80 % of ``rod_rate`` samples a second.
+  answers fewer than 80 % of ``rod_rate`` samples a second.  A corrected
+  wrench beyond ``max_wrench_force`` / ``max_wrench_torque`` is not
+  published (``corrected_implausible``).
 
 The tare offset is that of ``wrench`` (``wrench_corrected`` = tared CC +
 dW); ``wrench_rod`` and the correction are untared. A sample the rod cannot
@@ -50,7 +52,7 @@ from contwrench_ros.nodes.polling import LoopThread
 from contwrench_ros.nodes.runner import declare_double, descriptor
 from contwrench_ros.online.rod_continuation import JUMP_FORCE, MAX_CHI, TRUST_FORCE, StateContinuation, state_of
 from contwrench_ros.online.rod_worker import ONLINE_STEPS, RodResult, RodWorker, RodWorkerError, correction
-from contwrench_ros.online.pairing import ReasonCounter
+from contwrench_ros.online.pairing import ReasonCounter, wrench_is_plausible
 
 __all__ = ["RodPublisher", "MAX_ROD_RATE"]
 
@@ -73,6 +75,8 @@ class RodPublisher:
         self.offered = 0
         self.corrected = 0
         self.corrected_stale = 0
+        self.corrected_implausible = 0
+        self.max_force, self.max_torque = float(max_force), float(max_torque)
         self.served = dict.fromkeys(("state", "extrapolated", "time"), 0)  # which continuation served
         self.flagged = ReasonCounter()
         self.continuation = StateContinuation(timeout_ns=self.timeout_ns, max_gap_ns=2 * self.period_ns,
@@ -125,6 +129,7 @@ class RodPublisher:
 
     def set_limits(self, max_force: float, max_torque: float) -> None:
         """Live ``max_wrench_force`` / ``max_wrench_torque`` for the worker's answers."""
+        self.max_force, self.max_torque = float(max_force), float(max_torque)
         if self.enabled:
             try:
                 self.worker.set_limits(max_force, max_torque)
@@ -172,8 +177,12 @@ class RodPublisher:
             if how == "stale":
                 self.corrected_stale += 1
             return
+        corrected = wrench + dW
+        if not wrench_is_plausible(corrected, self.max_force, self.max_torque):
+            self.corrected_implausible += 1  # never an unbounded (or NaN) wrench out
+            return
         self.served[how] += 1
-        self.corrected_pub.publish(fill_wrench(self._corrected_msg, (wrench + dW).tolist(), stamp))
+        self.corrected_pub.publish(fill_wrench(self._corrected_msg, corrected.tolist(), stamp))
         self.corrected += 1
 
     # ------------------------------------------------------------ result thread
@@ -230,6 +239,7 @@ class RodPublisher:
             "rod_worker_errors": self.worker_errors,
             "corrected_published": self.corrected,
             "corrected_stale": self.corrected_stale,
+            "corrected_implausible": self.corrected_implausible,
             "rod_behind": bool(self.worker.ready and self.published > 0
                                and self.meter.rate(time.monotonic_ns()) < BEHIND * 1e9 / self.period_ns),
         }

@@ -373,11 +373,9 @@ class CosseratModel(Model):
         est.base_wrench = base.reshape(shape + (6,))
         # the sensitivities at each solution, reused by a warm start from this estimate
         est.rod_sensitivity = tuple(a.reshape(shape + a.shape[1:]) for a in lin)
-        # dW/d[tau, psi] at each solution (models/cosserat/sensitivity.py; zero where not valid)
-        sens[~fields["valid"]] = 0.0
-        est.wrench_sensitivity = sens.reshape(shape + sens.shape[1:])
+        est.wrench_sensitivity = np.where(fields["valid"][:, None, None], sens, 0.0).reshape(  # dW/d[tau, psi]
+            shape + sens.shape[1:])  # at each solution (models/cosserat/sensitivity.py), zero where not valid
         return est
-
 
     def _estimate_in_helpers(self, robot, psi_f, tau_f, shape, prior, u, tool_offset, rcond, steps,
                              stream) -> WrenchEstimate:
