@@ -720,10 +720,10 @@ class WrenchEstimatorNode(Node):
                 self.max_force = value
             elif name == 'max_wrench_torque':
                 self.max_torque = value
-            if name in ('max_wrench_force', 'max_wrench_torque'):
-                self.rod.set_limits(self.max_force, self.max_torque)  # the rod worker's answers too
             elif name == 'tare_samples':
                 self.tare_samples = int(value)
+            if name in ('max_wrench_force', 'max_wrench_torque'):
+                self.rod.set_limits(self.max_force, self.max_torque)  # the rod worker's answers too
 
     def _publish_diagnostics(self) -> None:
         with self._lock:
