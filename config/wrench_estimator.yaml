@@ -100,3 +100,9 @@
     rod_timeout: 0.25
     # RK4 steps per segment of the rod worker's shooting (range 4 .. 1024, read-only)
     rod_steps: 32
+    # wrench_corrected continues the rod's answer to first order where its second-order error is
+    #   estimated below this [N] (range 0 .. 1000, read-only)
+    rod_trust_force: 0.005
+    # a rod answer this far from the continued one is flagged and not used until the next
+    #   confirms it [N] (range 0 .. 1e+06, read-only)
+    rod_jump_force: 0.5

@@ -11,8 +11,8 @@ Publishes ``wrench``, ``wrench_filtered`` (geometry_msgs/WrenchStamped, the join
 stamp), ``performance_index`` (std_msgs/Float64), ``diagnostics``, ``~/tare_offset``
 (transient local), ``robot_markers`` (at most ``marker_rate`` Hz), with ``rod_rate`` > 0
 ``wrench_rod``, ``wrench_rod_correction``, ``wrench_corrected`` (nodes/rod_messages.py),
-with a noise parameter > 0 ``wrench_stddev``, ``wrench_covariance``
-(nodes/covariance_messages.py). Services ``~/tare`` and ``~/clear_tare`` (std_srvs/Trigger).
+with a noise parameter > 0 ``wrench_stddev``, ``wrench_covariance`` (nodes/covariance_messages.py).
+Services ``~/tare`` and ``~/clear_tare`` (std_srvs/Trigger).
 """
 from __future__ import annotations
 
@@ -161,13 +161,13 @@ class WrenchEstimatorNode(Node):
     def estimate(self, psi, tau, **options):
         return self.covariance.estimate(psi, tau, **options)
 
-    def publish_wrench(self, stamp: int, wrench: np.ndarray, covariance, received: int) -> None:
+    def publish_wrench(self, stamp: int, wrench: np.ndarray, covariance, received: int, psi, tau, raw) -> None:
         self.wrench_pub.publish(fill_wrench(self._wrench_msg, wrench.tolist(), stamp))
         self.core.meters.output_age.add(time.time_ns() - received)
         _yield_cpu()  # a subscriber on this machine (the haptic master) takes it before our other outputs
         if covariance is not None:  # right after its wrench, same stamp (issue 15)
             self.covariance.publish(covariance, stamp)
-        self.rod.publish_corrected(wrench, stamp)  # wrench + the rod's newest dW (issue 14)
+        self.rod.publish_corrected(wrench, stamp, psi, tau, raw)  # the rod's answer continued (issues 14, 25)
 
     def publish_secondary(self, stamp: int, filtered: np.ndarray, chi: float) -> None:
         self.filtered_pub.publish(fill_wrench(self._filtered_msg, filtered.tolist(), stamp))
@@ -272,6 +272,7 @@ class WrenchEstimatorNode(Node):
         with self._lock:
             for parameter in parameters:
                 self.core.set_live(parameter.name, parameter.value)
+            self.rod.set_limits(self.settings.max_force, self.settings.max_torque)  # the rod worker's too
         return SetParametersResult(successful=True)
 
     def _publish_diagnostics(self) -> None:

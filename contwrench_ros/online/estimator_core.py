@@ -51,8 +51,10 @@ class EstimatorOutputs(Protocol):
     def estimate(self, psi: np.ndarray, tau: np.ndarray, **options) -> tuple[Any, Any]:
         """(estimate of estimate_wrench, covariance or None) of one sample or a stack."""
 
-    def publish_wrench(self, stamp: int, wrench: np.ndarray, covariance: Any, received: int) -> None:
-        """The latency-critical output: ``wrench`` and, right after it, its companions."""
+    def publish_wrench(self, stamp: int, wrench: np.ndarray, covariance: Any, received: int,
+                       psi: np.ndarray, tau: np.ndarray | None, raw: np.ndarray) -> None:
+        """The latency-critical output: ``wrench`` and, right after it, its companions (the covariance,
+        the rod's answer continued to this sample's state (psi, tau) from the raw estimate)."""
 
     def publish_secondary(self, stamp: int, filtered: np.ndarray, chi: float) -> None:
         """``wrench_filtered`` and ``performance_index``."""
@@ -363,19 +365,19 @@ class EstimatorCore:
             for k, (stamp, psi, tau, received) in enumerate(jobs):
                 if self.publish_estimate(stamp, psi, received, est.wrench[k], est.chi[k], est.rank[k],
                                          est.cond[k], est.residual[k], est.valid[k], est.reason[k], now,
-                                         None if cov is None else cov[k]):
+                                         None if cov is None else cov[k], tau):
                     newest = (stamp, psi, tau, est.wrench[k])
         else:
             for stamp, psi, tau, received in jobs:
                 est, cov = self.out.estimate(psi, tau, **self.options)
                 if self.publish_estimate(stamp, psi, received, est.wrench, est.chi, est.rank, est.cond,
-                                         est.residual, est.valid, est.reason, now, cov):
+                                         est.residual, est.valid, est.reason, now, cov, tau):
                     newest = (stamp, psi, tau, est.wrench)
         if newest is not None:
             self.out.offer_rod(*newest, now)
 
     def publish_estimate(self, stamp: int, psi: np.ndarray, received: int, raw: np.ndarray, chi,
-                         rank, cond, residual, valid, reason, now: int, cov=None) -> bool:
+                         rank, cond, residual, valid, reason, now: int, cov=None, tau=None) -> bool:
         """Publish one estimate and its companions; False if it was rejected or skipped."""
         s = self.settings
         self.last_rank = int(rank)
@@ -397,7 +399,7 @@ class EstimatorCore:
         if not wrench_is_plausible(wrench, s.max_force, s.max_torque):
             self.reject('implausible', 'tared estimate beyond max_wrench_force / max_wrench_torque')
             return False
-        self.out.publish_wrench(stamp, wrench, cov, received)  # the wrench first: the latency-critical output
+        self.out.publish_wrench(stamp, wrench, cov, received, psi, tau, raw)  # the wrench first: the latency-critical output
         self.last_chi = chi
         self.last_residual = float(residual)
         self.out.publish_secondary(stamp, self.filter.update(stamp, wrench), chi)

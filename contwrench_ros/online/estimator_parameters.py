@@ -9,6 +9,7 @@ from contwrench_ros.estimation.priors import PRIORS
 from contwrench_ros.models import MODELS
 from contwrench_ros.online.parameters import Parameter, Schema
 from contwrench_ros.online.robot_markers import marker_parameters
+from contwrench_ros.online.rod_continuation import JUMP_FORCE, TRUST_FORCE
 from contwrench_ros.online.rod_worker import ONLINE_STEPS
 
 CONFIGURATION_SOURCES = ("topic", "joint_positions")
@@ -106,5 +107,11 @@ SCHEMA = Schema(
                   "corrects [s]", (0.0, 60.0)),
         Parameter("rod_steps", "integer", ONLINE_STEPS,
                   "RK4 steps per segment of the rod worker's shooting", (4, 1024)),
+        Parameter("rod_trust_force", "double", TRUST_FORCE,
+                  "wrench_corrected continues the rod's answer to first order where its second-order error "
+                  "is estimated below this [N]", (0.0, 1.0e3)),
+        Parameter("rod_jump_force", "double", JUMP_FORCE,
+                  "a rod answer this far from the continued one is flagged and not used until the next "
+                  "confirms it [N]", (0.0, 1.0e6)),
     ),
 )

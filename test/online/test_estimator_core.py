@@ -41,7 +41,7 @@ class Recorder:
     def estimate(self, psi, tau, **options):
         return estimate_wrench(ROBOT, psi, tau, **options), None
 
-    def publish_wrench(self, stamp, wrench, covariance, received):
+    def publish_wrench(self, stamp, wrench, covariance, received, psi=None, tau=None, raw=None):
         self.wrenches.append((stamp, np.array(wrench)))
 
     def publish_secondary(self, stamp, filtered, chi):
