@@ -57,9 +57,8 @@ OWN_PARAMETERS = tuple(n for n in SCHEMA.names if n not in ('robot_file', 'model
                                                              *CovariancePublisher.PARAMETERS,
                                                              *RodPublisher.PARAMETERS))
 
-# Gives the CPU to another runnable thread, if any; a no-op where os.sched_yield is absent.
-# Called right after ``wrench`` so that a subscriber on this machine (the haptic master) takes
-# it before this thread's secondary outputs (docs/performance.md). With a core free it returns at once.
+# Gives the CPU to another runnable thread, if any (a no-op without os.sched_yield), right after ``wrench``:
+# a subscriber on this machine (the haptic master) takes it before the secondary outputs (docs/performance.md).
 _yield_cpu = getattr(os, "sched_yield", lambda: None)
 
 
