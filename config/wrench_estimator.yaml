@@ -23,6 +23,7 @@
     max_wrench_force: 50.0          # estimates above this force norm are not published [N]
     max_wrench_torque: 5.0          # ... torque norm [N m]
     rcond: 1.0e-6                   # truncated-SVD cut-off of J_nx^T
+    max_chi: 500.0                  # reject an estimate whose chi (eq. 23) exceeds this [N per N]
     tare_samples: 100               # estimates averaged by ~/tare
     diagnostics_period: 1.0         # [s]
     max_output_age: 0.02            # older samples are skipped and counted [s]; 0 = answer every one

@@ -80,6 +80,7 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="prior for rank-deficient J_nx^T (16): min_norm (default), force "
                         "(pure force at the reference point), direction (force along --direction)")
     add_model_arguments(p)
+    add_max_chi_argument(p)
     p.add_argument("--direction", metavar="X,Y,Z", default=None,
                    help="force direction in {b1} for --prior direction")
     add_covariance_arguments(p)
@@ -131,6 +132,23 @@ def add_model_arguments(parser: argparse.ArgumentParser) -> None:
                              "paper's probe); the torque is taken about it")
     parser.add_argument("--rcond", type=float, default=None,
                         help="relative singular-value cut-off of the pseudo-inverse (default 1e-6)")
+
+
+def add_max_chi_argument(parser: argparse.ArgumentParser) -> None:
+    """``--max-chi C``: the amplification limit of an answer (shared with ``contwrench process``)."""
+    from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI
+
+    parser.add_argument("--max-chi", type=float, default=DEFAULT_MAX_CHI, metavar="C",
+                        help="reject a sample whose chi (23) exceeds C newtons per newton: a load-cell "
+                             f"error of 1 N could move its wrench by up to C N (default {DEFAULT_MAX_CHI:g}; "
+                             "inf: no limit)")
+
+
+def max_chi_option(args: argparse.Namespace) -> dict[str, float]:
+    """``max_chi`` keyword argument from :func:`add_max_chi_argument`."""
+    if not args.max_chi > 0.0:
+        raise CommandError(f"--max-chi: must be > 0 (N per N), got {args.max_chi}")
+    return {"max_chi": args.max_chi}
 
 
 def model_options(args: argparse.Namespace) -> dict[str, Any]:
@@ -315,7 +333,7 @@ def process_batch(robot, lines: list[bytes], first_line: int, options: dict,
 
 
 def _options(args: argparse.Namespace) -> dict[str, Any]:
-    options: dict[str, Any] = {"prior": args.prior, **model_options(args)}
+    options: dict[str, Any] = {"prior": args.prior, **model_options(args), **max_chi_option(args)}
     if args.prior == "direction":
         if args.direction is None:
             raise CommandError("--prior direction needs --direction X,Y,Z")

@@ -38,7 +38,8 @@ from pathlib import Path
 import numpy as np
 
 from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
-from contwrench_ros.commands.estimate import add_covariance_arguments, covariance_options
+from contwrench_ros.commands.estimate import (add_covariance_arguments, add_max_chi_argument, covariance_options,
+                                              max_chi_option)
 from contwrench_ros.online.pairing import pair_nearest
 from contwrench_ros.commands.recordings import bag_columns
 
@@ -68,6 +69,7 @@ def add_parser(subparsers) -> None:
                    help="estimate about this point of the end-disk frame [m] (default: end disk)")
     p.add_argument("--direction", metavar="X,Y,Z", default=None,
                    help="force direction in {b1} for --prior direction")
+    add_max_chi_argument(p)
     p.add_argument("--max-time-difference", type=float, default=DEFAULT_MAX_TIME_DIFFERENCE,
                    metavar="S", help="largest |stamp difference| of a joint-force/configuration "
                    f"pair [s] (default {DEFAULT_MAX_TIME_DIFFERENCE})")
@@ -195,7 +197,7 @@ def run(args: argparse.Namespace) -> int:
 
     rows = np.flatnonzero(found)
     try:
-        kw = dict(prior=args.prior, tool_offset=tool, direction=direction)
+        kw = dict(prior=args.prior, tool_offset=tool, direction=direction, **max_chi_option(args))
         if noise is None:
             est, cov = estimate_wrench(robot, psi[rows], tau[rows], **kw), None
         else:

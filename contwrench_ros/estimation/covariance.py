@@ -51,7 +51,7 @@ from typing import Sequence
 
 import numpy as np
 
-from contwrench_ros.estimation.estimator import DEFAULT_RCOND, estimate_wrench, model_of, solution_operator
+from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI, DEFAULT_RCOND, estimate_wrench, model_of, solution_operator
 from contwrench_ros.core.linalg import as_batch, as_samples
 from contwrench_ros.models.base import Model, WrenchEstimate
 from contwrench_ros.models.constant_curvature import kinematics as cc_kinematics
@@ -270,7 +270,7 @@ def _central_differences(robot: Robot, psi, tau, which: int, estimate_kw: dict):
     moved = (base[:, None, None, :] + offsets).reshape(-1, k)
     other = np.repeat((tau, psi)[which], 2 * k, axis=0)
     args = (moved, other) if which == 0 else (other, moved)
-    est = estimate_wrench(robot, *args, **estimate_kw)
+    est = estimate_wrench(robot, *args, **estimate_kw, max_chi=math.inf)
     W = est.wrench.reshape(N, k, 2, 6)
     D = np.swapaxes((W[:, :, 0] - W[:, :, 1]) / (2.0 * steps[:, :, None]), 1, 2)
     return D, est.valid.reshape(N, -1).all(axis=1), est.rank.reshape(N, -1)
@@ -292,13 +292,14 @@ def estimate_with_covariance(
     configuration_covariance=None,
     model: str | Model | None = None,
     prior_options=None,
+    max_chi: float = DEFAULT_MAX_CHI,
 ) -> tuple[WrenchEstimate, WrenchCovariance]:
     """The estimate of :func:`~contwrench_ros.estimation.estimator.estimate_wrench` and its covariance.
 
     Noise (independent between tau and psi): ``joint_force_std`` [N] one
     value or 3n (one per load cell), or ``joint_force_covariance`` (3n x 3n)
     [N^2]; ``configuration_std`` [rad] one value or 2n, or
-    ``configuration_covariance`` (2n x 2n).  Other arguments as for
+    ``configuration_covariance`` (2n x 2n).  Other arguments (``max_chi`` too) as for
     ``estimate_wrench``; the estimate is the same.  A bad noise argument is
     a ValueError naming it.  See the module docstring for what is computed.
     """
@@ -309,7 +310,7 @@ def estimate_with_covariance(
     mech = model_of(robot, model)
     if prior == "min_norm":
         one = _one_sample(mech, robot, psi, tau, tool_offset, rcond, subtract_offsets)
-        if one is not None:
+        if one is not None and one[0].chi <= max_chi:
             est, G, X = one
             P = np.zeros((6, 6)) if S_tau is None else _propagate(G, S_tau)
             if S_psi is None:
@@ -322,7 +323,7 @@ def estimate_with_covariance(
                 return est, WrenchCovariance(0.5 * (P + P.T), np.True_, _NO_REASON, G, D[0])
     estimate_kw = dict(prior=prior, tool_offset=tool_offset, direction=direction, rcond=rcond,
                        subtract_offsets=subtract_offsets, model=mech, prior_options=prior_options)
-    est = estimate_wrench(robot, psi, tau, **estimate_kw)
+    est = estimate_wrench(robot, psi, tau, **estimate_kw, max_chi=max_chi)  # differences: no limit (inf)
     flat, shape = as_batch(robot, psi, robot.n_config, "psi")
     tau_flat = as_samples(tau, robot.n_joints, shape, "tau")
     valid = np.asarray(est.valid).reshape(-1).copy()

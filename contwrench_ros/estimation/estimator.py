@@ -9,8 +9,22 @@ singular value:
 * n > 3: least squares, ``(J_nx J_nx^T)^-1 J_nx`` (17);
 * rank deficient (n < 3, or a straight segment): the minimum-norm part of
   (16), plus a null-space part chosen by a prior (:mod:`~contwrench_ros.estimation.priors`:
-  ``min_norm``, ``force``, ``direction``; a prior whose unknowns are not
-  observable at a pose rejects that sample).
+  ``min_norm``, ``force``, ``direction``).
+
+A sample is rejected (``valid = False``, a zero wrench and a reason naming
+the rule and its value) only where
+
+* the system its prior solves is numerically rank-deficient: a singular
+  value at or below ``rcond`` times the largest, the rule by which the
+  pseudo-inverse truncates (:mod:`~contwrench_ros.estimation.priors`); or
+* its amplification chi (23) exceeds ``max_chi`` (default
+  :data:`DEFAULT_MAX_CHI`): a load-cell error of 1 N could move the wrench
+  by up to chi newtons (N per N; per metre for torques), so such an answer
+  says more about the load-cell noise than about the load.
+
+The same rule holds for every prior and for every model (a model that
+solves for itself, the rod, reports the rank of its prior's system and its
+chi; :func:`amplification_rule` applies the rule to its result).
 
 Square, well-conditioned systems (n = 3, Frobenius condition below
 ``1 / rcond``) skip the SVD: a batch inverts its (N, 6, 6) stack by LU
@@ -52,9 +66,15 @@ __all__ = [
     "error_bound",
     "check_samples",
     "InputError",
+    "DEFAULT_MAX_CHI",
+    "amplification_rule",
 ]
 
 DEFAULT_RCOND = 1e-6
+# Largest amplification chi (23) [N per N] an answer may have: a load-cell error of 0.01 N may then move the
+# wrench by up to 1 N. Rejects the nearly straight robot whose 0.1 N on one load cell reads as 29 N along its
+# axis (chi 891) and answers ordinary bent poses (chi 1-10; Table II poses: median 0.9, p99 86).
+DEFAULT_MAX_CHI = 500.0
 
 
 class InputError(ValueError):
@@ -118,7 +138,8 @@ def _pseudo_inverse(system: LinearSystem, rcond: float):
     return X, rank
 
 
-def _fast_single(model: Model, robot: Robot, psi, tau, tool_offset, rcond: float, subtract_offsets: bool):
+def _fast_single(model: Model, robot: Robot, psi, tau, tool_offset, rcond: float, subtract_offsets: bool,
+                 max_chi: float):
     """:func:`estimate_wrench` of one plain min-norm sample by the model's fast path, or None.
 
     Skips the batch bookkeeping (shapes, reason arrays, chunking) that costs
@@ -138,6 +159,8 @@ def _fast_single(model: Model, robot: Robot, psi, tau, tool_offset, rcond: float
     if one is None or one[1] is None:
         return None
     W, chi, cond, residual, _, _ = one[1]
+    if not chi <= max_chi:  # amplified: the general path rejects it with its reason
+        return None
     # numpy scalars: 0-d like the batch fields of a single sample, cheaper than 0-d arrays;
     # positional, in field order (keywords cost more than the estimate's last steps)
     return WrenchEstimate(W, np.float64(chi), _RANK6, np.float64(min(cond, 1e16)), np.float64(residual),
@@ -164,6 +187,7 @@ def estimate_wrench(
     *,
     model: str | Model | None = None,
     prior_options=None,
+    max_chi: float = DEFAULT_MAX_CHI,
 ) -> WrenchEstimate:
     """Sensed wrench W_s (16)/(17) from configuration psi (..., 2n) and joint forces tau (..., 3n).
 
@@ -173,37 +197,42 @@ def estimate_wrench(
     prior's options are ``prior_options`` (its options type) or built from
     ``direction`` (in {b1}, for the ``direction`` prior).  Rows with unusable
     input, or whose prior is not observable, get ``valid = False``, a reason
-    and a zero wrench.  A batch runs in blocks of CHUNK_SIZE samples; one of
+    and a zero wrench; so do rows whose prior's system is rank-deficient or whose
+    chi exceeds ``max_chi`` [N per N] (module docstring).  A batch runs in blocks of CHUNK_SIZE samples; one of
     ``parallel.MIN_PARALLEL_ROWS`` or more is split between helper processes
     (:mod:`~contwrench_ros.core.parallel`), with the same results.
     """
     mech = model_of(robot, model)
     if prior == "min_norm" and mech.estimate is None:
-        one = _fast_single(mech, robot, psi, tau, tool_offset, rcond, subtract_offsets)
+        one = _fast_single(mech, robot, psi, tau, tool_offset, rcond, subtract_offsets, max_chi)
         if one is not None:
             return one
     entry = get_prior(prior)
     if not rcond > 0.0:
         raise ValueError(f"rcond: must be > 0, got {rcond}")
+    if not max_chi > 0.0:  # inf: no amplification limit
+        raise ValueError(f"max_chi: must be > 0 (N per N), got {max_chi}")
     options = prior_options if prior_options is not None else entry.options.build(direction=direction)
     if not isinstance(options, entry.options):
         raise ValueError(f"prior_options: the {prior!r} prior takes {entry.options.__name__}, "
                          f"got {type(options).__name__}")
     if mech.estimate is not None:  # a model that is not linear in W solves for itself
-        return mech.estimate(robot, psi, tau, prior=prior, prior_options=options, tool_offset=tool_offset,
-                             rcond=rcond, subtract_offsets=subtract_offsets)
+        est = mech.estimate(robot, psi, tau, prior=prior, prior_options=options, tool_offset=tool_offset,
+                            rcond=rcond, subtract_offsets=subtract_offsets)
+        return amplification_rule(est, robot, psi, max_chi, rcond)
     flat, shape = _as_batch(robot, psi, robot.n_config, "psi")
     tau_flat = as_samples(tau, robot.n_joints, shape, "tau")
     N = flat.shape[0]
     if N > CHUNK_SIZE:  # blocks that stay in the caches, shared with the helper processes
-        job = (mech.name, robot, prior, dataclasses.asdict(options), tool_offset, rcond, subtract_offsets)
+        job = (mech.name, robot, prior, dataclasses.asdict(options), tool_offset, rcond, subtract_offsets, max_chi)
         out, why = parallel.map_rows(_estimate_rows, (flat, tau_flat), _ROW_OUTPUTS, job)
         reasons = np.full(N, "", dtype=object)
         reasons[list(why)] = list(why.values())
         fields = (out[:, :6], out[:, 6], out[:, 7].astype(np.int64), out[:, 8], out[:, 9], out[:, 10] != 0.0,
                   reasons)
     else:
-        fields = _estimate_flat(flat, tau_flat, mech, robot, prior, options, tool_offset, rcond, subtract_offsets)
+        fields = _estimate_flat(flat, tau_flat, mech, robot, prior, options, tool_offset, rcond, subtract_offsets,
+                                max_chi)
     W, chi, rank, cond, residual, valid, reasons = (f.reshape(shape + f.shape[1:]) for f in fields)
     return WrenchEstimate(wrench=W, chi=chi, rank=rank, cond=cond, residual=residual,
                           valid=valid, reason=reasons, prior=prior, model=mech.name)
@@ -214,7 +243,7 @@ _ROW_OUTPUTS = 11  # wrench (6), chi, rank, cond, residual, valid
 
 
 def _estimate_rows(flat: np.ndarray, tau_flat: np.ndarray, model_name: str, robot: Robot, prior: str,
-                   options: dict, tool_offset, rcond, subtract_offsets):
+                   options: dict, tool_offset, rcond, subtract_offsets, max_chi=DEFAULT_MAX_CHI):
     """One share of a large batch, for :func:`~contwrench_ros.core.parallel.map_rows`.
 
     Gets the model's name, the robot (sent as its description) and the
@@ -231,7 +260,7 @@ def _estimate_rows(flat: np.ndarray, tau_flat: np.ndarray, model_name: str, robo
     for i in range(0, flat.shape[0], CHUNK_SIZE):
         W, chi, rank, cond, residual, valid, reasons = _estimate_flat(
             flat[i:i + CHUNK_SIZE], tau_flat[i:i + CHUNK_SIZE], mech, robot, prior, opts, tool_offset, rcond,
-            subtract_offsets)
+            subtract_offsets, max_chi)
         o = out[i:i + CHUNK_SIZE]
         o[:, :6] = W
         o[:, 6], o[:, 7], o[:, 8], o[:, 9], o[:, 10] = chi, rank, cond, residual, valid
@@ -239,18 +268,19 @@ def _estimate_rows(flat: np.ndarray, tau_flat: np.ndarray, model_name: str, robo
     return out, why
 
 
-def _estimate_flat(flat, tau_flat, mech: Model, robot, prior, options, tool_offset, rcond, subtract_offsets):
+def _estimate_flat(flat, tau_flat, mech: Model, robot, prior, options, tool_offset, rcond, subtract_offsets,
+                   max_chi: float = DEFAULT_MAX_CHI):
     """Estimation of flat arrays psi (N, 2n), tau (N, 3n); see :func:`estimate_wrench`."""
     N = flat.shape[0]
     if N == 1:
         psi1, tau1 = flat[0].tolist(), tau_flat[0].tolist()
         one = mech.solve_one(robot, psi1, tau1, tool_offset, rcond, subtract_offsets) if prior == "min_norm" \
             else None
-        if one is not None and one[1] is not None:
+        if one is not None and one[1] is not None and one[1][1] <= max_chi:
             W, chi, cond, residual, _, _ = one[1]
             return (W[None], np.array([chi]), np.array([6]), np.array([min(cond, 1e16)]),
                     np.array([residual]), np.array([True]), np.array([""], dtype=object))
-        reason = one[0] if one is not None else mech.check(robot, flat, tau_flat)[0]
+        reason = one[0] if one is not None and one[1] is None else mech.check(robot, flat, tau_flat)[0]
         reasons = np.array([reason], dtype=object)
     else:
         reasons = mech.check(robot, flat, tau_flat)
@@ -263,16 +293,52 @@ def _estimate_flat(flat, tau_flat, mech: Model, robot, prior, options, tool_offs
     W, chi, rank, cond, residual, observable = _solve_general(mech, flat, tau_flat, robot, prior, options,
                                                               tool_offset, rcond)
     unobservable = valid & ~observable
-    if unobservable.any():
+    amplified = valid & observable & ~(chi <= max_chi)
+    if unobservable.any() or amplified.any():
         entry = REGISTRY[prior]
         reasons = reasons.copy()
         for i in np.flatnonzero(unobservable):
-            reasons[i] = entry.describe_unobservable(flat[i].tolist(), float(cond[i]))
-        valid = valid & observable
+            reasons[i] = entry.describe_rank_deficient(flat[i].tolist(), rcond)
+        for i in np.flatnonzero(amplified):
+            reasons[i] = entry.describe_amplified(flat[i].tolist(), float(chi[i]), max_chi)
+        valid = valid & ~unobservable & ~amplified
     if not valid.all():
         W = np.where(valid[:, None], W, 0.0)
         residual = np.where(valid, residual, 0.0)
     return W, chi, rank, cond, residual, valid, reasons
+
+
+def amplification_rule(est: WrenchEstimate, robot: Robot, psi, max_chi: float = DEFAULT_MAX_CHI,
+                       rcond: float = DEFAULT_RCOND) -> WrenchEstimate:
+    """The rejection rule of the module docstring, applied to a model's own result ``est`` (in place).
+
+    For a model that solves for itself (the rod): ``est.rank`` is the rank of
+    the system its prior solves (k = 6, 3, 1 unknowns for ``min_norm``,
+    ``force``, ``direction``, against 2n equations); a prior other than
+    ``min_norm`` with rank below ``min(k, 2n)`` is rank-deficient (as for the
+    linear model, ``min_norm`` answers with its minimum-norm part); any
+    answer with chi above ``max_chi`` is amplified.  Returns ``est``.
+    """
+    entry = REGISTRY[est.prior]
+    k = {"min_norm": 6, "force": 3, "direction": 1}[est.prior]
+    valid, rank, chi = (np.atleast_1d(np.asarray(v)).reshape(-1) for v in (est.valid, est.rank, est.chi))
+    deficient = valid & (rank < min(k, robot.n_config)) if est.prior != "min_norm" else np.zeros_like(valid)
+    amplified = valid & ~deficient & ~(chi <= max_chi)
+    if not (deficient.any() or amplified.any()):
+        return est
+    flat = np.asarray(psi, float).reshape(-1, robot.n_config)
+    reason = np.atleast_1d(np.asarray(est.reason, dtype=object)).reshape(-1).copy()
+    for i in np.flatnonzero(deficient):
+        reason[i] = entry.describe_rank_deficient(flat[i].tolist(), rcond)
+    for i in np.flatnonzero(amplified):
+        reason[i] = entry.describe_amplified(flat[i].tolist(), float(chi[i]), max_chi)
+    keep = valid & ~deficient & ~amplified
+    shape = np.shape(est.valid)
+    wrench = np.where(keep[:, None], np.asarray(est.wrench).reshape(-1, 6), 0.0)
+    est.wrench = wrench.reshape(shape + (6,))
+    est.valid = keep.reshape(shape)
+    est.reason = reason.reshape(shape)
+    return est
 
 
 def solution_operator(system: LinearSystem, prior: str, options, rcond: float):

@@ -7,12 +7,16 @@ wrench, the solution operator ``Y`` (N, 6, 2n) with ``W = Y b`` (from which
 chi (23) follows), and the condition of the system it actually solved,
 ``cond = ||J_nx^T||_F ||(J_nx^T P)^+||_F``.  Where the unknowns are not
 observable the operator is zero (so is the wrench) and the estimator reports
-chi as 1e16.  The prior's unknowns count as
-not observable at a pose (the sample is rejected, with a reason naming the
-prior and the pose) when ``J_nx^T P`` loses rank or ``cond^2 rcond >= 1``:
-its normal equations would then be conditioned worse than ``1 / rcond``
-relative to the scale of J_nx^T (e.g. an axial force at a nearly straight
-pose, which does almost no work).
+chi as 1e16.  The prior's unknowns count as not observable at a pose (the
+sample is rejected, with a reason naming the prior, the rule and the pose)
+only where ``J_nx^T P`` is numerically rank-deficient, by the rule the
+pseudo-inverse truncates with: a singular value at or below ``rcond`` times
+the largest of ``J_nx^T P`` (for the one column of ``direction``: its norm at
+or below ``rcond ||J_nx^T||_F``).  The condition number is reported, not
+judged: its columns mix metres and radians, so its size depends on units.
+Where the unknowns are observable but poorly (an axial force at a nearly
+straight pose does almost no work) their chi (23) is large, and the
+estimator rejects the sample by ``max_chi``, in newtons per newton.
 
 * ``min_norm`` (no options): eta = 0, the minimum-norm solution of (16);
   solved by the estimator itself with the truncated pseudo-inverse.
@@ -92,7 +96,7 @@ def pure_force(system: LinearSystem, X: np.ndarray, rcond: float, options: NoOpt
         cond = _capped(np.sqrt(system.norm_a2 * frobenius_inner(Xf, Xf)))
     full = rank == min(M.shape[1], 3)
     cond = np.where(full, cond, 1e16)  # J_nx^T P loses rank: infinitely ill-conditioned
-    observable = full & (cond * cond * rcond < 1.0)
+    observable = full  # rank by the truncation rule of the pseudo-inverse; chi judges the rest (max_chi)
     return _force_solution(system, np.where(observable[:, None, None], Xf, 0.0), cond, observable)
 
 
@@ -102,7 +106,7 @@ def along_direction(system: LinearSystem, X: np.ndarray, rcond: float,
     u = np.asarray(options.direction)
     col = system.A[:, :, :3] @ u  # (N, 2n)
     denom = np.sum(col * col, axis=1)
-    observable = denom > rcond * system.norm_a2  # cond^2 rcond < 1 with cond^2 = ||A||_F^2 / |A P|^2
+    observable = denom > rcond * rcond * system.norm_a2  # |A P| > rcond ||A||_F: rank 1 (the truncation rule)
     with np.errstate(divide="ignore", over="ignore", invalid="ignore"):
         cond = _capped(np.sqrt(system.norm_a2 / denom))
     safe = np.where(observable, denom, 1.0)
@@ -124,10 +128,21 @@ class Prior:
     options: type
     summary: str
 
-    def describe_unobservable(self, psi: Sequence[float], cond: float) -> str:
-        pose = ", ".join(f"{v:.8g}" for v in psi)
-        return (f"prior {self.name!r}: its unknowns are not observable at this pose (psi = [{pose}]): "
-                f"the system it solves has condition {cond:.3g}, beyond 1/sqrt(rcond)")
+    def describe_rank_deficient(self, psi: Sequence[float], rcond: float) -> str:
+        """Reason of a sample whose prior's system loses rank (a singular value at or below rcond x the largest)."""
+        return (f"prior {self.name!r}: its unknowns are not observable at this pose (psi = [{_pose(psi)}]): "
+                f"the system it solves is rank-deficient (a singular value at or below rcond {rcond:.3g} "
+                f"times the largest)")
+
+    def describe_amplified(self, psi: Sequence[float], chi: float, max_chi: float) -> str:
+        """Reason of a sample whose amplification chi (23) exceeds max_chi [N per N]."""
+        return (f"prior {self.name!r}: its unknowns are not observable at this pose (psi = [{_pose(psi)}]): "
+                f"chi {chi:.3g} N per N exceeds max_chi {max_chi:.3g} (a load-cell error of 0.1 N could move "
+                f"the wrench by up to {0.1 * chi:.3g} N)")
+
+
+def _pose(psi: Sequence[float]) -> str:
+    return ", ".join(f"{v:.8g}" for v in psi)
 
 
 REGISTRY: Mapping[str, Prior] = {

@@ -46,7 +46,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
-from contwrench_ros.estimation.estimator import PRIORS
+from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI, PRIORS
 from contwrench_ros.models import MODELS, get_model
 from contwrench_ros.nodes.covariance_messages import CovariancePublisher
 from contwrench_ros.nodes.marker_messages import RobotMarkerPublisher
@@ -100,6 +100,8 @@ _DOUBLES = {
                           "(counted as 'implausible') [N m]", (0.0, 1.0e6), False),
     'rcond': (1e-6, 'relative cut-off of the singular values of J_nx^T (truncated SVD)',
               (1e-15, 1.0), True),
+    'max_chi': (DEFAULT_MAX_CHI, 'an estimate whose chi (eq. 23) exceeds this is rejected (counted by its '
+                'reason): a load-cell error of 1 N could move it by up to max_chi N [N per N]', (1e-6, 1e16), True),
     'diagnostics_period': (1.0, 'period of the diagnostics message [s]', (0.05, 60.0), True),
     'marker_max_input_rate': (1500.0, 'robot_markers pause while joint forces arrive faster than '
                               'this (a marker message costs about 2 ms of GIL-holding CPU, the '
@@ -215,6 +217,7 @@ class WrenchEstimatorNode(Node):
         self.prior: str = p['prior']
         self.direction = direction
         self.rcond: float = p['rcond']
+        self.max_chi: float = p['max_chi']
         self.from_joint_positions = p['configuration_source'] == 'joint_positions'
         if self.from_joint_positions:
             try:
@@ -341,7 +344,7 @@ class WrenchEstimatorNode(Node):
         psi = np.tile([math.pi / 4, 0.0], self.robot.n_segments)
         tau = np.zeros(self.robot.n_joints)
         options = dict(prior=self.prior, tool_offset=self.tool_offset, direction=self.direction,
-                       rcond=self.rcond)
+                       rcond=self.rcond, max_chi=self.max_chi)
         try:
             self.covariance.estimate(psi, tau, **options)
             self.covariance.estimate(np.tile(psi, (BATCH_MIN_SAMPLES, 1)),
@@ -599,7 +602,7 @@ class WrenchEstimatorNode(Node):
         published before the next, so the first wrench leaves earliest.
         """
         options = dict(prior=self.prior, tool_offset=self.tool_offset, direction=self.direction,
-                       rcond=self.rcond)
+                       rcond=self.rcond, max_chi=self.max_chi)
         if self.from_joint_positions and jobs:  # jobs carry q: psi of all at once (closed form)
             psis = self.model.configuration_from_joint_values(self.robot, np.array([job[1] for job in jobs]))
             jobs = [(stamp, psi, tau, received)

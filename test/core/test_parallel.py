@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from contwrench_ros.core import parallel
-from contwrench_ros.estimation.estimator import estimate_wrench
+from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI, estimate_wrench
 from contwrench_ros.models.constant_curvature.kinematics import THETA_0
 from contwrench_ros.core.robot import load_preset
 
@@ -81,7 +81,9 @@ def test_split_batch_equals_one_process(batch, helpers, monkeypatch):
     assert not two.valid[N - 100] and "configuration psi" in two.reason[N - 100]
     assert not two.valid[N - 200] and "exceeds pi" in two.reason[N - 200]
     assert two.rank[N // 3] == 5 and two.rank[N - 5] == 5  # straight segments, both shares
-    assert int(two.valid.sum()) == N - 3
+    amplified = two.chi > DEFAULT_MAX_CHI  # rejected by max_chi, the same in both shares
+    assert all("exceeds max_chi" in why for why in two.reason[amplified])
+    assert int(two.valid.sum()) == N - 3 - int(amplified.sum())
     assert np.isfinite(two.wrench).all()
 
 

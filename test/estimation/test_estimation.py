@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from contwrench_ros.estimation.estimator import PRIORS, check_samples, estimate_wrench
+from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI, PRIORS, check_samples, estimate_wrench
 from contwrench_ros.models.constant_curvature.kinematics import THETA_0, jacobian_x
 from contwrench_ros.core.robot import load_preset, simple_robot
 from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
@@ -65,7 +65,8 @@ def test_round_trip_recovers_the_wrench(n, tool):
         psi = bent_configurations(rng, n, 400)
         W = rng.normal(0.0, WRENCH_SCALE, (400, 6))
         tau = joint_forces_for_wrench(robot, psi, W, preload=rng.uniform(0, 10, (400, n)), tool_offset=tool)
-        est = estimate_wrench(robot, psi, tau, tool_offset=tool)
+        # a consistency check of the algebra: no amplification limit (max_chi: test_observability.py)
+        est = estimate_wrench(robot, psi, tau, tool_offset=tool, max_chi=math.inf)
         assert est.valid.all() and (est.rank == 6).all()
         good = est.cond < 1e4  # well-conditioned poses
         assert good.sum() > 200
@@ -86,10 +87,10 @@ def test_two_segments_force_prior_recovers_a_pure_force():
             tau = joint_forces_for_wrench(robot, psi, W, tool_offset=tool)
             est = estimate_wrench(robot, psi, tau, prior="force", tool_offset=tool)
             assert (est.rank == 4).all()
-            good = est.valid  # the prior's 3 unknowns observable: its cond below 1/sqrt(rcond)
+            good = est.valid  # the prior's 3 unknowns observable: rank 3, chi within max_chi
             assert good.sum() > 100
-            assert (est.cond[good] < 1e3).all() and (est.cond[~good] >= 1e3).all()
-            assert all("prior 'force'" in why for why in est.reason[~good])
+            np.testing.assert_array_equal(good, est.chi <= DEFAULT_MAX_CHI)
+            assert all("prior 'force'" in why and "exceeds max_chi" in why for why in est.reason[~good])
             assert relative_error(est.wrench[good], W[good]).max() < 1e-9
             np.testing.assert_array_equal(est.torque, 0.0)
             # without the prior the minimum-norm answer is a different wrench
@@ -108,9 +109,9 @@ def test_one_segment_direction_prior_recovers_force_along_direction():
     tau = joint_forces_for_wrench(robot, psi, W)
     est = estimate_wrench(robot, psi, tau, prior="direction", direction=2.0 * u)
     assert (est.rank == 2).all()
-    # where u does almost no work (its condition beyond 1/sqrt(rcond)) the sample is rejected
+    # where u does almost no work (chi beyond max_chi) the sample is rejected
     assert est.valid.sum() > 190
-    assert (est.cond[est.valid] < 1e3).all() and (est.cond[~est.valid] >= 1e3).all()
+    np.testing.assert_array_equal(est.valid, est.chi <= DEFAULT_MAX_CHI)
     assert relative_error(est.wrench[est.valid], W[est.valid]).max() < 1e-9
 
 

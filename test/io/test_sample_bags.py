@@ -11,7 +11,7 @@ import pytest
 
 from contwrench_ros.io.bags import read_bag
 from contwrench_ros.commands.synth import SAMPLE_BAGS, make_sample_bags
-from contwrench_ros.estimation.estimator import estimate_wrench
+from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI, estimate_wrench
 from contwrench_ros.core.robot import load_preset
 from contwrench_ros.sim.scenarios import PAPER_LOADS_N, table3_pose
 
@@ -58,7 +58,10 @@ def test_sample_bag_estimates_are_within_the_noise_bound(name):
     truth = np.hstack([data.wrench_truth.force, data.wrench_truth.torque])
     err = np.linalg.norm(est.wrench - truth, axis=1)
     # noise 0.005 N (+ 0.0049 N steps for table3) on 9 channels: ||d tau|| well below 0.05 N
-    assert est.valid.all() and np.all(err <= est.chi * 0.05)
+    # every sample is answered but those whose chi exceeds max_chi (amplified: rejected, naming chi)
+    np.testing.assert_array_equal(est.valid, est.chi <= DEFAULT_MAX_CHI)
+    assert est.valid.mean() > 0.95 and np.all(err[est.valid] <= est.chi[est.valid] * 0.05)
+    err = err[est.valid]
     assert np.sqrt(np.mean(err ** 2)) > 1e-4  # the load-cell model was applied
 
 
