@@ -41,6 +41,17 @@ Fixtures
     At teardown every process still running is stopped as by ``stop``. When a
     test fails, the tail of each node's log is added to its report.
 
+Markers and profiles
+--------------------
+``dds``: every test that needs DDS or the installed executables (all of
+``test/nodes/``, and elsewhere each test that uses ``launch_node``,
+``ros_node`` or ``install_prefix``) is marked at collection, so
+``pytest -m "not dds"`` runs the rest without a build, in about a minute.
+Hypothesis runs the profile ``ci`` (derandomized, no example database: the
+same examples on every machine; failures found are pinned as ``@example``),
+unless ``HYPOTHESIS_PROFILE`` names another (``explore``: random, with a
+local database, for hunting new failures).
+
 ``ros_node`` (function) -> RosTestNode, with
     ``.node`` (an rclpy Node in a private Context), ``.context``, ``.executor``
     (a SingleThreadedExecutor on that context),
@@ -64,6 +75,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from hypothesis import settings
 
 from contwrench_ros.core.processes import stop_process_group
 
@@ -76,6 +88,27 @@ if not os.environ.get("ROS_DOMAIN_ID"):
     os.environ["ROS_DOMAIN_ID"] = str(1 + os.getpid() % 100)
 
 _LAUNCHER_KEY = pytest.StashKey["NodeLauncher"]()
+
+# --------------------------------------------------------------------------
+# markers and hypothesis profiles
+
+DDS_FIXTURES = frozenset({"launch_node", "ros_node", "install_prefix"})
+NODES_DIR = Path(__file__).resolve().parent / "nodes"
+
+settings.register_profile("ci", derandomize=True, database=None, deadline=None, print_blob=True)
+settings.register_profile("explore", derandomize=False, deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "dds: needs DDS or the installed executables (deselect: -m 'not dds')")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark ``dds`` every test under test/nodes/ and every test using a DDS fixture."""
+    for item in items:
+        if NODES_DIR in Path(str(item.path)).parents or DDS_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.dds)
 
 
 # --------------------------------------------------------------------------

@@ -1,16 +1,24 @@
-"""Property tests (hypothesis) of the mechanics core over random robots and inputs."""
+"""Property tests (hypothesis) of the mechanics core over random robots and inputs.
+
+Hypothesis runs derandomized without a database (the ``ci`` profile of
+test/conftest.py), so every machine replays the same examples; inputs that
+once failed are pinned below as ``@example``.
+"""
 from __future__ import annotations
 
 import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 
-from contwrench_ros.estimation.estimator import PRIORS, estimate_wrench, performance_index
+from contwrench_ros.estimation.estimator import (DEFAULT_RCOND, PRIORS, estimate_wrench, performance_index,
+                                                 solution_operator)
+from contwrench_ros.estimation.priors import get_prior
+from contwrench_ros.models import get_model
 from contwrench_ros.models.constant_curvature.kinematics import THETA_0, jacobian_q, jacobian_x
-from contwrench_ros.core.robot import robot_from_dict
+from contwrench_ros.core.robot import load_preset, robot_from_dict
 from contwrench_ros.models.constant_curvature.statics import energy_gradient, joint_forces_for_wrench
 from test_estimation import agreement, chi_agreement
 
@@ -62,24 +70,44 @@ def _all_finite(est):
     return all(np.all(np.isfinite(np.asarray(v, float))) for v in (est.wrench, est.chi, est.cond, est.residual))
 
 
+# Issue 23: segment 2 of a Table-II robot with theta_c 0.25 (kappa 1) bent by exactly 0.25 rad: J_nq^T loses
+# rank: the forward's truncated SVD returns joint forces that do not hold W (1e-9 away tau is about 3e8 N).
+TABLE_II_THETA_C = load_preset().with_segment_changes(1, theta_c=0.25, kappa=1.0)
+RANK_LOSS_PSI = np.array([[THETA_0 - 1.0, 0.0, THETA_0 - 0.25, 0.0, THETA_0 - 1.0, 0.0]])
+
+
+def _cancelling_terms(robot, psi, tau) -> np.ndarray:
+    """||grad E|| + ||J_nq^T tau|| per sample: the terms whose difference is b (15)."""
+    return (np.linalg.norm(energy_gradient(robot, psi), axis=1)
+            + np.linalg.norm(np.einsum("nji,nj->ni", jacobian_q(robot, psi), tau), axis=1))
+
+
+def _inverse_norm(robot, psi, est, tool=None) -> np.ndarray:
+    """||(J_nx^T P)^+||_F of the solved system: cond / ||J_nx^T||_F (WrenchEstimate.cond)."""
+    return np.minimum(est.cond, 1e16) / np.linalg.norm(jacobian_x(robot, psi, tool_offset=tool), axis=(1, 2))
+
+
 @SETTINGS
 @given(robot_and_psi(3, 4, count=(1, 6), phi=(0.2, 1.3)),
        st.lists(_finite(-1.0, 1.0), min_size=6, max_size=6),
        st.sampled_from([None, (0.0, 0.0, 0.025)]))
+@example((TABLE_II_THETA_C, RANK_LOSS_PSI), [0.0, 0.0, 0.0, 0.0, 0.0, 1.0], None)
 def test_estimate_inverts_forward_statics_where_full_rank(case, wrench, tool):
     robot, psi = case
     W = np.array(wrench) * [0.5, 0.5, 0.5, 0.01, 0.01, 0.01]
     assume(np.linalg.norm(W) > 1e-6)
-    tau = joint_forces_for_wrench(robot, psi, np.broadcast_to(W, (psi.shape[0], 6)), tool_offset=tool)
-    est = estimate_wrench(robot, psi, tau, tool_offset=tool)
-    good = est.valid & (est.rank == 6) & (est.cond < 1e4)
-    assume(good.any())
+    tau, held = joint_forces_for_wrench(robot, psi, np.broadcast_to(W, (psi.shape[0], 6)), tool_offset=tool,
+                                        return_residual=True)
+    est = estimate_wrench(robot, psi, tau, tool_offset=tool, max_chi=math.inf)
     # b = grad E - J_nq^T tau (15) is computed from terms that can be far larger than J_nx^T W (a stiff
     # robot, a tiny wrench): their rounding, eps (||grad E|| + ||J_nq^T tau||), reaches the wrench through
     # ||(J_nx^T)^-1|| = cond / ||J_nx^T||_F.  Relative error 1e-8 where the wrench dominates, that bound else.
-    terms = (np.linalg.norm(energy_gradient(robot, psi), axis=1)
-             + np.linalg.norm(np.einsum("nji,nj->ni", jacobian_q(robot, psi), tau), axis=1))
-    inverse_norm = est.cond / np.linalg.norm(jacobian_x(robot, psi, tool_offset=tool), axis=(1, 2))
+    terms = _cancelling_terms(robot, psi, tau)
+    # the premise: the forward's joint forces hold W (where J_nq^T loses rank they may not: no inverse then)
+    holds = held <= 50 * np.finfo(float).eps * terms
+    good = est.valid & (est.rank == 6) & (est.cond < 1e4) & holds
+    assume(good.any())
+    inverse_norm = _inverse_norm(robot, psi, est, tool)
     allowed = 1e-8 * np.linalg.norm(W) + 50 * np.finfo(float).eps * inverse_norm * terms
     err = np.linalg.norm(est.wrench - W, axis=1)
     assert (err[good] <= allowed[good]).all(), (err[good] / np.linalg.norm(W), est.cond[good])
@@ -123,12 +151,19 @@ def test_batch_equals_single_sample(case, data, prior):
     tau = np.array(data.draw(st.lists(st.lists(_finite(-50, 50), min_size=robot.n_joints,
                                                max_size=robot.n_joints),
                                       min_size=psi.shape[0], max_size=psi.shape[0])))
-    kw = dict(prior=prior, direction=(0.0, 1.0, -1.0))
+    kw = dict(prior=prior, direction=(0.0, 1.0, -1.0), max_chi=math.inf)
     batch = estimate_wrench(robot, psi, tau, **kw)
     assert _all_finite(batch)
+    # a small wrench from much larger terms: both paths round b = grad E - J_nq^T tau (15) on its own, and
+    # that rounding, eps (||grad E|| + ||J_nq^T tau||), reaches the wrench through the solution operator Y
+    # (W = Y b: the truncated pseudo-inverse or the prior's)
+    entry = get_prior(prior)
+    system = get_model("constant_curvature").linear_system(robot, psi, tau, None)
+    Y = solution_operator(system, prior, entry.options.build(direction=kw["direction"]), DEFAULT_RCOND)[0]
+    cancel = 50 * np.finfo(float).eps * _cancelling_terms(robot, psi, tau) * np.linalg.norm(Y, axis=(1, 2))
     for i in range(psi.shape[0]):
         one = estimate_wrench(robot, psi[i], tau[i], **kw)
         scale = max(float(np.abs(one.wrench).max()), 1e-300)
-        assert np.abs(batch.wrench[i] - one.wrench).max() <= agreement(one) * scale
+        assert np.abs(batch.wrench[i] - one.wrench).max() <= agreement(one) * scale + cancel[i]
         assert batch.rank[i] == one.rank and batch.valid[i] == one.valid
         assert batch.chi[i] == pytest.approx(float(one.chi), rel=chi_agreement(one), abs=0)
