@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import math
 import os
-import struct
 import sys
 import threading
 import time
@@ -60,6 +59,7 @@ from contwrench_ros.nodes.messages import (MessageError, NameOrder, fill_wrench,
 from contwrench_ros.online.pairing import (ACCEPTED, TIME_JUMP, LowPassFilter, Pairing, ReasonCounter,
                                     TareAverager, wrench_is_plausible)
 from contwrench_ros.core.robot import load_robot, preset_path
+from contwrench_ros.online.input_rate import StampRate, raw_header_stamp_ns
 from contwrench_ros.online.staying_current import OverloadMonitor, SampleCost, select_current
 
 NODE_NAME = 'wrench_estimator'
@@ -77,7 +77,7 @@ INPUT_WAIT_TIMEOUT = 0.05     # s the input loop blocks at most before it checks
 BATCH_MIN_SAMPLES = 12
 SKIP_REASONS = ('backlog', 'behind', 'expired')  # see _current_joint_forces and _publish_estimate
 GIL_SWITCH_INTERVAL = 0.0005  # s, see main
-INPUT_RATE_WINDOW = 250_000_000  # ns over which the joint-force rate is measured (marker_max_input_rate)
+INPUT_RATE_WINDOW = 250_000_000  # ns of stamps over which the joint-force rate is measured (marker_max_input_rate)
 
 # name: (default, description, (min, max), read_only)
 _DOUBLES = {
@@ -103,8 +103,8 @@ _DOUBLES = {
     'max_chi': (DEFAULT_MAX_CHI, 'an estimate whose chi (eq. 23) exceeds this is rejected (counted by its '
                 'reason): a load-cell error of 1 N could move it by up to max_chi N [N per N]', (1e-6, 1e16), True),
     'diagnostics_period': (1.0, 'period of the diagnostics message [s]', (0.05, 60.0), True),
-    'marker_max_input_rate': (1500.0, 'robot_markers pause while joint forces arrive faster than '
-                              'this (a marker message costs about 2 ms of GIL-holding CPU, the '
+    'marker_max_input_rate': (1500.0, 'robot_markers pause while joint forces come faster than '
+                              'this, by their header stamps (a marker message costs about 2 ms of GIL-holding CPU, the '
                               "wrench's tail latency above 1 kHz); counted 'markers_paused' [Hz]; "
                               '0 = never pause', (0.0, 1.0e6), True),
     'max_output_age': (0.02, 'a joint-force sample received longer ago than this is not '
@@ -237,8 +237,8 @@ class WrenchEstimatorNode(Node):
         # robot_markers (issue 17): throttled to marker_rate, one comparison per sample otherwise
         self._marker_max_rate = p['marker_max_input_rate']
         self.markers_paused = 0
-        self._rate_window = (0, 0)  # (start node ns, samples since) of the input-rate estimate
-        self.input_rate_hz = 0.0  # joint forces per second over the last window of INPUT_RATE_WINDOW
+        self._input_rate = StampRate(INPUT_RATE_WINDOW)  # by the samples' header stamps (online/input_rate.py)
+        self.input_rate_hz = 0.0  # joint forces per second of stamps over the last window of INPUT_RATE_WINDOW
         self.markers = RobotMarkerPublisher.declare(self, self.robot, self.frame_id,
                                                     topic='robot_markers',
                                                     tool_offset=self.tool_offset)
@@ -434,12 +434,9 @@ class WrenchEstimatorNode(Node):
             self.joint_force_meter.tick(now)
         if not items:
             return []
-        start, count = self._rate_window
-        count += len(items)
-        if now - start >= INPUT_RATE_WINDOW:
-            self.input_rate_hz = count * 1e9 / (now - start) if start else 0.0
-            start, count = now, 0
-        self._rate_window = (start, count)
+        for raw, _ in items:
+            self._input_rate.add(raw_header_stamp_ns(raw))
+        self.input_rate_hz = self._input_rate.rate_hz
         if self._age_from_stamp:  # the origin of the age in wall-clock ns: the older of the two
             offset = wall - now  # node clock -> wall clock
             items = [(raw, self._origin(raw, received, now, offset)) for raw, received in items]
@@ -466,10 +463,10 @@ class WrenchEstimatorNode(Node):
         it is on this node's clock (0 to 1 s before ``now``) and older than the
         reception.
         """
-        if len(raw) < 12:
+        stamp = raw_header_stamp_ns(raw)
+        if stamp is None:
             return received
-        sec, nanosec = struct.unpack_from('<iI' if raw[1] & 1 else '>iI', raw, 4)
-        stamp_age = now - (sec * 1_000_000_000 + nanosec)
+        stamp_age = now - stamp
         if 0 <= stamp_age < MAX_PLAUSIBLE_STAMP_AGE_NS:
             return min(received, now - stamp_age + offset)  # the stamp on the wall clock
         return received

@@ -152,7 +152,23 @@ def output_at(received, t: float):
     return [m for m in received if stamp_s(m) <= t][-1]
 
 
+def latest(received):
+    return received[-1] if received else None
+
+
+def drive_until(ros_node, driver, sample, predicate, timeout: float = 30.0) -> bool:
+    """Drive ``sample`` until ``predicate()`` holds (a generous deadline: the machine may be busy)."""
+    driver.sample = sample
+    return ros_node.spin_until(predicate, timeout)
+
+
+def force_is(received, force, atol=1e-3) -> bool:
+    m = latest(received)
+    return m is not None and np.allclose(vectors(m)[0], force, atol=atol)
+
+
 def test_limits_rate_limit_spikes_nan_and_stop(launch_node, ros_node):
+    """Each phase waits for the behaviour it checks (no phase lengths: a busy machine only slows it)."""
     proc = launch_node('haptic_bridge', parameters={
         **BASE_PARAMETERS, 'start_enabled': True, 'use_performance_index': False,
         'publish_array': True})
@@ -162,34 +178,53 @@ def test_limits_rate_limit_spikes_nan_and_stop(launch_node, ros_node):
     driver = WrenchDriver(ros_node.node)
     wait_for_output(ros_node, received, proc, launch_node)
 
-    _, end = run_phase(ros_node, driver, ([1.0, -0.5, 0.2], [0.0, 0.01, 0.0]), 0.4, received)
-    f_last, _ = vectors(output_at(received, end))                           # normal
-    np.testing.assert_allclose(f_last, [1.0, -0.5, 0.2], atol=1e-3)          # tracks it
-    _, end = run_phase(ros_node, driver, ([1000.0, 0.0, 0.0], [0.0, 0.0, 5.0]), 0.4, received)
-    f_last, t_last = vectors(output_at(received, end))                      # spike
-    assert np.linalg.norm(f_last) == pytest.approx(MAX_FORCE, rel=1e-6)      # saturated
-    np.testing.assert_allclose(f_last / MAX_FORCE, [1.0, 0.0, 0.0], atol=1e-6)
-    assert np.linalg.norm(t_last) == pytest.approx(MAX_TORQUE, rel=1e-6)
-    nan_start, nan_end = run_phase(ros_node, driver, ([math.nan, 0.0, 0.0], [0.0] * 3), 0.5,
-                                   received)
-    assert all_zero(in_window(received, nan_start + RAMP + SLACK, nan_end))
-    ok_start, ok_end = run_phase(ros_node, driver, ([0.0, 1.5, 0.0], [0.0] * 3), 0.4, received)
-    assert np.linalg.norm(vectors(output_at(received, ok_end))[0]) == pytest.approx(1.5, abs=1e-3)
+    normal = [1.0, -0.5, 0.2]                                                   # tracks it
+    assert drive_until(ros_node, driver, (normal, [0.0, 0.01, 0.0]), lambda: force_is(received, normal))
+
+    def saturated() -> bool:                                                  # a spike saturates
+        m = latest(received)
+        if m is None:
+            return False
+        f, t = vectors(m)
+        return (abs(np.linalg.norm(f) - MAX_FORCE) <= 1e-6 * MAX_FORCE and np.allclose(f / MAX_FORCE, [1, 0, 0],
+                atol=1e-6) and abs(np.linalg.norm(t) - MAX_TORQUE) <= 1e-6 * MAX_TORQUE)
+    assert drive_until(ros_node, driver, ([1000.0, 0.0, 0.0], [0.0, 0.0, 5.0]), saturated), \
+        f'never saturated at {MAX_FORCE} N: last {vectors(latest(received))}'
+
+    def non_finite_counted() -> int:
+        return int(dict((kv.key, kv.value) for kv in diagnostics[-1].status[0].values)
+                   .get('rejected_non_finite', 0)) if diagnostics else 0
+
+    # NaN: to zero, and stays there while the node counts the NaN samples it rejects
+    assert drive_until(ros_node, driver, ([math.nan, 0.0, 0.0], [0.0] * 3), lambda: all_zero(received[-1:]))
+    first_zero = stamp_s(received[-1])
+    assert ros_node.spin_until(lambda: non_finite_counted() >= 50, 30.0), non_finite_counted()
+    nan_end = driver.now()
+    assert ros_node.spin_until(lambda: stamp_s(received[-1]) >= nan_end, 10.0)
+    assert all_zero(in_window(received, first_zero, nan_end))
+
+    ok = [0.0, 1.5, 0.0]                                                      # back to normal
+    assert drive_until(ros_node, driver, (ok, [0.0] * 3), lambda: force_is(received, ok))
     driver.sample = None                                                      # input stops
     stop = driver.last_publish
-    ros_node.spin_for(TIMEOUT + RAMP + 0.4)
-    # diagnostics come at 1 Hz: wait for a report made after the ramp-down ended
-    def settled(d) -> bool:
+
+    def settled(d) -> bool:  # diagnostics come at 1 Hz: a report made after the ramp-down ended
         values = dict((kv.key, kv.value) for s in d.status for kv in s.values)
         return values.get('state') == 'stale_input' and float(values.get('force_norm_N', 1)) == 0.0
 
-    ros_node.spin_until(lambda: any(settled(d) for d in diagnostics), 3.0)
-
+    assert ros_node.spin_until(lambda: any(settled(d) for d in diagnostics), 30.0)
+    # the outputs may trail the diagnostics in a busy test process: wait for the first zero after the stop
+    assert ros_node.spin_until(lambda: any(all_zero([m]) for m in in_window(received, stop)), 30.0)
+    after = in_window(received, stop)
+    zero_at = next(k for k, m in enumerate(after) if all_zero([m]))
+    assert ros_node.spin_until(lambda: len(in_window(received, stamp_s(after[zero_at]))) > 100, 30.0)
+    after = in_window(received, stop)
+    assert all_zero(after[zero_at:])                                          # zero from then on
+    # held for input_timeout after the last input, then ramped down: not one step to zero (the rate limit
+    # between successive stamps is checked by check_stream)
+    assert stamp_s(after[zero_at]) >= stop + TIMEOUT
+    assert any(0.0 < np.linalg.norm(vectors(m)[0]) < 1.5 - 1e-3 for m in after[:zero_at])
     check_stream(received)
-    after_stop = in_window(received, stop + TIMEOUT + RAMP + SLACK)
-    assert len(after_stop) > 100 and all_zero(after_stop)
-    # it does ramp: the first messages after the timeout are not all zero yet
-    assert not all_zero(in_window(received, stop + TIMEOUT, stop + TIMEOUT + RAMP / 2))
     # the Float64MultiArray mirror carries the same six numbers
     assert len(arrays) > 100 and all(len(a.data) == 6 for a in arrays)
     by_value = {tuple(np.round(np.concatenate(vectors(m)), 12)) for m in received}

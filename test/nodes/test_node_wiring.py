@@ -107,25 +107,50 @@ def test_bridge_gates_on_the_force_std(launch_node, ros_node):
 
 
 def test_markers_pause_while_the_input_is_faster_than_marker_max_input_rate(launch_node, ros_node):
-    """Issue 19: a marker message costs about 2 ms of GIL-holding work; above the rate they pause."""
+    """Issue 19: a marker message costs about 2 ms of GIL-holding work; above the rate they pause.
+
+    The input rate is the rate of the joint forces' stamps (online/input_rate.py), so the test writes
+    stamps 50 ms apart (20 Hz, below the limit), then 5 ms apart (200 Hz, above it), then 50 ms apart
+    again, however fast the machine lets it publish; it waits on messages, never on the clock.
+    """
     from diagnostic_msgs.msg import DiagnosticArray
     from visualization_msgs.msg import MarkerArray
 
-    from test_wrench_estimator_node import status_of
+    from test_wrench_estimator_node import NS, status_of
 
+    window = 250_000_000  # ns of stamps per rate estimate (INPUT_RATE_WINDOW of the node)
     start_estimator(launch_node, ros_node, marker_max_input_rate=50.0, marker_rate=20.0)
     markers = ros_node.collect("robot_markers", MarkerArray)
     diagnostics = ros_node.collect("diagnostics", DiagnosticArray)
     wrenches = ros_node.collect("wrench", WrenchStamped, qos_profile_sensor_data)
     driver = Driver(ros_node)
-    driver.run(0.5, rate=20.0)  # below the limit: markers come
-    assert ros_node.spin_until(lambda: len(markers) >= 1, timeout=10.0), "no robot_markers at 20 Hz input"
-    driver.run(2.0, rate=200.0)  # above it: they pause, the wrench goes on
-    ros_node.spin_for(0.3)
-    before = len(markers)
-    driver.run(1.5, rate=200.0)
+    stamp = [driver.now_ns()]
+
+    def marker_stamp(m) -> int:
+        return m.markers[0].header.stamp.sec * NS + m.markers[0].header.stamp.nanosec
+
+    def drive(spacing_ns: int, until, timeout: float = 60.0) -> bool:
+        """Publish pairs stamped ``spacing_ns`` apart until ``until()``: the stamps set the rate."""
+        def step() -> bool:
+            stamp[0] += spacing_ns
+            driver.pair(stamp[0])
+            ros_node.spin_for(0.002)
+            return until()
+        return ros_node.spin_until(step, timeout=timeout)
+
+    slow, fast = 50_000_000, 5_000_000
+    first_slow = stamp[0]
+    assert drive(slow, lambda: any(marker_stamp(m) > first_slow for m in markers)), "no markers at 20 Hz"
+    fast_start = stamp[0]
+    assert drive(fast, lambda: stamp[0] - fast_start >= 8 * window)  # 2 s of 200 Hz stamps
+    fast_end = stamp[0]
+    assert drive(slow, lambda: any(marker_stamp(m) > fast_end for m in markers)), "markers did not come back"
+    # the rate reads 200 Hz once a window of fast stamps has closed (at most two windows in): from then on to
+    # the end of the fast stamps no marker was built (markers of one publisher arrive in order: all are in)
+    paused_from = fast_start + 2 * window + slow
+    during = [m for m in markers if paused_from <= marker_stamp(m) <= fast_end]
+    assert not during, f"{len(during)} markers published while the input was above marker_max_input_rate"
+    answered = [w for w in wrenches if paused_from <= stamp_ns(w) <= fast_end]
+    assert len(answered) > 100  # the wrench went on meanwhile
     assert ros_node.spin_until(lambda: diagnostics and int(status_of(diagnostics[-1])[2]["markers_paused"]) > 0,
-                               timeout=5.0)
-    assert len(markers) == before, "markers published while the input was above marker_max_input_rate"
-    assert float(status_of(diagnostics[-1])[2]["joint_forces_input_rate_hz"]) > 50.0
-    assert len(wrenches) > 300
+                               timeout=10.0)
