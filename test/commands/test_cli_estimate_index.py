@@ -17,7 +17,8 @@ import yaml
 import contwrench_ros
 from contwrench_ros.estimation.estimator import estimate_wrench, performance_index
 from contwrench_ros.core.robot import load_preset, preset_path, robot_to_dict
-from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
+from contwrench_ros.models.constant_curvature.kinematics import jacobian_q, jacobian_x
+from contwrench_ros.models.constant_curvature.statics import energy_gradient, joint_forces_for_wrench
 
 IMPORT_ROOT = Path(contwrench_ros.__file__).resolve().parents[1]
 SUMMARY = re.compile(r"read (\d+) lines: (\d+) estimated, (\d+) rejected")
@@ -160,7 +161,14 @@ def test_many_lines_in_order_match_core(tmp_path, batch_size):
     assert proc.stdout == b""
     out = parse_output(target.read_text())
     expected = estimate_wrench(robot, psi, tau)
-    np.testing.assert_allclose([r["force"] + r["torque"] for r in out], expected.wrench, rtol=1e-12, atol=1e-15)
+    # the CLI's batches and the core's may take different LU paths: both round b = grad E - J_nq^T tau (15),
+    # computed from far larger terms, and that reaches the wrench through ||(J_nx^T)^-1||
+    terms = (np.linalg.norm(energy_gradient(robot, psi), axis=1)
+             + np.linalg.norm(np.einsum("nji,nj->ni", jacobian_q(robot, psi), tau), axis=1))
+    inverse = np.linalg.norm(np.linalg.inv(np.swapaxes(jacobian_x(robot, psi), 1, 2)), axis=(1, 2))
+    bound = 50 * np.finfo(float).eps * (inverse * terms + np.linalg.norm(expected.wrench, axis=1))
+    got = np.array([r["force"] + r["torque"] for r in out])
+    assert (np.abs(got - expected.wrench).max(axis=1) <= bound).all()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in.jsonl", "out.jsonl"]  # no temporary left
 
 

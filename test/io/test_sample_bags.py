@@ -13,6 +13,8 @@ from contwrench_ros.io.bags import read_bag
 from contwrench_ros.commands.synth import SAMPLE_BAGS, make_sample_bags
 from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI, estimate_wrench
 from contwrench_ros.core.robot import load_preset
+from contwrench_ros.models.constant_curvature.kinematics import jacobian_q, jacobian_x
+from contwrench_ros.models.constant_curvature.statics import energy_gradient
 from contwrench_ros.sim.scenarios import PAPER_LOADS_N, table3_pose
 
 BAGS = Path(__file__).resolve().parents[2] / "bags"
@@ -65,17 +67,50 @@ def test_sample_bag_estimates_are_within_the_noise_bound(name):
     assert np.sqrt(np.mean(err ** 2)) > 1e-4  # the load-cell model was applied
 
 
-def test_regenerating_gives_identical_arrays(tmp_path):
+ROUNDING_STEPS = 50  # an SVD of J_nq^T, products and sums: the operations a rounding error can pass through
+
+
+def rounding_bounds(data) -> dict[str, np.ndarray]:
+    """What rounding alone may change in each regenerated array (another CPU, another libm), per field.
+
+    The joint forces solve ``J_nq^T tau = grad E - J_nx^T W`` (13): their rounding is eps times the terms
+    that cancel, ``||grad E|| + ||J_nx^T W||``, through ``1 / sigma_min(J_nq^T)``, plus eps ||tau||; the
+    configurations and the truth wrench come from trigonometry and products: eps times their size.
+    """
+    eps = ROUNDING_STEPS * np.finfo(float).eps
+    psi, tau = data.configuration.position, data.joint_forces.effort
+    W = np.hstack([data.wrench_truth.force, data.wrench_truth.torque])
+    s = np.linalg.svd(jacobian_q(ROBOT, psi), compute_uv=False)
+    s_min = np.where(s > 1e-12 * s[:, :1], s, np.inf).min(axis=1)
+    terms = (np.linalg.norm(energy_gradient(ROBOT, psi), axis=1)
+             + np.linalg.norm(np.einsum("nij,ni->nj", jacobian_x(ROBOT, psi), W), axis=1))
+    return {"effort": eps * (terms / s_min + np.linalg.norm(tau, axis=1))[:, None],
+            "position": eps * np.maximum(np.abs(psi).max(axis=1), np.pi)[:, None],
+            "force": eps * np.linalg.norm(W, axis=1)[:, None], "torque": eps * np.linalg.norm(W, axis=1)[:, None]}
+
+
+def assert_regenerated(shipped, fresh, name) -> None:
+    """Same stamps and names; floating-point arrays within what rounding allows (not bit for bit)."""
+    bounds = rounding_bounds(shipped)
+    for topic in TYPES:
+        a, b = shipped[topic], fresh[topic]
+        for field in ("stamp_ns", "position", "effort", "force", "torque"):
+            x, y = getattr(a, field, None), getattr(b, field, None)
+            assert (x is None) == (y is None)
+            if x is None:
+                continue
+            assert x.shape == y.shape, (name, topic, field)
+            if field == "stamp_ns":
+                np.testing.assert_array_equal(x, y)  # integers
+            elif x.size:
+                bound = bounds[field] if len(x) == len(bounds[field]) else bounds[field].max()
+                assert (np.abs(x - y) <= bound).all(), (name, topic, field, np.abs(x - y).max())
+
+
+def test_regenerating_gives_the_shipped_arrays_to_rounding(tmp_path):
     make_sample_bags(tmp_path)
     for name in SAMPLE_BAGS:
-        shipped, fresh = read_bag(BAGS / name), read_bag(tmp_path / name)
-        for topic in TYPES:
-            a, b = shipped[topic], fresh[topic]
-            for field in ("stamp_ns", "position", "effort", "force", "torque"):
-                x, y = getattr(a, field, None), getattr(b, field, None)
-                assert (x is None) == (y is None)
-                if x is not None:
-                    assert np.array_equal(x, y), (name, topic, field)
+        assert_regenerated(read_bag(BAGS / name), read_bag(tmp_path / name), name)
 
 
 def test_make_samples_script_regenerates_into_a_new_directory(tmp_path):
@@ -86,8 +121,7 @@ def test_make_samples_script_regenerates_into_a_new_directory(tmp_path):
     assert result.returncode == 0, result.stderr
     assert "Traceback" not in result.stderr
     for name in SAMPLE_BAGS:
-        assert np.array_equal(read_bag(out / name).joint_forces.effort,
-                              read_bag(BAGS / name).joint_forces.effort)
+        assert_regenerated(read_bag(BAGS / name), read_bag(out / name), name)
 
 
 @pytest.mark.parametrize("name", sorted(SAMPLE_BAGS))

@@ -52,8 +52,8 @@ def test_palpation_bag_error_comes_from_its_large_chi_samples(tmp_path):
     """docs/cli.md, 'Large chi': 92 samples above chi 5 carry the 417 mN; the rest have a few mN."""
     from contwrench_ros.io.bags import read_bag
 
-    out = subprocess.run(CLI + ["process", str(BAGS / "palpation"), "--out", str(tmp_path / "palp"), "--csv"],
-                         capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(CLI + ["process", str(BAGS / "palpation"), "--out", str(tmp_path / "palp"), "--csv",
+                                "--max-chi", "inf"], capture_output=True, text=True, check=True).stdout
     assert "|force| RMS 417" in out or "|force| RMS 416.8" in out, out
     rows = list(csv.DictReader(open(tmp_path / "palp.csv")))
     assert list(rows[0])[7] == "chi"  # the doc's awk filter uses column 8
