@@ -274,6 +274,7 @@ class WrenchEstimatorNode(Node):
         # A joint-force sample waiting for a configuration at least as new:
         # (stamp ns, tau); see Pairing.should_wait.
         self._held: tuple[int, np.ndarray] | None = None
+        self._held_since = 0  # node ns when held: released after configuration_timeout at most
         self.last_chi: float | None = None
         self.last_rank: int | None = None
         self.last_cond: float | None = None
@@ -387,7 +388,7 @@ class WrenchEstimatorNode(Node):
         joint_forces = InputReader.take_all_received(self._joint_forces_sub)
         self._load.add(bool(joint_forces), time.time_ns())  # no empty queue for long: overloaded
         if not configurations and not joint_forces and not self._pending:
-            self._input.wait(INPUT_WAIT_TIMEOUT)  # until a message is queued
+            self._input.wait(self._release_expired_hold())  # until a message is queued
             return 0.0
         with self._lock:
             # one arrival time per pass: a backlog taken in one pass is not "stale"
@@ -533,8 +534,20 @@ class WrenchEstimatorNode(Node):
             self._time_jump('configuration')
         elif verdict != ACCEPTED:
             self._reject(verdict, f'configuration stamp {stamp} ns')
-        if self._held is not None and not self.pairing.should_wait(self._held[0]):
+        if self._held is not None and (not self.pairing.should_wait(self._held[0])
+                                       or not self.pairing.hold_remaining_ns(self._held_since, now)):
             self._release_held(now)
+
+    def _release_expired_hold(self) -> float:
+        """Release a held sample whose hold ran out (configuration_timeout); seconds to wait for input."""
+        if self._held is None:
+            return INPUT_WAIT_TIMEOUT
+        with self._lock:
+            now = self._now_ns()
+            left = self.pairing.hold_remaining_ns(self._held_since, now) if self._held is not None else 0
+            if self._held is not None and left == 0:
+                self._release_held(now)
+        return min(INPUT_WAIT_TIMEOUT, left / 1e9) if left else INPUT_WAIT_TIMEOUT
 
     def _release_held(self, now: int) -> None:
         job = self._take_held(now)
@@ -576,7 +589,7 @@ class WrenchEstimatorNode(Node):
         if self.from_joint_positions:  # psi from q for the whole pass in _estimate_jobs
             jobs.append((stamp, q, tau, received))
         elif self.pairing.should_wait(stamp):
-            self._held = (stamp, tau, received)
+            self._held, self._held_since = (stamp, tau, received), now
         else:
             job = self._paired_job(stamp, tau, received, now)
             if job is not None:

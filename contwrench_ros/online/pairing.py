@@ -221,6 +221,19 @@ class Pairing:
         newest = self.buffer.newest_stamp_ns
         return newest is not None and newest < stamp_ns
 
+    def hold_remaining_ns(self, held_since_ns: int, now_ns: int) -> int:
+        """How much longer [ns] a joint-force sample held since ``held_since_ns`` may wait for a configuration.
+
+        At most ``configuration_timeout`` from when it was held, and no longer
+        than the newest configuration stays fresh: past either, a nearer
+        configuration can only come too late, and the sample is paired (or
+        reported ``stale_configuration``) at once.  0: release it now.
+        """
+        if self.last_arrival_ns is None:
+            return 0
+        deadline = min(held_since_ns, self.last_arrival_ns) + self.timeout_ns
+        return max(0, deadline - now_ns)
+
     def pair(self, stamp_ns: int, now_ns: int) -> PairResult:
         """The configuration for a joint-force sample stamped ``stamp_ns``."""
         if self.last_arrival_ns is None or not len(self.buffer):

@@ -182,3 +182,19 @@ def test_should_wait_while_every_configuration_is_older_than_the_sample():
     assert not pairing.should_wait(T0)
     pairing.add_configuration(T0 + MS, psi(1), T0)
     assert not pairing.should_wait(T0 + MS)
+
+
+def test_a_held_sample_waits_at_most_configuration_timeout():
+    """Issue 23: joint forces newer than every configuration are held no longer than configuration_timeout."""
+    ms = 1_000_000
+    pairing = Pairing(0.01, 0.1)
+    assert pairing.hold_remaining_ns(0, 0) == 0  # no configuration yet: nothing to wait for
+    pairing.add_configuration(1000 * ms, psi(1.0), now_ns=1000 * ms)
+    assert pairing.should_wait(1005 * ms)  # newer than every configuration
+    assert pairing.hold_remaining_ns(1001 * ms, 1001 * ms) == 99 * ms  # the configuration's freshness bounds it
+    assert pairing.hold_remaining_ns(1001 * ms, 1100 * ms) == 0
+    pairing.add_configuration(1050 * ms, psi(2.0), now_ns=1050 * ms)
+    assert pairing.hold_remaining_ns(1060 * ms, 1100 * ms) == 50 * ms  # the stream goes on: 0.1 s from the hold
+    assert pairing.hold_remaining_ns(1060 * ms, 1160 * ms) == 0
+    # a stopped configuration stream is reported at the end of the hold, not later
+    assert pairing.pair(1200 * ms, now_ns=1160 * ms).reason == "stale_configuration"
