@@ -12,6 +12,7 @@ naming the file and the problem, with exit code 2 (bad input) or 1 (failure).
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 import importlib
 import sys
 from typing import Sequence
@@ -29,6 +30,20 @@ class CommandError(Exception):
     def __init__(self, message: str, exit_code: int = 2) -> None:
         super().__init__(message)
         self.exit_code = exit_code
+
+
+def output_path(text: str, option: str = "--out") -> Path:
+    """An output path of a command, checked before any work: its parent directory must exist.
+
+    The one rule of every writer (``synth``, ``process``, ``calibrate``, ``map``, ``palpation``,
+    ``plot``, ``experiment1``, ``estimate``/``forward --output``): a missing parent is exit 2 with
+    "parent directory ... does not exist"; an output directory itself may be new (it is created).
+    """
+    out = Path(text)
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise CommandError(f"{option} {out}: parent directory {parent} does not exist")
+    return out
 
 
 def add_robot_argument(parser: argparse.ArgumentParser) -> None:

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, output_path, parse_vector
 
 NAME = "calibrate"
 
@@ -82,11 +82,9 @@ def run(args: argparse.Namespace) -> int:
             raise CommandError(f"--{key.replace('_', '-')}: must be a finite number > 0, got {value}")
     if args.max_samples < 1:
         raise CommandError(f"--max-samples: must be >= 1, got {args.max_samples}")
-    out = Path(args.out)
+    out = output_path(args.out)
     if out.exists() and not args.overwrite:
         raise CommandError(f"{out}: exists; pass --overwrite to replace it")
-    if not out.parent.is_dir():
-        raise CommandError(f"{out}: directory {out.parent} does not exist")
     robot = load_robot_argument(args)
     tool = None if args.tool_offset is None else parse_vector(args.tool_offset, 3, "--tool-offset")
     use_truth = args.wrench == "truth"

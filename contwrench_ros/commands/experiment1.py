@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, output_path, parse_vector
 
 NAME = "experiment1"
 
@@ -78,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
     from contwrench_ros.research.experiments import format_table, run_experiment1
     from contwrench_ros.sim.scenarios import LoadCellModel, ScenarioError
 
+    if args.out is not None:
+        output_path(args.out)  # before the run: a missing parent is exit 2 (cli.output_path)
     robot = load_robot_argument(args)
     for key in ("resolution", "noise_std", "friction", "preload"):
         value = getattr(args, key)

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import IO, Iterator
 
 from contwrench_ros.cli import CommandError
+from contwrench_ros.cli import output_path as checked_output
 
 __all__ = ["json_lines_io"]
 
@@ -35,7 +36,7 @@ def json_lines_io(input_path: str | None, output_path: str | None) -> Iterator[t
         if output_path is None or output_path == "-":
             sink: IO[str] = sys.stdout
         else:
-            target = Path(output_path)
+            target = checked_output(output_path, "--output")
             if target.is_dir():
                 raise CommandError(f"{target}: is a directory, expected an output file name")
             tmp_path = target.with_name(f".{target.name}.partial{os.getpid()}")

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, output_path, parse_vector
 
 NAME = "map"
 
@@ -142,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
     from contwrench_ros.research.plots import save_curves, save_grid_map, save_point_map
 
     robot = load_robot_argument(args)
-    out = Path(args.out)
+    out = output_path(args.out)
     if out.exists() and not out.is_dir():
         raise CommandError(f"--out: {out} exists and is not a directory")
     if args.resolution < 2:

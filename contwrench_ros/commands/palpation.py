@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, output_path, parse_vector
 from contwrench_ros.commands.recordings import BagSamples, load_bag_samples  # noqa: F401 (moved there; calibrate uses it too)
 
 NAME = "palpation"
@@ -79,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     if args.min_samples is not None and args.min_samples < 1:
         raise CommandError(f"--min-samples: must be >= 1, got {args.min_samples}")
     probe = parse_vector(args.probe_offset, 3, "--probe-offset")
-    out = Path(args.out)
+    out = output_path(args.out)
     if out.exists() and not out.is_dir():
         raise CommandError(f"--out: {out} exists and is not a directory")
     robot = load_robot_argument(args)

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, output_path, parse_vector
 
 NAME = "plot"
 OUTPUTS = ("wrench.png", "quality.png", "shape.png")
@@ -308,7 +308,7 @@ def run(args: argparse.Namespace) -> int:
                            f"got {args.max_time_difference}")
     if args.snapshots < 1:
         raise CommandError(f"--snapshots: must be >= 1, got {args.snapshots}")
-    out = Path(args.out)
+    out = output_path(args.out)
     if out.exists() and not out.is_dir():
         raise CommandError(f"{out}: exists and is not a directory")
     paths = [out / name for name in OUTPUTS]

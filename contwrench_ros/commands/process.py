@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, output_path, parse_vector
 from contwrench_ros.commands.estimate import (add_covariance_arguments, add_max_chi_argument, covariance_options,
                                               max_chi_option)
 from contwrench_ros.online.pairing import pair_nearest
@@ -150,7 +150,7 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--max-time-difference: must be a finite number >= 0 s, "
                            f"got {args.max_time_difference}")
     bag_in = Path(args.bag)
-    out = Path(args.out)
+    out = output_path(args.out)
     csv_path = out.with_name(out.name + ".csv")
     summary_path = out.with_name(out.name + ".summary.json")
     if out.resolve() == bag_in.resolve():
