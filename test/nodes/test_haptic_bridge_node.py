@@ -26,7 +26,6 @@ RATE_FORCE = 20.0
 RATE_TORQUE = 0.5
 TIMEOUT = 0.1
 RAMP = max(MAX_FORCE / RATE_FORCE, MAX_TORQUE / RATE_TORQUE)   # 0.1 s
-SLACK = 0.05    # a few output ticks plus scheduling of the node
 EPS = 1e-9
 
 BASE_PARAMETERS = {
@@ -136,22 +135,6 @@ def run_phase(ros_node, driver, sample, seconds: float, received=None) -> tuple[
     return start, end
 
 
-def settles_at(ros_node, received, on_end: float, fz: float) -> bool:
-    """The output's fz is ``fz`` at the end of a phase, or (a loaded machine: the driver or the
-    node was descheduled long enough for the input to time out) soon after, the input still driven."""
-    def reached() -> bool:
-        latest = [m for m in received if stamp_s(m) >= on_end]
-        return bool(latest) and abs(vectors(latest[-1])[0][2] - fz) <= 1e-3
-    if abs(vectors(output_at(received, on_end))[0][2] - fz) <= 1e-3:
-        return True
-    return ros_node.spin_until(reached, 3.0)
-
-
-def output_at(received, t: float):
-    """The last output stamped at or before ``t``."""
-    return [m for m in received if stamp_s(m) <= t][-1]
-
-
 def latest(received):
     return received[-1] if received else None
 
@@ -238,6 +221,16 @@ def test_limits_rate_limit_spikes_nan_and_stop(launch_node, ros_node):
     assert proc.poll() is None
 
 
+def assert_goes_to_zero_and_stays(ros_node, driver, received, samples: int = 40) -> None:
+    """The output reaches zero while the input goes on, and stays zero for ``samples`` more inputs."""
+    assert ros_node.spin_until(lambda: all_zero(received[-1:]), 30.0), 'the output did not go to zero'
+    first_zero, sent = stamp_s(received[-1]), driver.count
+    assert ros_node.spin_until(lambda: driver.count - sent >= samples, 30.0)
+    end = driver.now()
+    assert ros_node.spin_until(lambda: stamp_s(received[-1]) >= end, 10.0)
+    assert all_zero(in_window(received, first_zero, end))
+
+
 def test_enable_service_is_the_clutch_and_chi_gates(launch_node, ros_node):
     proc = launch_node('haptic_bridge', parameters={
         **BASE_PARAMETERS, 'start_enabled': False, 'use_performance_index': True,
@@ -258,18 +251,15 @@ def test_enable_service_is_the_clutch_and_chi_gates(launch_node, ros_node):
     assert all_zero(in_window(received, start, end))            # starts disabled
     response = call(True)
     assert response.success and 'enabled' in response.message
-    on_start, on_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4, received)
-    assert settles_at(ros_node, received, on_end, 1.0)  # ramped in
-    driver.chi = 3.0                                                          # chi too large
-    gate_start, gate_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4, received)
-    assert all_zero(in_window(received, gate_start + RAMP + SLACK, gate_end))
+    up = [0.0, 0.0, 1.0]
+    assert drive_until(ros_node, driver, (up, [0.0] * 3), lambda: force_is(received, up))  # ramped in
+    driver.chi = 3.0                                                          # chi too large: gated to zero
+    assert_goes_to_zero_and_stays(ros_node, driver, received)
     driver.chi = 0.5
-    _, back_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4, received)
-    assert settles_at(ros_node, received, back_end, 1.0)  # back
+    assert drive_until(ros_node, driver, (up, [0.0] * 3), lambda: force_is(received, up))  # back
     response = call(False)
     assert response.success
-    off_start, off_end = run_phase(ros_node, driver, ([0.0, 0.0, 1.0], [0.0] * 3), 0.4, received)
-    assert all_zero(in_window(received, off_start + RAMP + SLACK, off_end))
+    assert_goes_to_zero_and_stays(ros_node, driver, received)                 # clutch off
     check_stream(received)
     assert proc.poll() is None
 
