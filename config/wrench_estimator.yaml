@@ -59,6 +59,10 @@
     # relative cut-off of the singular values of J_nx^T (truncated SVD) (range 1e-15 .. 1,
     #   read-only)
     rcond: 1.0e-06
+    # an estimate whose chi (eq. 23) exceeds this is rejected (counted by its reason): a
+    #   load-cell error of 1 N could move it by up to max_chi N [N per N] (range 1e-06 .. 1e+16,
+    #   read-only)
+    max_chi: 500.0
     # number of estimates ~/tare averages (range 1 .. 100000, live)
     tare_samples: 100
     # period of the diagnostics message [s] (range 0.05 .. 60, read-only)

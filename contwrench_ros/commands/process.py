@@ -37,8 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
-from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
-from contwrench_ros.commands.estimate import add_covariance_arguments, covariance_options
+from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, output_path, parse_vector
+from contwrench_ros.commands.estimate import (add_covariance_arguments, add_max_chi_argument, covariance_options,
+                                              max_chi_option)
 from contwrench_ros.online.pairing import pair_nearest
 from contwrench_ros.commands.recordings import bag_columns
 
@@ -68,6 +69,7 @@ def add_parser(subparsers) -> None:
                    help="estimate about this point of the end-disk frame [m] (default: end disk)")
     p.add_argument("--direction", metavar="X,Y,Z", default=None,
                    help="force direction in {b1} for --prior direction")
+    add_max_chi_argument(p)
     p.add_argument("--max-time-difference", type=float, default=DEFAULT_MAX_TIME_DIFFERENCE,
                    metavar="S", help="largest |stamp difference| of a joint-force/configuration "
                    f"pair [s] (default {DEFAULT_MAX_TIME_DIFFERENCE})")
@@ -154,7 +156,7 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError(f"--max-time-difference: must be a finite number >= 0 s, "
                            f"got {args.max_time_difference}")
     bag_in = Path(args.bag)
-    out = Path(args.out)
+    out = output_path(args.out)
     csv_path = out.with_name(out.name + ".csv")
     summary_path = out.with_name(out.name + ".summary.json")
     if out.resolve() == bag_in.resolve():
@@ -204,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
     stride = _stride(args, robot, noise)
     stride_info = None
     try:
-        kw = dict(prior=args.prior, tool_offset=tool, direction=direction)
+        kw = dict(prior=args.prior, tool_offset=tool, direction=direction, **max_chi_option(args))
         if stride > 1:
             from contwrench_ros.online.rod_stride import strided_rod_estimate
             (est, stride_info), cov = strided_rod_estimate(robot, psi[rows], tau[rows], stride, **kw), None

@@ -200,15 +200,16 @@ class WrenchEstimatorNode(Node):
 
     # ---------------------------------------------------------------- loops
     def _poll_inputs(self) -> float:
-        """One pass of the input loop: take everything queued (serialized, with its reception time)
-        and let the core answer it; the pause after it."""
+        """One pass of the input loop: the core answers everything queued (serialized, received ns)."""
         core = self.core
         configurations = ([] if self._configuration_sub is None
                           else InputReader.take_all_received(self._configuration_sub))
         joint_forces = InputReader.take_all_received(self._joint_forces_sub)
         core.load.add(bool(joint_forces), time.time_ns())  # no empty queue for long: overloaded
         if not configurations and not joint_forces and not core.pending:
-            self._input.wait(INPUT_WAIT_TIMEOUT)  # until a message is queued
+            with self._lock:  # a held sample waits configuration_timeout at most
+                wait = core.release_expired_hold(self._now_ns(), INPUT_WAIT_TIMEOUT)
+            self._input.wait(wait)  # until a message is queued
             return 0.0
         with self._lock:
             # one arrival time per pass: a backlog taken in one pass is not "stale"
@@ -240,7 +241,6 @@ class WrenchEstimatorNode(Node):
         self._input.destroy()
         super().destroy_node()
 
-    # ---------------------------------------------------------------- services, parameters
     def _on_tare(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         with self._lock:
             self.core.tare.start(self.settings.tare_samples)

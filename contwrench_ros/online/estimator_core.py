@@ -14,7 +14,6 @@ so that all of this is tested without DDS (test/online/test_estimator_core.py).
 from __future__ import annotations
 
 import math
-import struct
 import time
 from typing import Any, Callable, Protocol
 
@@ -26,6 +25,7 @@ from contwrench_ros.models.base import Model
 from contwrench_ros.core.units import NS_PER_S
 from contwrench_ros.online.estimator_settings import EstimatorSettings
 from contwrench_ros.online.meters import DurationStats, RateMeter
+from contwrench_ros.online.input_rate import StampRate, raw_header_stamp_ns as header_stamp_ns
 from contwrench_ros.online.pairing import (ACCEPTED, TIME_JUMP, LowPassFilter, Pairing, ReasonCounter,
                                            TareAverager, wrench_is_plausible)
 from contwrench_ros.online.staying_current import OverloadMonitor, SampleCost, select_current
@@ -39,7 +39,7 @@ INPUT_QUEUE_DEPTH = 1000      # samples each input reader keeps (1 s at 1 kHz) u
 #: single-sample calls (docs/performance.md, bench/bench_core.py).
 BATCH_MIN_SAMPLES = 12
 SKIP_REASONS = ('backlog', 'behind', 'expired')  # see current_joint_forces and publish_estimate
-INPUT_RATE_WINDOW = 250_000_000  # ns over which the joint-force rate is measured (marker_max_input_rate)
+INPUT_RATE_WINDOW = 250_000_000  # ns of stamps over which the joint-force rate is measured (marker_max_input_rate)
 #: A stamp-based age outside [0, this) means the stamps are not on this node's clock
 #: (a bag played without restamping, an unsynchronized machine): then reception only.
 MAX_PLAUSIBLE_STAMP_AGE_NS = 1_000_000_000
@@ -76,18 +76,6 @@ class EstimatorOutputs(Protocol):
 
     def time_jumped(self, topic: str) -> None:
         """A stamp jumped backwards on ``topic``; buffer and filter were reset."""
-
-
-def header_stamp_ns(raw: bytes) -> int | None:
-    """``header.stamp`` [ns] read from a serialized message's CDR bytes, or None when too short.
-
-    The encapsulation header (4 bytes, its second byte's low bit the byte
-    order) is followed by ``header.stamp`` sec (int32) and nanosec (uint32).
-    """
-    if len(raw) < 12:
-        return None
-    sec, nanosec = struct.unpack_from('<iI' if raw[1] & 1 else '>iI', raw, 4)
-    return sec * NS_PER_S + nanosec
 
 
 def age_origin(raw: bytes, received: int, now: int, offset: int) -> int:
@@ -147,8 +135,9 @@ class EstimatorCore:
         self.marker_job: tuple | None = None  # (stamp, psi, wrench) for the marker thread
         self.configurations_skipped = self.batched_estimates = self.largest_batch = 0
         self.published = self.markers_paused = 0
-        self.input_rate_hz = 0.0  # joint forces per second over the last INPUT_RATE_WINDOW
-        self._rate_window = (0, 0)  # (start node ns, samples since) of the input-rate estimate
+        self.held_since = 0  # node ns when held: released after configuration_timeout at most
+        self._input_rate = StampRate(INPUT_RATE_WINDOW)  # by the samples' header stamps (online/input_rate.py)
+        self.input_rate_hz = 0.0  # joint forces per second of stamps over the last window
         self.meters = EstimatorMeters(now)
         self.rejected_at_last_report = 0
         self.last_chi: float | None = None
@@ -200,19 +189,13 @@ class EstimatorCore:
             items = kept
         return [self.deserialize(raw) for raw, _ in items]
 
-    def _count_input_rate(self, n: int, now: int) -> None:
-        start, count = self._rate_window
-        count += n
-        if now - start >= INPUT_RATE_WINDOW:
-            self.input_rate_hz = count * 1e9 / (now - start) if start else 0.0
-            start, count = now, 0
-        self._rate_window = (start, count)
-
     def current_joint_forces(self, items: list, now: int, wall: int) -> list:
         """(message, age origin ns) of the joint forces of ``items`` not yet too old to answer."""
         if not items:
             return []
-        self._count_input_rate(len(items), now)
+        for raw, _ in items:
+            self._input_rate.add(header_stamp_ns(raw))
+        self.input_rate_hz = self._input_rate.rate_hz
         s = self.settings
         if s.age_from_stamp:  # the origin of the age in wall-clock ns: the older of the two
             offset = wall - now  # node clock -> wall clock
@@ -287,8 +270,19 @@ class EstimatorCore:
             self._time_jump('configuration')
         elif verdict != ACCEPTED:
             self.reject(verdict, f'configuration stamp {stamp} ns')
-        if self.held is not None and not self.pairing.should_wait(self.held[0]):
+        if self.held is not None and (not self.pairing.should_wait(self.held[0])
+                                      or not self.pairing.hold_remaining_ns(self.held_since, now)):
             self.release_held(now)
+
+    def release_expired_hold(self, now: int, wait: float) -> float:
+        """Release a held sample whose hold ran out (``configuration_timeout``); seconds to wait for input."""
+        if self.held is None:
+            return wait
+        left = self.pairing.hold_remaining_ns(self.held_since, now)
+        if not left:
+            self.release_held(now)
+            return wait
+        return min(wait, left / 1e9)
 
     def release_held(self, now: int) -> None:
         """Estimate the held sample with what there is (no nearer configuration came)."""
@@ -332,7 +326,7 @@ class EstimatorCore:
         if from_q:  # psi from q for the whole pass in estimate_jobs
             jobs.append((stamp, q, tau, received))
         elif self.pairing.should_wait(stamp):
-            self.held = (stamp, tau, received)
+            self.held, self.held_since = (stamp, tau, received), now
         else:
             job = self._paired_job(stamp, tau, received, now)
             if job is not None:

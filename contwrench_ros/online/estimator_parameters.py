@@ -5,6 +5,7 @@ rod worker): the node declares all of them from this one table.
 """
 from __future__ import annotations
 
+from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI
 from contwrench_ros.estimation.priors import PRIORS
 from contwrench_ros.models import MODELS
 from contwrench_ros.online.parameters import Parameter, Schema
@@ -74,6 +75,9 @@ SCHEMA = Schema(
                   "[N m]", (0.0, 1.0e6), live=True),
         Parameter("rcond", "double", 1e-6,
                   "relative cut-off of the singular values of J_nx^T (truncated SVD)", (1e-15, 1.0)),
+        Parameter("max_chi", "double", DEFAULT_MAX_CHI,
+                  "an estimate whose chi (eq. 23) exceeds this is rejected (counted by its reason): a "
+                  "load-cell error of 1 N could move it by up to max_chi N [N per N]", (1e-6, 1e16)),
         Parameter("tare_samples", "integer", 100, "number of estimates ~/tare averages", (1, 100000),
                   live=True),
         Parameter("diagnostics_period", "double", 1.0, "period of the diagnostics message [s]", (0.05, 60.0)),

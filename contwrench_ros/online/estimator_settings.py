@@ -37,6 +37,7 @@ class EstimatorSettings:
     direction: np.ndarray
     tool_offset: np.ndarray | None  # None: the end disk
     rcond: float
+    max_chi: float
     joint_names: list[str]
     configuration_names: list[str]
     configuration_source: str
@@ -58,9 +59,9 @@ class EstimatorSettings:
 
     @property
     def estimate_options(self) -> dict[str, Any]:
-        """Keyword arguments of ``estimate_wrench`` (prior, tool offset, direction, rcond)."""
+        """Keyword arguments of ``estimate_wrench`` (prior, tool offset, direction, rcond, max_chi)."""
         return dict(prior=self.prior, tool_offset=self.tool_offset, direction=self.direction,
-                    rcond=self.rcond)
+                    rcond=self.rcond, max_chi=self.max_chi)
 
 
 def _choice(p: Mapping[str, Any], name: str, choices, what: str = '') -> str:
@@ -90,7 +91,7 @@ def estimator_settings(p: Mapping[str, Any], robot: Robot) -> EstimatorSettings:
         require_capability(robot.model, 'configuration', 'configuration_source: joint_positions')
     return EstimatorSettings(
         frame_id=p['frame_id'], prior=prior, direction=direction,
-        tool_offset=None if not tool.any() else tool, rcond=p['rcond'],
+        tool_offset=None if not tool.any() else tool, rcond=p['rcond'], max_chi=p['max_chi'],
         joint_names=list(p['joint_names']), configuration_names=list(p['configuration_names']),
         configuration_source=source, from_joint_positions=from_joint_positions,
         tare_samples=p['tare_samples'], max_force=p['max_wrench_force'],

@@ -18,6 +18,7 @@ from collections import Counter
 
 import numpy as np
 
+from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI, amplification_rule
 from contwrench_ros.core.robot import Robot
 from contwrench_ros.models.base import WrenchEstimate
 from contwrench_ros.online.rod_continuation import StateContinuation, state_of
@@ -27,6 +28,7 @@ __all__ = ["strided_rod_estimate"]
 
 def strided_rod_estimate(robot: Robot, psi: np.ndarray, tau: np.ndarray, stride: int, *,
                          prior: str = "min_norm", tool_offset=None, direction=None,
+                         max_chi: float = DEFAULT_MAX_CHI,
                          continuation: dict | None = None) -> tuple[WrenchEstimate, dict]:
     """(estimate of every row of psi (N, 2n), tau (N, 3n), the counts) with rod solves at every stride-th row.
 
@@ -45,12 +47,13 @@ def strided_rod_estimate(robot: Robot, psi: np.ndarray, tau: np.ndarray, stride:
     # one process: the helpers of a large batch do not send G back
     est = MODEL.estimate(rod, psi[anchors], tau[anchors], prior=prior, tool_offset=tool_offset,
                          direction=direction, parallel=False)
+    est = amplification_rule(est, rod, psi[anchors], max_chi)  # issue 23: rank and chi, as every estimate
     G = est.wrench_sensitivity
     out = {"wrench": np.zeros((N, 6)), "chi": np.zeros(N), "rank": np.zeros(N, np.int64),
            "cond": np.full(N, 1e16), "residual": np.zeros(N), "valid": np.zeros(N, bool),
            "reason": np.full(N, "", dtype=object)}
     served, flagged = Counter(), Counter()
-    cont = StateContinuation(angles_from=robot.n_joints, **(continuation or {}))
+    cont = StateContinuation(angles_from=robot.n_joints, **{"max_chi": max_chi, **(continuation or {})})
     zero = np.zeros(6)
     latest = -1  # the newest anchor the continuation serves from
     for a, row in enumerate(anchors):
