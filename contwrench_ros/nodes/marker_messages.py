@@ -60,7 +60,6 @@ from visualization_msgs.msg import Marker, MarkerArray
 
 from contwrench_ros.core.units import NS_PER_S
 from contwrench_ros.core.robot import Robot
-from contwrench_ros.online.estimator_parameters import SCHEMA as ESTIMATOR_SCHEMA
 from contwrench_ros.online.parameters import Schema
 from contwrench_ros.online.robot_markers import (DEFAULT_MARKER_RATE, MAX_MARKER_RATE, Arrow, RobotMarkers,
                                                  ShapeFunction, constant_curvature_shape, robot_markers,
@@ -203,12 +202,14 @@ class RobotMarkerPublisher:
         self.publisher = node.create_publisher(MarkerArray, topic, 1) if self.enabled else None
 
     @classmethod
-    def declare(cls, node, robot: Robot, frame_id: str, *, schema: Schema = ESTIMATOR_SCHEMA,
+    def declare(cls, node, robot: Robot, frame_id: str, *, schema: Schema | None = None,
                 **kwargs) -> "RobotMarkerPublisher":
         """Declare :data:`PARAMETERS` on ``node`` from its ``schema`` (default: the estimator's) and
         build the publisher from their values."""
         from contwrench_ros.nodes.runner import declare_schema
 
+        if schema is None:  # imported here: the simulator does not load the estimator's modules
+            from contwrench_ros.online.estimator_parameters import SCHEMA as schema
         p = declare_schema(node, schema, PARAMETERS)
         return cls(node, robot, frame_id, enabled=bool(p['publish_markers']),
                    force_scale=p['marker_force_scale'], torque_scale=p['marker_torque_scale'],
