@@ -43,7 +43,6 @@ from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
 from contwrench_ros.core.units import NS_PER_S
-from contwrench_ros.io.bags import BagError
 from contwrench_ros.nodes.marker_messages import PARAMETERS as MARKER_PARAMETERS, RobotMarkerPublisher
 from contwrench_ros.nodes.polling import LoopThread, sensor_data_qos
 from contwrench_ros.nodes.runner import declare_schema, run_node
@@ -79,6 +78,7 @@ class LoadCellSimNode(Node):
         self.pub_diagnostics = self.create_publisher(DiagnosticArray, "diagnostics", QoSProfile(depth=10))
         self.synthetic: SyntheticScenario | None = None
         self.bag: BagStream | None = None
+        self._stream_errors: tuple[type[Exception], ...] = ()  # bag mode: the bag's BagError
         if p["mode"] == "synthetic":
             self.synthetic = src = SyntheticScenario(p, progress=lambda done, total: self.get_logger().info(
                 f"precomputing the scenario: {done}/{total} solves", throttle_duration_sec=2.0))
@@ -89,8 +89,10 @@ class LoadCellSimNode(Node):
             self._truth.header.frame_id = p["frame_id"]
         else:
             from contwrench_ros.core.robot import load_preset
+            from contwrench_ros.io.bags import BagError  # imported in bag mode only (rosbags)
 
             self.bag = src = BagStream(p)
+            self._stream_errors = (BagError,)
             robot, publish = load_preset(), self._publish_bag
         # robot_markers_truth (issue 17): the applied wrench on the simulated shape, green;
         # off by default, synthetic mode only (a bag's configuration and truth come apart)
@@ -144,7 +146,7 @@ class LoadCellSimNode(Node):
         was_finished = playback.finished
         try:
             playback.tick(now_ns, self._subscribed)
-        except BagError as exc:  # damaged storage met while streaming: stop playing, keep running
+        except self._stream_errors as exc:  # damaged storage met while streaming: stop playing, keep running
             playback.finished = True
             self.bag_error = str(exc)
             self.get_logger().error(f"bag playback stopped after {playback.published} messages: {exc}")
