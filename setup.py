@@ -53,7 +53,9 @@ setup(
     license='Apache-2.0',
     # setuptools >= 72 ignores tests_require (and warns); the test tools are
     # declared as an extra instead, as newer ROS 2 package templates do.
-    extras_require={'test': ['pytest', 'hypothesis']},
+    # 'archive': `contwrench process DIR` on a Dask cluster (--scheduler) and its progress bar
+    extras_require={'test': ['pytest', 'hypothesis'],
+                    'archive': ['dask[distributed]>=2026.11.0', 'tqdm>=4.70']},
     entry_points={
         'console_scripts': [
             'wrench_estimator = contwrench_ros.nodes.wrench_estimator:main',

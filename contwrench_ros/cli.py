@@ -16,10 +16,11 @@ import importlib
 import sys
 from typing import Sequence
 
-# Subcommands in the order ``contwrench --help`` lists them.
+# Subcommands in the order ``contwrench --help`` lists them (``archive`` adds the options of many
+# recordings to ``process``: it is no subcommand of its own).
 SUBCOMMANDS = (
-    "estimate", "forward", "index", "synth", "process", "experiment1", "map", "palpation", "calibrate",
-    "plot",
+    "estimate", "forward", "index", "synth", "process", "archive", "experiment1", "map", "palpation",
+    "calibrate", "plot",
 )
 
 

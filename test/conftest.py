@@ -251,6 +251,10 @@ def launch_node(request: pytest.FixtureRequest, tmp_path: Path):
     launcher.stop_all()
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    config.addinivalue_line("markers", "processes: starts worker processes (a pool, a Dask cluster)")
+
+
 @pytest.hookimpl(wrapper=True)
 def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
     """Attach the tail of every launched node's log to a failing test's report."""

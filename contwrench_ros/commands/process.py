@@ -58,9 +58,12 @@ def add_parser(subparsers) -> None:
                     "wrench (eqs. (16)/(17) of Xu & Simaan 2010) and write /wrench and "
                     "/performance_index to a new bag. With /wrench_truth in the input, "
                     "prints and saves the estimation error.")
-    p.add_argument("bag", metavar="BAG", help="input bag directory (MCAP or sqlite3)")
+    p.add_argument("bag", metavar="BAG_OR_DIR", nargs="+",
+                   help="input bag directory (MCAP or sqlite3); several, or folders of bags: "
+                        "see --workers (contwrench_ros.commands.archive)")
     p.add_argument("--out", metavar="OUT", required=True,
-                   help="output bag directory; OUT.summary.json (and OUT.csv) beside it")
+                   help="output bag directory; OUT.summary.json (and OUT.csv) beside it "
+                        "(many inputs: the output folder)")
     add_robot_argument(p)
     p.add_argument("--prior", choices=PRIORS, default="min_norm",
                    help="prior for rank-deficient cases (default min_norm)")
@@ -131,11 +134,24 @@ def _csv_text(stamp_ns: np.ndarray, wrench: np.ndarray, chi: np.ndarray, rank: n
     return header + "\n" + "\n".join(rows) + ("\n" if rows else "")
 
 
-def run(args: argparse.Namespace) -> int:
-    """Process the bag; prints the summary; exit 0, or 1/2 with a one-line error."""
-    from contwrench_ros.io.bags import BagError, ScalarSeries, WrenchSeries, read_bag, write_bag
+def estimate_rows(robot, psi: np.ndarray, tau: np.ndarray, noise: dict | None, **options):
+    """(estimate, covariance or None) of the paired rows: one call over all of them."""
     from contwrench_ros.estimation.covariance import estimate_with_covariance
     from contwrench_ros.estimation.estimator import estimate_wrench
+
+    if noise is None:
+        return estimate_wrench(robot, psi, tau, **options), None
+    return estimate_with_covariance(robot, psi, tau, **noise, **options)
+
+
+def run(args: argparse.Namespace, estimate=estimate_rows) -> int:
+    """Process the bag; prints the summary; exit 0, or 1/2 with a one-line error.
+
+    ``estimate(robot, psi, tau, noise, **options)`` computes the rows
+    (:func:`estimate_rows`; ``contwrench process DIR`` passes one that cuts
+    them into chunks for its workers).
+    """
+    from contwrench_ros.io.bags import BagError, ScalarSeries, WrenchSeries, read_bag, write_bag
     from contwrench_ros.models import get_model
 
     robot = load_robot_argument(args)
@@ -147,7 +163,10 @@ def run(args: argparse.Namespace) -> int:
     if not (math.isfinite(args.max_time_difference) and args.max_time_difference >= 0):
         raise CommandError(f"--max-time-difference: must be a finite number >= 0 s, "
                            f"got {args.max_time_difference}")
-    bag_in = Path(args.bag)
+    bags = [args.bag] if isinstance(args.bag, (str, os.PathLike)) else list(args.bag)
+    if len(bags) != 1:
+        raise CommandError(f"{len(bags)} inputs: one bag here (several: contwrench_ros.commands.archive)")
+    bag_in = Path(bags[0])
     out = Path(args.out)
     csv_path = out.with_name(out.name + ".csv")
     summary_path = out.with_name(out.name + ".summary.json")
@@ -195,11 +214,8 @@ def run(args: argparse.Namespace) -> int:
 
     rows = np.flatnonzero(found)
     try:
-        kw = dict(prior=args.prior, tool_offset=tool, direction=direction)
-        if noise is None:
-            est, cov = estimate_wrench(robot, psi[rows], tau[rows], **kw), None
-        else:
-            est, cov = estimate_with_covariance(robot, psi[rows], tau[rows], **noise, **kw)
+        est, cov = estimate(robot, psi[rows], tau[rows], noise, prior=args.prior, tool_offset=tool,
+                            direction=direction)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
     finite = np.isfinite(est.wrench).all(axis=1) & np.isfinite(est.chi)
