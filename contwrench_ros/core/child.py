@@ -11,7 +11,10 @@ script imported numpy at its top):
 * Ctrl-C ignored: a terminal's SIGINT reaches the whole process group, and
   the parent decides (it ends its children when it stops);
 * ``CONTWRENCH_WORKERS=1``: a child computes its rows itself and starts no
-  helpers of its own.
+  helpers of its own;
+* it ends when its parent is gone (killed outright, no clean-up): a watch
+  thread sees the parent process change and exits.  The pool's pipes do not
+  say so, since every child holds their write ends too.
 """
 from __future__ import annotations
 
@@ -19,6 +22,8 @@ import ctypes
 import ctypes.util
 import os
 import signal
+import threading
+import time
 
 for _name in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_name, "1")
@@ -47,3 +52,15 @@ try:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 except ValueError:  # imported outside the main thread (a Dask worker's task): leave its signals alone
     pass
+
+
+PARENT_CHECK_S = 0.5
+
+
+def _end_with_parent(parent: int) -> None:
+    while os.getppid() == parent:
+        time.sleep(PARENT_CHECK_S)
+    os._exit(0)  # nothing to hand back to: the parent is gone
+
+
+threading.Thread(target=_end_with_parent, args=(os.getppid(),), name="end-with-parent", daemon=True).start()

@@ -25,15 +25,52 @@ pickled; large arrays go through :mod:`multiprocessing.shared_memory`
 from __future__ import annotations
 
 import concurrent.futures as cf
-import multiprocessing
 import os
 import threading
 from concurrent.futures.process import BrokenProcessPool
+from multiprocessing import context as _mp_context
+from multiprocessing import spawn as _mp_spawn
 from typing import Any, Callable
 
 __all__ = ["ChildPool", "SchedulerError", "usable_cpus", "DEFAULT_RETRIES"]
 
 DEFAULT_RETRIES = 2  # a task whose worker died runs again at most this often
+
+
+_CHILD_NAME = "contwrench-child"
+
+
+class _ChildProcess(_mp_context.SpawnProcess):
+    """A spawned process that does not run the caller's main script again (see :func:`_preparation`)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.name = f"{_CHILD_NAME}-{self.name}"
+
+
+class _ChildContext(_mp_context.SpawnContext):
+    Process = _ChildProcess
+
+
+_spawn_preparation = _mp_spawn.get_preparation_data
+
+
+def _preparation(name: str) -> dict:
+    """multiprocessing's spawn data, without the main script for this package's children.
+
+    A spawned child normally imports the parent's ``__main__`` again, so a
+    script without an ``if __name__ == "__main__":`` guard would run twice;
+    the children here only run functions of this package, as the helpers
+    started with ``subprocess`` did before, so a caller needs no guard.
+    """
+    data = _spawn_preparation(name)
+    if name.startswith(_CHILD_NAME):
+        data.pop("init_main_from_path", None)
+        data.pop("init_main_from_name", None)
+    return data
+
+
+_mp_spawn.get_preparation_data = _preparation
 
 
 class SchedulerError(RuntimeError):
@@ -76,8 +113,7 @@ class ChildPool:
         self.restarts = 0  # local pools replaced after a lost worker
 
     def _new_local(self) -> cf.ProcessPoolExecutor:
-        context = multiprocessing.get_context("spawn")
-        return cf.ProcessPoolExecutor(self.workers, mp_context=context, initializer=_start_child,
+        return cf.ProcessPoolExecutor(self.workers, mp_context=_ChildContext(), initializer=_start_child,
                                       initargs=(self._initializer, self._initargs))
 
     def submit(self, fn: Callable, *args: Any) -> cf.Future:
@@ -112,8 +148,9 @@ class ChildPool:
             outer.set_exception(cf.CancelledError("the task was cancelled"))
             return
         exc = done.exception()
-        if isinstance(exc, BrokenProcessPool) and left > 0:
+        if isinstance(exc, BrokenProcessPool):
             self._renew(executor)
+        if isinstance(exc, BrokenProcessPool) and left > 0:
             threading.Thread(target=self._start, args=(outer, fn, args, left - 1), daemon=True).start()
         elif exc is not None:
             outer.set_exception(exc)
@@ -127,7 +164,16 @@ class ChildPool:
                 return
             self._executor = self._new_local()
             self.restarts += 1
-        broken.shutdown(wait=False, cancel_futures=True)
+        # not here: this may be the broken pool's own thread, which holds the lock its shutdown takes
+        threading.Thread(target=broken.shutdown, kwargs={"wait": False, "cancel_futures": True},
+                         daemon=True).start()
+
+    @property
+    def broken(self) -> bool:
+        """A local pool whose child died and that no task has replaced yet (Dask: never)."""
+        with self._lock:
+            executor, client = self._executor, self._client
+        return client is None and bool(getattr(executor, "_broken", False))
 
     def shutdown(self, cancel: bool = False) -> None:
         """End the children (``cancel``: drop the tasks not started)."""

@@ -203,7 +203,8 @@ def test_bad_arguments_are_one_clear_error(recordings, tmp_path):
     folder, _ = recordings
     empty = tmp_path / "empty"
     empty.mkdir()
-    for args, words in (((empty, "--out", tmp_path / "o"), "holds no rosbag2 bag"),
+    for args, words in (((empty, "--out", tmp_path / "o"), "not a rosbag2 bag"),  # one input: as process did
+                        ((folder, empty, "--out", tmp_path / "o"), "holds no rosbag2 bag"),
                         ((folder, "--out", tmp_path / "o", "--workers", "0"), "--workers"),
                         ((folder, "--out", tmp_path / "o", "--scheduler", "nosuchprotocol://x"), "scheduler")):
         result = cli("process", *args, check=False)

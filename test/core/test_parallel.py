@@ -1,4 +1,8 @@
-"""Large batches split between this process and real helper processes (contwrench_ros.core.parallel)."""
+"""Large batches split between this process and real helper processes (contwrench_ros.core.parallel).
+
+The helpers are the children of a ``concurrent.futures`` pool (contwrench_ros.core.pool); the rows
+travel through ``multiprocessing.shared_memory``.
+"""
 from __future__ import annotations
 
 import glob
@@ -47,7 +51,7 @@ def helpers(monkeypatch):
     monkeypatch.setenv("CONTWRENCH_WORKERS", "2")
     parallel.stop_helpers()
     assert parallel.start_helpers(wait=60.0) == 2, "the helper processes did not become ready"
-    yield parallel._helpers
+    yield parallel.helper_pids()
     parallel.stop_helpers()
 
 
@@ -73,9 +77,9 @@ def assert_same(a, b):
 
 def test_split_batch_equals_one_process(batch, helpers, monkeypatch):
     robot, psi, tau = batch
-    before = [cpu_ticks(h.proc.pid) for h in helpers]
+    before = [cpu_ticks(pid) for pid in helpers]
     two = estimate_wrench(robot, psi, tau)
-    assert all(cpu_ticks(h.proc.pid) > t for h, t in zip(helpers, before)), "a helper did no work"
+    assert all(cpu_ticks(pid) > t for pid, t in zip(helpers, before)), "a helper did no work"
     assert_same(two, one_process(robot, psi, tau, monkeypatch))
     assert not two.valid[7] and "joint forces" in two.reason[7]
     assert not two.valid[N - 100] and "configuration psi" in two.reason[N - 100]
@@ -94,34 +98,16 @@ def test_batch_shape_is_kept(batch, helpers):
 
 def test_dead_helper_loses_no_rows(batch, helpers, monkeypatch, caplog):
     robot, psi, tau = batch
-    survivor = helpers[1]
-    helpers[0].proc.kill()
-    helpers[0].proc.wait()
-    before = cpu_ticks(survivor.proc.pid)
+    os.kill(helpers[0], signal.SIGKILL)
+    while _alive(helpers[0]):
+        time.sleep(0.01)
     with caplog.at_level(logging.WARNING, logger="contwrench_ros.core.parallel"):
-        est = estimate_wrench(robot, psi, tau)  # the survivor and this process share the rows
-    assert "exited" in caplog.text
-    assert cpu_ticks(survivor.proc.pid) > before
-    assert_same(est, one_process(robot, psi, tau, monkeypatch))
-
-
-def test_helper_dying_during_a_job_loses_no_rows(batch, helpers, monkeypatch, caplog):
-    robot, psi, tau = batch
-    send = parallel._Helper.send
-
-    def send_then_die(self, message):  # the helper gets the job, then dies before answering
-        send(self, message)
-        if "rows" in message:
-            self.proc.kill()
-            self.proc.wait()
-
-    monkeypatch.setattr(parallel._Helper, "send", send_then_die)
-    with caplog.at_level(logging.WARNING, logger="contwrench_ros.core.parallel"):
-        est = estimate_wrench(robot, psi, tau)
+        est = estimate_wrench(robot, psi, tau)  # the pool is broken: its shares run here
     assert "job failed" in caplog.text
-    assert parallel._helpers == []  # both dropped
-    monkeypatch.setattr(parallel._Helper, "send", send)
     assert_same(est, one_process(robot, psi, tau, monkeypatch))
+    assert parallel.start_helpers(wait=60.0) == 2, "the pool was not renewed"  # the next batch has helpers again
+    assert helpers[0] not in parallel.helper_pids()
+    assert_same(estimate_wrench(robot, psi, tau), one_process(robot, psi, tau, monkeypatch))
 
 
 def test_helper_error_is_reported_and_rows_run_here(batch, helpers, monkeypatch, caplog):
@@ -132,15 +118,19 @@ def test_helper_error_is_reported_and_rows_run_here(batch, helpers, monkeypatch,
     assert "AttributeError" in caplog.text and "no_such_function" in caplog.text
     monkeypatch.undo()
     assert_same(est, one_process(robot, psi, tau, monkeypatch))
+    assert parallel.helper_pids() == helpers  # an error in a job is not a dead helper
 
 
-def test_no_shared_memory_files_are_left_and_stop_ends_the_helper(batch, helpers):
+def test_shared_memory_is_freed_and_stop_ends_the_helpers(batch, helpers):
     robot, psi, tau = batch
     estimate_wrench(robot, psi, tau)
-    assert glob.glob("/dev/shm/contwrench-*") == []
-    stopped = list(helpers)
+    assert glob.glob(f"/dev/shm/{parallel.BLOCK_PREFIX}{os.getpid()}-*")  # kept for the next batch
     parallel.stop_helpers()
-    assert parallel._helpers == [] and [h.proc.returncode for h in stopped] == [0, 0]  # each saw the end of its jobs
+    assert glob.glob(f"/dev/shm/{parallel.BLOCK_PREFIX}{os.getpid()}-*") == []
+    deadline = time.monotonic() + 30
+    while any(_alive(pid) for pid in helpers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(_alive(pid) for pid in helpers) and parallel.helper_pids() == []
 
 
 def test_small_batches_and_one_worker_start_no_helper(batch, monkeypatch):
@@ -148,10 +138,10 @@ def test_small_batches_and_one_worker_start_no_helper(batch, monkeypatch):
     parallel.stop_helpers()
     monkeypatch.setenv("CONTWRENCH_WORKERS", "2")
     estimate_wrench(robot, psi[:parallel.MIN_PARALLEL_ROWS - 1], tau[:parallel.MIN_PARALLEL_ROWS - 1])
-    assert parallel._helpers == []
+    assert parallel._helpers is None
     monkeypatch.setenv("CONTWRENCH_WORKERS", "1")
     estimate_wrench(robot, psi, tau)
-    assert parallel._helpers == []
+    assert parallel._helpers is None
 
 
 @pytest.mark.parametrize("value", ["0", "two", "-3", "1.5"])
@@ -176,7 +166,7 @@ def test_helpers_end_with_their_parent(tmp_path, how):
         os.environ["CONTWRENCH_WORKERS"] = "2"
         from contwrench_ros.core import parallel
         assert parallel.start_helpers(wait=60.0) == 2
-        print(" ".join(str(h.proc.pid) for h in parallel._helpers), flush=True)
+        print(" ".join(str(pid) for pid in parallel.helper_pids()), flush=True)
         time.sleep(120)
     """))
     parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -212,44 +202,28 @@ def _alive(pid: int) -> bool:
 def test_a_large_batch_goes_in_rounds(batch, helpers, monkeypatch):
     robot, psi, tau = batch
     monkeypatch.setattr(parallel, "ROUND_ROWS_PER_HELPER", 6_000)  # three rounds of 12,000 rows and a rest
+    parallel._helpers.stop()  # fresh blocks, then only as large as one round's share
+    parallel.stop_helpers()
+    assert parallel.start_helpers(wait=60.0) == 2
     est = estimate_wrench(robot, psi, tau)
-    assert all(h.buffer.size <= 6_000 * (6 + 9 + 11) for h in helpers)  # the buffers stay at one round's share
+    blocks = parallel._helpers.blocks.values()
+    assert len(blocks) == 2 and all(b.size <= 8 * 6_000 * (6 + 9 + 11) + 4096 for b in blocks)
     assert_same(est, one_process(robot, psi, tau, monkeypatch))
 
 
-def test_no_shared_memory_runs_the_share_here(batch, helpers, monkeypatch, tmp_path, caplog):
+def test_no_shared_memory_runs_the_share_here(batch, helpers, monkeypatch, caplog):
     robot, psi, tau = batch
-    for h in helpers:
-        h.buffer = np.empty(0)  # force a new buffer
-    monkeypatch.setattr(parallel, "SHARED_MEMORY_DIR", str(tmp_path / "missing"))
+    parallel._helpers.blocks.clear()  # force new blocks, which cannot be made
+
+    def no_memory(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(parallel.shared_memory, "SharedMemory", no_memory)
     with caplog.at_level(logging.WARNING, logger="contwrench_ros.core.parallel"):
         est = estimate_wrench(robot, psi, tau)
-    assert "no file for shared rows" in caplog.text
-    assert parallel._helpers == helpers and len(helpers) == 2  # the helpers are kept
-    assert_same(est, one_process(robot, psi, tau, monkeypatch))
-
-
-def test_a_helper_dying_in_the_first_round_is_left_out_of_the_next(batch, helpers, monkeypatch, caplog):
-    robot, psi, tau = batch
-    monkeypatch.setattr(parallel, "ROUND_ROWS_PER_HELPER", 6_000)
-    victim, survivor = helpers
-    send = parallel._Helper.send
-    sent = []
-
-    def counting_send(self, message):
-        if "rows" in message:
-            sent.append(self)
-            if self is victim:
-                self.proc.kill()
-                self.proc.wait()
-        send(self, message)
-
-    monkeypatch.setattr(parallel._Helper, "send", counting_send)
-    with caplog.at_level(logging.WARNING, logger="contwrench_ros.core.parallel"):
-        est = estimate_wrench(robot, psi, tau)
-    assert sent.count(victim) == 1 and sent.count(survivor) == 4  # four rounds; the victim only in the first
-    assert caplog.text.count(f"process {victim.proc.pid}") == 1
-    monkeypatch.setattr(parallel._Helper, "send", send)
+    assert "MB of shared memory" in caplog.text and "No space left" in caplog.text
+    assert parallel.helper_pids() == helpers  # the helpers are kept
+    monkeypatch.undo()
     assert_same(est, one_process(robot, psi, tau, monkeypatch))
 
 

@@ -324,7 +324,7 @@ def test_a_large_rod_batch_is_split_between_helper_processes_with_the_same_resul
     monkeypatch.setattr(cosserat_package, "PARALLEL_ROWS", 48)
     try:
         split = rod.estimate(robot, psi, tau)
-        assert any(h.ready for h in parallel._helpers), "no helper process took part"
+        assert parallel.helper_pids(), "no helper process took part"
     finally:
         parallel.stop_helpers()  # the next tests time nodes: no idle rod helpers beside them
     np.testing.assert_array_equal(split.valid, serial.valid)
