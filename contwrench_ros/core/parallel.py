@@ -47,7 +47,6 @@ import os
 import threading
 import time
 from multiprocessing import shared_memory
-from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -61,7 +60,6 @@ MIN_PARALLEL_ROWS = 32_768  # below this a batch takes ~60 ms here: not worth a 
 ROUND_ROWS_PER_HELPER = 65_536  # a larger batch goes in rounds: a helper's block stays at 14 MB for 26 floats a row
 MAX_PROCESSES = 4
 BLOCK_PREFIX = "contwrench-"  # the names of the shared-memory blocks (files in /dev/shm)
-PACKAGE_ROOT = str(Path(__file__).resolve().parents[2])  # the directory that holds this package
 _log = logging.getLogger(__name__)
 
 RowFunction = Callable[..., "tuple[np.ndarray, dict[int, Any]]"]
@@ -198,22 +196,6 @@ def helper_pids() -> list[int]:
 
 
 atexit.register(stop_helpers)
-
-
-def child_environment() -> dict[str, str]:
-    """The environment of a ``python -m contwrench_ros...`` child (run with ``cwd=PACKAGE_ROOT``)."""
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (PACKAGE_ROOT, env.get("PYTHONPATH")) if p)
-    env["OPENBLAS_NUM_THREADS"] = env["OMP_NUM_THREADS"] = "1"
-    return env
-
-
-def write_json_line(stream, message: dict) -> None:
-    """``message`` as one JSON line on the binary ``stream``, flushed."""
-    import json
-
-    stream.write(json.dumps(message).encode() + b"\n")
-    stream.flush()
 
 
 def _function_name(func: RowFunction) -> str:

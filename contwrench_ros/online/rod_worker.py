@@ -3,13 +3,14 @@
 One rod estimate (shooting on the tendon-lumped Cosserat rod, compiled,
 warm-started from the previous sample) takes a few milliseconds: too long
 for the 1 kHz input loop of the estimator, and numba holds the GIL while it
-integrates. :class:`RodWorker` therefore runs it in a child process,
-``python -m contwrench_ros.online.rod_worker``, started by the node, and keeps at
-most one sample in flight: the node offers a sample when the worker is idle
-and ``1 / rate`` has passed since the last offer, and reads the result when
-it comes. What crosses the pipe is JSON lines of plain numbers (the robot
-as ``robot_to_dict``, then one job and one answer per line), as in
-:mod:`contwrench_ros.core.parallel`.
+integrates. :class:`RodWorker` therefore runs it in a child process started
+by the node, the package's one kind of child
+(:class:`contwrench_ros.core.pool.ChildPool`, a spawned
+``concurrent.futures`` pool of one process), and keeps at most one sample in
+flight: the node offers a sample when the worker is idle and ``1 / rate``
+has passed since the last offer, and reads the result when it comes. The
+child keeps the robot, the options and the warm start of the previous
+sample between tasks; a task's arguments and answer are plain numbers.
 
 The answer to a job is the rod's wrench of that sample (``ok``) or the
 reason it has none (not converged, implausible, rejected input). A failed
@@ -22,22 +23,17 @@ publishes what this returns.
 """
 from __future__ import annotations
 
-import json
+import concurrent.futures as cf
 import math
-import os
-import select
-import signal
-import subprocess
-import sys
 import time
 from dataclasses import dataclass
-from typing import IO, Sequence
+from typing import Sequence
 
 import numpy as np
 
-from contwrench_ros.models import get_model
-from contwrench_ros.core.parallel import PACKAGE_ROOT, child_environment, write_json_line
+from contwrench_ros.core.pool import ChildPool
 from contwrench_ros.core.robot import Robot, robot_from_dict, robot_to_dict
+from contwrench_ros.models import get_model
 
 __all__ = ["ONLINE_STEPS", "ROD_MODEL", "RodResult", "RodWorker", "RodWorkerError", "correction"]
 
@@ -87,21 +83,20 @@ class RodWorker:
                      "tool_offset": None if tool_offset is None else [float(v) for v in tool_offset],
                      "rcond": float(rcond), "max_force": float(max_force), "max_torque": float(max_torque),
                      "steps": int(steps)}
-        self.proc: subprocess.Popen | None = None
+        self.proc: ChildPool | None = None  # the pool of the one child process
         self.ready = False
         self.start_s: float | None = None  # start-up (imports, compile, warm-up) as the worker measured it
-        self._in_flight: tuple[int, np.ndarray, int] | None = None  # (stamp, W_cc, offered wall ns)
-        self._buffer = b""
+        self._ready: cf.Future | None = None
+        self._in_flight: tuple[int, np.ndarray, int, cf.Future] | None = None  # (stamp, W_cc, offered ns, job)
+        self._dead: str | None = None
 
     # ------------------------------------------------------------------ parent side
     def start(self) -> None:
         """Start the worker (returns at once; :attr:`ready` once it has compiled and warmed up)."""
         try:
-            self.proc = subprocess.Popen(
-                [sys.executable, "-m", __name__], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                env=child_environment(), cwd=PACKAGE_ROOT, start_new_session=True)  # its own group: a terminal's SIGINT is ours
-            self._write(self.spec)
-        except OSError as exc:
+            self.proc = ChildPool(1, retries=0, initializer=_start, initargs=(self.spec,))
+            self._ready = self.proc.submit(_warm_up)
+        except (OSError, RuntimeError) as exc:
             raise RodWorkerError(f"could not start the rod worker: {exc}") from exc
 
     @property
@@ -111,76 +106,57 @@ class RodWorker:
 
     @property
     def alive(self) -> bool:
-        return self.proc is not None and self.proc.poll() is None
+        return self.proc is not None and self._dead is None and not self.proc.broken
 
     def offer(self, stamp: int, psi: np.ndarray, tau: np.ndarray, cc_wrench: np.ndarray) -> bool:
         """Send one sample if the worker is ready and idle; False if it was not taken."""
         if not self.ready or self.busy or not self.alive:
             return False
-        self._in_flight = (int(stamp), np.array(cc_wrench, float), time.time_ns())
+        job = {"stamp": int(stamp), "psi": np.asarray(psi, float).tolist(), "tau": np.asarray(tau, float).tolist()}
         try:
-            self._write({"stamp": int(stamp), "psi": np.asarray(psi, float).tolist(),
-                         "tau": np.asarray(tau, float).tolist()})
-        except OSError as exc:
-            self._in_flight = None
+            future = self.proc.submit(_solve, job)
+        except RuntimeError as exc:
             raise RodWorkerError(f"the rod worker stopped taking samples: {exc}") from exc
+        self._in_flight = (int(stamp), np.array(cc_wrench, float), time.time_ns(), future)
         return True
 
     def poll(self, timeout: float) -> RodResult | None:
         """The answer to the sample in flight, if it comes within ``timeout`` s (else None).
 
-        Also takes the worker's ready line. Raises :class:`RodWorkerError` when
-        the worker has exited.
+        Also takes the worker's ready answer. Raises :class:`RodWorkerError`
+        when the worker has exited.
         """
-        line = self._read_line(timeout)
-        if line is None:
+        if self.proc is None:
+            raise RodWorkerError("the rod worker is not running")
+        waiting = self._ready if not self.ready else (self._in_flight[3] if self._in_flight else None)
+        if waiting is None:
+            if not self.alive:
+                raise RodWorkerError(f"the rod worker exited ({self._dead or 'its process died'})")
+            time.sleep(min(timeout, 0.05))
             return None
-        message = json.loads(line)
-        if "ready" in message:
-            self.ready, self.start_s = True, float(message["ready"])
+        done, _ = cf.wait([waiting], timeout=timeout)
+        if not done:
             return None
-        if "error" in message:
-            raise RodWorkerError(f"rod worker: {message['error']}")
-        stamp, cc, offered = self._in_flight or (int(message["stamp"]), np.zeros(6), time.time_ns())
+        try:
+            answer = waiting.result()
+        except Exception as exc:  # noqa: BLE001 - the child died or failed: the node counts it
+            self._dead = f"{type(exc).__name__}: {exc}"
+            self._in_flight = None
+            raise RodWorkerError(f"the rod worker exited ({self._dead})") from None
+        if not self.ready:
+            self.ready, self.start_s = True, float(answer)
+            return None
+        stamp, cc, offered, _ = self._in_flight
         self._in_flight = None
-        wrench = np.array(message["wrench"], float)
-        return RodResult(stamp=int(message["stamp"]), ok=bool(message["ok"]), wrench=wrench,
-                         cc_wrench=cc, reason=str(message["reason"]), solve_s=float(message["solve_s"]),
+        return RodResult(stamp=int(answer["stamp"]), ok=bool(answer["ok"]), wrench=np.array(answer["wrench"], float),
+                         cc_wrench=cc, reason=str(answer["reason"]), solve_s=float(answer["solve_s"]),
                          offered_wall_ns=offered)
 
     def stop(self, timeout: float = 2.0) -> None:
-        """End the worker (closing its input ends it; killed if it does not go)."""
-        proc, self.proc = self.proc, None
-        if proc is None:
-            return
-        try:
-            proc.stdin.close()
-            proc.wait(timeout)
-        except (OSError, subprocess.TimeoutExpired):
-            proc.kill()
-            proc.wait()
-        finally:
-            proc.stdout.close()
-
-    def _write(self, message: dict) -> None:
-        write_json_line(self.proc.stdin, message)
-
-    def _read_line(self, timeout: float) -> bytes | None:
-        if self.proc is None:
-            raise RodWorkerError("the rod worker is not running")
-        while b"\n" not in self._buffer:
-            fd = self.proc.stdout.fileno()
-            readable, _, _ = select.select([fd], [], [], timeout)
-            if not readable:
-                return None
-            chunk = os.read(fd, 65536)
-            if not chunk:
-                code = self.proc.poll()
-                raise RodWorkerError(f"the rod worker exited (code {code})")
-            self._buffer += chunk
-            timeout = 0.0
-        line, _, self._buffer = self._buffer.partition(b"\n")
-        return line
+        """End the worker (a sample in flight is dropped)."""
+        pool, self.proc = self.proc, None
+        if pool is not None:
+            pool.shutdown(cancel=True)
 
 
 # ---------------------------------------------------------------------- worker side
@@ -209,34 +185,26 @@ def _answer(model, robot: Robot, spec: dict, job: dict, warm):
     return answer, (est if ok else None)  # a failed sample: the next starts cold
 
 
-def _serve(stdin: IO[bytes], stdout: IO[bytes]) -> None:
-    started = time.perf_counter()
-    spec = json.loads(stdin.readline())
-    robot = robot_from_dict(spec["robot"], source="robot sent to the rod worker")
-    model = get_model(ROD_MODEL)
-    n = robot.n_segments
-    # warm-up: compile (or load from numba's cache) the fast path on a bent, unloaded pose
-    warm_psi = np.tile([1.2, 0.3], n)
+_state: dict = {}  # the child's robot, options, model and warm start
+
+
+def _start(spec: dict) -> None:
+    """The child's initializer: the robot and the options of every job."""
+    _state.update(started=time.perf_counter(), spec=spec, model=get_model(ROD_MODEL), warm=None,
+                  robot=robot_from_dict(spec["robot"], source="robot sent to the rod worker"))
+
+
+def _warm_up() -> float:
+    """Compile (or load from numba's cache) the fast path on a bent, unloaded pose; the start-up in s."""
+    robot = _state["robot"]
+    warm_psi = np.tile([1.2, 0.3], robot.n_segments)
     warm_tau = get_model("constant_curvature").joint_forces_for_wrench(robot, warm_psi, np.zeros(6))
-    _answer(model, robot, spec, {"stamp": 0, "psi": warm_psi.tolist(),
-                                 "tau": np.asarray(warm_tau, float).reshape(-1).tolist()}, None)
-    write_json_line(stdout, {"ready": time.perf_counter() - started})
-    warm = None
-    for line in stdin:
-        answer, warm = _answer(model, robot, spec, json.loads(line), warm)
-        write_json_line(stdout, answer)
+    _answer(_state["model"], robot, _state["spec"], {"stamp": 0, "psi": warm_psi.tolist(),
+                                                    "tau": np.asarray(warm_tau, float).reshape(-1).tolist()}, None)
+    return time.perf_counter() - _state["started"]
 
 
-def _main() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent ends it by closing its input
-    out = os.fdopen(os.dup(1), "wb")
-    os.dup2(2, 1)  # anything printed goes to stderr, not into the answers
-    try:
-        _serve(sys.stdin.buffer, out)
-    except Exception as exc:  # noqa: BLE001 - said to the parent, which counts it
-        write_json_line(out, {"error": f"{type(exc).__name__}: {exc}"})
-        raise SystemExit(1) from None
-
-
-if __name__ == "__main__":
-    _main()
+def _solve(job: dict) -> dict:
+    """One sample in the child, warm-started from the previous one that succeeded."""
+    answer, _state["warm"] = _answer(_state["model"], _state["robot"], _state["spec"], job, _state["warm"])
+    return answer
