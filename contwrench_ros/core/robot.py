@@ -121,7 +121,9 @@ class Robot:
 
     ``gravity`` is the gravity vector in {b1} [m/s^2] (zeros: ignored).
     ``load_cell_offsets`` (3n values, N) are subtracted from measured joint
-    forces before estimation.  ``nested_backbone_energy`` adds the bending
+    forces before estimation and ``load_cell_gains`` (3n values, default 1)
+    then multiply them: ``tau = gains (tau_measured - offsets)``
+    (:meth:`corrected_joint_forces`; calibration writes both).  ``nested_backbone_energy`` adds the bending
     energy of distal segments' secondary backbones inside proximal segments
     (the paper's (14) leaves it out; default False).  ``model`` names the
     mechanics model that reads this description (``contwrench_ros.models.MODELS``).
@@ -134,6 +136,7 @@ class Robot:
     nested_backbone_energy: bool = False
     model: str = "constant_curvature"
     poisson_ratio: float = 0.3
+    load_cell_gains: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "segments", tuple(self.segments))
@@ -146,7 +149,17 @@ class Robot:
             )
         offsets.setflags(write=False)
         object.__setattr__(self, "load_cell_offsets", offsets)
-        object.__setattr__(self, "_has_offsets", bool(np.any(offsets != 0.0)))
+        gains = self.load_cell_gains
+        gains = np.ones(3 * len(self.segments)) if gains is None else np.array(gains, float)
+        if gains.shape != (3 * len(self.segments),):
+            raise RobotDescriptionError(
+                f"load_cell_gains: expected {3 * len(self.segments)} values, got {gains.size}")
+        if not (np.isfinite(gains).all() and (gains > 0.0).all()):
+            raise RobotDescriptionError(f"load_cell_gains: must be finite and > 0, got {gains.tolist()}")
+        gains.setflags(write=False)
+        object.__setattr__(self, "load_cell_gains", gains)
+        object.__setattr__(self, "_has_gains", bool(np.any(gains != 1.0)))
+        object.__setattr__(self, "_has_offsets", bool(np.any(offsets != 0.0)) or self._has_gains)
         self._cache_arrays()
 
     # Arrays used by the vectorized kinematics and statics (one entry per segment).
@@ -200,8 +213,15 @@ class Robot:
 
     @property
     def has_load_cell_offsets(self) -> bool:
-        """True when some load-cell offset is nonzero."""
+        """True when the load cells need a correction (an offset nonzero or a gain not 1)."""
         return self._has_offsets
+
+    def corrected_joint_forces(self, tau: np.ndarray) -> np.ndarray:
+        """``gains (tau - offsets)`` of measured joint forces (.., 3n) [N]; tau itself when there is none."""
+        if not self._has_offsets:
+            return tau
+        out = np.asarray(tau, float) - self.load_cell_offsets
+        return out * self.load_cell_gains if self._has_gains else out
 
     @property
     def has_gravity(self) -> bool:
@@ -237,6 +257,7 @@ class Robot:
 _TOP_KEYS = {
     "name", "backbone_radius", "youngs_modulus", "gravity", "segments",
     "load_cell_offsets", "nested_backbone_energy", "description", "model", "poisson_ratio",
+    "load_cell_gains",
 }
 _SEGMENT_KEYS = {
     "length", "primary", "secondary", "mass_per_length", "kappa", "theta_c",
@@ -384,7 +405,12 @@ def _robot_from_dict(spec: Any) -> Robot:
     nu = _number(spec.get("poisson_ratio", 0.3), "poisson_ratio")
     if not -1.0 < nu < 0.5:
         raise RobotDescriptionError(f"poisson_ratio: must lie within (-1, 0.5), got {nu}")
-    return Robot(name, tuple(segments), gravity, offsets, nested, _model_name(spec.get("model")), nu)
+    gains = None
+    if "load_cell_gains" in spec:
+        gains = _vector(spec["load_cell_gains"], "load_cell_gains", 3 * len(segments))
+        if (gains <= 0.0).any():
+            raise RobotDescriptionError(f"load_cell_gains: every gain must be > 0, got {gains.tolist()}")
+    return Robot(name, tuple(segments), gravity, offsets, nested, _model_name(spec.get("model")), nu, gains)
 
 
 def _model_name(value: Any) -> str:
@@ -450,6 +476,8 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
         out["poisson_ratio"] = robot.poisson_ratio
     if np.any(robot.load_cell_offsets != 0.0):
         out["load_cell_offsets"] = [float(v) for v in robot.load_cell_offsets]
+    if np.any(robot.load_cell_gains != 1.0):
+        out["load_cell_gains"] = [float(v) for v in robot.load_cell_gains]
     return out
 
 

@@ -240,7 +240,7 @@ def _configuration_map_square(mech: Model, robot: Robot, psi, tau, W, X, tool_of
 
 
 def _corrected(robot: Robot, tau: np.ndarray, subtract_offsets: bool) -> np.ndarray:
-    return tau - robot.load_cell_offsets if subtract_offsets and robot.has_load_cell_offsets else tau
+    return robot.corrected_joint_forces(tau) if subtract_offsets else tau
 
 
 def _not_differentiable(ok: bool) -> str:

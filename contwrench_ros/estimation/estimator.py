@@ -258,8 +258,8 @@ def _estimate_flat(flat, tau_flat, mech: Model, robot, prior, options, tool_offs
     if not valid.all():  # evaluate rejected rows at a harmless pose, zero them afterwards
         flat = np.where(valid[:, None], flat, np.tile([np.pi / 4, 0.0], robot.n_segments))
         tau_flat = np.where(valid[:, None], tau_flat, 0.0)
-    if subtract_offsets and robot.has_load_cell_offsets:
-        tau_flat = tau_flat - robot.load_cell_offsets
+    if subtract_offsets:
+        tau_flat = robot.corrected_joint_forces(tau_flat)
     W, chi, rank, cond, residual, observable = _solve_general(mech, flat, tau_flat, robot, prior, options,
                                                               tool_offset, rcond)
     unobservable = valid & ~observable

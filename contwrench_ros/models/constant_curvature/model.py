@@ -180,7 +180,7 @@ class ConstantCurvature(Model):
         if reason:
             return reason, None
         if subtract_offsets and robot.has_load_cell_offsets:
-            tau = [v - o for v, o in zip(tau, robot.load_cell_offsets.tolist())]
+            tau = robot.corrected_joint_forces(np.asarray(tau, float)).tolist()
         return "", _estimate_single(psi, tau, robot, tool_offset, rcond)
 
     def check_one(self, psi: list, tau: list) -> str:

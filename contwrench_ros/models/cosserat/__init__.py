@@ -282,8 +282,14 @@ class CosseratModel(Model):
     def estimate(self, robot: Robot, psi, tau, prior: str = "min_norm", direction: Sequence[float] | None = None,
                  tool_offset: Sequence[float] | None = None, rcond: float = 1e-6, warm_start=None, *,
                  subtract_offsets: bool = True, steps: int = DEFAULT_STEPS, stream: bool = True,
-                 prior_options=None, parallel: bool = True) -> WrenchEstimate:
+                 prior_options=None, parallel: bool = True, joint_values=None) -> WrenchEstimate:
         """Tip wrench W (.., 6) with which the rod under tau (.., 3n) has psi (.., 2n).
+
+        ``joint_values`` q (.., 3n): estimate from (q, tau) instead (no
+        tracker; ``psi`` is not used and may be None): W with which the rod
+        under tau has the joint values q (``residual`` in m).  tau is
+        corrected by the description's load-cell offsets and gains first
+        (:meth:`~contwrench_ros.core.robot.Robot.corrected_joint_forces`).
 
         With ``stream`` (default) the batch is a time series: it is cut into
         up to BLOCK_SIZE chunks solved side by side, each sample warm-started
@@ -310,22 +316,24 @@ class CosseratModel(Model):
             tool_offset = np.asarray(tool_offset, float).reshape(3)
             if not np.isfinite(tool_offset).all():
                 raise ValueError("tool_offset: must be finite")
-        psi_f, shape = _batch(psi, robot.n_config, "psi")
+        from_q = joint_values is not None
+        psi_f, shape = _batch(joint_values if from_q else psi, robot.n_joints if from_q else robot.n_config,
+                              "q" if from_q else "psi")
         tau_f, _ = _batch(tau, robot.n_joints, "tau", shape)
-        if subtract_offsets and robot.has_load_cell_offsets:
-            tau_f = tau_f - robot.load_cell_offsets
+        if subtract_offsets:
+            tau_f = robot.corrected_joint_forces(tau_f)
         N = psi_f.shape[0]
         if parallel and warm_start is None and N >= PARALLEL_ROWS:
             return self._estimate_in_helpers(robot, psi_f, tau_f, shape, prior, u, tool_offset, rcond,
-                                             steps, stream)
+                                             steps, stream, from_q)
         sec = rod_sections(robot)
         base0 = _warm_base(warm_start, N)
         fields = {"wrench": np.zeros((N, 6)), "chi": np.zeros(N), "rank": np.zeros(N, np.int64),
                   "cond": np.full(N, 1e16), "residual": np.zeros(N), "valid": np.zeros(N, bool),
                   "reason": np.full(N, "", dtype=object), "base": np.zeros((N, 6))}
         finite = np.isfinite(psi_f).all(axis=1) & np.isfinite(tau_f).all(axis=1)
-        fields["reason"][~finite] = "input: psi or tau is not finite"
-        bent = np.abs(np.pi / 2 - psi_f[:, 0::2]).max(axis=1) if N else np.zeros(0)
+        fields["reason"][~finite] = "input: q or tau is not finite" if from_q else "input: psi or tau is not finite"
+        bent = np.abs(np.pi / 2 - psi_f[:, 0::2]).max(axis=1) if N and not from_q else np.zeros(N)
         wild = finite & (bent > np.pi)
         fields["reason"][wild] = "input: a bending angle beyond pi"
         rows = np.flatnonzero(finite & ~wild)
@@ -334,7 +342,7 @@ class CosseratModel(Model):
         else:
             schedule = ((rows[i:i + BLOCK_SIZE], None) for i in range(0, rows.size, BLOCK_SIZE))
 
-        n2 = 2 * robot.n_segments
+        n2 = psi_f.shape[1]  # measured values: 2n tilts, or 3n joint values
         lin = [np.zeros((N, n2, 6)), np.zeros((N, 6, 6)), np.zeros((N, n2, 6)), np.zeros((N, 6, 6))]
         lin_given = _warm_sensitivity(warm_start, N, n2)
         lin_from = [None]  # rows whose sensitivities the current step's warm rows reuse
@@ -346,6 +354,9 @@ class CosseratModel(Model):
                     lin0 = tuple(a[rows_] for a in lin_given)
                 elif lin_from[0] is not None:
                     lin0 = tuple(a[lin_from[0]] for a in lin)
+            if from_q:
+                return solve_inverse(sec, robot, None, tau_f[rows_], prior, u, tool_offset, rcond, b0, steps,
+                                     lin0=lin0, joint_values=psi_f[rows_])
             return solve_inverse(sec, robot, psi_f[rows_], tau_f[rows_], prior, u, tool_offset, rcond, b0, steps,
                                  lin0=lin0)
 
@@ -375,10 +386,10 @@ class CosseratModel(Model):
 
 
     def _estimate_in_helpers(self, robot, psi_f, tau_f, shape, prior, u, tool_offset, rcond, steps,
-                             stream) -> WrenchEstimate:
+                             stream, from_q=False) -> WrenchEstimate:
         """A large batch split between helper processes (:func:`_estimate_rows` on each share)."""
         out, why = parallel.map_rows(_estimate_rows, (psi_f, tau_f), _ROW_OUTPUTS,
-                                     (robot, prior, u, tool_offset, rcond, steps, stream),
+                                     (robot, prior, u, tool_offset, rcond, steps, stream, from_q),
                                      min_rows=PARALLEL_ROWS, wait=HELPER_WAIT)
         N = psi_f.shape[0]
         reason = np.full(N, "", dtype=object)
@@ -393,11 +404,13 @@ class CosseratModel(Model):
 
 
 def _estimate_rows(psi: np.ndarray, tau: np.ndarray, robot: Robot, prior: str, direction, tool_offset,
-                   rcond: float, steps: int, stream: bool):
-    """One share of a large batch, for :func:`~contwrench_ros.core.parallel.map_rows` (offsets already off)."""
-    est = CosseratModel().estimate(robot, psi, tau, prior=prior, direction=direction, tool_offset=tool_offset,
-                                   rcond=float(rcond), subtract_offsets=False, steps=int(steps),
-                                   stream=bool(stream), parallel=False)
+                   rcond: float, steps: int, stream: bool, from_q: bool = False):
+    """One share of a large batch, for :func:`~contwrench_ros.core.parallel.map_rows` (offsets already off;
+    ``psi`` holds q with ``from_q``)."""
+    est = CosseratModel().estimate(robot, None if from_q else psi, tau, prior=prior, direction=direction,
+                                   tool_offset=tool_offset, rcond=float(rcond), subtract_offsets=False,
+                                   steps=int(steps), stream=bool(stream), parallel=False,
+                                   joint_values=psi if from_q else None)
     out = np.column_stack([est.wrench, est.chi, est.rank, est.cond, est.residual, est.valid,
                            est.base_wrench])
     why = {int(j): str(est.reason[j]) for j in np.flatnonzero(~est.valid)}

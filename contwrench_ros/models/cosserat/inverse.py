@@ -19,6 +19,16 @@ twist, other wrenches can give the same end-disk tilts.  A final pass with
 3n tau columns gives ``dW/dtau`` at fixed psi, whose
 Frobenius norm is the chi analogue (23).  ``cond`` is the 2-norm condition of
 ``dw/dW`` about the reference point (1e16 when it has rank < 6, as for n < 3).
+
+From joint values (``joint_values`` q, 3n, instead of psi; issue 27): the
+measurement w is the rod's q (backbone path-length changes, cosserat.md)
+instead of the tilts, everything else the same: with the joints held the load
+shows in tau and q, and the least squares of the 3n q rows (n = 3: 9 rows, 6
+unknowns, Levenberg-Marquardt) gives W; chi is ``|dW/dtau|_F`` at fixed q.
+The q rows are not convex in W: from the unloaded start a few poses in ten
+(bends near 60 degrees, loads of 0.3-0.4 N) stop in a local minimum a few
+um of q from the data (staging the target, as HOMOTOPY does for psi, does
+not avoid it); these are the tail of the error figures.
 """
 from __future__ import annotations
 
@@ -38,6 +48,7 @@ LM_START = 1e-2   # initial Levenberg-Marquardt damping (relative to the diagona
 HOMOTOPY: tuple = ()  # optional intermediate fractions of the configuration change of a cold estimate
 STEP_TOL = 1e-10  # scaled wrench step (N; moments divided by the length)
 RESIDUAL_LIMIT = 0.05  # rad: a fit worse than this is no estimate
+Q_RESIDUAL_LIMIT = 1e-3  # m: the same from joint values (1 mm of backbone length left unexplained)
 MAX_STEP = 0.25   # largest scaled wrench step of one iteration (psi hardly sees the axial force)
 
 
@@ -77,18 +88,18 @@ def _tilts(rotations: np.ndarray) -> np.ndarray:
     return tilt_from_rotations(relative_rotations(rotations))
 
 
-def _nominal(W, rotations, target, tool_offset, prior, direction) -> dict:
-    """The nominal part of the state: W, tilts, prior map P, residual r and cost."""
-    tilt = _tilts(rotations[:, None])[:, 0]
+def _nominal(W, rotations, target, tool_offset, prior, direction, q=None) -> dict:
+    """The nominal part of the state: W, the measured values (tilts, or q when given), P, residual r, cost."""
+    tilt = _tilts(rotations[:, None])[:, 0] if q is None else q
     T = _reference_map(rotations[:, -1], tool_offset)
     r = target - tilt
     return {"W": W, "R": rotations, "tilt": tilt, "T": T, "P": _prior_map(T, prior, direction), "r": r,
             "cost": np.sum(r * r, axis=1)}
 
 
-def _linearize(ps, s) -> dict:
-    """Sensitivities of a Jacobian pass: dW/db, dw/db, S = dw/dW and db/dW."""
-    tilt = _tilts(ps.rotations)
+def _linearize(ps, s, use_q: bool = False) -> dict:
+    """Sensitivities of a Jacobian pass: dW/db, dw/db, S = dw/dW and db/dW (w: tilts, or q with ``use_q``)."""
+    tilt = ps.q if use_q else _tilts(ps.rotations)
     dW_db = base_columns(ps.wrench, ps.h)
     ok = np.abs(np.linalg.det(dW_db * s[None, :, None] / s[None, None, :])) > 1e-300
     db_dW = np.linalg.inv(np.where(ok[:, None, None], dW_db, np.eye(6)))
@@ -96,9 +107,10 @@ def _linearize(ps, s) -> dict:
     return {"S": dw_db @ db_dW, "db_dW": db_dW, "dw_db": dw_db, "dW_db": dW_db}
 
 
-def _full(ps, target, tool_offset, prior, direction, s) -> dict:
-    state = _nominal(ps.wrench[:, 0], ps.rotations[:, 0], target, tool_offset, prior, direction)
-    state.update(_linearize(ps, s))
+def _full(ps, target, tool_offset, prior, direction, s, use_q: bool = False) -> dict:
+    state = _nominal(ps.wrench[:, 0], ps.rotations[:, 0], target, tool_offset, prior, direction,
+                     ps.q[:, 0] if use_q else None)
+    state.update(_linearize(ps, s, use_q))
     return state
 
 
@@ -114,23 +126,30 @@ CHORD_CONTRACTION = 0.1  # keep S while a step cuts the tilt residual norm at le
 def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, prior: str = "min_norm",
                   direction=None, tool_offset=None, rcond: float = 1e-6, base0: np.ndarray | None = None,
                   steps: int = DEFAULT_STEPS, max_iterations: int = MAX_ITERATIONS, *,
-                  tilt_target: np.ndarray | None = None, final: bool = True, lin0: tuple | None = None):
+                  tilt_target: np.ndarray | None = None, final: bool = True, lin0: tuple | None = None,
+                  joint_values: np.ndarray | None = None):
     """N samples at once; returns (W_ref, chi, rank, cond, residual, converged, reason, base) + LIN_KEYS arrays.
+
+    ``joint_values`` (N, 3n): fit the rod's q to them instead of the tilts of
+    ``psi`` (which is then not used and may be None); ``residual`` is then in m.
 
     ``lin0``: the LIN_KEYS sensitivities of a previous solution near ``base0``
     (a stream); the first pass then integrates no Jacobian columns.  The
     sensitivities returned are those at the solution (for the next sample).
     """
-    N = psi.shape[0]
+    N = tau.shape[0]
     s = scales(sec)
-    target = tilt_from_psi(psi) if tilt_target is None else tilt_target
+    use_q = joint_values is not None
+    target = np.asarray(joint_values, float) if use_q else (tilt_from_psi(psi) if tilt_target is None
+                                                            else tilt_target)
     warm = base0
     if base0 is None:  # cold: from the unloaded rod (optionally in stages of the configuration change)
         zero = solve_base(sec, tau, np.zeros((N, 6)), None, steps)
         b = np.where(zero.converged[:, None], zero.base, straight_guess(sec, tau, np.zeros((N, 6))))
-        w0 = tilt_from_rotations(relative_rotations(zero.shot.disk_rotations))
-        w0 = np.where(zero.converged[:, None], w0, target)
-        for frac in HOMOTOPY:
+        if HOMOTOPY and not use_q:
+            w0 = tilt_from_rotations(relative_rotations(zero.shot.disk_rotations))
+            w0 = np.where(zero.converged[:, None], w0, target)
+        for frac in () if use_q else HOMOTOPY:
             part = solve_inverse(sec, robot, psi, tau, prior, direction, tool_offset, rcond, b, steps,
                                  max_iterations, tilt_target=w0 + frac * (target - w0), final=False)
             b = np.where(part[5][:, None], part[7], b)
@@ -140,19 +159,19 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     failed = np.zeros(N, bool)
     reason = np.full(N, "", dtype=object)
     k = {"min_norm": 6, "force": 3, "direction": 1}[prior]
-    damped = k <= 2 * sec.n   # LM where the prior leaves no free direction; else min-norm Gauss-Newton
+    damped = k <= target.shape[1]   # LM where the prior leaves no free direction; else min-norm Gauss-Newton
     lam = np.full(N, (LM_START if warm is None else 1e-7) if damped else 0.0)  # warm: plain Gauss-Newton
     shrink = np.ones(N)
     if lin0 is not None and base0 is not None:  # a stream: S of the previous solution, chord steps from it
         sh = nominal_pass(sec, tau, b, steps)
         ok0 = sh.ok
-        cur = _nominal(sh.wrench, sh.disk_rotations, target, tool_offset, prior, direction)
+        cur = _nominal(sh.wrench, sh.disk_rotations, target, tool_offset, prior, direction, sh.q if use_q else None)
         cur.update({key: np.array(val, float) for key, val in zip(LIN_KEYS, lin0)})
         fresh = np.zeros(N, bool)
     else:
         ps = jacobian_pass(sec, tau, b, steps)
         ok0 = ps.ok
-        cur = _full(ps, target, tool_offset, prior, direction, s)
+        cur = _full(ps, target, tool_offset, prior, direction, s, use_q)
         fresh = np.ones(N, bool)  # S computed at the current b (else: kept from a point before, chord steps)
     if not ok0.all():
         failed[~ok0] = True
@@ -186,7 +205,8 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
             break
         trial = b[act] + np.einsum("kij,kj->ki", db_dW[~small], dW)
         tp = nominal_pass(sec, tau[act], trial, steps)  # a trial needs no Jacobian columns
-        new = _nominal(tp.wrench, tp.disk_rotations, target[act], tool_offset, prior, direction)
+        new = _nominal(tp.wrench, tp.disk_rotations, target[act], tool_offset, prior, direction,
+                       tp.q if use_q else None)
         old_cost = cur["cost"][act]
         better = tp.ok & (new["cost"] <= old_cost * (1.0 + 1e-12) + 1e-30) if damped else tp.ok
         idx = act[better]
@@ -216,16 +236,17 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
         if renew.size:
             jp = jacobian_pass(sec, tau[renew], b[renew], steps)
             fine = jp.ok
-            _put_rows(cur, renew[fine], _linearize(jp, s), fine)
+            _put_rows(cur, renew[fine], _linearize(jp, s, use_q), fine)
             fresh[renew[fine]] = True
             failed[renew[~fine]] = True
             reason[renew[~fine]] = "load beyond range: the rod leaves the model's range (strain or bending too large)"
     failed |= ~converged
-    limit = np.sqrt(np.maximum(cur["cost"], 0.0)) > RESIDUAL_LIMIT
+    limit_value, unit = (Q_RESIDUAL_LIMIT, "m of joint values") if use_q else (RESIDUAL_LIMIT, "rad")
+    limit = np.sqrt(np.maximum(cur["cost"], 0.0)) > limit_value
     bad_fit = converged & limit
     converged &= ~limit
     failed |= bad_fit
-    reason[bad_fit] = f"no convergence: the configuration residual stays above {RESIDUAL_LIMIT} rad"
+    reason[bad_fit] = f"no convergence: the configuration residual stays above {limit_value} {unit}"
     reason[failed & (reason == "")] = "no convergence: the configuration residual did not settle"
     if not final:
         return (None, None, None, None, None, converged, reason, b) + tuple(cur[key] for key in LIN_KEYS)
@@ -241,11 +262,20 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
         # so before it), and the 3n tau columns differenced against the nominal at b
         # at b: W and the tilts of the nominal pass, then in one pass the 6 base columns (S at the solution,
         # for cond and chi) and the 3n tau columns (chi), differenced against that nominal pass
-        bp, Wt, Rt, tok, htau = sensitivity_pass(sec, tau[good], b[good], steps, cur["W"][good], cur["R"][good])
-        _put_rows(cur, good, _linearize(bp, s))
+        if use_q:  # the q columns: a full pass with the 3n tau columns
+            jp = jacobian_pass(sec, tau[good], b[good], steps, extra_tau=True)
+            bp = jp._replace(wrench=jp.wrench[:, :7], positions=jp.positions[:, :7],
+                             rotations=jp.rotations[:, :7], q=jp.q[:, :7])
+            Wt, tilt_t, tok, htau = jp.wrench[:, 7:], jp.q[:, 7:], jp.ok, jp.htau
+            _put_rows(cur, good, _nominal(jp.wrench[:, 0], jp.rotations[:, 0], target[good], tool_offset, prior,
+                                          direction, jp.q[:, 0]))
+        else:
+            bp, Wt, Rt, tok, htau = sensitivity_pass(sec, tau[good], b[good], steps, cur["W"][good],
+                                                     cur["R"][good])
+            tilt_t = _tilts(Rt.reshape((-1,) + Rt.shape[2:])).reshape(Rt.shape[:2] + (-1,))
+        _put_rows(cur, good, _linearize(bp, s, use_q))
         W, tilt = cur["W"][good], cur["tilt"][good]
         dw_db, dW_db, db_dW, S = (cur[key][good] for key in ("dw_db", "dW_db", "db_dW", "S"))
-        tilt_t = _tilts(Rt.reshape((-1,) + Rt.shape[2:])).reshape(Rt.shape[:2] + (-1,))
         with np.errstate(invalid="ignore", over="ignore"):
             dW_dt = np.moveaxis((Wt - W[:, None]) / htau[:, None, None], 1, -1)
             dw_dt = np.moveaxis((tilt_t - tilt[:, None]) / htau[:, None, None], 1, -1)

@@ -1,0 +1,252 @@
+"""Lab-like recordings made by the Cosserat rod (issue 27; simulation floor).
+
+The truth is the rod of :mod:`contwrench_ros.models.cosserat`, integrated at
+``truth_steps`` RK4 steps per segment (twice the estimator's default), with
+what a real robot has and the description does not (:class:`RodLabEffects`;
+every effect can be switched off alone):
+
+* a modulus factor per segment, secret to the estimator (uniform in
+  ``1 +- modulus_spread``), on every backbone of that segment: it changes the
+  lumped section of that segment and of every proximal one it crosses;
+* the truth's Poisson ratio ``poisson_ratio`` (NiTi: about 0.33, the
+  description's default is 0.3), so the torsional stiffness differs from
+  the bending stiffness's ratio: a bending scale alone cannot absorb it;
+* load cells with a bias (Gaussian, ``bias_std``) and a gain error
+  (Gaussian, ``gain_std``): ``tau_measured = tau / gain + bias + noise``, so
+  the correction the description carries is ``load_cell_offsets = bias``,
+  ``load_cell_gains = gain`` (``tau = gains (tau_measured - offsets)``);
+* a tracker with ``tracker_std`` (rad) of rotation noise on each end disk
+  (psi from the noisy frames), and encoders with ``encoder_std`` (m) on q;
+* held joints: a pose is set by joint forces tau_0 at zero load (its q_0);
+  under a load the actuators hold q_0 and tau changes (solved so that the
+  loaded rod has q = q_0 to 1e-10 m).
+
+Unloaded sweeps are for calibration; loaded poses (a force of 0.05-0.45 N
+in a random direction and a moment up to 3 mN m on the end disk) are held
+out.  Each pose is held for ``samples_per_pose`` samples with fresh noise.
+The data are the rod's, not the constant-curvature model's: say so with
+every figure made from them.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Sequence
+
+import numpy as np
+
+from contwrench_ros.core.robot import Robot, RodSection
+from contwrench_ros.models.cosserat import MODEL, section_table
+from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS
+from contwrench_ros.models.cosserat.outputs import psi_from_rotations, relative_rotations
+from contwrench_ros.sim.simulation import ScenarioSamples
+
+__all__ = ["RodLabEffects", "RodLoadCells", "rod_lab_truth", "rod_lab_recording", "EFFECT_NAMES"]
+
+EFFECT_NAMES = ("modulus", "torsion", "bias", "gain", "tracker", "encoder", "load_cell_noise")
+HOLD_TOL = 1e-10   # m: the loaded rod's q equals the held q_0 to this
+HOLD_ITERATIONS = 8
+
+
+@dataclasses.dataclass(frozen=True)
+class RodLabEffects:
+    """Sizes of what the lab robot has beyond its description (zeros: that effect off)."""
+
+    modulus_spread: float = 0.06            # per-segment modulus factor uniform in 1 +- this
+    poisson_ratio: float | None = 0.33      # the truth's nu (None: the description's)
+    bias_std: float = 0.03                  # N
+    gain_std: float = 0.01                  # relative
+    tracker_std: float = math.radians(0.3)  # rad per axis of each end disk's frame
+    encoder_std: float = 5e-6               # m
+    load_cell_noise: float = 0.003          # N
+    truth_steps: int = 2 * DEFAULT_STEPS
+
+    def only(self, effect: str) -> "RodLabEffects":
+        """These sizes with every effect but ``effect`` (one of :data:`EFFECT_NAMES`) off."""
+        if effect not in EFFECT_NAMES:
+            raise ValueError(f"effect: {effect!r} is not one of {', '.join(EFFECT_NAMES)}")
+        off = {"modulus": ("modulus_spread", 0.0), "torsion": ("poisson_ratio", None), "bias": ("bias_std", 0.0),
+               "gain": ("gain_std", 0.0), "tracker": ("tracker_std", 0.0), "encoder": ("encoder_std", 0.0),
+               "load_cell_noise": ("load_cell_noise", 0.0)}
+        return dataclasses.replace(self, **{key: value for name, (key, value) in off.items() if name != effect})
+
+
+NO_EFFECTS = RodLabEffects(0.0, None, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class RodLoadCells:
+    """The lab's load cells: ``tau_measured = tau / gain + bias + N(0, noise_std)``."""
+
+    bias: np.ndarray
+    gain: np.ndarray
+    noise_std: float
+
+
+def rod_lab_truth(nominal: Robot, effects: RodLabEffects = RodLabEffects(), seed: int = 0
+                  ) -> tuple[Robot, RodLoadCells, np.ndarray]:
+    """(truth robot with explicit ``rod:`` sections, its load cells, the modulus factors (n,)).
+
+    The truth's sections are derived from the nominal backbones with each
+    segment's moduli times its factor and the truth's Poisson ratio.
+    """
+    rng = np.random.default_rng(seed)
+    n = nominal.n_segments
+    factor = 1.0 + effects.modulus_spread * rng.uniform(-1.0, 1.0, n)
+    segments = []
+    for t, seg in enumerate(nominal.segments):
+        scaled = {}
+        for key in ("primary", "secondary"):
+            bb = getattr(seg, key)
+            scaled[key] = dataclasses.replace(
+                bb, bending_stiffness=bb.bending_stiffness * factor[t],
+                youngs_modulus=None if bb.youngs_modulus is None else bb.youngs_modulus * factor[t])
+        segments.append(dataclasses.replace(seg, rod=None, **scaled))
+    nu = nominal.poisson_ratio if effects.poisson_ratio is None else effects.poisson_ratio
+    scaled_robot = nominal.replace(segments=tuple(segments), poisson_ratio=nu)
+    table = section_table(scaled_robot)
+    with_rod = tuple(dataclasses.replace(seg, rod=RodSection(*map(float, row)))
+                     for seg, row in zip(nominal.segments, table))
+    truth = nominal.replace(name=nominal.name + "_rod_lab_truth", segments=with_rod, model="cosserat",
+                            load_cell_offsets=np.zeros(3 * n), load_cell_gains=None)
+    cells = RodLoadCells(bias=rng.normal(0.0, effects.bias_std, 3 * n) if effects.bias_std else np.zeros(3 * n),
+                         gain=1.0 + (rng.normal(0.0, effects.gain_std, 3 * n) if effects.gain_std else 0.0)
+                         * np.ones(3 * n), noise_std=effects.load_cell_noise)
+    return truth, cells, factor
+
+
+def _pose_forces(robot: Robot, rng: np.random.Generator, count: int, bending_max: float,
+                 preload_max: float) -> np.ndarray:
+    """Joint forces tau_0 (count, 3n) bending segment t by up to ``bending_max`` rad (unloaded arcs, the
+    backbones' lumped EI) in a random direction, plus a common-mode preload per segment."""
+    n = robot.n_segments
+    EI = section_table(robot)[:, 0]
+    L = np.asarray(robot.lengths, float)
+    phi = rng.uniform(0.1, bending_max, (count, n))
+    delta = rng.uniform(-np.pi, np.pi, (count, n))
+    u = (phi / L)[..., None] * np.stack([np.sin(delta), np.cos(delta)], -1)  # body curvature (x, y)
+    M = u * EI[None, :, None]
+    M[:, :-1] -= M[:, 1:].copy()            # each segment's own tendons carry the difference
+    s = np.arange(3) * 2.0 * np.pi / 3.0
+    lever = np.stack([-np.sin(s), np.cos(s)], -1)  # tendon i's moment per unit tension / r
+    r = np.asarray(robot.radii, float)
+    T = (2.0 / 3.0) * np.einsum("nta,ia->nti", M, lever) / r[None, :, None]
+    T += rng.uniform(-preload_max, preload_max, (count, n, 1))
+    return -T.reshape(count, 3 * n)         # tau = -T (push > 0)
+
+
+def _held_forces(truth: Robot, tau0: np.ndarray, q0: np.ndarray, wrench: np.ndarray, steps: int):
+    """tau with which the loaded rod keeps the joint values q0 (Newton on tau, dq/dtau at fixed W by
+    forward differences); (tau, converged)."""
+    N, m = tau0.shape
+    h = 1e-3
+    tau, base = tau0.copy(), None
+    ok = np.ones(N, bool)
+    done = np.zeros(N, bool)
+    for _ in range(HOLD_ITERATIONS):
+        act = np.flatnonzero(ok & ~done)
+        if act.size == 0:
+            break
+        cols = np.repeat(tau[act, None], m + 1, axis=1)
+        cols[:, 1:] += h * np.eye(m)
+        warm = None if base is None else np.repeat(base[act], m + 1, axis=0)
+        sol = MODEL.forward(truth, cols.reshape(-1, m), np.repeat(wrench[act], m + 1, axis=0), warm_start=warm,
+                            steps=steps)
+        qc = sol.q.reshape(act.size, m + 1, m)
+        base = np.zeros((N, 6)) if base is None else base
+        base[act] = sol.base_wrench.reshape(act.size, m + 1, 6)[:, 0]
+        ok[act] &= sol.converged.reshape(act.size, m + 1).all(axis=1)
+        err = q0[act] - qc[:, 0]
+        done[act] = np.abs(err).max(axis=1) < HOLD_TOL
+        J = np.moveaxis((qc[:, 1:] - qc[:, :1]) / h, 1, -1)
+        move = ~done[act]
+        tau[act[move]] += np.linalg.solve(J[move], err[move, :, None])[..., 0]
+    return tau, ok & done
+
+
+def _small_rotations(rng: np.random.Generator, shape: tuple, std: float) -> np.ndarray:
+    """Rotation matrices exp([w]x) with w ~ N(0, std^2) per axis, (*shape, 3, 3) (Rodrigues)."""
+    w = rng.normal(0.0, std, shape + (3,))
+    a = np.linalg.norm(w, axis=-1, keepdims=True)
+    k = w / np.where(a > 0, a, 1.0)
+    K = np.zeros(shape + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -k[..., 2], k[..., 1], -k[..., 0]
+    K = K - np.swapaxes(K, -1, -2)
+    a = a[..., None]
+    return np.eye(3) + np.sin(a) * K + (1.0 - np.cos(a)) * K @ K
+
+
+def rod_lab_recording(truth: Robot, cells: RodLoadCells, *, poses: int = 200, samples_per_pose: int = 5,
+                      loaded: bool = False, effects: RodLabEffects = RodLabEffects(),
+                      force_range: tuple[float, float] = (0.05, 0.45), moment_max: float = 3e-3,
+                      bending_max: float = math.radians(60.0), preload_max: float = 1.0, rate: float = 100.0,
+                      seed: int = 0) -> ScenarioSamples:
+    """Held poses of the rod ``truth``, ``samples_per_pose`` noisy samples each (see the module docstring).
+
+    ``tau_true`` is what the backbones carry, ``tau`` what the load cells
+    read; ``q`` the encoders, ``psi`` the tracker.  ``wrench`` (truth) is
+    about the end-disk centre.  Poses whose rod does not converge are
+    replaced by further draws (a ValueError if too few remain).
+    """
+    if poses < 1 or samples_per_pose < 1:
+        raise ValueError(f"poses, samples_per_pose: need >= 1, got {poses}, {samples_per_pose}")
+    rng = np.random.default_rng(seed)
+    n, steps = truth.n_segments, int(effects.truth_steps)
+    draw = poses + max(8, poses // 5)
+    tau0 = _pose_forces(truth, rng, draw, bending_max, preload_max)
+    zero = MODEL.forward(truth, tau0, steps=steps)
+    W = np.zeros((draw, 6))
+    if loaded:
+        d = rng.normal(size=(draw, 3))
+        W[:, :3] = d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(*force_range, (draw, 1))
+        m = rng.normal(size=(draw, 3))
+        W[:, 3:] = m / np.linalg.norm(m, axis=1, keepdims=True) * rng.uniform(0.0, moment_max, (draw, 1))
+        tau, ok = _held_forces(truth, tau0, zero.q, W, steps)
+        ok &= zero.converged
+    else:
+        tau, ok = tau0, zero.converged
+    keep = np.flatnonzero(ok)[:poses]
+    if keep.size < poses:
+        raise ValueError(f"rod_lab_recording: only {keep.size} of {poses} poses converged")
+    sol = MODEL.forward(truth, tau[keep], W[keep], steps=steps)
+    rep = np.repeat(np.arange(poses), samples_per_pose)
+    N = rep.size
+    absolute = np.empty((poses, n, 3, 3))
+    R = np.broadcast_to(np.eye(3), (poses, 3, 3))
+    for t in range(n):
+        R = R @ sol.disk_rotations[:, t]
+        absolute[:, t] = R
+    seen = absolute[rep]
+    if effects.tracker_std > 0.0:
+        seen = seen @ _small_rotations(rng, (N, n), effects.tracker_std)
+    psi = psi_from_rotations(relative_rotations(seen))
+    q = sol.q[rep] + (rng.normal(0.0, effects.encoder_std, (N, 3 * n)) if effects.encoder_std else 0.0)
+    tau_true = tau[keep][rep]
+    noise = rng.normal(0.0, cells.noise_std, (N, 3 * n)) if cells.noise_std else 0.0
+    measured = tau_true / cells.gain + cells.bias + noise
+    name = "rod_lab_" + ("loaded" if loaded else "unloaded")
+    return ScenarioSamples(name, np.arange(N) / rate, psi, W[keep][rep], tau_true, measured, q, np.zeros(3))
+
+
+def truth_corrections(cells: RodLoadCells) -> dict:
+    """The load-cell correction that undoes ``cells`` (``load_cell_offsets``, ``load_cell_gains``)."""
+    return {"load_cell_offsets": np.asarray(cells.bias, float), "load_cell_gains": np.asarray(cells.gain, float)}
+
+
+def hold_means(samples: ScenarioSamples, samples_per_pose: int) -> ScenarioSamples:
+    """One sample per held pose: the mean of its ``samples_per_pose`` samples (psi, tau, q)."""
+    N = len(samples)
+    if N % samples_per_pose:
+        raise ValueError(f"samples_per_pose: {samples_per_pose} does not divide the {N} samples")
+    mean = lambda a: a.reshape(N // samples_per_pose, samples_per_pose, -1).mean(axis=1)  # noqa: E731
+    first = slice(0, N, samples_per_pose)
+    return ScenarioSamples(samples.name + "_means", samples.time[first], mean(samples.psi), samples.wrench[first],
+                           samples.tau_true[first], mean(samples.tau), mean(samples.q), samples.tool_offset)
+
+
+def effects_used(effects: RodLabEffects) -> Sequence[str]:
+    """Names of the effects that are on (for the caption of a figure)."""
+    on = {"modulus": effects.modulus_spread > 0, "torsion": effects.poisson_ratio is not None,
+          "bias": effects.bias_std > 0, "gain": effects.gain_std > 0, "tracker": effects.tracker_std > 0,
+          "encoder": effects.encoder_std > 0, "load_cell_noise": effects.load_cell_noise > 0}
+    return [name for name in EFFECT_NAMES if on[name]]
