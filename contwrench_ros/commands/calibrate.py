@@ -12,6 +12,15 @@ and after the fit against the sample's performance index chi (near-singular
 poses have a large chi but, weighed by their noise model, no larger residual),
 one point per static pose.  ``--validate LOADED_BAG`` prints the wrench
 errors of the input and the fitted robot on a recording with /wrench_truth.
+
+With ``--model cosserat`` (or a description whose ``model:`` is cosserat) the
+rod is calibrated instead (:mod:`contwrench_ros.research.rod_calibration`):
+bending and torsion scales of its sections, load-cell offsets and gains, fitted
+to the joint values q of /joint_forces (``position``); the output carries
+``rod:`` sections, ``load_cell_offsets`` and ``load_cell_gains``, and
+``--validate`` estimates from q (one cold estimate per sample).  A fit that
+would leave the accepted range (a parameter on its bound) writes nothing and
+exits with code 2, naming the parameter.
 """
 from __future__ import annotations
 
@@ -64,6 +73,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                         "static pose are averaged, so the fit's cost grows with the poses, not the samples)")
     p.add_argument("--max-time-difference", type=float, default=0.005, metavar="S",
                    help="largest stamp difference when pairing topics [s] (default 0.005)")
+    p.add_argument("--q-sigma", type=float, default=5e-6, metavar="M",
+                   help="--model cosserat: encoder noise per joint value [m] for the weights (default 5e-6)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.set_defaults(run=run)
     return p
@@ -105,6 +116,8 @@ def run(args: argparse.Namespace) -> int:
     N = samples.psi.shape[0]
     if N < 3:
         raise CommandError(f"{args.bag}: only {N} usable samples; a fit needs more")
+    if robot.model == "cosserat":
+        return _run_rod(args, robot, samples, validation, use_truth, out)
     pick = np.unique(np.linspace(0, N - 1, min(N, args.max_samples)).round().astype(int))
     groups = [g for g in args.fit.replace(" ", "").split(",") if g]
     try:
@@ -187,3 +200,53 @@ def _validate(bag: str, samples, nominal, fitted, tool) -> None:
               f"({int((~e['valid']).sum())} rejected)")
     print(f"validation: fitted force error median is {rows['nominal'] / max(rows['fitted'], 1e-300):.3g}x "
           f"smaller than nominal")
+
+
+ROD_MAX_SAMPLES = 300  # a rod fit integrates every sample 16 times per iteration: evenly spaced samples
+
+
+def _run_rod(args: argparse.Namespace, robot, samples, validation, use_truth: bool, out: Path) -> int:
+    """``calibrate --model cosserat``: the rod's sections and load cells from joint values (see the docstring)."""
+    from contwrench_ros.core.robot import save_robot
+    from contwrench_ros.research.rod_calibration import (RodCalibrationError, calibrate_rod, summary,
+                                                         wrench_errors)
+
+    if not (math.isfinite(args.q_sigma) and args.q_sigma > 0):
+        raise CommandError(f"--q-sigma: must be a finite number > 0, got {args.q_sigma}")
+    if samples.q is None:
+        raise CommandError(f"{args.bag}: /joint_forces carries no joint positions (q); the rod is calibrated "
+                           f"from q")
+    N = samples.q.shape[0]
+    pick = np.unique(np.linspace(0, N - 1, min(N, args.max_samples, ROD_MAX_SAMPLES)).round().astype(int))
+    wrench = None if samples.wrench_truth is None else samples.wrench_truth[pick]
+    try:
+        result = calibrate_rod(robot, samples.q[pick], samples.tau[pick], wrench, q_sigma=args.q_sigma)
+    except RodCalibrationError as exc:
+        raise CommandError(f"{args.bag}: {exc}", 2) from None
+    print(f"{args.bag}: {N} samples with joint values; {pick.size} used in the rod fit; applied wrench: "
+          f"{'/wrench_truth' if use_truth else 'zero'}")
+    print(f"{'parameter':18} {'fitted':>12} {'1-sigma':>10}")
+    for name, x, u, fitted in zip(result.names, result.values, result.uncertainty, result.fitted):
+        print(f"{name:18} {x:12.6g} {(f'{u:10.3g}' if fitted else 'not fitted'):>10}")
+    for note in result.notes:
+        print(f"not identifiable: {note}")
+    print(f"joint-value residual RMS: {result.rms_before * 1e6:.3g} um before, {result.rms_after * 1e6:.3g} um "
+          f"after (encoder noise {args.q_sigma * 1e6:.3g} um)")
+    header = (f"Rod calibrated by contwrench calibrate --model cosserat from {args.bag} ({pick.size} samples); "
+              f"joint-value residual RMS {result.rms_after * 1e6:.3g} um.")
+    try:
+        save_robot(result.robot.replace(name=robot.name + "_calibrated"), out, header=header)
+    except OSError as exc:
+        raise CommandError(f"{out}: cannot write: {exc.strerror or exc}", 1) from None
+    print(f"wrote {out}")
+    if validation is not None:
+        if validation.q is None:
+            raise CommandError(f"{args.validate}: /joint_forces carries no joint positions (q)", 1)
+        print(f"validation on {args.validate}: {validation.q.shape[0]} samples with /wrench_truth, rod from q, "
+              f"one cold estimate per sample")
+        for label, rob in (("nominal", robot), ("fitted", result.robot)):
+            s = summary(wrench_errors(rob, validation.tau, validation.wrench_truth, q=validation.q))
+            print(f"validation {label:8}: force error median {s['force_median'] * 1e3:.3g} mN, p90 "
+                  f"{s['force_p90'] * 1e3:.3g} mN, p99 {s['force_p99'] * 1e3:.3g} mN; moment error median "
+                  f"{s['moment_median'] * 1e3:.3g} mN m ({s['valid']:.1%} estimated)")
+    return 0

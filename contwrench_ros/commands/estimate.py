@@ -2,6 +2,12 @@
 
 Input: JSON Lines (standard input by default), one sample per line,
 ``{"psi": [2n numbers], "tau": [3n numbers]}``; other keys are ignored.
+With ``--configuration-source joint_positions`` the lines are
+``{"q": [3n numbers], "tau": [3n numbers]}`` (joint values, no tracker; every
+model: constant curvature through psi(q), the rod by fitting its own q).
+Lines are independent samples (the rod starts each cold, from the unloaded
+rod under its tau) unless ``--stream`` says they are one time series (warm
+starts from the line before).
 Output: JSON Lines (standard output by default), exactly one line per input
 line and in input order::
 
@@ -83,6 +89,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--direction", metavar="X,Y,Z", default=None,
                    help="force direction in {b1} for --prior direction")
     add_covariance_arguments(p)
+    p.add_argument("--configuration-source", choices=("psi", "joint_positions"), default="psi",
+                   help="psi (default): lines {\"psi\", \"tau\"}; joint_positions: lines {\"q\", \"tau\"} "
+                        "(joint values [m], no tracker)")
+    p.add_argument("--stream", action="store_true",
+                   help="the lines are one time series: the rod warm-starts each from the one before "
+                        "(default: independent lines, each started cold)")
     p.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE, metavar="K",
                    help=f"lines per vectorized batch (default {DEFAULT_BATCH_SIZE})")
     p.add_argument("--strict", action="store_true",
@@ -215,10 +227,11 @@ def decode_object(raw: bytes, expected: str) -> dict:
     return sample
 
 
-def parse_line(raw: bytes, n_config: int, n_joints: int) -> tuple[list[float], list[float]]:
-    """``(psi, tau)`` of one JSON Lines sample; :class:`LineError` naming the problem."""
-    sample = decode_object(raw, '{"psi": [...], "tau": [...]}')
-    return _vector(sample, "psi", n_config), _vector(sample, "tau", n_joints)
+def parse_line(raw: bytes, n_config: int, n_joints: int, key: str = "psi") -> tuple[list[float], list[float]]:
+    """``(psi, tau)`` (or ``(q, tau)`` with ``key="q"``, then ``n_config`` is 3n) of one JSON Lines sample;
+    :class:`LineError` naming the problem."""
+    sample = decode_object(raw, '{"%s": [...], "tau": [...]}' % key)
+    return _vector(sample, key, n_config), _vector(sample, "tau", n_joints)
 
 
 # --------------------------------------------------------------------------- batches
@@ -280,13 +293,17 @@ def process_batch(robot, lines: list[bytes], first_line: int, options: dict,
     """Output records for one batch, in order; one ``estimate_wrench`` call on the valid rows
     (``estimate_with_covariance`` with ``noise``)."""
     from contwrench_ros.estimation.covariance import estimate_with_covariance
-    from contwrench_ros.estimation.estimator import estimate_wrench
+    from contwrench_ros.estimation.estimator import estimate_from_joint_values, estimate_wrench
 
+    options = dict(options)
+    from_q = options.pop("configuration_source", "psi") == "joint_positions"
+    stream = options.pop("stream", None)
     records: list[dict[str, Any] | None] = [None] * len(lines)
     rows, psis, taus = [], [], []
     for k, raw in enumerate(lines):
         try:
-            psi, tau = parse_line(raw, robot.n_config, robot.n_joints)
+            psi, tau = parse_line(raw, robot.n_joints if from_q else robot.n_config, robot.n_joints,
+                                  "q" if from_q else "psi")
         except LineError as exc:
             records[k] = {"ok": False, "error": f"line {first_line + k}: {exc}"}
             continue
@@ -294,8 +311,11 @@ def process_batch(robot, lines: list[bytes], first_line: int, options: dict,
         psis.append(psi)
         taus.append(tau)
     if rows:
-        if noise is None:
-            est, cov = estimate_wrench(robot, np.array(psis), np.array(taus), **options), None
+        if from_q:
+            est, cov = estimate_from_joint_values(robot, np.array(psis), np.array(taus), stream=bool(stream),
+                                                  **options), None
+        elif noise is None:
+            est, cov = estimate_wrench(robot, np.array(psis), np.array(taus), stream=stream, **options), None
         else:
             est, cov = estimate_with_covariance(robot, np.array(psis), np.array(taus), **noise, **options)
         for j, k in enumerate(rows):
@@ -327,6 +347,8 @@ def _options(args: argparse.Namespace) -> dict[str, Any]:
         raise CommandError("--direction is only used with --prior direction")
     if args.batch_size < 1:
         raise CommandError(f"--batch-size: must be >= 1, got {args.batch_size}")
+    options["configuration_source"] = args.configuration_source
+    options["stream"] = bool(args.stream)
     return options
 
 
@@ -335,6 +357,9 @@ def run(args: argparse.Namespace) -> int:
     options = _options(args)
     robot = load_robot_argument(args)
     noise = covariance_options(args, robot)
+    if noise is not None and options["configuration_source"] == "joint_positions":
+        raise CommandError("--joint-force-std: the covariance is computed from psi; not available with "
+                           "--configuration-source joint_positions")
 
     n_read = n_ok = 0
     with json_lines_io(args.input, args.output) as (source, sink):

@@ -44,6 +44,7 @@ class BagSamples:
     wrench_truth: np.ndarray | None
     read: int
     rejected: Counter
+    q: np.ndarray | None = None   # joint values of /joint_forces (position), when every message has them
 
 
 def load_bag_samples(bag: str, robot, *, max_time_difference: float = 0.005,
@@ -86,5 +87,8 @@ def load_bag_samples(bag: str, robot, *, max_time_difference: float = 0.005,
         truth = np.concatenate([wt.force, wt.torque], axis=1)[w_index][keep]
     order = np.argsort(jf.stamp_ns[keep], kind="stable")
     out_truth = None if truth is None else truth[order]
+    q = None
+    if jf.position is not None and np.asarray(jf.position).shape == tau.shape:
+        q = bag_columns(jf, "position", robot.joint_names, f"{bag}: /joint_forces")[keep][order]
     return BagSamples(jf.stamp_ns[keep][order], psi_all[index][keep][order], tau[keep][order], out_truth,
-                      read, rejected)
+                      read, rejected, q)

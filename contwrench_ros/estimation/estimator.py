@@ -47,6 +47,7 @@ __all__ = [
     "DEFAULT_RCOND",
     "MAX_BENDING_ANGLE",
     "WrenchEstimate",
+    "estimate_from_joint_values",
     "estimate_wrench",
     "performance_index",
     "error_bound",
@@ -164,6 +165,7 @@ def estimate_wrench(
     *,
     model: str | Model | None = None,
     prior_options=None,
+    stream: bool | None = None,
 ) -> WrenchEstimate:
     """Sensed wrench W_s (16)/(17) from configuration psi (..., 2n) and joint forces tau (..., 3n).
 
@@ -173,7 +175,9 @@ def estimate_wrench(
     prior's options are ``prior_options`` (its options type) or built from
     ``direction`` (in {b1}, for the ``direction`` prior).  Rows with unusable
     input, or whose prior is not observable, get ``valid = False``, a reason
-    and a zero wrench.  A batch runs in blocks of CHUNK_SIZE samples; one of
+    and a zero wrench.  ``stream`` (a model that solves for itself, the rod):
+    True when the rows are one time series (warm starts), False when they are
+    independent samples (cold starts); None: the model's default.  A batch runs in blocks of CHUNK_SIZE samples; one of
     ``parallel.MIN_PARALLEL_ROWS`` or more is split between helper processes
     (:mod:`~contwrench_ros.core.parallel`), with the same results.
     """
@@ -190,8 +194,9 @@ def estimate_wrench(
         raise ValueError(f"prior_options: the {prior!r} prior takes {entry.options.__name__}, "
                          f"got {type(options).__name__}")
     if mech.estimate is not None:  # a model that is not linear in W solves for itself
+        more = {} if stream is None else {"stream": bool(stream)}  # the rod: warm starts only along a stream
         return mech.estimate(robot, psi, tau, prior=prior, prior_options=options, tool_offset=tool_offset,
-                             rcond=rcond, subtract_offsets=subtract_offsets)
+                             rcond=rcond, subtract_offsets=subtract_offsets, **more)
     flat, shape = _as_batch(robot, psi, robot.n_config, "psi")
     tau_flat = as_samples(tau, robot.n_joints, shape, "tau")
     N = flat.shape[0]
@@ -327,3 +332,26 @@ def error_bound(chi, joint_force_error) -> np.ndarray:
     err = np.asarray(joint_force_error, float)
     norm = err if err.ndim == 0 or np.ndim(chi) == err.ndim else np.linalg.norm(err, axis=-1)
     return np.asarray(chi, float) * norm
+
+
+def estimate_from_joint_values(robot: Robot, q, tau, prior: str = "min_norm",
+                               tool_offset: Sequence[float] | None = None, direction: Sequence[float] | None = None,
+                               rcond: float = DEFAULT_RCOND, subtract_offsets: bool = True, *,
+                               model: str | Model | None = None, stream: bool = False) -> WrenchEstimate:
+    """W from joint values q (..., 3n) and joint forces tau (..., 3n): no configuration tracker (issue 27).
+
+    A model whose configuration is a function of q (constant curvature:
+    psi(q) in closed form) estimates from that psi; the rod
+    (:mod:`~contwrench_ros.models.cosserat`) fits its own q(tau, W) to q.
+    ``stream``: the rows are one time series (the rod may warm-start each
+    from the one before); without it every row starts cold.
+    """
+    mech = model_of(robot, model)
+    if mech.name == "cosserat":
+        entry = get_prior(prior)
+        options = entry.options.build(direction=direction)
+        return mech.estimate(robot, None, tau, prior=prior, prior_options=options, tool_offset=tool_offset,
+                             rcond=rcond, subtract_offsets=subtract_offsets, joint_values=q, stream=stream)
+    with np.errstate(all="ignore"):
+        psi = mech.configuration_from_joint_values(robot, np.asarray(q, float))
+    return estimate_wrench(robot, psi, tau, prior, tool_offset, direction, rcond, subtract_offsets, model=mech)

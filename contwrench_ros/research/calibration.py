@@ -67,6 +67,20 @@ def parameter_names(n: int) -> list[str]:
             + ["stiffness_scale"] + [f"bias_{t + 1}_d{j + 1}" for t in range(n) for j in range(2)])
 
 
+KAPPA_BOUNDS = (0.2, 5.0)
+THETA_C_BOUND = 1.5          # rad; the description accepts |theta_c| < pi/2
+SCALE_BOUNDS = (0.2, 5.0)
+BIAS_BOUND = 5.0             # N
+BOUND_MARGIN = 0.01          # a fitted value this close to a bound (share of the range) ran against it
+
+
+def parameter_bounds(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of the parameters (inside what the robot description accepts)."""
+    lower = np.r_[np.full(n, KAPPA_BOUNDS[0]), np.full(n, -THETA_C_BOUND), SCALE_BOUNDS[0], np.full(2 * n, -BIAS_BOUND)]
+    upper = np.r_[np.full(n, KAPPA_BOUNDS[1]), np.full(n, THETA_C_BOUND), SCALE_BOUNDS[1], np.full(2 * n, BIAS_BOUND)]
+    return lower, upper
+
+
 def nominal_parameters(robot: Robot) -> np.ndarray:
     """Parameter vector of ``robot`` (scale 1, differential bias of its load_cell_offsets)."""
     n = robot.n_segments
@@ -260,8 +274,21 @@ def calibrate(robot: Robot, psi, tau, wrench=None, *, sigma: float | None = None
 
     w0 = whitened(x0[free])[0]
     scale = np.array([0.05] * n + [0.1] * n + [0.05] + [0.02] * (2 * n))[free]
-    sol = least_squares(residual, x0[free], x_scale=scale, method="trf")
+    lower, upper = parameter_bounds(n)
+    lo, hi = lower[free], upper[free]
+    outside = (x0[free] <= lo) | (x0[free] >= hi)
+    if outside.any():
+        raise ValueError("the input robot lies outside the fit's range: " + ", ".join(
+            f"{names[free[i]]} = {x0[free][i]:.6g} not in ({lo[i]:g}, {hi[i]:g})" for i in np.flatnonzero(outside)))
+    sol = least_squares(residual, x0[free], x_scale=scale, method="trf", bounds=(lo, hi))
     x = full(sol.x)
+    span = hi - lo
+    on_bound = np.flatnonzero(np.minimum(sol.x - lo, hi - sol.x) < BOUND_MARGIN * span)
+    if on_bound.size:
+        raise ValueError("the fit leaves the range the robot description accepts: " + ", ".join(
+            f"{names[free[i]]} = {sol.x[i]:.6g} at its bound [{lo[i]:g}, {hi[i]:g}]" for i in on_bound)
+            + "; nothing written (the model does not explain these data: for a Cosserat-rod robot use "
+              "--model cosserat)")
     J = sol.jac
     used = w0.size
     dof = max(used - free.size + int(prior_rows.sum()), 1)

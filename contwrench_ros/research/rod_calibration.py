@@ -50,6 +50,7 @@ TORSION_SIGMA = 0.05      # 1-sigma above which a torsion scale is not identifia
 GAIN_PRIOR = 1e-4         # std of the gains' mean log (the common scale; unloaded data do not see it)
 TAU_STEP = 1e-3           # N, finite-difference step of the joint forces
 SCALE_STEP = 1e-4         # relative finite-difference step of the section scales
+BOUND_MARGIN = 0.01       # a fitted value this close to a bound (share of the range) ran against it
 
 
 class RodCalibrationError(ValueError):
@@ -201,7 +202,7 @@ def calibrate_rod(robot: Robot, q, tau, wrench=None, *, q_sigma: float = 5e-6, f
         notes.append("the common scale of gains and stiffness is not seen by unloaded data: the gains' "
                      "geometric mean is held at 1")
     span = upper - lower
-    at_bound = [j for j in free if min(x[j] - lower[j], upper[j] - x[j]) < 1e-6 * span[j]]
+    at_bound = [j for j in free if min(x[j] - lower[j], upper[j] - x[j]) < BOUND_MARGIN * span[j]]
     if at_bound:
         raise RodCalibrationError("the fit leaves the accepted range: " + ", ".join(
             f"{names[j]} = {x[j]:.6g} at its bound [{lower[j]:g}, {upper[j]:g}]" for j in at_bound)

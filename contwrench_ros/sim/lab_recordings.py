@@ -235,6 +235,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     DIR/unloaded (zero wrench, per-pose preload) and DIR/loaded (held-out
     poses with /wrench_truth).  (Palpation recordings need a phantom object:
     call :func:`lab_palpation_recording`.)
+
+    rod: the same set made by the Cosserat rod (:mod:`contwrench_ros.sim.rod_lab`:
+    secret modulus factors, nu 0.33, load-cell bias and gain, tracker and
+    encoder noise, held joints): DIR/nominal.yaml (model cosserat), truth.yaml
+    (rod sections, offsets = biases, gains), DIR/unloaded (``--poses`` poses
+    of ``--samples-per-pose``) and DIR/loaded (``--loaded-poses``, held joints).
     """
     import argparse
     from pathlib import Path
@@ -243,7 +249,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from contwrench_ros.core.robot import load_preset, load_robot, save_robot
 
     p = argparse.ArgumentParser(prog="python -m contwrench_ros.sim.lab_recordings", description=main.__doc__)
-    p.add_argument("kind", choices=("calibration",))
+    p.add_argument("kind", choices=("calibration", "rod"))
     p.add_argument("--out", required=True, help="directory to create")
     p.add_argument("--robot", default=None, help="robot description (default: the Table II preset)")
     p.add_argument("--seed", type=int, default=0)
@@ -255,6 +261,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     base = load_preset() if args.robot is None else load_robot(args.robot)
+    if args.kind == "rod":
+        return _write_rod_set(base, out, args)
     if args.kind == "calibration":
         nominal = base.replace(segments=tuple(dataclasses.replace(s, kappa=1.0, theta_c=0.0) for s in base.segments),
                                load_cell_offsets=np.zeros(base.n_joints))
@@ -273,6 +281,32 @@ def main(argv: Sequence[str] | None = None) -> int:
         write_bag(str(out / "loaded"), _series(val, truth))
         print(f"wrote {out}/nominal.yaml, truth.yaml, unloaded ({len(cal)} samples, {args.poses} poses), "
               f"loaded ({len(val)} samples)")
+    return 0
+
+
+def _write_rod_set(base: Robot, out, args) -> int:
+    """``rod``: the rod's unloaded sweep and held-out loaded poses (see :func:`main`)."""
+    from contwrench_ros.io.bags import write_bag
+    from contwrench_ros.core.robot import save_robot
+    from contwrench_ros.sim.rod_lab import RodLabEffects, effects_used, rod_lab_recording, rod_lab_truth
+
+    nominal = base.replace(segments=tuple(dataclasses.replace(s, kappa=1.0, theta_c=0.0) for s in base.segments),
+                           load_cell_offsets=np.zeros(base.n_joints), load_cell_gains=None, model="cosserat")
+    effects = dataclasses.replace(RodLabEffects(), load_cell_noise=args.noise_std)
+    truth, cells, factor = rod_lab_truth(nominal, effects, args.seed)
+    save_robot(nominal, out / "nominal.yaml", header="Nominal robot of a rod lab recording (model cosserat).")
+    save_robot(truth.replace(load_cell_offsets=cells.bias, load_cell_gains=cells.gain), out / "truth.yaml",
+               header=f"Truth of the rod lab recording (seed {args.seed}): modulus factors "
+                      f"{', '.join(f'{f:.4f}' for f in factor)}; effects {', '.join(effects_used(effects))}. "
+                      f"Not used by the fit.")
+    cal = rod_lab_recording(truth, cells, poses=args.poses, samples_per_pose=args.samples_per_pose,
+                            effects=effects, seed=args.seed + 1)
+    val = rod_lab_recording(truth, cells, poses=args.loaded_poses, samples_per_pose=1, loaded=True,
+                            effects=effects, seed=args.seed + 100)
+    write_bag(str(out / "unloaded"), _series(cal, truth))
+    write_bag(str(out / "loaded"), _series(val, truth))
+    print(f"wrote {out}/nominal.yaml, truth.yaml, unloaded ({len(cal)} samples, {args.poses} poses), "
+          f"loaded ({len(val)} samples, held joints)")
     return 0
 
 

@@ -213,3 +213,11 @@ def test_lab_recordings_command_writes_a_calibration_set(tmp_path):
     assert np.all((truth.kappas >= 1.03) & (truth.kappas <= 1.15))
     assert np.all((truth.theta_cs >= 0.05) & (truth.theta_cs <= 0.25)) and truth.has_load_cell_offsets
     assert (tmp_path / "unloaded" / "metadata.yaml").exists() and (tmp_path / "loaded" / "metadata.yaml").exists()
+
+
+def test_a_fit_that_would_leave_the_accepted_range_stops_with_a_reason():
+    # joint forces 10x what the robot needs: kappa would have to fall to about 0.1 (the bound is 0.2)
+    nominal = _nominal()
+    psi, tau, W = _data(nominal, np.random.default_rng(3), count=60, loaded=False)
+    with pytest.raises(ValueError, match="leaves the range the robot description accepts: kappa_1"):
+        calibrate(nominal, psi, 10.0 * tau, W, sigma=SIGMA, fit=("kappa", "theta_c"))

@@ -1,0 +1,94 @@
+"""``estimate --configuration-source joint_positions`` / ``--stream`` and ``calibrate --model cosserat``
+(issue 27), run as the installed command line runs them."""
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import contwrench_ros
+
+from contwrench_ros.core.robot import load_preset, load_robot
+from contwrench_ros.models.constant_curvature.kinematics import joint_values
+from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
+from contwrench_ros.models.cosserat import MODEL
+from contwrench_ros.sim.rod_lab import _pose_forces
+
+PRESET = load_preset()
+ENV = dict(os.environ, PYTHONPATH=os.pathsep.join([str(Path(contwrench_ros.__file__).resolve().parents[1])]
+                                                  + [p for p in [os.environ.get("PYTHONPATH")] if p]))
+
+
+def contwrench(*args, stdin: str = "") -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "contwrench_ros", *map(str, args)], input=stdin.encode(),
+                          capture_output=True, env=ENV, timeout=600)
+
+
+def _lines(key, values, tau):
+    return "".join(json.dumps({key: a.tolist(), "tau": t.tolist()}) + "\n" for a, t in zip(values, tau))
+
+
+def test_rod_estimate_from_joint_positions_answers_every_line(tmp_path):
+    """Consistency check: lines made by the rod that estimates (same model, same steps)."""
+    rng = np.random.default_rng(0)
+    tau = _pose_forces(PRESET, rng, 6, np.radians(40.0), 0.5)
+    W = np.column_stack([rng.normal(0.0, 0.1, (6, 3)), np.zeros((6, 3))])
+    sol = MODEL.forward(PRESET.replace(model="cosserat"), tau, W)
+    text = _lines("q", sol.q, tau) + '{"q": [1, 2], "tau": []}\n' + _lines("psi", sol.psi[:1], tau[:1])
+    run = contwrench("estimate", "--model", "cosserat", "--configuration-source", "joint_positions", stdin=text)
+    assert run.returncode == 0, run.stderr.decode()
+    out = [json.loads(line) for line in run.stdout.decode().splitlines()]
+    assert len(out) == 8
+    ok = [o for o in out[:6] if o["ok"]]
+    assert len(ok) >= 5
+    good = sum(np.abs(np.array(o["force"]) - W[i, :3]).max() < 1e-5 for i, o in enumerate(out[:6]) if o["ok"])
+    assert good >= 5
+    assert not out[6]["ok"] and "q: expected 9 values, got 2" in out[6]["error"]
+    assert not out[7]["ok"] and "missing key 'q'" in out[7]["error"]
+
+
+def test_constant_curvature_estimate_from_joint_positions_and_stream_flag():
+    rng = np.random.default_rng(1)
+    psi = np.empty((5, 6))
+    psi[:, 0::2] = np.pi / 2 - rng.uniform(0.2, 1.0, (5, 3))
+    psi[:, 1::2] = rng.uniform(-np.pi, np.pi, (5, 3))
+    W = np.column_stack([rng.normal(0.0, 0.2, (5, 3)), np.zeros((5, 3))])
+    tau = joint_forces_for_wrench(PRESET, psi, W)
+    q = joint_values(PRESET, psi)
+    by_q = contwrench("estimate", "--configuration-source", "joint_positions", stdin=_lines("q", q, tau))
+    by_psi = contwrench("estimate", "--stream", stdin=_lines("psi", psi, tau))
+    assert by_q.returncode == 0 and by_psi.returncode == 0
+    fq = np.array([json.loads(line)["force"] for line in by_q.stdout.decode().splitlines()])
+    fp = np.array([json.loads(line)["force"] for line in by_psi.stdout.decode().splitlines()])
+    assert np.abs(fq - W[:, :3]).max() < 1e-6 and np.abs(fp - W[:, :3]).max() < 1e-6
+
+
+def test_calibrate_cosserat_writes_a_robot_every_command_reads(tmp_path):
+    out = tmp_path / "set"
+    made = subprocess.run([sys.executable, "-m", "contwrench_ros.sim.lab_recordings", "rod", "--out", str(out),
+                           "--poses", "24", "--samples-per-pose", "1", "--loaded-poses", "3"],
+                          capture_output=True, env=ENV, timeout=600)
+    assert made.returncode == 0, made.stderr.decode()
+    cal = tmp_path / "cal.yaml"
+    run = contwrench("calibrate", out / "unloaded", "--wrench", "zero", "--robot", out / "nominal.yaml",
+                     "--out", cal, "--validate", out / "loaded")
+    assert run.returncode == 0, run.stderr.decode()
+    text = run.stdout.decode()
+    assert "bending_scale_1" in text and "validation fitted" in text and "not identifiable" in text
+    robot = load_robot(cal)
+    assert robot.model == "cosserat" and all(s.rod is not None for s in robot.segments)
+    assert np.any(robot.load_cell_gains != 1.0) and np.any(robot.load_cell_offsets != 0.0)
+    # every command reads it: the constant-curvature estimator too (gains and offsets applied)
+    cc = contwrench("estimate", "--robot", cal, "--model", "constant_curvature",
+                    stdin=_lines("psi", np.full((1, 6), 1.0), np.zeros((1, 9))))
+    assert cc.returncode == 0 and json.loads(cc.stdout.decode())["ok"]
+    # a fit against a bound writes nothing and exits 2 naming the parameter
+    bad = contwrench("calibrate", out / "unloaded", "--wrench", "zero", "--robot", out / "nominal.yaml",
+                     "--model", "constant_curvature", "--out", tmp_path / "cc.yaml")
+    if bad.returncode != 0:
+        assert bad.returncode == 2 and "at its bound" in bad.stderr.decode()
+        assert not (tmp_path / "cc.yaml").exists()
+    else:
+        load_robot(tmp_path / "cc.yaml")   # a file that was written loads
