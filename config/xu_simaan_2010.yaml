@@ -10,6 +10,11 @@
 # - kappa_t = 1.076, 1.075, 1.132 as printed.
 # Corrections (25) are applied as read in docs/conventions.md:
 #   L_ti = L_t - r cos(delta_ti) (kappa_t phi_t - theta_tc), phi_t = pi/2 - theta_tL.
+# Stiffness: the paper's energy (14) counts each segment's own backbones in
+#   that segment (nested_backbone_energy: false, the default here; segment 1
+#   E I = 3.50e-3 N m^2); the Cosserat model's sections count every backbone
+#   crossing the segment (4.98e-3 N m^2). nested_backbone_energy: true makes the
+#   constant-curvature energy count them too (one physical stiffness).
 # Assumptions: gravity is ignored (zero vector) and the mass per length is 0,
 # as the paper's experiments with light NiTi backbones allow; set gravity in
 # {b1} and mass_per_length to include it.

@@ -124,8 +124,12 @@ class Robot:
     forces before estimation and ``load_cell_gains`` (3n values, default 1)
     then multiply them: ``tau = gains (tau_measured - offsets)``
     (:meth:`corrected_joint_forces`; calibration writes both).  ``nested_backbone_energy`` adds the bending
-    energy of distal segments' secondary backbones inside proximal segments
-    (the paper's (14) leaves it out; default False).  ``model`` names the
+    energy of every distal backbone inside the proximal segments it crosses
+    (secondaries at their pitch radius, primaries concentric: ``ei_primary``
+    then holds the sum over the primaries crossing the segment), the
+    stiffness the Cosserat rod derives from the same backbones (one physical
+    stiffness); the paper's (14) counts each segment's own backbones only
+    (default False).  ``model`` names the
     mechanics model that reads this description (``contwrench_ros.models.MODELS``).
     """
 
@@ -174,6 +178,8 @@ class Robot:
             "ei_secondary": np.array([s.secondary.bending_stiffness for s in seg], float),
             "gammas": np.array([s.mass_per_length for s in seg], float),
         }
+        if self.nested_backbone_energy:  # the primaries are concentric: distal ones bend inside proximal segments
+            arrays["ei_primary"] = np.cumsum(arrays["ei_primary"][::-1])[::-1].copy()
         # weights of the coupled J_nq^T J_nq (10): rho[max(k, k')], rho_m = sum_{t >= m} r_t^2
         rho = np.cumsum((arrays["radii"] ** 2)[::-1])[::-1]
         seg_of = np.arange(2 * len(seg)) // 2

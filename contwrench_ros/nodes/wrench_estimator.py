@@ -216,7 +216,9 @@ class WrenchEstimatorNode(Node):
         self.direction = direction
         self.rcond: float = p['rcond']
         self.from_joint_positions = p['configuration_source'] == 'joint_positions'
-        if self.from_joint_positions:
+        # the rod fits its own q(tau, W) to the joint positions (issue 27); the others map q to psi
+        self.rod_from_q = self.from_joint_positions and self.model.name == 'cosserat'
+        if self.from_joint_positions and not self.rod_from_q:
             try:
                 self.model.configuration_from_joint_values(self.robot, np.zeros(self.robot.n_joints))
             except NotImplementedError as exc:  # the rod: q alone does not fix psi
@@ -348,7 +350,7 @@ class WrenchEstimatorNode(Node):
                                      np.tile(tau, (BATCH_MIN_SAMPLES, 1)), **options)
             if self.markers.enabled:
                 self.markers.build(0, psi, np.zeros(6))
-            if self.from_joint_positions:
+            if self.from_joint_positions and not self.rod_from_q:
                 self.model.configuration_from_joint_values(self.robot, np.zeros(self.robot.n_joints))
         except (ValueError, ArithmeticError) as exc:  # never fatal: the real samples say what is wrong
             self.get_logger().debug(f'warm-up: {exc}')
@@ -600,6 +602,9 @@ class WrenchEstimatorNode(Node):
         """
         options = dict(prior=self.prior, tool_offset=self.tool_offset, direction=self.direction,
                        rcond=self.rcond)
+        if self.rod_from_q and jobs:
+            self._estimate_rod_from_q(jobs, now, options)
+            return
         if self.from_joint_positions and jobs:  # jobs carry q: psi of all at once (closed form)
             psis = self.model.configuration_from_joint_values(self.robot, np.array([job[1] for job in jobs]))
             jobs = [(stamp, psi, tau, received)
@@ -623,6 +628,21 @@ class WrenchEstimatorNode(Node):
                     newest = (stamp, psi, tau, est.wrench)
         if newest is not None:
             self.rod.offer(*newest, now)
+
+    def _estimate_rod_from_q(self, jobs: list, now: int, options: dict) -> None:
+        """The rod from (q, tau) (issue 27): one stream (warm starts), no covariance; the psi published
+        beside it (markers) is the constant-curvature psi(q), a drawing aid."""
+        from contwrench_ros.estimation.estimator import estimate_from_joint_values
+        from contwrench_ros.models.constant_curvature.kinematics import configuration_from_joint_values
+
+        Q = np.array([job[1] for job in jobs])
+        est = estimate_from_joint_values(self.robot, Q, np.array([job[2] for job in jobs]), stream=True,
+                                         **options)
+        with np.errstate(all='ignore'):
+            psis = configuration_from_joint_values(self.robot, Q)
+        for k, (stamp, _, _, received) in enumerate(jobs):
+            self._publish_estimate(stamp, psis[k], received, est.wrench[k], est.chi[k], est.rank[k],
+                                   est.cond[k], est.residual[k], est.valid[k], est.reason[k], now, None)
 
     def _publish_estimate(self, stamp: int, psi: np.ndarray, received: int, raw: np.ndarray, chi,
                           rank, cond, residual, valid, reason, now: int, cov=None) -> bool:

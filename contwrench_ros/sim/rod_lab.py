@@ -41,7 +41,8 @@ from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS
 from contwrench_ros.models.cosserat.outputs import psi_from_rotations, relative_rotations
 from contwrench_ros.sim.simulation import ScenarioSamples
 
-__all__ = ["RodLabEffects", "RodLoadCells", "rod_lab_truth", "rod_lab_recording", "EFFECT_NAMES"]
+__all__ = ["RodLabEffects", "RodLoadCells", "RodPoses", "rod_lab_truth", "rod_lab_poses", "measure_poses",
+           "rod_lab_recording", "hold_means", "EFFECT_NAMES", "NO_EFFECTS"]
 
 EFFECT_NAMES = ("modulus", "torsion", "bias", "gain", "tracker", "encoder", "load_cell_noise")
 HOLD_TOL = 1e-10   # m: the loaded rod's q equals the held q_0 to this
@@ -176,22 +177,26 @@ def _small_rotations(rng: np.random.Generator, shape: tuple, std: float) -> np.n
     return np.eye(3) + np.sin(a) * K + (1.0 - np.cos(a)) * K @ K
 
 
-def rod_lab_recording(truth: Robot, cells: RodLoadCells, *, poses: int = 200, samples_per_pose: int = 5,
-                      loaded: bool = False, effects: RodLabEffects = RodLabEffects(),
-                      force_range: tuple[float, float] = (0.05, 0.45), moment_max: float = 3e-3,
-                      bending_max: float = math.radians(60.0), preload_max: float = 1.0, rate: float = 100.0,
-                      seed: int = 0) -> ScenarioSamples:
-    """Held poses of the rod ``truth``, ``samples_per_pose`` noisy samples each (see the module docstring).
+@dataclasses.dataclass(frozen=True)
+class RodPoses:
+    """Held poses of the rod, noise-free: joint forces, wrench, joint values and end-disk frames in {b1}."""
 
-    ``tau_true`` is what the backbones carry, ``tau`` what the load cells
-    read; ``q`` the encoders, ``psi`` the tracker.  ``wrench`` (truth) is
-    about the end-disk centre.  Poses whose rod does not converge are
-    replaced by further draws (a ValueError if too few remain).
-    """
-    if poses < 1 or samples_per_pose < 1:
-        raise ValueError(f"poses, samples_per_pose: need >= 1, got {poses}, {samples_per_pose}")
+    tau: np.ndarray        # (P, 3n) what the backbones carry
+    wrench: np.ndarray     # (P, 6) applied, about the end-disk centre
+    q: np.ndarray          # (P, 3n)
+    disks: np.ndarray      # (P, n, 3, 3) end-disk rotations in {b1}
+
+
+def rod_lab_poses(truth: Robot, *, poses: int = 200, loaded: bool = False, steps: int = 2 * DEFAULT_STEPS,
+                  force_range: tuple[float, float] = (0.05, 0.45), moment_max: float = 3e-3,
+                  bending_max: float = math.radians(60.0), preload_max: float = 1.0, seed: int = 0) -> RodPoses:
+    """``poses`` held poses of the rod ``truth`` (unloaded, or loaded with the joints held; the module
+    docstring).  Poses whose rod does not converge are replaced by further draws (a ValueError if too few
+    remain)."""
+    if poses < 1:
+        raise ValueError(f"poses: need >= 1, got {poses}")
     rng = np.random.default_rng(seed)
-    n, steps = truth.n_segments, int(effects.truth_steps)
+    n, steps = truth.n_segments, int(steps)
     draw = poses + max(8, poses // 5)
     tau0 = _pose_forces(truth, rng, draw, bending_max, preload_max)
     zero = MODEL.forward(truth, tau0, steps=steps)
@@ -207,25 +212,53 @@ def rod_lab_recording(truth: Robot, cells: RodLoadCells, *, poses: int = 200, sa
         tau, ok = tau0, zero.converged
     keep = np.flatnonzero(ok)[:poses]
     if keep.size < poses:
-        raise ValueError(f"rod_lab_recording: only {keep.size} of {poses} poses converged")
+        raise ValueError(f"rod_lab_poses: only {keep.size} of {poses} poses converged")
     sol = MODEL.forward(truth, tau[keep], W[keep], steps=steps)
-    rep = np.repeat(np.arange(poses), samples_per_pose)
-    N = rep.size
     absolute = np.empty((poses, n, 3, 3))
     R = np.broadcast_to(np.eye(3), (poses, 3, 3))
     for t in range(n):
         R = R @ sol.disk_rotations[:, t]
         absolute[:, t] = R
-    seen = absolute[rep]
+    return RodPoses(tau[keep], W[keep], sol.q, absolute)
+
+
+def measure_poses(held: RodPoses, cells: RodLoadCells, *, samples_per_pose: int = 1,
+                  effects: RodLabEffects = RodLabEffects(), rate: float = 100.0, seed: int = 0,
+                  name: str = "rod_lab") -> ScenarioSamples:
+    """What the lab records of ``held``: ``samples_per_pose`` samples per pose with the tracker, encoder and
+    load-cell effects of ``effects`` (bias and gain are ``cells``'; its noise is ``effects.load_cell_noise``)."""
+    if samples_per_pose < 1:
+        raise ValueError(f"samples_per_pose: need >= 1, got {samples_per_pose}")
+    rng = np.random.default_rng(seed)
+    poses, n = held.disks.shape[:2]
+    rep = np.repeat(np.arange(poses), samples_per_pose)
+    N = rep.size
+    seen = held.disks[rep]
     if effects.tracker_std > 0.0:
         seen = seen @ _small_rotations(rng, (N, n), effects.tracker_std)
     psi = psi_from_rotations(relative_rotations(seen))
-    q = sol.q[rep] + (rng.normal(0.0, effects.encoder_std, (N, 3 * n)) if effects.encoder_std else 0.0)
-    tau_true = tau[keep][rep]
-    noise = rng.normal(0.0, cells.noise_std, (N, 3 * n)) if cells.noise_std else 0.0
+    q = held.q[rep] + (rng.normal(0.0, effects.encoder_std, (N, 3 * n)) if effects.encoder_std else 0.0)
+    tau_true = held.tau[rep]
+    noise = rng.normal(0.0, effects.load_cell_noise, (N, 3 * n)) if effects.load_cell_noise else 0.0
     measured = tau_true / cells.gain + cells.bias + noise
-    name = "rod_lab_" + ("loaded" if loaded else "unloaded")
-    return ScenarioSamples(name, np.arange(N) / rate, psi, W[keep][rep], tau_true, measured, q, np.zeros(3))
+    return ScenarioSamples(name, np.arange(N) / rate, psi, held.wrench[rep], tau_true, measured, q, np.zeros(3))
+
+
+def rod_lab_recording(truth: Robot, cells: RodLoadCells, *, poses: int = 200, samples_per_pose: int = 5,
+                      loaded: bool = False, effects: RodLabEffects = RodLabEffects(), rate: float = 100.0,
+                      seed: int = 0, **pose_options) -> ScenarioSamples:
+    """Held poses of the rod ``truth``, ``samples_per_pose`` noisy samples each (see the module docstring).
+
+    ``tau_true`` is what the backbones carry, ``tau`` what the load cells
+    read; ``q`` the encoders, ``psi`` the tracker.  ``wrench`` (truth) is
+    about the end-disk centre.  ``pose_options``: those of :func:`rod_lab_poses`.
+    """
+    if samples_per_pose < 1:
+        raise ValueError(f"poses, samples_per_pose: need >= 1, got {poses}, {samples_per_pose}")
+    held = rod_lab_poses(truth, poses=poses, loaded=loaded, steps=effects.truth_steps, seed=seed, **pose_options)
+    return measure_poses(held, dataclasses.replace(cells, noise_std=effects.load_cell_noise),
+                         samples_per_pose=samples_per_pose, effects=effects, rate=rate, seed=seed + 7919,
+                         name="rod_lab_" + ("loaded" if loaded else "unloaded"))
 
 
 def truth_corrections(cells: RodLoadCells) -> dict:

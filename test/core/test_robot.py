@@ -401,3 +401,35 @@ def test_model_key_defaults_to_constant_curvature_and_is_checked(tmp_path):
     with pytest.raises(ValueError) as info:
         estimate_wrench(robot, np.full(robot.n_config, 1.0), np.zeros(robot.n_joints))
     assert "nosuch" in str(info.value) and "constant_curvature" in str(info.value)
+
+
+def test_nested_backbone_energy_gives_both_models_one_bending_stiffness():
+    """Issue 27: with nested_backbone_energy the CC energy (14) counts every backbone crossing a segment,
+    primaries (concentric) and secondaries, as the rod's section derives them from the same backbones."""
+    from contwrench_ros.models.cosserat import section_table
+
+    own = load_preset()
+    nested = own.replace(nested_backbone_energy=True)
+    cc = [nested.ei_primary[k] + sum(3 * ei for _, ei in nested.bending_backbones[k]) for k in range(3)]
+    rod = section_table(nested)[:, 0]
+    assert np.allclose(cc, rod, rtol=1e-14)
+    # the paper's (14): each segment's own four backbones only (segment 1: 3.50e-3 against 4.98e-3 N m^2)
+    paper = 4 * own.segments[0].primary.bending_stiffness
+    assert own.ei_primary[0] + sum(3 * ei for _, ei in own.bending_backbones[0]) == pytest.approx(paper, rel=1e-14)
+    assert rod[0] / paper > 1.4
+
+
+def test_load_cell_gains_are_read_checked_written_and_applied():
+    spec = robot_to_dict(load_preset())
+    spec["load_cell_offsets"] = [0.01] * 9
+    spec["load_cell_gains"] = [1.0, 1.01, 0.99] * 3
+    robot = robot_from_dict(spec)
+    assert robot_to_dict(robot)["load_cell_gains"] == spec["load_cell_gains"]
+    tau = np.arange(9.0)
+    assert np.allclose(robot.corrected_joint_forces(tau), np.array(spec["load_cell_gains"]) * (tau - 0.01),
+                       rtol=1e-15)
+    assert "load_cell_gains" not in robot_to_dict(load_preset())   # default 1: not written
+    for bad, why in (([1.0] * 8, "expected 9 values"), ([1.0] * 8 + [0.0], "must be > 0")):
+        spec["load_cell_gains"] = bad
+        with pytest.raises(RobotDescriptionError, match=f"load_cell_gains.*{why}"):
+            robot_from_dict(spec)

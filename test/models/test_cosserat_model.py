@@ -163,8 +163,9 @@ def test_agrees_with_constant_curvature_for_stiff_torsion_and_small_loads():
     for seg in d["segments"]:
         seg["kappa"], seg["theta_c"] = 1.0, 0.0
     cc = robot_from_dict(d).replace(nested_backbone_energy=True)
-    # the rod's bending stiffness of segment t = the constant-curvature energy's (primary t + secondaries t..n)
-    ei = [cc.segments[t].primary.bending_stiffness + 3 * sum(s.secondary.bending_stiffness for s in cc.segments[t:])
+    # the rod's bending stiffness of segment t = the constant-curvature energy's with nested backbones:
+    # every primary and secondary of segments t..n (issue 27: one physical stiffness)
+    ei = [sum(s.primary.bending_stiffness + 3 * s.secondary.bending_stiffness for s in cc.segments[t:])
           for t in range(3)]
     rod = with_rod(cc, scale_shear=1e3, scale_torsion=1e4, bending=ei)
     psi = np.array([math.pi / 2 - 0.4, 0.3, math.pi / 2 - 0.3, -1.0, math.pi / 2 - 0.5, 2.0])

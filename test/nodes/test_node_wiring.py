@@ -4,8 +4,8 @@
   and ``wrench_covariance`` with the stamp of their ``wrench``, equal to the
   core's :func:`contwrench_ros.estimation.covariance.estimate_with_covariance` (issue 15);
 * ``model`` on the estimator and the simulator: an unknown name stops the
-  node (exit 2) listing the models; the rod with joint-position input is
-  refused with a reason (issue 12/13);
+  node (exit 2) listing the models; the rod estimates from joint positions
+  (issue 27);
 * ``haptic_bridge`` with ``force_std_threshold`` sends nothing while the
   force std is above it, and the force once it is below (issue 15).
 """
@@ -65,11 +65,22 @@ def test_unknown_model_stops_the_estimator_and_the_simulator_naming_the_models(l
         assert "Traceback" not in log, log
 
 
-def test_rod_with_joint_positions_is_refused_with_a_reason(launch_node):
-    code, log = _exit_log(launch_node, "wrench_estimator", model="cosserat",
-                          configuration_source="joint_positions")
-    assert code == 2, log
-    assert "configuration_source" in log and "cosserat" in log and "Traceback" not in log, log
+def test_rod_estimates_from_joint_positions(launch_node, ros_node):
+    """The rod fits its own q(tau, W) to the joint positions (issue 27); data: the rod's forward solution
+    under a known wrench (a consistency check: the same model estimates)."""
+    from contwrench_ros.models.cosserat import MODEL
+
+    rod = ROBOT.replace(model="cosserat")
+    applied = np.array([0.1, -0.05, 0.08, 0.0, 0.0, 0.0])
+    tau = TAU   # the joint forces of the CC pose (any tau gives a rod pose)
+    sol = MODEL.forward(rod, tau, applied)
+    assert sol.converged
+    start_estimator(launch_node, ros_node, model="cosserat", configuration_source="joint_positions")
+    wrenches = ros_node.collect("wrench", WrenchStamped, qos_profile_sensor_data)
+    driver = Driver(ros_node)
+    driver.run(1.0, rate=50.0, configuration=False, names=[], tau=tau, q=sol.q)
+    assert ros_node.spin_until(lambda: len(wrenches) >= 3, timeout=60.0), len(wrenches)
+    np.testing.assert_allclose(wrench_of(wrenches[-1])[:3], applied[:3], atol=1e-4)
 
 
 def test_bridge_gates_on_the_force_std(launch_node, ros_node):
