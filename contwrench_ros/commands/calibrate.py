@@ -84,7 +84,6 @@ def run(args: argparse.Namespace) -> int:
     """Run the fit and write the description."""
     from contwrench_ros.io.bags import read_bag
     from contwrench_ros.research.calibration import COMMON_MODE_NOTE, calibrate
-    from contwrench_ros.core.robot import save_robot
     from contwrench_ros.commands.recordings import load_bag_samples
 
     for key in ("sigma", "max_time_difference", "scale_prior"):
@@ -158,10 +157,7 @@ def run(args: argparse.Namespace) -> int:
               + f" (relative singular value {weak['singular_value']:.2g})")
     header = (f"Calibrated by contwrench calibrate from {args.bag} ({pick.size} samples, applied wrench "
               f"{'/wrench_truth' if use_truth else 'zero'}); whitened residual RMS {result.rms_after:.4g}.")
-    try:
-        save_robot(result.robot.replace(name=robot.name + "_calibrated"), out, header=header)
-    except OSError as exc:
-        raise CommandError(f"{out}: cannot write: {exc.strerror or exc}", 1) from None
+    _save(result.robot.replace(name=robot.name + "_calibrated"), out, header)
     from contwrench_ros.estimation.estimator import performance_index
     from contwrench_ros.research.plots import save_scatter
 
@@ -180,6 +176,16 @@ def run(args: argparse.Namespace) -> int:
     if validation is not None:
         _validate(args.validate, validation, robot, result.robot, tool)
     return 0 if result.success else 1
+
+
+def _save(robot, out: Path, header: str) -> None:
+    """Write the calibrated description (a CommandError with exit code 1 when the file cannot be written)."""
+    from contwrench_ros.core.robot import save_robot
+
+    try:
+        save_robot(robot, out, header=header)
+    except OSError as exc:
+        raise CommandError(f"{out}: cannot write: {exc.strerror or exc}", 1) from None
 
 
 def _validate(bag: str, samples, nominal, fitted, tool) -> None:
@@ -207,7 +213,6 @@ ROD_MAX_SAMPLES = 300  # a rod fit integrates every sample 16 times per iteratio
 
 def _run_rod(args: argparse.Namespace, robot, samples, validation, use_truth: bool, out: Path) -> int:
     """``calibrate --model cosserat``: the rod's sections and load cells from joint values (see the docstring)."""
-    from contwrench_ros.core.robot import save_robot
     from contwrench_ros.research.rod_calibration import (RodCalibrationError, calibrate_rod, summary,
                                                          wrench_errors)
 
@@ -234,10 +239,7 @@ def _run_rod(args: argparse.Namespace, robot, samples, validation, use_truth: bo
           f"after (encoder noise {args.q_sigma * 1e6:.3g} um)")
     header = (f"Rod calibrated by contwrench calibrate --model cosserat from {args.bag} ({pick.size} samples); "
               f"joint-value residual RMS {result.rms_after * 1e6:.3g} um.")
-    try:
-        save_robot(result.robot.replace(name=robot.name + "_calibrated"), out, header=header)
-    except OSError as exc:
-        raise CommandError(f"{out}: cannot write: {exc.strerror or exc}", 1) from None
+    _save(result.robot.replace(name=robot.name + "_calibrated"), out, header)
     print(f"wrote {out}")
     if validation is not None:
         if validation.q is None:

@@ -75,7 +75,7 @@ def one_segment_grid(robot, resolution: int):
     """theta_1L (rad), delta_1 (rad) axes and chi (delta x theta) of ``robot``'s first segment alone."""
     from contwrench_ros.estimation.estimator import performance_index
 
-    single = robot.replace(segments=robot.segments[:1], load_cell_offsets=None)
+    single = robot.replace(segments=robot.segments[:1], load_cell_offsets=None, load_cell_gains=None)
     theta = np.radians(np.linspace(5.0, 85.0, resolution))
     delta = np.radians(np.linspace(-180.0, 180.0, resolution))
     T, D = np.meshgrid(theta, delta)

@@ -155,6 +155,8 @@ class Robot:
         object.__setattr__(self, "load_cell_offsets", offsets)
         gains = self.load_cell_gains
         gains = np.ones(3 * len(self.segments)) if gains is None else np.array(gains, float)
+        if gains.size != 3 * len(self.segments) and np.all(gains == 1.0):  # the default, kept by replace()
+            gains = np.ones(3 * len(self.segments))
         if gains.shape != (3 * len(self.segments),):
             raise RobotDescriptionError(
                 f"load_cell_gains: expected {3 * len(self.segments)} values, got {gains.size}")

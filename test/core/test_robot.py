@@ -433,3 +433,12 @@ def test_load_cell_gains_are_read_checked_written_and_applied():
         spec["load_cell_gains"] = bad
         with pytest.raises(RobotDescriptionError, match=f"load_cell_gains.*{why}"):
             robot_from_dict(spec)
+
+
+def test_default_gains_follow_a_change_of_segments():
+    robot = load_preset()
+    single = robot.replace(segments=robot.segments[:1], load_cell_offsets=None)
+    assert single.load_cell_gains.tolist() == [1.0, 1.0, 1.0]
+    with pytest.raises(RobotDescriptionError, match="load_cell_gains"):
+        robot.replace(load_cell_gains=np.full(9, 1.01)).replace(segments=robot.segments[:1],
+                                                                 load_cell_offsets=None)
