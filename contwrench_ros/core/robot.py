@@ -55,6 +55,7 @@ from contwrench_ros.core.robot_types import (Backbone, Robot, RobotDescriptionEr
 _TOP_KEYS = {
     "name", "backbone_radius", "youngs_modulus", "gravity", "segments",
     "load_cell_offsets", "nested_backbone_energy", "description", "model", "poisson_ratio",
+    "load_cell_gains",
 }
 _SEGMENT_KEYS = {
     "length", "primary", "secondary", "mass_per_length", "kappa", "theta_c",
@@ -202,7 +203,12 @@ def _robot_from_dict(spec: Any) -> Robot:
     nu = _number(spec.get("poisson_ratio", 0.3), "poisson_ratio")
     if not -1.0 < nu < 0.5:
         raise RobotDescriptionError(f"poisson_ratio: must lie within (-1, 0.5), got {nu}")
-    return Robot(name, tuple(segments), gravity, offsets, nested, _model_name(spec.get("model")), nu)
+    gains = None
+    if "load_cell_gains" in spec:
+        gains = _vector(spec["load_cell_gains"], "load_cell_gains", 3 * len(segments))
+        if (gains <= 0.0).any():
+            raise RobotDescriptionError(f"load_cell_gains: every gain must be > 0, got {gains.tolist()}")
+    return Robot(name, tuple(segments), gravity, offsets, nested, _model_name(spec.get("model")), nu, gains)
 
 
 def _model_name(value: Any) -> str:
@@ -268,6 +274,8 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
         out["poisson_ratio"] = robot.poisson_ratio
     if np.any(robot.load_cell_offsets != 0.0):
         out["load_cell_offsets"] = [float(v) for v in robot.load_cell_offsets]
+    if np.any(robot.load_cell_gains != 1.0):
+        out["load_cell_gains"] = [float(v) for v in robot.load_cell_gains]
     return out
 
 

@@ -171,8 +171,15 @@ class Robot:
 
     @property
     def has_load_cell_offsets(self) -> bool:
-        """True when some load-cell offset is nonzero."""
+        """True when the load cells need a correction (an offset nonzero or a gain not 1)."""
         return self._has_offsets
+
+    def corrected_joint_forces(self, tau: np.ndarray) -> np.ndarray:
+        """``gains (tau - offsets)`` of measured joint forces (.., 3n) [N]; tau itself when there is none."""
+        if not self._has_offsets:
+            return tau
+        out = np.asarray(tau, float) - self.load_cell_offsets
+        return out * self.load_cell_gains if self._has_gains else out
 
     @property
     def has_gravity(self) -> bool:

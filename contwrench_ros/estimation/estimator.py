@@ -61,6 +61,7 @@ __all__ = [
     "DEFAULT_RCOND",
     "MAX_BENDING_ANGLE",
     "WrenchEstimate",
+    "estimate_from_joint_values",
     "estimate_wrench",
     "performance_index",
     "error_bound",
@@ -188,6 +189,7 @@ def estimate_wrench(
     model: str | Model | None = None,
     prior_options=None,
     max_chi: float = DEFAULT_MAX_CHI,
+    stream: bool | None = None,
 ) -> WrenchEstimate:
     """Sensed wrench W_s (16)/(17) from configuration psi (..., 2n) and joint forces tau (..., 3n).
 
@@ -198,7 +200,10 @@ def estimate_wrench(
     ``direction`` (in {b1}, for the ``direction`` prior).  Rows with unusable
     input, or whose prior is not observable, get ``valid = False``, a reason
     and a zero wrench; so do rows whose prior's system is rank-deficient or whose
-    chi exceeds ``max_chi`` [N per N] (module docstring).  A batch runs in blocks of CHUNK_SIZE samples; one of
+    chi exceeds ``max_chi`` [N per N] (module docstring).  ``stream`` (a model that
+    solves for itself, the rod): True when the rows are one time series (warm
+    starts), False when they are independent samples (cold starts); None: the
+    model's default.  A batch runs in blocks of CHUNK_SIZE samples; one of
     ``parallel.MIN_PARALLEL_ROWS`` or more is split between helper processes
     (:mod:`~contwrench_ros.core.parallel`), with the same results.
     """
@@ -217,8 +222,9 @@ def estimate_wrench(
         raise ValueError(f"prior_options: the {prior!r} prior takes {entry.options.__name__}, "
                          f"got {type(options).__name__}")
     if mech.estimate is not None:  # a model that is not linear in W solves for itself
+        more = {} if stream is None else {"stream": bool(stream)}  # the rod: warm starts only along a stream
         est = mech.estimate(robot, psi, tau, prior=prior, prior_options=options, tool_offset=tool_offset,
-                            rcond=rcond, subtract_offsets=subtract_offsets)
+                            rcond=rcond, subtract_offsets=subtract_offsets, **more)
         return amplification_rule(est, robot, psi, max_chi, rcond)
     flat, shape = _as_batch(robot, psi, robot.n_config, "psi")
     tau_flat = as_samples(tau, robot.n_joints, shape, "tau")
@@ -288,8 +294,8 @@ def _estimate_flat(flat, tau_flat, mech: Model, robot, prior, options, tool_offs
     if not valid.all():  # evaluate rejected rows at a harmless pose, zero them afterwards
         flat = np.where(valid[:, None], flat, np.tile([np.pi / 4, 0.0], robot.n_segments))
         tau_flat = np.where(valid[:, None], tau_flat, 0.0)
-    if subtract_offsets and robot.has_load_cell_offsets:
-        tau_flat = tau_flat - robot.load_cell_offsets
+    if subtract_offsets:
+        tau_flat = robot.corrected_joint_forces(tau_flat)
     W, chi, rank, cond, residual, observable = _solve_general(mech, flat, tau_flat, robot, prior, options,
                                                               tool_offset, rcond)
     unobservable = valid & ~observable
@@ -326,7 +332,8 @@ def amplification_rule(est: WrenchEstimate, robot: Robot, psi, max_chi: float = 
     amplified = valid & ~deficient & ~(chi <= max_chi)
     if not (deficient.any() or amplified.any()):
         return est
-    flat = np.asarray(psi, float).reshape(-1, robot.n_config)
+    flat = np.asarray(psi, float)  # the measured configuration: psi (2n), or q (3n) for the rod from q
+    flat = flat.reshape(-1, flat.shape[-1])
     reason = np.atleast_1d(np.asarray(est.reason, dtype=object)).reshape(-1).copy()
     for i in np.flatnonzero(deficient):
         reason[i] = entry.describe_rank_deficient(flat[i].tolist(), rcond)
@@ -393,3 +400,29 @@ def error_bound(chi, joint_force_error) -> np.ndarray:
     err = np.asarray(joint_force_error, float)
     norm = err if err.ndim == 0 or np.ndim(chi) == err.ndim else np.linalg.norm(err, axis=-1)
     return np.asarray(chi, float) * norm
+
+
+def estimate_from_joint_values(robot: Robot, q, tau, prior: str = "min_norm",
+                               tool_offset: Sequence[float] | None = None, direction: Sequence[float] | None = None,
+                               rcond: float = DEFAULT_RCOND, subtract_offsets: bool = True, *,
+                               model: str | Model | None = None, stream: bool = False,
+                               max_chi: float = DEFAULT_MAX_CHI) -> WrenchEstimate:
+    """W from joint values q (..., 3n) and joint forces tau (..., 3n): no configuration tracker (issue 27).
+
+    A model whose configuration is a function of q (constant curvature:
+    psi(q) in closed form) estimates from that psi; the rod
+    (:mod:`~contwrench_ros.models.cosserat`) fits its own q(tau, W) to q.
+    ``stream``: the rows are one time series (the rod may warm-start each
+    from the one before); without it every row starts cold.
+    """
+    mech = model_of(robot, model)
+    if mech.name == "cosserat":
+        entry = get_prior(prior)
+        options = entry.options.build(direction=direction)
+        est = mech.estimate(robot, None, tau, prior=prior, prior_options=options, tool_offset=tool_offset,
+                            rcond=rcond, subtract_offsets=subtract_offsets, joint_values=q, stream=stream)
+        return amplification_rule(est, robot, q, max_chi, rcond)
+    with np.errstate(all="ignore"):
+        psi = mech.configuration_from_joint_values(robot, np.asarray(q, float))
+    return estimate_wrench(robot, psi, tau, prior, tool_offset, direction, rcond, subtract_offsets, model=mech,
+                           max_chi=max_chi)

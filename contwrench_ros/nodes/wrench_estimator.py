@@ -148,7 +148,7 @@ class WrenchEstimatorNode(Node):
                                      **options)
             if self.markers.enabled:
                 self.markers.build(0, psi, np.zeros(6))
-            if self.settings.from_joint_positions:
+            if self.settings.from_joint_positions and not self.settings.rod_from_q:
                 self.model.configuration_from_joint_values(self.robot, np.zeros(self.robot.n_joints))
         except (ValueError, ArithmeticError) as exc:  # never fatal: the real samples say what is wrong
             self.get_logger().debug(f'warm-up: {exc}')

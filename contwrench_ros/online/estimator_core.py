@@ -21,7 +21,10 @@ import numpy as np
 
 from contwrench_ros.core.names import MessageError, NameOrder
 from contwrench_ros.core.robot import Robot
+from contwrench_ros.estimation.estimator import estimate_from_joint_values
 from contwrench_ros.models.base import Model
+from contwrench_ros.models.constant_curvature.kinematics import (
+    configuration_from_joint_values as cc_configuration_from_joint_values)
 from contwrench_ros.core.units import NS_PER_S
 from contwrench_ros.online.estimator_settings import EstimatorSettings
 from contwrench_ros.online.meters import DurationStats, RateMeter
@@ -347,6 +350,9 @@ class EstimatorCore:
         than N single-sample calls; below that each sample is estimated and
         published before the next, so the first wrench leaves earliest.
         """
+        if self.settings.rod_from_q and jobs:
+            self._estimate_rod_from_q(jobs, now)
+            return
         if self.settings.from_joint_positions and jobs:  # jobs carry q: psi of all at once (closed form)
             psis = self.model.configuration_from_joint_values(self.robot, np.array([job[1] for job in jobs]))
             jobs = [(stamp, psi, tau, received) for (stamp, _, tau, received), psi in zip(jobs, psis)]
@@ -369,6 +375,18 @@ class EstimatorCore:
                     newest = (stamp, psi, tau, est.wrench)
         if newest is not None:
             self.out.offer_rod(*newest, now)
+
+    def _estimate_rod_from_q(self, jobs: list, now: int) -> None:
+        """The rod from (q, tau) (issue 27): one stream (warm starts), no covariance; the psi published
+        beside it (markers) is the constant-curvature psi(q), a drawing aid."""
+        Q = np.array([job[1] for job in jobs])
+        est = estimate_from_joint_values(self.robot, Q, np.array([job[2] for job in jobs]), stream=True,
+                                         **self.options)
+        with np.errstate(all='ignore'):
+            psis = cc_configuration_from_joint_values(self.robot, Q)
+        for k, (stamp, _, tau, received) in enumerate(jobs):
+            self.publish_estimate(stamp, psis[k], received, est.wrench[k], est.chi[k], est.rank[k],
+                                  est.cond[k], est.residual[k], est.valid[k], est.reason[k], now, None, tau)
 
     def publish_estimate(self, stamp: int, psi: np.ndarray, received: int, raw: np.ndarray, chi,
                          rank, cond, residual, valid, reason, now: int, cov=None, tau=None) -> bool:

@@ -42,6 +42,7 @@ class EstimatorSettings:
     configuration_names: list[str]
     configuration_source: str
     from_joint_positions: bool
+    rod_from_q: bool  # the rod fits its own q(tau, W) to the joint positions (issue 27)
     tare_samples: int
     max_force: float
     max_torque: float
@@ -87,13 +88,15 @@ def estimator_settings(p: Mapping[str, Any], robot: Robot) -> EstimatorSettings:
         raise ValueError(f"configuration_names: {len(p['configuration_names'])} names, "
                          f'the robot has {robot.n_config} configuration variables')
     from_joint_positions = source == 'joint_positions'
-    if from_joint_positions:  # the rod: q alone does not fix psi
+    # the rod fits its own q(tau, W) to the joint positions (issue 27); another model maps q to psi
+    rod_from_q = from_joint_positions and robot.model == 'cosserat'
+    if from_joint_positions and not rod_from_q:
         require_capability(robot.model, 'configuration', 'configuration_source: joint_positions')
     return EstimatorSettings(
         frame_id=p['frame_id'], prior=prior, direction=direction,
         tool_offset=None if not tool.any() else tool, rcond=p['rcond'], max_chi=p['max_chi'],
         joint_names=list(p['joint_names']), configuration_names=list(p['configuration_names']),
-        configuration_source=source, from_joint_positions=from_joint_positions,
+        configuration_source=source, from_joint_positions=from_joint_positions, rod_from_q=rod_from_q,
         tare_samples=p['tare_samples'], max_force=p['max_wrench_force'],
         max_torque=p['max_wrench_torque'], chi_warning_threshold=p['chi_warning_threshold'],
         filter_cutoff=p['filter_cutoff'], joint_forces_timeout=p['joint_forces_timeout'],
