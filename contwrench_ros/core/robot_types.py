@@ -92,9 +92,15 @@ class Robot:
 
     ``gravity`` is the gravity vector in {b1} [m/s^2] (zeros: ignored).
     ``load_cell_offsets`` (3n values, N) are subtracted from measured joint
-    forces before estimation.  ``nested_backbone_energy`` adds the bending
-    energy of distal segments' secondary backbones inside proximal segments
-    (the paper's (14) leaves it out; default False).  ``model`` names the
+    forces before estimation and ``load_cell_gains`` (3n values, default 1)
+    then multiply them: ``tau = gains (tau_measured - offsets)``
+    (:meth:`corrected_joint_forces`; calibration writes both).  ``nested_backbone_energy`` adds the bending
+    energy of every distal backbone inside the proximal segments it crosses
+    (secondaries at their pitch radius, primaries concentric: ``ei_primary``
+    then holds the sum over the primaries crossing the segment), the
+    stiffness the Cosserat rod derives from the same backbones (one physical
+    stiffness); the paper's (14) counts each segment's own backbones only
+    (default False).  ``model`` names the
     mechanics model that reads this description (``contwrench_ros.models.MODELS``).
     """
 
@@ -105,6 +111,7 @@ class Robot:
     nested_backbone_energy: bool = False
     model: str = "constant_curvature"
     poisson_ratio: float = 0.3
+    load_cell_gains: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "segments", tuple(self.segments))
@@ -117,7 +124,19 @@ class Robot:
             )
         offsets.setflags(write=False)
         object.__setattr__(self, "load_cell_offsets", offsets)
-        object.__setattr__(self, "_has_offsets", bool(np.any(offsets != 0.0)))
+        gains = self.load_cell_gains
+        gains = np.ones(3 * len(self.segments)) if gains is None else np.array(gains, float)
+        if gains.size != 3 * len(self.segments) and np.all(gains == 1.0):  # the default, kept by replace()
+            gains = np.ones(3 * len(self.segments))
+        if gains.shape != (3 * len(self.segments),):
+            raise RobotDescriptionError(
+                f"load_cell_gains: expected {3 * len(self.segments)} values, got {gains.size}")
+        if not (np.isfinite(gains).all() and (gains > 0.0).all()):
+            raise RobotDescriptionError(f"load_cell_gains: must be finite and > 0, got {gains.tolist()}")
+        gains.setflags(write=False)
+        object.__setattr__(self, "load_cell_gains", gains)
+        object.__setattr__(self, "_has_gains", bool(np.any(gains != 1.0)))
+        object.__setattr__(self, "_has_offsets", bool(np.any(offsets != 0.0)) or self._has_gains)
         self._cache_arrays()
 
     # Arrays used by the vectorized kinematics and statics (one entry per segment).
@@ -132,6 +151,8 @@ class Robot:
             "ei_secondary": np.array([s.secondary.bending_stiffness for s in seg], float),
             "gammas": np.array([s.mass_per_length for s in seg], float),
         }
+        if self.nested_backbone_energy:  # the primaries are concentric: distal ones bend inside proximal segments
+            arrays["ei_primary"] = np.cumsum(arrays["ei_primary"][::-1])[::-1].copy()
         # weights of the coupled J_nq^T J_nq (10): rho[max(k, k')], rho_m = sum_{t >= m} r_t^2
         rho = np.cumsum((arrays["radii"] ** 2)[::-1])[::-1]
         seg_of = np.arange(2 * len(seg)) // 2
