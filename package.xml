@@ -34,8 +34,8 @@
   <!-- numba (optional, pip: requirements.txt) compiles the Cosserat rod's shooting
        kernels; without it the rod model runs on numpy, 10-100x slower, and says so. -->
   <!-- Optional, for `contwrench process DIR` (many recordings): tqdm draws its progress bar
-       (without it, no bar), Dask distributed runs it on a cluster (`--scheduler`; without it,
-       `--workers` on local processes). pip: `pip install 'contwrench_ros[archive]'` or
+       (without it, no bar), Dask distributed runs it on a cluster (the scheduler option; without it,
+       local worker processes). pip: `pip install 'contwrench_ros[archive]'` or
        requirements.txt. -->
   <exec_depend>python3-tqdm</exec_depend>
 

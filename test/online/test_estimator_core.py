@@ -104,8 +104,10 @@ def test_settings_name_the_bad_parameter():
         estimator_settings(_parameters(joint_names=["a", "b"]), ROBOT)
     with pytest.raises(ValueError, match="force_direction: must be nonzero"):
         estimator_settings(_parameters(prior="direction", force_direction=[0.0, 0.0, 0.0]), ROBOT)
-    with pytest.raises(ValueError, match="configuration_source: joint_positions with model 'cosserat'"):
-        estimator_settings(_parameters(configuration_source="joint_positions"), ROBOT.replace(model="cosserat"))
+    # the rod has no psi(q), but fits its own q(tau, W) to the joint positions (issue 27)
+    rod = estimator_settings(_parameters(configuration_source="joint_positions"), ROBOT.replace(model="cosserat"))
+    cc = estimator_settings(_parameters(configuration_source="joint_positions"), ROBOT)
+    assert rod.rod_from_q and rod.from_joint_positions and not cc.rod_from_q and cc.from_joint_positions
 
 
 @pytest.mark.parametrize("k", [3, BATCH_MIN_SAMPLES + 3], ids=["single", "batched"])
