@@ -36,6 +36,7 @@ import numpy as np
 
 from contwrench_ros.core.pool import ChildPool
 from contwrench_ros.core.robot import Robot, robot_from_dict, robot_to_dict
+from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI, amplification_rule
 from contwrench_ros.models import get_model
 from contwrench_ros.online.pairing import wrench_is_plausible
 
@@ -79,19 +80,19 @@ class RodWorker:
     """A child process that estimates the wrench with the rod, one sample at a time.
 
     ``options`` are those of the estimator (prior, direction, tool_offset,
-    rcond); ``max_force``/``max_torque`` bound what counts as a wrench
+    rcond, max_chi: an answer whose chi exceeds it is rejected, as the node's own); ``max_force``/``max_torque`` bound what counts as a wrench
     (beyond them the answer is ``implausible``, as for the node's own).
     """
 
     def __init__(self, robot: Robot, *, prior: str = "min_norm", direction: Sequence[float] | None = None,
                  tool_offset: Sequence[float] | None = None, rcond: float = 1e-6,
                  max_force: float = math.inf, max_torque: float = math.inf,
-                 steps: int = ONLINE_STEPS) -> None:
+                 steps: int = ONLINE_STEPS, max_chi: float = DEFAULT_MAX_CHI) -> None:
         self.spec = {"robot": robot_to_dict(robot.replace(model=ROD_MODEL)), "prior": prior,
                      "direction": None if direction is None else [float(v) for v in direction],
                      "tool_offset": None if tool_offset is None else [float(v) for v in tool_offset],
                      "rcond": float(rcond), "max_force": float(max_force), "max_torque": float(max_torque),
-                     "steps": int(steps)}
+                     "steps": int(steps), "max_chi": float(max_chi)}
         self.proc: ChildPool | None = None  # the pool of the one child process
         self.ready = False
         self.start_s: float | None = None  # start-up (imports, compile, warm-up) as the worker measured it
@@ -197,6 +198,7 @@ def _answer(model, robot: Robot, spec: dict, job: dict, warm):
         est = model.estimate(robot, psi, tau, prior=spec["prior"], direction=spec["direction"],
                              tool_offset=spec["tool_offset"], rcond=spec["rcond"], warm_start=warm,
                              steps=spec["steps"])
+        est = amplification_rule(est, robot, psi, spec.get("max_chi", DEFAULT_MAX_CHI), spec["rcond"])  # issue 23
         wrench = np.asarray(est.wrench, float).reshape(-1, 6)[0]
         ok, reason = bool(np.asarray(est.valid).reshape(-1)[0]), str(np.asarray(est.reason).reshape(-1)[0])
     except (ValueError, ArithmeticError) as exc:  # bad input: said, the worker goes on
