@@ -55,7 +55,7 @@ from contwrench_ros.core.robot_types import (Backbone, Robot, RobotDescriptionEr
 _TOP_KEYS = {
     "name", "backbone_radius", "youngs_modulus", "gravity", "segments",
     "load_cell_offsets", "nested_backbone_energy", "description", "model", "poisson_ratio",
-    "load_cell_gains",
+    "load_cell_gains", "friction_coefficient", "actuation_compliance",
 }
 _SEGMENT_KEYS = {
     "length", "primary", "secondary", "mass_per_length", "kappa", "theta_c",
@@ -208,7 +208,17 @@ def _robot_from_dict(spec: Any) -> Robot:
         gains = _vector(spec["load_cell_gains"], "load_cell_gains", 3 * len(segments))
         if (gains <= 0.0).any():
             raise RobotDescriptionError(f"load_cell_gains: every gain must be > 0, got {gains.tolist()}")
-    return Robot(name, tuple(segments), gravity, offsets, nested, _model_name(spec.get("model")), nu, gains)
+    mu = _number(spec.get("friction_coefficient", 0.0), "friction_coefficient")
+    if mu < 0.0:
+        raise RobotDescriptionError(f"friction_coefficient: must be >= 0, got {mu}")
+    compliance = None
+    if "actuation_compliance" in spec:
+        raw = spec["actuation_compliance"]
+        compliance = (np.full(3 * len(segments), _number(raw, "actuation_compliance"))
+                      if not isinstance(raw, (list, tuple))
+                      else _vector(raw, "actuation_compliance", 3 * len(segments)))
+    return Robot(name, tuple(segments), gravity, offsets, nested, _model_name(spec.get("model")), nu, gains,
+                 mu, compliance)
 
 
 def _model_name(value: Any) -> str:
@@ -276,6 +286,11 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
         out["load_cell_offsets"] = [float(v) for v in robot.load_cell_offsets]
     if np.any(robot.load_cell_gains != 1.0):
         out["load_cell_gains"] = [float(v) for v in robot.load_cell_gains]
+    if robot.friction_coefficient != 0.0:
+        out["friction_coefficient"] = robot.friction_coefficient
+    if robot.has_actuation_compliance:
+        c = robot.actuation_compliance
+        out["actuation_compliance"] = float(c[0]) if np.all(c == c[0]) else [float(v) for v in c]
     return out
 
 

@@ -102,6 +102,12 @@ class Robot:
     stiffness); the paper's (14) counts each segment's own backbones only
     (default False).  ``model`` names the
     mechanics model that reads this description (``contwrench_ros.models.MODELS``).
+    ``friction_coefficient`` (mu, unitless, default 0) is the Coulomb
+    coefficient of the backbones in the spacer disks (capstan law, read by the
+    models that model friction: the Cosserat rod). ``actuation_compliance``
+    (3n values, m/N, default 0) is the stretch of each backbone's actuation
+    line per newton: a measured joint position is the backbone path's length
+    change plus ``actuation_compliance * tau`` (:meth:`path_joint_values`).
     """
 
     name: str
@@ -112,6 +118,8 @@ class Robot:
     model: str = "constant_curvature"
     poisson_ratio: float = 0.3
     load_cell_gains: np.ndarray | None = None
+    friction_coefficient: float = 0.0
+    actuation_compliance: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "segments", tuple(self.segments))
@@ -137,6 +145,23 @@ class Robot:
         object.__setattr__(self, "load_cell_gains", gains)
         object.__setattr__(self, "_has_gains", bool(np.any(gains != 1.0)))
         object.__setattr__(self, "_has_offsets", bool(np.any(offsets != 0.0)) or self._has_gains)
+        mu = float(self.friction_coefficient)
+        if not (math.isfinite(mu) and mu >= 0.0):
+            raise RobotDescriptionError(f"friction_coefficient: must be finite and >= 0, got {mu}")
+        object.__setattr__(self, "friction_coefficient", mu)
+        compliance = self.actuation_compliance
+        n_joints = 3 * len(self.segments)
+        compliance = np.zeros(n_joints) if compliance is None else np.array(compliance, float).reshape(-1)
+        if compliance.size == 1 or (compliance.size != n_joints and np.all(compliance == compliance.flat[0])):
+            compliance = np.full(n_joints, float(compliance.flat[0]) if compliance.size else 0.0)
+        if compliance.shape != (n_joints,):
+            raise RobotDescriptionError(
+                f"actuation_compliance: expected one value or {n_joints}, got {compliance.size}")
+        if not (np.isfinite(compliance).all() and (compliance >= 0.0).all()):
+            raise RobotDescriptionError(
+                f"actuation_compliance: must be finite and >= 0 (m/N), got {compliance.tolist()}")
+        compliance.setflags(write=False)
+        object.__setattr__(self, "actuation_compliance", compliance)
         self._cache_arrays()
 
     # Arrays used by the vectorized kinematics and statics (one entry per segment).
@@ -201,6 +226,30 @@ class Robot:
             return tau
         out = np.asarray(tau, float) - self.load_cell_offsets
         return out * self.load_cell_gains if self._has_gains else out
+
+    @property
+    def has_actuation_compliance(self) -> bool:
+        """True when some actuation line stretches (a nonzero ``actuation_compliance``)."""
+        return bool(np.any(self.actuation_compliance != 0.0))
+
+    def path_joint_values(self, q_measured: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """The backbone paths' length changes from measured joint positions (.., 3n) [m].
+
+        ``q_path = q_measured - actuation_compliance * tau`` with tau the
+        corrected joint forces [N] (tension negative, so a pulled line that
+        stretches reads a q below its path's). q_measured itself when there is
+        no compliance. Example: compliance 1e-4 m/N, tau -30 N, q_measured
+        -2.0 mm gives q_path = -2.0e-3 - 1e-4 * (-30) = +1.0 mm.
+        """
+        if not self.has_actuation_compliance:
+            return q_measured
+        return np.asarray(q_measured, float) - self.actuation_compliance * np.asarray(tau, float)
+
+    def measured_joint_values(self, q_path: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`path_joint_values`: what an encoder reads (.., 3n) [m]."""
+        if not self.has_actuation_compliance:
+            return q_path
+        return np.asarray(q_path, float) + self.actuation_compliance * np.asarray(tau, float)
 
     @property
     def has_gravity(self) -> bool:

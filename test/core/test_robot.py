@@ -442,3 +442,31 @@ def test_default_gains_follow_a_change_of_segments():
     with pytest.raises(RobotDescriptionError, match="load_cell_gains"):
         robot.replace(load_cell_gains=np.full(9, 1.01)).replace(segments=robot.segments[:1],
                                                                  load_cell_offsets=None)
+
+
+def test_friction_and_actuation_compliance_are_read_checked_written_and_applied():
+    preset = load_preset()
+    assert preset.friction_coefficient == 0.0 and not preset.has_actuation_compliance
+    spec = robot_to_dict(preset)
+    assert "friction_coefficient" not in spec and "actuation_compliance" not in spec   # defaults: not written
+    spec["friction_coefficient"] = 0.08
+    spec["actuation_compliance"] = 4e-5                     # one value for every line
+    robot = robot_from_dict(spec)
+    assert robot.actuation_compliance.tolist() == [4e-5] * 9
+    assert robot_from_dict(robot_to_dict(robot)).friction_coefficient == 0.08
+    per_line = [4e-5, 5e-5, 6e-5] * 3
+    spec["actuation_compliance"] = per_line
+    robot = robot_from_dict(spec)
+    assert robot_to_dict(robot)["actuation_compliance"] == per_line
+    tau = np.linspace(-30.0, 5.0, 9)
+    q_path = np.linspace(-2e-3, 2e-3, 9)
+    q_measured = robot.measured_joint_values(q_path, tau)
+    # a pulled line (tau < 0) stretches: the encoder reads less than the path's change
+    assert np.all((q_measured < q_path) == (tau < 0))
+    assert np.allclose(robot.path_joint_values(q_measured, tau), q_path, rtol=0, atol=1e-18)
+    for key, bad, why in (("friction_coefficient", -0.1, "must be >= 0"),
+                          ("actuation_compliance", [1e-5] * 2, "expected 9 values"),
+                          ("actuation_compliance", -1e-5, "finite and >= 0")):
+        bad_spec = dict(spec, **{key: bad})
+        with pytest.raises(RobotDescriptionError, match=f"{key}.*{why}"):
+            robot_from_dict(bad_spec)
