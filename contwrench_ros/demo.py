@@ -1,6 +1,6 @@
 """Live demo: simulated load cells -> wrench_estimator -> haptic_bridge, printed beside the truth.
 
-``python -m contwrench_ros.demo [--seconds S] [--rate HZ]`` starts the three
+``python -m contwrench_ros.demo [--seconds S] [--rate HZ] [--until-wrenches N]`` starts the three
 installed nodes (``<prefix>/lib/contwrench_ros/<exe>``, each in its own
 process group, with ``share/contwrench_ros/config/<node>.yaml``): the
 simulator plays the Table III scenario (the paper's 15..45 g loads at the
@@ -8,7 +8,7 @@ simulator plays the Table III scenario (the paper's 15..45 g loads at the
 (2010), the bridge turns the estimate into a limited force-feedback command.
 Twice a second one line shows the estimated force [mN] and torque [mN m] beside
 the truth, the error, chi (23) and the haptic output.  After S seconds (or
-Ctrl-C) it prints a summary, stops the children (SIGINT to the group, SIGKILL
+once N wrenches were received, with ``--until-wrenches``, or Ctrl-C) it prints a summary, stops the children (SIGINT to the group, SIGKILL
 after a timeout) and exits 0 only if wrenches were received.
 
 Which model made the data: by default the simulator uses the constant-curvature
@@ -234,6 +234,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         description="Simulated load cells (Table III scenario) -> wrench_estimator -> "
                     "haptic_bridge, printed live beside the truth.")
     parser.add_argument("--seconds", type=float, default=8.0, help="length of the demo [s] (default 8)")
+    parser.add_argument("--until-wrenches", type=int, default=None, metavar="N",
+                        help="end once N estimates were received (--seconds is then the limit); the "
+                             "nodes' start-up time, which a busy machine lengthens, then does not count")
     parser.add_argument("--rate", type=float, default=None,
                         help="simulator rate [Hz] (default: the shipped load_cell_sim.yaml, 1000)")
     parser.add_argument("--noise-std", type=float, default=0.005,
@@ -245,6 +248,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not (math.isfinite(args.seconds) and args.seconds > 0):
         parser.error(f"--seconds: must be > 0, got {args.seconds}")
+    if args.until_wrenches is not None and args.until_wrenches < 1:
+        parser.error(f"--until-wrenches: must be >= 1, got {args.until_wrenches}")
 
     from rclpy.executors import ExternalShutdownException
 
@@ -288,7 +293,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         start = monitor.start = time.monotonic()
         while True:
             elapsed = time.monotonic() - start
-            if elapsed >= args.seconds:
+            if elapsed >= args.seconds or (args.until_wrenches is not None
+                                           and monitor.counts["wrench"] >= args.until_wrenches):
                 break
             monitor.spin_for(min(0.5, args.seconds - elapsed))
             print(_line(time.monotonic() - start, monitor), flush=True)

@@ -250,10 +250,19 @@ def test_looped_bag_with_sim_time_jumping_back(launch_node, ros_node, looped_bag
 
     node.create_timer(0.005, tick)
     t_start = time.monotonic()
-    # two loop points seen in the joint-force stamps, then one more second
+    # two loop points seen in the joint-force stamps, then more than 50 wrenches after the
+    # first loop point seen in the wrench stamps (a condition, not a wait: a busy machine is slower)
     assert ros_node.spin_until(lambda: clock["jumps"] >= 2, timeout=180.0), \
         f"bag did not loop twice: {len(jf_stamps)} joint-force samples"
-    ros_node.spin_for(1.0)
+
+    def after_first_loop() -> list:
+        wrenches = [m for a, m in graph.wrenches if a > t_start]
+        order = np.array([_stamp(m) for m in wrenches], dtype=np.int64)
+        back = np.flatnonzero(np.diff(order) < -NS) if order.size > 1 else np.array([], int)
+        return wrenches[int(back[0]) + 1:] if back.size else []
+
+    assert ros_node.spin_until(lambda: len(after_first_loop()) > 50, timeout=120.0), \
+        f"fewer than 51 wrenches after a loop point: {len(after_first_loop())}"
     t_report = time.monotonic()
     assert ros_node.spin_until(lambda: graph.reports_since(t_report), timeout=60.0), \
         "no diagnostics after the loop points"
@@ -262,7 +271,7 @@ def test_looped_bag_with_sim_time_jumping_back(launch_node, ros_node, looped_bag
     order = [_stamp(m) for m in wrenches]
     jumps_in_wrench = int(np.sum(np.diff(order) < -NS))
     assert jumps_in_wrench >= 1, "no wrench on both sides of a loop point"
-    after_loop = wrenches[int(np.argmax(np.diff(order) < -NS)) + 1:]
+    after_loop = after_first_loop()
     assert len(after_loop) > 50, len(after_loop)
     index = {int(s): k for k, s in enumerate(stamps)}
     k = np.array([index[_stamp(m)] for m in after_loop])  # every wrench is a bag sample

@@ -1,25 +1,28 @@
 """Soak test: simulator -> estimator -> haptic bridge at 1 kHz (issue 6).
 
 CI runs 30 s at 1 kHz (``CONTWRENCH_SOAK_SECONDS`` and ``CONTWRENCH_SOAK_RATE``
-change them); ``bench/bench_soak.py``
-is the long version with memory figures. Asserted:
+change them); ``bench/bench_soak.py`` is the long version with memory figures
+and the delivery figure (how many samples DDS delivered to the estimator:
+a property of the machine, measured there, not asserted here). Asserted,
+whatever the machine's speed:
 
-* no joint-force sample lost between the simulator and the estimator: the
-  simulator plays a bounded scenario (``loop: false``) and reports how many
-  samples it published when it has finished; the estimator's own counters
-  (``published`` + ``rejected_total`` from its diagnostics) must account for
-  every one of them. Both run without their overload bounds
-  (``max_output_age: 0``, ``max_publish_lag: 0``, as for a recording), so
-  nothing may be skipped or dropped as late either (issue 19's skipping is
-  tested in test_wrench_estimator_overload_node.py); the only rejections allowed are ``no_configuration`` of
-  the first few samples (the joint forces of the first sample can arrive
-  before any configuration), at most ``STARTUP_REJECTIONS_ALLOWED``;
+* the simulator plays a bounded scenario (``loop: false``) and publishes
+  every sample of it, none dropped as late (``max_publish_lag: 0``);
+* nothing is lost inside the estimator: every joint-force sample it received
+  (its ``joint_forces_received``) is accounted for as ``published``,
+  ``rejected_total`` or ``skipped_total`` (with ``max_output_age: 0``: none
+  skipped); the only rejections are the pairing ones (``no_configuration``,
+  ``no_matching_configuration``: a configuration sample that DDS did not
+  deliver leaves its joint forces unpaired), and where DDS delivered every
+  sample, at most ``STARTUP_REJECTIONS_ALLOWED`` of them (the first joint
+  forces can arrive before the first configuration);
 * every wrench seen here carries the stamp of a sample, none twice;
 * no crash: the three processes are alive at the end and exit with code 0 on
   SIGINT (``launch_node.stop`` SIGKILLs after the timeout, giving -9).
 
-The wrench counts seen by this process are printed, not asserted: this test
-process reads best effort too, so what it misses says nothing about the nodes.
+The samples DDS did not deliver and the wrench counts seen by this process
+are printed, not asserted: best-effort delivery at 1 kHz depends on what else
+the machine runs (issue 23).
 """
 from __future__ import annotations
 
@@ -112,12 +115,13 @@ def test_soak_no_drop_no_crash(launch_node, ros_node):
     published_by_sim = int(sim_values["published"])
     published = int(est_values["published"])
     rejected = int(est_values["rejected_total"])
+    received = int(est_values["joint_forces_received"])
     rejections = {k: v for k, v in est_values.items() if k.startswith("rejected/")}
     # without their overload bounds neither may skip or drop anything (issue 19)
     skipped = int(est_values.get("skipped_total", 0))
     dropped_by_sim = int(sim_values.get("late_samples_dropped", 0))
-    lost = published_by_sim - published - rejected
-
+    undelivered = published_by_sim - received       # DDS (best effort): the machine's, printed
+    unaccounted = received - published - rejected - skipped   # the estimator's own: must be 0
     stamps = np.asarray(wrench_stamps, dtype=np.int64)
     first = stamps.min() if stamps.size else 0
     fb = np.asarray(feedback)
@@ -125,7 +129,7 @@ def test_soak_no_drop_no_crash(launch_node, ros_node):
           f"estimator published {published}, rejected {rejected} {rejections}, "
           f"skipped (older than max_output_age) {skipped}, dropped late by the simulator "
           f"{dropped_by_sim}, "
-          f"lost before the estimator {lost}; received by the estimator: joint forces "
+          f"not delivered by DDS {undelivered}; received by the estimator: joint forces "
           f"{est_values.get('joint_forces_received')}, configurations "
           f"{est_values.get('configurations_received')}; wrenches seen here {stamps.size} "
           f"({np.unique(stamps).size} distinct); haptic/feedback seen here {fb.size}"
@@ -145,15 +149,22 @@ def test_soak_no_drop_no_crash(launch_node, ros_node):
                         f"of {samples}: {sim_values}")
     if skipped:
         problems.append(f"estimator skipped {skipped} samples with max_output_age 0")
-    if lost != 0:
-        problems.append(f"{lost} of {published_by_sim} joint-force samples never reached the "
-                        "estimator (best-effort, depth-5 sensor-data reader)")
-    # Only the very first joint-force samples may reach the estimator before any
-    # configuration (discovery completes topic by topic): those (and only those)
-    # are rejected as no_configuration.
-    if not set(rejections) <= {"rejected/no_configuration"} or \
-            rejected > STARTUP_REJECTIONS_ALLOWED:
-        problems.append(f"rejected by the estimator: {rejections}")
+    if unaccounted != 0:
+        problems.append(f"{unaccounted} of the {received} joint-force samples the estimator received are "
+                        f"neither published, rejected nor skipped: {est_values}")
+    if undelivered < 0:
+        problems.append(f"the estimator received {received} samples, more than the {published_by_sim} "
+                        "published")
+    # Pairing rejections only; where DDS delivered everything, only the very first samples
+    # (before any configuration arrived: discovery completes topic by topic).
+    pairing = {"rejected/no_configuration", "rejected/no_matching_configuration"}
+    if not set(rejections) <= pairing:
+        problems.append(f"rejected by the estimator for other reasons than pairing: {rejections}")
+    configurations_complete = int(est_values.get("configurations_received", -1)) >= published_by_sim
+    if undelivered == 0 and configurations_complete and rejected > STARTUP_REJECTIONS_ALLOWED:
+        problems.append(f"every sample delivered, yet {rejected} rejected: {rejections}")
+    if published == 0:
+        problems.append("the estimator published nothing")
     if np.unique(stamps).size != stamps.size:
         problems.append("a sample gave more than one wrench")
     if not np.all((stamps - first) % period == 0):

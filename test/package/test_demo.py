@@ -10,8 +10,8 @@ import sys
 def test_demo_runs_the_graph_and_ends_by_itself(install_prefix, tmp_path):
     env = dict(os.environ, CONTWRENCH_INSTALL_PREFIX=str(install_prefix), PYTHONUNBUFFERED="1")
     result = subprocess.run(
-        [sys.executable, "-P", "-m", "contwrench_ros.demo", "--seconds", "6"],
-        capture_output=True, text=True, timeout=180, env=env, cwd=tmp_path,
+        [sys.executable, "-P", "-m", "contwrench_ros.demo", "--seconds", "120", "--until-wrenches", "300"],
+        capture_output=True, text=True, timeout=240, env=env, cwd=tmp_path,
         stdin=subprocess.DEVNULL, start_new_session=True)
     out = result.stdout + result.stderr
     assert result.returncode == 0, out
@@ -33,14 +33,19 @@ def test_demo_runs_the_graph_and_ends_by_itself(install_prefix, tmp_path):
 
 
 def test_demo_listener_keeps_up_at_a_rate_the_estimator_sustains(install_prefix, tmp_path):
-    """At 100 Hz the estimator keeps up even on a busy machine: the listener must then see every estimate."""
+    """At 100 Hz the estimator keeps up even on a busy machine: the listener then sees (nearly) every estimate.
+
+    The run ends on a condition (400 estimates received), not after a fixed time,
+    so a slow start-up on a busy machine does not shorten what is counted.
+    """
     env = dict(os.environ, CONTWRENCH_INSTALL_PREFIX=str(install_prefix), PYTHONUNBUFFERED="1")
     result = subprocess.run(
-        [sys.executable, "-P", "-m", "contwrench_ros.demo", "--seconds", "6", "--rate", "100"],
-        capture_output=True, text=True, timeout=180, env=env, cwd=tmp_path,
+        [sys.executable, "-P", "-m", "contwrench_ros.demo", "--seconds", "150", "--rate", "100",
+         "--until-wrenches", "400"],
+        capture_output=True, text=True, timeout=240, env=env, cwd=tmp_path,
         stdin=subprocess.DEVNULL, start_new_session=True)
     out = result.stdout + result.stderr
     assert result.returncode == 0, out
     said = re.search(r"wrench: received (\d+) of the (\d+) estimates stamped", out)
-    assert said and int(said.group(2)) > 50, out
+    assert said and int(said.group(1)) >= 400, out
     assert int(said.group(1)) >= 0.95 * int(said.group(2)), out
