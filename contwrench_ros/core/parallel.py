@@ -56,7 +56,7 @@ from contwrench_ros.core.pool import ChildPool, usable_cpus
 __all__ = ["MIN_PARALLEL_ROWS", "ROUND_ROWS_PER_HELPER", "NoSharedMemory", "HelperFailed", "process_count",
            "map_rows", "start_helpers", "stop_helpers", "helper_pids"]
 
-MIN_PARALLEL_ROWS = 32_768  # below this a batch takes ~60 ms here: not worth a helper's start-up
+MIN_PARALLEL_ROWS = 32_768  # below this a batch is cheaper than a helper's start-up (docs/performance.md)
 ROUND_ROWS_PER_HELPER = 65_536  # a larger batch goes in rounds: a helper's block stays at 14 MB for 26 floats a row
 MAX_PROCESSES = 4
 BLOCK_PREFIX = "contwrench-"  # the names of the shared-memory blocks (files in /dev/shm)

@@ -27,7 +27,7 @@ from contwrench_ros.core.robot import Robot
 
 __all__ = ["ROD_CHUNK", "CC_CHUNK", "ROD_OVERLAP", "time_chunks", "chunk_plan", "estimate_chunk", "concatenate"]
 
-ROD_CHUNK = 1024  # samples of the rod per task: about 4 s of one core (290 samples/s)
+ROD_CHUNK = 1024  # samples of the rod per task: seconds of one core (docs/performance.md)
 ROD_OVERLAP = 32  # rows a rod chunk solves before its own, to start warm
 CC_CHUNK = 1 << 17  # samples of constant curvature per task (a tenth of a second)
 

@@ -7,7 +7,7 @@ wrench of one sample every ``1 / rod_rate`` s, and publishes
 
 * ``wrench_rod``: the rod's estimate of that sample, stamped with the
   sample's stamp, as soon as the worker answers (latency: the rod solve,
-  about 5 ms warm, plus up to one sample period of the input loop);
+  a few ms warm, docs/performance.md, plus up to one sample period of the input loop);
 * ``wrench_rod_correction``: ``dW = W_rod - W_cc`` of the same sample and
   stamp: what the rod changes in the constant-curvature estimate there;
 * ``wrench_corrected``: at the rate of ``wrench`` (1 kHz) and right after
