@@ -40,7 +40,7 @@ import numpy as np
 from contwrench_ros.core.robot import load_preset
 from contwrench_ros.estimation.estimator import estimate_wrench
 from contwrench_ros.models.cosserat import MODEL, CosseratModel
-from contwrench_ros.online.rod_continuation import TRUST_FORCE, StateContinuation, state_of
+from contwrench_ros.online.rod_continuation import TRUST_FORCE, StateContinuation, anchor_state, state_of
 from contwrench_ros.online.rod_worker import ONLINE_STEPS
 from contwrench_ros.sim.scenarios import build_scenario
 
@@ -98,7 +98,7 @@ def replay(psi, tau, W_cc, rod_rate: float, latency_ms: float | None = None, tru
     robot = load_preset().replace(model="cosserat")
     N = psi.shape[0]
     period = int(round(1000.0 / rod_rate))
-    state = StateContinuation(angles_from=robot.n_joints, trust_force=trust_force)
+    state = StateContinuation(trust_force=trust_force)
     timed = StateContinuation(max_gap_ns=2 * period)
     out_state, out_time = np.full((N, 6), np.nan), np.full((N, 6), np.nan)
     served, flagged, solve = {}, {}, []
@@ -107,7 +107,8 @@ def replay(psi, tau, W_cc, rod_rate: float, latency_ms: float | None = None, tru
     for k in range(N):
         while pending and pending[0][0] <= k:
             _, (j, W, G, chi) = pending.pop(0)
-            flag = state.add(j, state_of(psi[j], tau[j]), W, W_cc[j], G, chi)
+            x_j, G_x = anchor_state(psi[j], tau[j], G)
+            flag = state.add(j, x_j, W, W_cc[j], G_x, chi)
             if flag:
                 flagged[flag] = flagged.get(flag, 0) + 1
             timed.add(j, None, W, W_cc[j])

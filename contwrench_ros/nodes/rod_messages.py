@@ -50,7 +50,7 @@ from contwrench_ros.nodes.messages import fill_wrench, wrench_to_msg
 from contwrench_ros.nodes.polling import LoopThread
 from contwrench_ros.nodes.runner import declare_schema
 from contwrench_ros.online.estimator_parameters import MAX_ROD_RATE, SCHEMA as ESTIMATOR_SCHEMA
-from contwrench_ros.online.rod_continuation import MAX_CHI, StateContinuation, state_of
+from contwrench_ros.online.rod_continuation import MAX_CHI, StateContinuation, anchor_state, state_of
 from contwrench_ros.online.rod_worker import RodResult, RodWorker, RodWorkerError, correction
 from contwrench_ros.online.pairing import ReasonCounter, wrench_is_plausible
 
@@ -81,7 +81,7 @@ class RodPublisher:
         self.served = dict.fromkeys(("state", "extrapolated", "time"), 0)  # which continuation served
         self.flagged = ReasonCounter()
         self.continuation = StateContinuation(timeout_ns=self.timeout_ns, max_gap_ns=2 * self.period_ns,
-                                              angles_from=robot.n_joints, **(continuation or {}))
+                                              **(continuation or {}))
         self.worker_errors = 0
         self.solve = DurationStats()  # the worker's time per sample [ns]
         self.latency = DurationStats()  # offer to publication of wrench_rod [ns]
@@ -196,10 +196,10 @@ class RodPublisher:
         if not (np.isfinite(result.wrench).all() and np.isfinite(dW).all()):  # the worker checks; a guard
             self.failed.count("non-finite estimate")
             return
-        x = None if result.psi is None or result.tau is None else state_of(result.psi, result.tau)
+        x, G = (None, None) if result.psi is None or result.tau is None else \
+            anchor_state(result.psi, result.tau, result.sensitivity)
         with self._lock:
-            flag = self.continuation.add(result.stamp, x, result.wrench, result.cc_wrench, result.sensitivity,
-                                         result.chi)
+            flag = self.continuation.add(result.stamp, x, result.wrench, result.cc_wrench, G, result.chi)
         if flag:
             self.flagged.count(flag)
         self.rod_pub.publish(fill_wrench(self._rod_msg, result.wrench.tolist(), result.stamp))

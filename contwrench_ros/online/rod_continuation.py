@@ -2,7 +2,7 @@
 
 The rod (:mod:`contwrench_ros.models.cosserat`) answers about 100 samples a
 second; the constant-curvature (CC) stream runs at 1 kHz.  Each rod answer
-at a sample x0 = [tau0, psi0] is an *anchor*: the rod's wrench W_rod(x0)
+at a sample x0 = [tau0, w0] is an *anchor*: the rod's wrench W_rod(x0)
 and its sensitivity G = dW_rod/dx at x0 (the implicit-function theorem on
 the rod's tilt residual, :mod:`contwrench_ros.models.cosserat.sensitivity`).
 A sample x gets the rod's first-order answer there, published as the CC
@@ -16,6 +16,18 @@ on rod-made data CC is far from linear where its chi is large (the remainder
 reached 100 N over 6 samples of a slow sweep where the rod's own stayed below
 1 mN, ``test/online/test_rod_continuation.py``), so the rod's answer is
 continued by itself and no CC gradient is needed.
+
+**The state's coordinates.**  x = [tau, w] with w the end-disk tilts
+``w_t = phi_t [cos delta_t, -sin delta_t]`` (phi_t = pi/2 - theta_t, the
+coordinates of the rod's inverse, :mod:`contwrench_ros.models.cosserat.inverse`),
+not psi itself: where a segment is nearly straight its bending direction
+delta swings by up to pi over a few samples while the rod hardly changes, so
+W is far from linear in delta (on the 1 kHz sweep a segment passing within
+0.2 degrees of straight gave 89 mN at a first-order step of 0.28 N in psi),
+while it is smooth in w, which does not wrap either.  The rod gives G in
+[tau, psi] columns; :func:`anchor_state` turns its psi columns into w columns
+(``G_w = G_psi (dw/dpsi)^-1``, finite at phi -> 0 because the delta column
+of G_psi vanishes like phi).
 
 **Along the motion, second order.**  With two anchors (x_prev, G_prev)
 and (x0, G0), ``G0 - G_prev ~ H u`` for u = x0 - x_prev (H the rod's
@@ -60,34 +72,61 @@ from dataclasses import dataclass
 import numpy as np
 
 
-__all__ = ["Anchor", "StateContinuation", "state_of", "state_step", "MAX_CHI", "TRUST_FORCE",
+__all__ = ["Anchor", "StateContinuation", "state_of", "anchor_state", "tilts", "MAX_CHI", "TRUST_FORCE",
            "JUMP_FORCE", "NOISE_FORCE", "CURVATURE_MEMORY", "SERVED"]
 
 MAX_CHI = 100.0  # until the estimator's max_chi (issue 23) is passed in: rod answers above are flagged
-# N: the error the trusted radius allows; on the 1 kHz sweep at rod_rate 100 (bench/bench_rod_continuation.py)
-# 2 mN gave p99 16.3 mN, 5 mN 14.8 mN, 20 mN 15.1 mN, no bound 50 mN
+# N: the error the trusted radius allows (how its choice moves the tail: docs/performance.md, issue 25)
 TRUST_FORCE = 5e-3
 JUMP_FORCE = 0.5  # N: a rod answer this far from the anchor's prediction is flagged
 NOISE_FORCE = 1e-5  # N: the rod solver's own scatter, not counted as curvature
-CURVATURE_MEMORY = 8  # anchor pairs whose largest kappa sets the trusted radius
+CURVATURE_MEMORY = 2  # anchor pairs whose largest kappa sets the trusted radius (a longer memory keeps a
+# radius shrunk by one sharp turn for many anchors after it, and the capped step then errs instead)
 SCALE_FLOOR = 1e-9  # N per unit of x: a column of G_rod below this does not count in |dx|
+PHI_FLOOR = 1e-12  # rad: |phi| below this is taken as this in the tilt columns (the delta column is ~0 there)
 SERVED = ("state", "extrapolated", "time")
 
 
-def state_of(psi: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """x = [tau (3n), psi (2n)]: the columns' order of G."""
-    return np.concatenate([np.asarray(tau, float).reshape(-1), np.asarray(psi, float).reshape(-1)])
+def tilts(psi: np.ndarray) -> np.ndarray:
+    """End-disk tilts w (2n,) of psi (2n,): ``w_t = phi_t [cos delta_t, -sin delta_t]``, phi_t = pi/2 - theta_t.
 
-
-def state_step(x: np.ndarray, x0: np.ndarray, angles_from: int | None) -> np.ndarray:
-    """x - x0 with the angles (entries from ``angles_from`` on: psi) wrapped into [-pi, pi).
-
-    delta jumps by 2 pi where it wraps; the rod does not (theta never moves by pi).
+    Example: psi = [pi/2 - 0.1, 0] (one segment bent 0.1 rad towards x) gives w = [0.1, 0].
     """
-    dx = x - x0
-    if angles_from is not None:
-        dx[angles_from:] = (dx[angles_from:] + np.pi) % (2 * np.pi) - np.pi
-    return dx
+    psi = np.asarray(psi, float).reshape(-1)
+    phi = np.pi / 2 - psi[0::2]
+    w = np.empty_like(psi)
+    w[0::2] = phi * np.cos(psi[1::2])
+    w[1::2] = -phi * np.sin(psi[1::2])
+    return w
+
+
+def state_of(psi: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """x = [tau (3n), w (2n)]: the joint forces and the end-disk tilts of psi, the state G is linear in."""
+    return np.concatenate([np.asarray(tau, float).reshape(-1), tilts(psi)])
+
+
+def anchor_state(psi: np.ndarray, tau: np.ndarray, G: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """(x, G_x): the state of a rod answer and its sensitivity G = dW/d[tau, psi] (6, 5n) in x's columns.
+
+    The tau columns stay; the psi columns become tilt columns, ``G_w = G_psi J^-1`` with
+    J = dw/dpsi block-diagonal, per segment ``J^-1 = [[-c, s], [-s/phi, -c/phi]]``
+    (rows theta, delta; c, s of delta).
+    """
+    x = state_of(psi, tau)
+    if G is None:
+        return x, None
+    G = np.asarray(G, float)
+    psi = np.asarray(psi, float).reshape(-1)
+    m = psi.size
+    n3 = G.shape[-1] - m
+    phi = np.pi / 2 - psi[0::2]
+    phi = np.where(np.abs(phi) >= PHI_FLOOR, phi, np.copysign(PHI_FLOOR, phi))
+    c, s = np.cos(psi[1::2]), np.sin(psi[1::2])
+    g_theta, g_delta = G[:, n3::2], G[:, n3 + 1::2]
+    G_x = G.copy()
+    G_x[:, n3::2] = -c * g_theta - (s / phi) * g_delta
+    G_x[:, n3 + 1::2] = s * g_theta - (c / phi) * g_delta
+    return x, G_x
 
 
 @dataclass(frozen=True)
@@ -100,10 +139,9 @@ class Anchor:
     dW: np.ndarray  # (6,) W_rod - W_cc at x (the continuation in time)
     G: np.ndarray | None  # (6, m) dW_rod/dx at x; None: no sensitivity (time continuation)
     scale: np.ndarray | None  # (m,) force size of G's columns [N per unit of x_i]
-    angles_from: int | None = None  # x[angles_from:] are angles (psi)
 
     def step(self, x: np.ndarray) -> np.ndarray:
-        return state_step(x, self.x, self.angles_from)
+        return np.asarray(x, float) - self.x
 
     def distance(self, x: np.ndarray) -> float:
         return float(np.linalg.norm(self.scale * self.step(x)))
@@ -118,9 +156,8 @@ class StateContinuation:
 
     def __init__(self, *, trust_force: float = TRUST_FORCE, jump_force: float = JUMP_FORCE,
                  max_chi: float = MAX_CHI, timeout_ns: int | None = None, max_gap_ns: int | None = None,
-                 angles_from: int | None = None, second_order: bool = True) -> None:
+                 second_order: bool = True) -> None:
         self.second_order = second_order  # add the curvature along the last motion (two anchors' G)
-        self.angles_from = angles_from  # x[angles_from:] are angles (psi: 3n for x = state_of)
         self.trust_force = float(trust_force)
         self.jump_force = float(jump_force)
         self.max_chi = float(max_chi)
@@ -143,7 +180,11 @@ class StateContinuation:
 
     def add(self, stamp: int, x: np.ndarray | None, W_rod: np.ndarray, W_cc: np.ndarray,
             G: np.ndarray | None = None, chi: float = math.nan) -> str:
-        """Take one rod answer: '' when it became the anchor, else its flag ('chi' or 'jump')."""
+        """Take one rod answer: '' when it became the anchor, else its flag ('chi' or 'jump').
+
+        x and G share their columns: for the rod's answer, :func:`anchor_state` of its psi, tau and
+        sensitivity.
+        """
         W_rod = np.asarray(W_rod, float)
         scale = None
         usable = G is not None and x is not None and np.isfinite(G).all()
@@ -152,8 +193,7 @@ class StateContinuation:
             x = np.asarray(x, float)
             scale = np.linalg.norm(G[:3], axis=0)
             scale = np.where(scale > SCALE_FLOOR, scale, 0.0)
-        new = Anchor(int(stamp), x, W_rod, W_rod - np.asarray(W_cc, float), G if usable else None, scale,
-                     self.angles_from)
+        new = Anchor(int(stamp), x, W_rod, W_rod - np.asarray(W_cc, float), G if usable else None, scale)
         if math.isfinite(chi) and chi > self.max_chi:
             return "chi"
         if self.anchor is not None and self.anchor.G is not None and usable:

@@ -21,7 +21,7 @@ import numpy as np
 from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI, amplification_rule
 from contwrench_ros.core.robot import Robot
 from contwrench_ros.models.base import WrenchEstimate
-from contwrench_ros.online.rod_continuation import StateContinuation, state_of
+from contwrench_ros.online.rod_continuation import StateContinuation, anchor_state, state_of
 
 __all__ = ["strided_rod_estimate"]
 
@@ -53,13 +53,14 @@ def strided_rod_estimate(robot: Robot, psi: np.ndarray, tau: np.ndarray, stride:
            "cond": np.full(N, 1e16), "residual": np.zeros(N), "valid": np.zeros(N, bool),
            "reason": np.full(N, "", dtype=object)}
     served, flagged = Counter(), Counter()
-    cont = StateContinuation(angles_from=robot.n_joints, **{"max_chi": max_chi, **(continuation or {})})
+    cont = StateContinuation(**{"max_chi": max_chi, **(continuation or {})})
     zero = np.zeros(6)
     latest = -1  # the newest anchor the continuation serves from
     for a, row in enumerate(anchors):
         stop = min(row + int(stride), N)
         if est.valid[a]:
-            flag = cont.add(int(row), state_of(psi[row], tau[row]), est.wrench[a], zero, G[a], float(est.chi[a]))
+            x, G_x = anchor_state(psi[row], tau[row], G[a])
+            flag = cont.add(int(row), x, est.wrench[a], zero, G_x, float(est.chi[a]))
             if flag:
                 flagged[flag] += 1
             else:

@@ -8,7 +8,7 @@ import numpy as np
 from contwrench_ros.core.robot import load_preset
 from contwrench_ros.estimation.covariance import estimate_with_covariance
 from contwrench_ros.models.cosserat import MODEL
-from contwrench_ros.online.rod_continuation import NOISE_FORCE, StateContinuation, state_of
+from contwrench_ros.online.rod_continuation import NOISE_FORCE, StateContinuation, anchor_state, state_of
 
 M = 15  # [tau (9), psi (6)]
 RNG = np.random.default_rng(25)
@@ -133,7 +133,8 @@ def test_on_the_rod_the_continued_answer_matches_full_estimates_and_beats_the_cc
         x = state_of(psi[k], tau[k])
         a = k - k % 10  # an anchor every tenth sample, as the worker at 100 Hz beside a 1 kHz stream
         if k == a:
-            assert c.add(k, x, full.wrench[k], W_cc[k], full.wrench_sensitivity[k], full.chi[k]) == ""
+            x_a, G_a = anchor_state(psi[k], tau[k], full.wrench_sensitivity[k])
+            assert c.add(k, x_a, full.wrench[k], W_cc[k], G_a, full.chi[k]) == ""
             continue
         dW, how = c.correct(k, x, W_cc[k])
         error = np.linalg.norm((W_cc[k] + dW - full.wrench[k])[:3])
@@ -142,7 +143,7 @@ def test_on_the_rod_the_continued_answer_matches_full_estimates_and_beats_the_cc
         if how == "state":
             assert error <= c.trust_force
         if cov.valid[a]:  # the issue's form W_cc(x) + dW(x0) + (G - G_cc)(x - x0): CC's remainder stays in
-            dx = x - state_of(psi[a], tau[a])
+            dx = np.concatenate([tau[k] - tau[a], psi[k] - psi[a]])  # G and G_cc in [tau, psi] columns
             other = W_cc[k] + full.wrench[a] - W_cc[a] + (full.wrench_sensitivity[a] - G_cc[a]) @ dx
             cc_form.append(np.linalg.norm((other - full.wrench[k])[:3]))
     assert max(errors) <= 5e-3  # N: beyond the radius the step is cut, never more than the rod's own change
@@ -150,16 +151,39 @@ def test_on_the_rod_the_continued_answer_matches_full_estimates_and_beats_the_cc
 
 
 def test_a_bending_direction_that_wraps_by_two_pi_is_a_small_step():
-    c = StateContinuation(angles_from=9)
-    x0 = np.zeros(M)
-    x0[10] = np.pi - 0.01  # delta_1 just below pi
-    W_rod, W_cc, G = _affine(x0)
-    c.add(0, x0, W_rod, W_cc, G)
-    x1 = x0.copy()
-    x1[10] = -np.pi + 0.01  # 0.02 rad further on, written 2 pi lower
-    step = c.anchor.step(x1)
-    assert abs(step[10] - 0.02) <= 1e-12 and not np.delete(step, 10).any()
-    assert c.anchor.distance(x1) <= 0.02 * np.linalg.norm(B_ROD[:3, 10]) * (1 + 1e-12)
+    tau = np.zeros(9)
+    psi0 = np.array([1.2, np.pi - 0.01, 1.0, 0.5, 1.4, -2.0])  # delta_1 just below pi
+    psi1 = psi0.copy()
+    psi1[1] = -np.pi + 0.01  # 0.02 rad further on, written 2 pi lower
+    step = state_of(psi1, tau) - state_of(psi0, tau)
+    phi = np.pi / 2 - psi0[0]
+    # the tilt of segment 1 turns by 0.02 rad at radius phi: a chord of 2 phi sin(0.01)
+    assert abs(np.linalg.norm(step[9:11]) - 2 * phi * math.sin(0.01)) <= 1e-14
+    assert not np.delete(step, [9, 10]).any()
+
+
+def _tilt_jacobian(psi):
+    """dw/dpsi (2n, 2n) of w_t = phi_t [cos delta_t, -sin delta_t] (a second writing, for the test)."""
+    J = np.zeros((psi.size, psi.size))
+    for t in range(0, psi.size, 2):
+        phi, d = np.pi / 2 - psi[t], psi[t + 1]
+        J[t:t + 2, t:t + 2] = [[-math.cos(d), -phi * math.sin(d)], [math.sin(d), -phi * math.cos(d)]]
+    return J
+
+
+def test_the_sensitivity_in_tilt_columns_is_the_same_field_and_stays_finite_where_a_segment_is_straight():
+    # a field affine in [tau, w]: its psi sensitivity is A_w J(psi); anchor_state must give A_w back,
+    # also where a segment is within 1e-7 rad of straight (J's delta column ~ phi there)
+    A = RNG.normal(size=(6, M))
+    for phi_2 in (0.4, 1e-7, -0.3):
+        psi = np.array([1.1, 0.7, np.pi / 2 - phi_2, 2.9, 1.3, -1.2])
+        G_psi = A.copy()
+        G_psi[:, 9:] = A[:, 9:] @ _tilt_jacobian(psi)
+        x, G_x = anchor_state(psi, np.ones(9), G_psi)
+        assert np.array_equal(x[:9], np.ones(9))
+        # rounding: J's entries are O(1), 1/phi amplifies the delta column's rounding, which is O(eps phi)
+        assert np.abs(G_x - A).max() <= 64 * np.finfo(float).eps * np.abs(A).max() * 4
+    assert anchor_state(psi, np.ones(9), None)[1] is None
 
 
 def test_the_second_order_term_along_the_last_motion_is_exact_for_a_quadratic_field():
