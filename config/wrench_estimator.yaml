@@ -24,8 +24,9 @@
     # names in configuration, canonical order theta_1, delta_1, .. (2n); [] = the robot's names
     #   (read-only)
     configuration_names: []
-    # 'topic': psi from configuration; 'joint_positions': psi from the q in
-    #   joint_forces.position (constant-curvature model only) (read-only)
+    # 'topic': psi from configuration; 'joint_positions': from the q in joint_forces.position
+    #   (the measured q, less the robot's actuation_compliance times the joint force: constant
+    #   curvature by psi(q), the rod by fitting its q) (read-only)
     configuration_source: topic
     # null-space prior where J_nx^T is rank deficient: min_norm, force, direction (read-only)
     prior: min_norm
@@ -63,6 +64,11 @@
     #   load-cell error of 1 N could move it by up to max_chi N [N per N] (range 1e-06 .. 1e+16,
     #   read-only)
     max_chi: 500.0
+    # with friction (friction_coefficient > 0 in the robot description): a backbone's sliding
+    #   direction is the sign of its last change of q larger than this, held while it is still
+    #   (unknown, no friction assumed, until its first such move; counted 'sliding_unknown') [m]
+    #   (range 0 .. 0.01, read-only)
+    sliding_threshold: 2.0e-06
     # number of estimates ~/tare averages (range 1 .. 100000, live)
     tare_samples: 100
     # period of the diagnostics message [s] (range 0.05 .. 60, read-only)

@@ -51,7 +51,8 @@ from typing import Sequence
 
 import numpy as np
 
-from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI, DEFAULT_RCOND, estimate_wrench, model_of, solution_operator
+from contwrench_ros.estimation.estimator import (DEFAULT_MAX_CHI, DEFAULT_RCOND, as_sliding, estimate_wrench,
+                                                 model_of, solution_operator)
 from contwrench_ros.core.linalg import as_batch, as_samples
 from contwrench_ros.models.base import Model, WrenchEstimate
 from contwrench_ros.models.constant_curvature import kinematics as cc_kinematics
@@ -270,7 +271,9 @@ def _central_differences(robot: Robot, psi, tau, which: int, estimate_kw: dict):
     moved = (base[:, None, None, :] + offsets).reshape(-1, k)
     other = np.repeat((tau, psi)[which], 2 * k, axis=0)
     args = (moved, other) if which == 0 else (other, moved)
-    est = estimate_wrench(robot, *args, **estimate_kw, max_chi=math.inf)
+    sliding = estimate_kw.get("sliding")  # the rows' sliding directions hold for their perturbed copies
+    kw = estimate_kw if sliding is None else {**estimate_kw, "sliding": np.repeat(sliding, 2 * k, axis=0)}
+    est = estimate_wrench(robot, *args, **kw, max_chi=math.inf)
     W = est.wrench.reshape(N, k, 2, 6)
     D = np.swapaxes((W[:, :, 0] - W[:, :, 1]) / (2.0 * steps[:, :, None]), 1, 2)
     return D, est.valid.reshape(N, -1).all(axis=1), est.rank.reshape(N, -1)
@@ -293,6 +296,7 @@ def estimate_with_covariance(
     model: str | Model | None = None,
     prior_options=None,
     max_chi: float = DEFAULT_MAX_CHI,
+    sliding=None,
 ) -> tuple[WrenchEstimate, WrenchCovariance]:
     """The estimate of :func:`~contwrench_ros.estimation.estimator.estimate_wrench` and its covariance.
 
@@ -301,7 +305,9 @@ def estimate_with_covariance(
     [N^2]; ``configuration_std`` [rad] one value or 2n, or
     ``configuration_covariance`` (2n x 2n).  Other arguments (``max_chi`` too) as for
     ``estimate_wrench``; the estimate is the same.  A bad noise argument is
-    a ValueError naming it.  See the module docstring for what is computed.
+    a ValueError naming it.  ``sliding`` (.., 3n): the backbones' sliding directions, as for
+    ``estimate_wrench`` (used by a model that models friction).  See the module docstring for what is
+    computed.
     """
     S_tau = _noise(joint_force_std, joint_force_covariance, robot.n_joints, "joint_force_std",
                    "joint_force_covariance")
@@ -323,6 +329,8 @@ def estimate_with_covariance(
                 return est, WrenchCovariance(0.5 * (P + P.T), np.True_, _NO_REASON, G, D[0])
     estimate_kw = dict(prior=prior, tool_offset=tool_offset, direction=direction, rcond=rcond,
                        subtract_offsets=subtract_offsets, model=mech, prior_options=prior_options)
+    if sliding is not None:
+        estimate_kw["sliding"] = as_sliding(robot, sliding, np.shape(psi)[:-1])  # (N, 3n), checked
     est = estimate_wrench(robot, psi, tau, **estimate_kw, max_chi=max_chi)  # differences: no limit (inf)
     flat, shape = as_batch(robot, psi, robot.n_config, "psi")
     tau_flat = as_samples(tau, robot.n_joints, shape, "tau")

@@ -51,7 +51,7 @@ import numpy as np
 from contwrench_ros.core import parallel
 from contwrench_ros.core.linalg import as_batch as _as_batch, as_samples, frobenius_inner, truncated_pinv
 from contwrench_ros.models import MODELS, get_model
-from contwrench_ros.models.base import LinearSystem, Model, WrenchEstimate
+from contwrench_ros.models.base import LinearSystem, Model, WrenchEstimate, friction_ignored
 from contwrench_ros.models.constant_curvature.model import MAX_BENDING_ANGLE  # re-exported: the constant-curvature range
 from contwrench_ros.estimation.priors import PRIORS, REGISTRY, get_prior
 from contwrench_ros.core.robot import Robot
@@ -69,6 +69,9 @@ __all__ = [
     "InputError",
     "DEFAULT_MAX_CHI",
     "amplification_rule",
+    "as_sliding",
+    "path_joint_values",
+    "friction_ignored",
 ]
 
 DEFAULT_RCOND = 1e-6
@@ -90,6 +93,45 @@ def model_of(robot: Robot, model: str | Model | None = None) -> Model:
         return model
     found = MODELS.get(model)
     return found if found is not None else get_model(model)
+
+
+def as_sliding(robot: Robot, sliding, batch_shape: tuple | None = None) -> np.ndarray | None:
+    """The sliding directions (N, 3n) int8 of a batch, or None; ValueError naming ``sliding`` when bad.
+
+    ``sliding`` (.., 3n): each backbone's direction in the canonical order,
+    +1 sliding toward the base (its q decreasing), -1 away from it, 0
+    unknown (no friction assumed on it); broadcast to ``batch_shape``.
+    """
+    if sliding is None:
+        return None
+    arr = np.asarray(sliding)
+    if arr.dtype == object or not np.issubdtype(arr.dtype, np.number) or np.issubdtype(arr.dtype, np.complexfloating):
+        raise ValueError(f"sliding: expected numbers -1, 0 or +1, got {arr.dtype} values")
+    n = robot.n_joints
+    if batch_shape is not None and arr.ndim and arr.shape[-1] == n and arr.size == n * int(np.prod(batch_shape)):
+        arr = arr.reshape(tuple(batch_shape) + (n,))  # the same rows, flat or shaped
+    flat = as_samples(arr, n, arr.shape[:-1] if batch_shape is None else tuple(batch_shape), "sliding")
+    bad = ~np.isin(flat, (-1.0, 0.0, 1.0))
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise ValueError(f"sliding: values must be -1, 0 or +1 (one per backbone), got {float(flat[row, col])!r} "
+                         f"for {robot.joint_names[col]}")
+    return flat.astype(np.int8)
+
+
+def path_joint_values(robot: Robot, q, tau, subtract_offsets: bool = True) -> np.ndarray:
+    """The backbone paths' q (.., 3n) from measured joint positions: actuation compliance compensated.
+
+    ``q_path = q_measured - c tau`` with c the description's
+    ``actuation_compliance`` and tau the corrected joint forces (load-cell
+    offsets and gains applied unless ``subtract_offsets`` is False), the
+    forces the actuation lines carry; q itself without compliance.
+    """
+    q = np.asarray(q, float)
+    if not robot.has_actuation_compliance:
+        return q
+    tau = np.asarray(tau, float)
+    return robot.path_joint_values(q, robot.corrected_joint_forces(tau) if subtract_offsets else tau)
 
 
 def check_samples(robot: Robot, psi: np.ndarray, tau: np.ndarray | None = None,
@@ -190,6 +232,7 @@ def estimate_wrench(
     prior_options=None,
     max_chi: float = DEFAULT_MAX_CHI,
     stream: bool | None = None,
+    sliding=None,
 ) -> WrenchEstimate:
     """Sensed wrench W_s (16)/(17) from configuration psi (..., 2n) and joint forces tau (..., 3n).
 
@@ -203,11 +246,18 @@ def estimate_wrench(
     chi exceeds ``max_chi`` [N per N] (module docstring).  ``stream`` (a model that
     solves for itself, the rod): True when the rows are one time series (warm
     starts), False when they are independent samples (cold starts); None: the
-    model's default.  A batch runs in blocks of CHUNK_SIZE samples; one of
+    model's default.  ``sliding`` (.., 3n) in {-1, 0, +1}: the backbones' sliding
+    directions (:func:`as_sliding`), passed to a model with the capability
+    ``friction`` (the rod, with ``robot.friction_coefficient``); a model
+    without it (constant curvature) ignores them (:func:`friction_ignored`).  A batch runs in blocks of CHUNK_SIZE samples; one of
     ``parallel.MIN_PARALLEL_ROWS`` or more is split between helper processes
     (:mod:`~contwrench_ros.core.parallel`), with the same results.
     """
     mech = model_of(robot, model)
+    if sliding is not None:  # checked for every model; passed on to one that models friction
+        shape = np.shape(psi)[:-1]
+        sliding = as_sliding(robot, sliding, shape).reshape(shape + (robot.n_joints,))
+    frictional = sliding is not None and mech.estimate is not None and mech.provides("friction")
     if prior == "min_norm" and mech.estimate is None:
         one = _fast_single(mech, robot, psi, tau, tool_offset, rcond, subtract_offsets, max_chi)
         if one is not None:
@@ -223,6 +273,8 @@ def estimate_wrench(
                          f"got {type(options).__name__}")
     if mech.estimate is not None:  # a model that is not linear in W solves for itself
         more = {} if stream is None else {"stream": bool(stream)}  # the rod: warm starts only along a stream
+        if frictional:
+            more["sliding"] = sliding
         est = mech.estimate(robot, psi, tau, prior=prior, prior_options=options, tool_offset=tool_offset,
                             rcond=rcond, subtract_offsets=subtract_offsets, **more)
         return amplification_rule(est, robot, psi, max_chi, rcond)
@@ -406,23 +458,33 @@ def estimate_from_joint_values(robot: Robot, q, tau, prior: str = "min_norm",
                                tool_offset: Sequence[float] | None = None, direction: Sequence[float] | None = None,
                                rcond: float = DEFAULT_RCOND, subtract_offsets: bool = True, *,
                                model: str | Model | None = None, stream: bool = False,
-                               max_chi: float = DEFAULT_MAX_CHI) -> WrenchEstimate:
+                               max_chi: float = DEFAULT_MAX_CHI, sliding=None) -> WrenchEstimate:
     """W from joint values q (..., 3n) and joint forces tau (..., 3n): no configuration tracker (issue 27).
 
     A model whose configuration is a function of q (constant curvature:
     psi(q) in closed form) estimates from that psi; the rod
     (:mod:`~contwrench_ros.models.cosserat`) fits its own q(tau, W) to q.
     ``stream``: the rows are one time series (the rod may warm-start each
-    from the one before); without it every row starts cold.
+    from the one before); without it every row starts cold.  q is the
+    measured joint position: the stretch of the actuation lines under their
+    forces (``robot.actuation_compliance``) is taken off first
+    (:func:`path_joint_values`), so both models see the backbone paths' q.
+    ``sliding`` as for :func:`estimate_wrench`.
     """
     mech = model_of(robot, model)
+    q_path = path_joint_values(robot, q, tau, subtract_offsets)
     if mech.name == "cosserat":
         entry = get_prior(prior)
         options = entry.options.build(direction=direction)
+        more = {}
+        if sliding is not None and mech.provides("friction"):
+            shape = np.shape(q)[:-1]
+            more["sliding"] = as_sliding(robot, sliding, shape).reshape(shape + (robot.n_joints,))
         est = mech.estimate(robot, None, tau, prior=prior, prior_options=options, tool_offset=tool_offset,
-                            rcond=rcond, subtract_offsets=subtract_offsets, joint_values=q, stream=stream)
+                            rcond=rcond, subtract_offsets=subtract_offsets, joint_values=q_path, stream=stream,
+                            **more)
         return amplification_rule(est, robot, q, max_chi, rcond)
     with np.errstate(all="ignore"):
-        psi = mech.configuration_from_joint_values(robot, np.asarray(q, float))
+        psi = mech.configuration_from_joint_values(robot, q_path)
     return estimate_wrench(robot, psi, tau, prior, tool_offset, direction, rcond, subtract_offsets, model=mech,
-                           max_chi=max_chi)
+                           max_chi=max_chi, sliding=sliding)

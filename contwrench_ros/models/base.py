@@ -35,16 +35,28 @@ What a model answers (method names the estimator and the simulation call):
 * ``shape(robot, psi, points_per_segment=20) -> (points, rotations)``: the
   backbone's points (N, n * points_per_segment + 1, 3) and the disk frames'
   rotations, for pictures.
+
+Friction (issue 28): a model that models the backbones' friction in the
+spacer disks (``robot.friction_coefficient``) has the capability
+``friction``: its ``forward`` and ``estimate`` take ``sliding=`` (None or
+(N, 3n) values in {-1, 0, +1}: +1 a backbone sliding toward the base, its q
+decreasing; -1 away from it; 0 unknown, no friction on it).  A model gets
+the capability by naming it in ``capabilities`` or, without that, when both
+its ``forward`` and its ``estimate`` take a ``sliding`` keyword (checked once,
+when the class is made).  The estimator passes ``sliding`` only to such a
+model; any other ignores friction (:func:`friction_ignored` says so).
 """
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
 __all__ = ["Model", "LinearSystem", "WrenchEstimate", "ForwardSolution", "CAPABILITIES", "ForwardStatics",
-           "EstimatesWrench", "ShapeFromConfiguration", "ConfigurationFromJoints"]
+           "EstimatesWrench", "ShapeFromConfiguration", "ConfigurationFromJoints", "ModelsFriction",
+           "friction_ignored"]
 
 
 @dataclass(eq=False)
@@ -152,6 +164,15 @@ class ConfigurationFromJoints(Protocol):
     def configuration_from_joint_values(self, robot, q) -> np.ndarray: ...
 
 
+@runtime_checkable
+class ModelsFriction(Protocol):
+    """Capability ``friction``: ``forward`` and ``estimate`` take the backbones' sliding directions ``sliding=``."""
+
+    def forward(self, robot, tau, wrench=None, warm_start=None, *, sliding=None) -> "ForwardSolution": ...
+
+    def estimate(self, robot, psi, tau, *args, sliding=None, **kwargs) -> "WrenchEstimate": ...
+
+
 #: What a model can do, by name: the protocol it then implements and what it means.
 CAPABILITIES: dict[str, tuple[type, str]] = {
     "forward": (ForwardStatics, "forward statics"),
@@ -159,7 +180,15 @@ CAPABILITIES: dict[str, tuple[type, str]] = {
     "shape": (ShapeFromConfiguration, "its shape from the configuration psi alone"),
     "configuration": (ConfigurationFromJoints, "the configuration psi from the joint values q alone "
                                                "(use the configuration topic)"),
+    "friction": (ModelsFriction, "friction in the spacer disks (friction_coefficient; the sliding directions)"),
 }
+
+
+def _takes_sliding(function) -> bool:
+    try:
+        return "sliding" in inspect.signature(function).parameters
+    except (TypeError, ValueError):  # not a Python function (None: linear in W)
+        return False
 
 
 class Model:
@@ -174,6 +203,11 @@ class Model:
     name: ClassVar[str] = ""
     capabilities: ClassVar[frozenset[str]] = frozenset()
     estimate: ClassVar[Callable[..., WrenchEstimate] | None] = None  # None: linear in W
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        if _takes_sliding(getattr(cls, "forward", None)) and _takes_sliding(getattr(cls, "estimate", None)):
+            cls.capabilities = frozenset(cls.capabilities) | {"friction"}
 
     def _missing(self, what: str):
         return NotImplementedError(f"model {self.name!r} does not provide {what}")
@@ -218,3 +252,16 @@ class Model:
 
     def __repr__(self) -> str:
         return f"<mechanics model {self.name}>"
+
+
+def friction_ignored(robot, model: "Model") -> str:
+    """'' or the sentence that ``model`` ignores the robot's friction (``friction_coefficient`` > 0).
+
+    Say it once where a model is chosen (a note on standard error, the
+    node's log and diagnostics), not per sample.
+    """
+    mu = float(getattr(robot, "friction_coefficient", 0.0))
+    if mu > 0.0 and not model.provides("friction"):
+        return (f"model {model.name!r} does not model friction: friction_coefficient {mu:g} of the robot "
+                f"description is ignored (the rod, --model cosserat, models it)")
+    return ""

@@ -140,12 +140,14 @@ class RodPublisher:
             self.worker.stop()
 
     # ------------------------------------------------------------ input loop side
-    def offer(self, stamp: int, psi: np.ndarray, tau: np.ndarray, cc_wrench: np.ndarray, now: int) -> None:
-        """Hand the worker this sample if it is idle and 1 / rod_rate has passed since the last (node ns)."""
+    def offer(self, stamp: int, psi: np.ndarray, tau: np.ndarray, cc_wrench: np.ndarray, now: int,
+              sliding: np.ndarray | None = None) -> None:
+        """Hand the worker this sample (and its sliding directions) if it is idle and 1 / rod_rate has
+        passed since the last (node ns)."""
         if not self.enabled or (self._next_offer_ns is not None and now < self._next_offer_ns):
             return
         try:
-            taken = self.worker.offer(stamp, psi, tau, cc_wrench)
+            taken = self.worker.offer(stamp, psi, tau, cc_wrench, sliding)
         except RodWorkerError as exc:
             self._on_error(exc)
             return

@@ -176,8 +176,8 @@ class WrenchEstimatorNode(Node):
     def markers_due(self, now: int) -> bool:
         return self.markers.due(now)
 
-    def offer_rod(self, stamp, psi, tau, raw, now: int) -> None:
-        self.rod.offer(stamp, psi, tau, raw, now)
+    def offer_rod(self, stamp, psi, tau, raw, now: int, sliding=None) -> None:
+        self.rod.offer(stamp, psi, tau, raw, now, sliding)
 
     def tare_done(self, offset: np.ndarray) -> None:
         self._publish_tare_offset()

@@ -21,16 +21,17 @@ import numpy as np
 
 from contwrench_ros.core.names import MessageError, NameOrder
 from contwrench_ros.core.robot import Robot
-from contwrench_ros.estimation.estimator import estimate_from_joint_values
+from contwrench_ros.estimation.estimator import estimate_from_joint_values, friction_ignored, path_joint_values
 from contwrench_ros.models.base import Model
 from contwrench_ros.models.constant_curvature.kinematics import (
-    configuration_from_joint_values as cc_configuration_from_joint_values)
+    configuration_from_joint_values as cc_configuration_from_joint_values, joint_values as cc_joint_values)
 from contwrench_ros.core.units import NS_PER_S
 from contwrench_ros.online.estimator_settings import EstimatorSettings
 from contwrench_ros.online.meters import DurationStats, RateMeter
 from contwrench_ros.online.input_rate import StampRate, raw_header_stamp_ns as header_stamp_ns
 from contwrench_ros.online.pairing import (ACCEPTED, TIME_JUMP, LowPassFilter, Pairing, ReasonCounter,
                                            TareAverager, wrench_is_plausible)
+from contwrench_ros.online.sliding import SlidingTracker, unknown_rows
 from contwrench_ros.online.staying_current import OverloadMonitor, SampleCost, select_current
 
 # Magnitudes beyond these in an input message are rejected as 'out_of_range'.
@@ -65,8 +66,9 @@ class EstimatorOutputs(Protocol):
     def markers_due(self, now: int) -> bool:
         """True when a robot_markers message is due now."""
 
-    def offer_rod(self, stamp: int, psi: np.ndarray, tau: np.ndarray, raw: np.ndarray, now: int) -> None:
-        """The newest published sample of a pass, for the rod worker."""
+    def offer_rod(self, stamp: int, psi: np.ndarray, tau: np.ndarray, raw: np.ndarray, now: int,
+                  sliding: np.ndarray | None = None) -> None:
+        """The newest published sample of a pass, for the rod worker (with its sliding directions)."""
 
     def tare_done(self, offset: np.ndarray) -> None:
         """A tare finished: publish and log its offset."""
@@ -147,6 +149,11 @@ class EstimatorCore:
         self.last_rank: int | None = None
         self.last_cond: float | None = None
         self.last_residual: float | None = None
+        # issue 28: each backbone's sliding direction from the history of q, while friction matters (mu > 0)
+        self.sliding = (SlidingTracker(robot.n_joints, s.sliding_threshold)
+                        if robot.friction_coefficient > 0.0 else None)
+        self.sliding_unknown = 0  # estimated samples with a backbone whose direction is still unknown
+        self.friction_note = friction_ignored(robot, model)  # '' or: this model ignores mu (diagnostics)
 
     # ------------------------------------------------------------------ live parameters
     def set_live(self, name: str, value) -> None:
@@ -350,40 +357,66 @@ class EstimatorCore:
         than N single-sample calls; below that each sample is estimated and
         published before the next, so the first wrench leaves earliest.
         """
-        if self.settings.rod_from_q and jobs:
+        if not jobs:
+            return
+        if self.settings.rod_from_q:
             self._estimate_rod_from_q(jobs, now)
             return
-        if self.settings.from_joint_positions and jobs:  # jobs carry q: psi of all at once (closed form)
-            psis = self.model.configuration_from_joint_values(self.robot, np.array([job[1] for job in jobs]))
+        sliding = self._sliding(jobs)
+        if self.settings.from_joint_positions:  # jobs carry q: psi of all at once (closed form)
+            Q = path_joint_values(self.robot, np.array([job[1] for job in jobs]), np.array([job[2] for job in jobs]))
+            psis = self.model.configuration_from_joint_values(self.robot, Q)
             jobs = [(stamp, psi, tau, received) for (stamp, _, tau, received), psi in zip(jobs, psis)]
         newest = None  # the newest published job and its raw wrench, for the rod (issue 14)
+        more = {} if sliding is None else {'sliding': sliding}
         if len(jobs) >= BATCH_MIN_SAMPLES:
             est, cov = self.out.estimate(np.array([job[1] for job in jobs]),
-                                         np.array([job[2] for job in jobs]), **self.options)
+                                         np.array([job[2] for job in jobs]), **self.options, **more)
             self.batched_estimates += 1
             self.largest_batch = max(self.largest_batch, len(jobs))
             for k, (stamp, psi, tau, received) in enumerate(jobs):
                 if self.publish_estimate(stamp, psi, received, est.wrench[k], est.chi[k], est.rank[k],
                                          est.cond[k], est.residual[k], est.valid[k], est.reason[k], now,
                                          None if cov is None else cov[k], tau):
-                    newest = (stamp, psi, tau, est.wrench[k])
+                    newest = (stamp, psi, tau, est.wrench[k], k)
         else:
-            for stamp, psi, tau, received in jobs:
-                est, cov = self.out.estimate(psi, tau, **self.options)
+            for k, (stamp, psi, tau, received) in enumerate(jobs):
+                est, cov = self.out.estimate(psi, tau, **self.options,
+                                             **({} if sliding is None else {'sliding': sliding[k]}))
                 if self.publish_estimate(stamp, psi, received, est.wrench, est.chi, est.rank, est.cond,
                                          est.residual, est.valid, est.reason, now, cov, tau):
-                    newest = (stamp, psi, tau, est.wrench)
+                    newest = (stamp, psi, tau, est.wrench, k)
         if newest is not None:
-            self.out.offer_rod(*newest, now)
+            more = {} if sliding is None else {'sliding': sliding[newest[4]]}
+            self.out.offer_rod(*newest[:4], now, **more)
+
+    def _sliding(self, jobs: list) -> np.ndarray | None:
+        """The sliding directions (N, 3n) of the jobs (stamp, psi or q, tau, received), in order (issue 28).
+
+        From the backbone paths' q: the measured q compensated for the
+        actuation compliance, or q(psi) of constant curvature with a
+        configuration topic. None when friction does not matter (mu = 0).
+        """
+        if self.sliding is None:
+            return None
+        X, tau = np.array([job[1] for job in jobs]), np.array([job[2] for job in jobs])
+        if self.settings.from_joint_positions:
+            Q = path_joint_values(self.robot, X, tau)
+        else:
+            with np.errstate(all='ignore'):
+                Q = cc_joint_values(self.robot, X)
+        signs = self.sliding.series(Q)
+        self.sliding_unknown += int(unknown_rows(signs).sum())
+        return signs
 
     def _estimate_rod_from_q(self, jobs: list, now: int) -> None:
         """The rod from (q, tau) (issue 27): one stream (warm starts), no covariance; the psi published
         beside it (markers) is the constant-curvature psi(q), a drawing aid."""
-        Q = np.array([job[1] for job in jobs])
-        est = estimate_from_joint_values(self.robot, Q, np.array([job[2] for job in jobs]), stream=True,
+        Q, tau = np.array([job[1] for job in jobs]), np.array([job[2] for job in jobs])
+        est = estimate_from_joint_values(self.robot, Q, tau, stream=True, sliding=self._sliding(jobs),
                                          **self.options)
         with np.errstate(all='ignore'):
-            psis = cc_configuration_from_joint_values(self.robot, Q)
+            psis = cc_configuration_from_joint_values(self.robot, path_joint_values(self.robot, Q, tau))
         for k, (stamp, _, tau, received) in enumerate(jobs):
             self.publish_estimate(stamp, psis[k], received, est.wrench[k], est.chi[k], est.rank[k],
                                   est.cond[k], est.residual[k], est.valid[k], est.reason[k], now, None, tau)

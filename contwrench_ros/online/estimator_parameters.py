@@ -12,6 +12,7 @@ from contwrench_ros.online.parameters import Parameter, Schema
 from contwrench_ros.online.robot_markers import marker_parameters
 from contwrench_ros.online.rod_continuation import JUMP_FORCE, TRUST_FORCE
 from contwrench_ros.online.rod_worker import ONLINE_STEPS
+from contwrench_ros.online.sliding import DEFAULT_SLIDING_THRESHOLD
 
 CONFIGURATION_SOURCES = ("topic", "joint_positions")
 OUTPUT_AGE_REFERENCES = ("stamp", "reception")
@@ -43,8 +44,9 @@ SCHEMA = Schema(
         Parameter("configuration_names", "string_array", [],
                   "names in configuration, canonical order theta_1, delta_1, .. (2n); [] = the robot's names"),
         Parameter("configuration_source", "string", "topic",
-                  "'topic': psi from configuration; 'joint_positions': psi from the q in "
-                  "joint_forces.position (constant-curvature model only)"),
+                  "'topic': psi from configuration; 'joint_positions': from the q in joint_forces.position "
+                  "(the measured q, less the robot's actuation_compliance times the joint force: constant "
+                  "curvature by psi(q), the rod by fitting its q)"),
         Parameter("prior", "string", "min_norm",
                   "null-space prior where J_nx^T is rank deficient: " + ", ".join(PRIORS)),
         Parameter("tool_offset", "double_array", [0.0, 0.0, 0.0],
@@ -78,6 +80,11 @@ SCHEMA = Schema(
         Parameter("max_chi", "double", DEFAULT_MAX_CHI,
                   "an estimate whose chi (eq. 23) exceeds this is rejected (counted by its reason): a "
                   "load-cell error of 1 N could move it by up to max_chi N [N per N]", (1e-6, 1e16)),
+        Parameter("sliding_threshold", "double", DEFAULT_SLIDING_THRESHOLD,
+                  "with friction (friction_coefficient > 0 in the robot description): a backbone's sliding "
+                  "direction is the sign of its last change of q larger than this, held while it is still "
+                  "(unknown, no friction assumed, until its first such move; counted 'sliding_unknown') [m]",
+                  (0.0, 0.01)),
         Parameter("tare_samples", "integer", 100, "number of estimates ~/tare averages", (1, 100000),
                   live=True),
         Parameter("diagnostics_period", "double", 1.0, "period of the diagnostics message [s]", (0.05, 60.0)),

@@ -97,6 +97,11 @@ def estimator_report(core, now: int, extra: Mapping[str, Any]) -> tuple[bytes, s
         'joint_forces_callback_mean_us': mean_us,
         'joint_forces_callback_max_us': max_us,
     }
+    if core.robot.friction_coefficient > 0.0:  # issue 28: friction matters
+        values['friction_coefficient'] = core.robot.friction_coefficient
+        values['sliding_unknown'] = core.sliding_unknown  # samples with a backbone of unknown direction
+        if core.friction_note:
+            values['friction'] = core.friction_note  # this model ignores it
     for reason, n in core.rejections.items():
         values[f'rejected/{reason}'] = n
     values['max_output_age_s'] = s.max_age_ns / 1e9

@@ -119,12 +119,16 @@ class RodWorker:
     def alive(self) -> bool:
         return self.proc is not None and self._dead is None and not self.proc.broken
 
-    def offer(self, stamp: int, psi: np.ndarray, tau: np.ndarray, cc_wrench: np.ndarray) -> bool:
-        """Send one sample if the worker is ready and idle; False if it was not taken."""
+    def offer(self, stamp: int, psi: np.ndarray, tau: np.ndarray, cc_wrench: np.ndarray,
+              sliding: np.ndarray | None = None) -> bool:
+        """Send one sample (with its backbones' sliding directions (3n,), issue 28) if the worker is ready
+        and idle; False if it was not taken."""
         if not self.ready or self.busy or not self.alive:
             return False
         job = {"stamp": int(stamp), "psi": np.asarray(psi, float).tolist(), "tau": np.asarray(tau, float).tolist(),
                "limits": [self.spec["max_force"], self.spec["max_torque"]]}
+        if sliding is not None:
+            job["sliding"] = [int(v) for v in np.asarray(sliding).reshape(-1)]
         try:
             future = self.proc.submit(_solve, job)
         except RuntimeError as exc:
@@ -194,10 +198,13 @@ def _answer(model, robot: Robot, spec: dict, job: dict, warm):
     started = time.perf_counter()
     psi = np.asarray(job["psi"], float).reshape(1, -1)
     tau = np.asarray(job["tau"], float).reshape(1, -1)
+    # the sliding directions go to a rod that models friction (capability 'friction'); another ignores them
+    more = {"sliding": np.asarray(job["sliding"], float).reshape(1, -1)} \
+        if job.get("sliding") is not None and model.provides("friction") else {}
     try:
         est = model.estimate(robot, psi, tau, prior=spec["prior"], direction=spec["direction"],
                              tool_offset=spec["tool_offset"], rcond=spec["rcond"], warm_start=warm,
-                             steps=spec["steps"])
+                             steps=spec["steps"], **more)
         est = amplification_rule(est, robot, psi, spec.get("max_chi", DEFAULT_MAX_CHI), spec["rcond"])  # issue 23
         wrench = np.asarray(est.wrench, float).reshape(-1, 6)[0]
         ok, reason = bool(np.asarray(est.valid).reshape(-1)[0]), str(np.asarray(est.reason).reshape(-1)[0])
