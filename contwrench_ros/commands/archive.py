@@ -250,7 +250,11 @@ def _chunked(pool, bar, size: int | None, stop: threading.Event):
             with _printing:
                 bar.total = (bar.total or 0) + psi.shape[0]
                 bar.refresh()
-        futures = {pool.submit(estimate_chunk, robot, psi[a - h:b], tau[a - h:b], h, noise, options): i
+        sliding = options.pop("sliding", None)  # per row (issue 28): cut with the rows
+
+        def rows(a, b):
+            return options if sliding is None else {**options, "sliding": sliding[a:b]}
+        futures = {pool.submit(estimate_chunk, robot, psi[a - h:b], tau[a - h:b], h, noise, rows(a - h, b)): i
                    for i, (a, b, h) in enumerate(plan)}
         pieces: list[Any] = [None] * len(plan)
         try:

@@ -7,7 +7,13 @@ With ``--configuration-source joint_positions`` the lines are
 model: constant curvature through psi(q), the rod by fitting its own q).
 Lines are independent samples (the rod starts each cold, from the unloaded
 rod under its tau) unless ``--stream`` says they are one time series (warm
-starts from the line before).
+starts from the line before).  A line may carry ``"sliding": [3n]``, each
+backbone's sliding direction (+1 toward the base, q decreasing; -1 away from
+it; 0 unknown), for a model that models friction (the rod, with
+``friction_coefficient`` > 0); with ``--stream`` and friction a line without
+it gets the directions from the history of q (``--sliding-threshold``,
+:mod:`contwrench_ros.online.sliding`), else 0.  Constant curvature ignores
+them (a note on standard error says so once when mu > 0).
 Output: JSON Lines (standard output by default), exactly one line per input
 line and in input order::
 
@@ -96,6 +102,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--stream", action="store_true",
                    help="the lines are one time series: the rod warm-starts each from the one before "
                         "(default: independent lines, each started cold)")
+    p.add_argument("--sliding-threshold", type=float, default=2e-6, metavar="M",
+                   help="with --stream and friction (friction_coefficient > 0): a line without \"sliding\" "
+                        "gets each backbone's direction from the sign of its last change of q larger than M "
+                        "metres (default 2e-6)")
     p.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE, metavar="K",
                    help=f"lines per vectorized batch (default {DEFAULT_BATCH_SIZE})")
     p.add_argument("--strict", action="store_true",
@@ -248,8 +258,27 @@ def decode_object(raw: bytes, expected: str) -> dict:
 def parse_line(raw: bytes, n_config: int, n_joints: int, key: str = "psi") -> tuple[list[float], list[float]]:
     """``(psi, tau)`` (or ``(q, tau)`` with ``key="q"``, then ``n_config`` is 3n) of one JSON Lines sample;
     :class:`LineError` naming the problem."""
+    return parse_sample(raw, n_config, n_joints, key)[:2]
+
+
+def parse_sample(raw: bytes, n_config: int, n_joints: int, key: str = "psi"):
+    """``(psi or q, tau, sliding or None)`` of one line: :func:`parse_line` and the optional ``"sliding"``."""
     sample = decode_object(raw, '{"%s": [...], "tau": [...]}' % key)
-    return _vector(sample, key, n_config), _vector(sample, "tau", n_joints)
+    return _vector(sample, key, n_config), _vector(sample, "tau", n_joints), _sliding_field(sample, n_joints)
+
+
+def _sliding_field(sample: dict, size: int) -> list[int] | None:
+    """The optional ``"sliding": [3n]`` of a line (each -1, 0 or +1), or None; :class:`LineError` when bad."""
+    if "sliding" not in sample:
+        return None
+    value = sample["sliding"]
+    if not isinstance(value, list) or len(value) != size:
+        got = f"{len(value)} values" if isinstance(value, list) else type(value).__name__
+        raise LineError(f"sliding: expected a list of {size} values -1, 0 or +1 (one per backbone), got {got}")
+    for i, v in enumerate(value):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or v not in (-1, 0, 1):
+            raise LineError(f"sliding[{i}]: expected -1, 0 or +1, got {json.dumps(v)[:40]}")
+    return [int(v) for v in value]
 
 
 # --------------------------------------------------------------------------- batches
@@ -306,10 +335,34 @@ def _add_covariance(record: dict[str, Any], cov, i: int) -> dict[str, Any]:
     return record
 
 
+def _batch_sliding(robot, from_q: bool, x: np.ndarray, tau: np.ndarray, given: list, tracker) -> np.ndarray | None:
+    """The sliding directions (N, 3n) of a batch's valid rows, or None (no line has one, no tracker).
+
+    A line's own ``"sliding"`` counts; the others get the tracker's (``--stream`` with friction: the
+    history of q, the backbone paths' q or constant curvature's q(psi)) or 0 (unknown).
+    """
+    from contwrench_ros.estimation.estimator import path_joint_values
+    from contwrench_ros.models.constant_curvature.kinematics import joint_values
+
+    if tracker is None and all(g is None for g in given):
+        return None
+    out = np.zeros((x.shape[0], robot.n_joints), np.int8)
+    if tracker is not None:
+        with np.errstate(all="ignore"):
+            q = path_joint_values(robot, x, tau) if from_q else joint_values(robot, x)
+        out[:] = tracker.series(q)
+    for j, g in enumerate(given):
+        if g is not None:
+            out[j] = g
+    return out
+
+
 def process_batch(robot, lines: list[bytes], first_line: int, options: dict,
-                  noise: dict | None = None) -> list[dict[str, Any]]:
+                  noise: dict | None = None, tracker=None) -> list[dict[str, Any]]:
     """Output records for one batch, in order; one ``estimate_wrench`` call on the valid rows
-    (``estimate_with_covariance`` with ``noise``)."""
+    (``estimate_with_covariance`` with ``noise``).  ``tracker``: a
+    :class:`~contwrench_ros.online.sliding.SlidingTracker` that gives the lines without a ``"sliding"``
+    their backbones' sliding directions from the history of q (``--stream`` with friction)."""
     from contwrench_ros.estimation.covariance import estimate_with_covariance
     from contwrench_ros.estimation.estimator import estimate_from_joint_values, estimate_wrench
 
@@ -317,18 +370,22 @@ def process_batch(robot, lines: list[bytes], first_line: int, options: dict,
     from_q = options.pop("configuration_source", "psi") == "joint_positions"
     stream = options.pop("stream", None)
     records: list[dict[str, Any] | None] = [None] * len(lines)
-    rows, psis, taus = [], [], []
+    rows, psis, taus, given = [], [], [], []
     for k, raw in enumerate(lines):
         try:
-            psi, tau = parse_line(raw, robot.n_joints if from_q else robot.n_config, robot.n_joints,
-                                  "q" if from_q else "psi")
+            psi, tau, sliding = parse_sample(raw, robot.n_joints if from_q else robot.n_config, robot.n_joints,
+                                             "q" if from_q else "psi")
         except LineError as exc:
             records[k] = {"ok": False, "error": f"line {first_line + k}: {exc}"}
             continue
         rows.append(k)
         psis.append(psi)
         taus.append(tau)
+        given.append(sliding)
     if rows:
+        sliding = _batch_sliding(robot, from_q, np.array(psis, float), np.array(taus, float), given, tracker)
+        if sliding is not None:
+            options["sliding"] = sliding
         if from_q:
             est, cov = estimate_from_joint_values(robot, np.array(psis), np.array(taus), stream=bool(stream),
                                                   **options), None
@@ -367,7 +424,23 @@ def _options(args: argparse.Namespace) -> dict[str, Any]:
         raise CommandError(f"--batch-size: must be >= 1, got {args.batch_size}")
     options["configuration_source"] = args.configuration_source
     options["stream"] = bool(args.stream)
+    if not (math.isfinite(args.sliding_threshold) and args.sliding_threshold >= 0.0):
+        raise CommandError(f"--sliding-threshold: must be a finite number >= 0 m, got {args.sliding_threshold}")
     return options
+
+
+def _friction(args: argparse.Namespace, robot):
+    """The tracker of the sliding directions (``--stream`` and friction), or None; says once on standard
+    error when the model ignores the robot's friction."""
+    from contwrench_ros.estimation.estimator import friction_ignored, model_of
+    from contwrench_ros.online.sliding import SlidingTracker
+
+    note = friction_ignored(robot, model_of(robot))
+    if note:
+        print(f"contwrench estimate: {note}", file=sys.stderr)
+    if args.stream and robot.friction_coefficient > 0.0:
+        return SlidingTracker(robot.n_joints, args.sliding_threshold)
+    return None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -379,10 +452,11 @@ def run(args: argparse.Namespace) -> int:
         raise CommandError("--joint-force-std: the covariance is computed from psi; not available with "
                            "--configuration-source joint_positions")
 
+    tracker = _friction(args, robot)
     n_read = n_ok = 0
     with json_lines_io(args.input, args.output) as (source, sink):
         for batch in _batches(source, args.batch_size):
-            records = process_batch(robot, batch, n_read + 1, options, noise)
+            records = process_batch(robot, batch, n_read + 1, options, noise, tracker)
             n_read += len(batch)
             n_ok += sum(1 for r in records if r["ok"])
             sink.write("".join(_ENCODER.encode(r) + "\n" for r in records))

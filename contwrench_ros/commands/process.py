@@ -79,6 +79,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--configuration-source", choices=("topic", "joint_positions"), default="topic",
                    help="psi from /configuration (default) or from the joint positions q "
                         "of /joint_forces")
+    p.add_argument("--sliding-threshold", type=float, default=None, metavar="M",
+                   help="with friction (friction_coefficient > 0 in the robot description): a backbone's "
+                        "sliding direction is the sign of its last change of q larger than M metres "
+                        "(default 2e-6, as the node's sliding_threshold)")
     p.add_argument("--frame-id", default=None,
                    help=f"frame_id of /wrench (default: that of /wrench_truth, else {DEFAULT_FRAME_ID})")
     add_covariance_arguments(p)
@@ -217,6 +221,9 @@ def run(args: argparse.Namespace, estimate=estimate_rows) -> int:
             model = require_capability(robot.model, "configuration", "--configuration-source joint_positions")
         except ValueError as exc:
             raise CommandError(str(exc), 2) from None
+        from contwrench_ros.estimation.estimator import path_joint_values
+
+        q = path_joint_values(robot, q, tau)  # the backbone paths' q: actuation compliance taken off
         with np.errstate(all="ignore"):
             psi = model.configuration_from_joint_values(robot, q)
         found = np.ones(len(jf), bool)
@@ -224,8 +231,11 @@ def run(args: argparse.Namespace, estimate=estimate_rows) -> int:
     rows = np.flatnonzero(found)
     stride = _stride(args, robot, noise)
     stride_info = None
+    sliding = _sliding(args, robot, psi[rows] if use_topic else q[rows])
     try:
         kw = dict(prior=args.prior, tool_offset=tool, direction=direction, **max_chi_option(args))
+        if sliding is not None:
+            kw["sliding"] = sliding
         if stride > 1:
             from contwrench_ros.online.rod_stride import strided_rod_estimate
             (est, stride_info), cov = strided_rod_estimate(robot, psi[rows], tau[rows], stride, **kw), None
@@ -262,6 +272,14 @@ def run(args: argparse.Namespace, estimate=estimate_rows) -> int:
     }
     if stride_info is not None:
         summary["stride"] = {"K": stride, **stride_info}
+    if sliding is not None:  # issue 28: friction matters
+        from contwrench_ros.estimation.estimator import friction_ignored, model_of
+        from contwrench_ros.online.sliding import unknown_rows
+
+        summary["friction"] = {
+            "friction_coefficient": robot.friction_coefficient, "sliding_threshold": _threshold(args),
+            "sliding_unknown": int(unknown_rows(sliding)[ok].sum()),
+            "note": friction_ignored(robot, model_of(robot)) or None}
     cov_out = None
     if cov is not None:
         P, cov_ok = cov.covariance[ok], cov.valid[ok]
@@ -314,6 +332,33 @@ def run(args: argparse.Namespace, estimate=estimate_rows) -> int:
     return 0
 
 
+def _threshold(args: argparse.Namespace) -> float:
+    from contwrench_ros.online.sliding import DEFAULT_SLIDING_THRESHOLD
+
+    value = getattr(args, "sliding_threshold", None)
+    value = DEFAULT_SLIDING_THRESHOLD if value is None else value
+    if not (math.isfinite(value) and value >= 0.0):
+        raise CommandError(f"--sliding-threshold: must be a finite number >= 0 m, got {value}")
+    return value
+
+
+def _sliding(args: argparse.Namespace, robot, x: np.ndarray) -> np.ndarray | None:
+    """The sliding directions (N, 3n) of the paired rows from the history of q (issue 28), or None (mu = 0).
+
+    ``x``: the rows' psi (N, 2n), whose q is constant curvature's q(psi), or the backbone paths' q (N, 3n).
+    """
+    from contwrench_ros.models.constant_curvature.kinematics import joint_values
+    from contwrench_ros.online.sliding import sliding_series
+
+    threshold = _threshold(args)
+    if not robot.friction_coefficient > 0.0:
+        return None
+    if x.shape[-1] == robot.n_config:
+        with np.errstate(all="ignore"):
+            x = joint_values(robot, x)
+    return sliding_series(x, threshold)[0]
+
+
 def _stride(args: argparse.Namespace, robot, noise) -> int:
     stride = int(getattr(args, "stride", 1))
     if stride < 1:
@@ -338,6 +383,10 @@ def _print_summary(summary: dict) -> None:
         print(f"  stride {st['K']}: {st['rod_solves']} rod solves; samples served "
               + ", ".join(f"{k} {v}" for k, v in st["served"].items())
               + ("; flagged " + ", ".join(f"{k} {v}" for k, v in st["flagged"].items()) if st["flagged"] else ""))
+    fr = summary.get("friction")
+    if fr:
+        print(f"  friction mu {fr['friction_coefficient']:g}: {fr['sliding_unknown']} samples with a backbone "
+              f"whose sliding direction is still unknown" + (f"; {fr['note']}" if fr["note"] else ""))
     err = summary.get("error")
     if err:
         print(f"  error vs /wrench_truth over {err['count']} samples "

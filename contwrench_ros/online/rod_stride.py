@@ -18,7 +18,7 @@ from collections import Counter
 
 import numpy as np
 
-from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI, amplification_rule
+from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI, amplification_rule, as_sliding
 from contwrench_ros.core.robot import Robot
 from contwrench_ros.models.base import WrenchEstimate
 from contwrench_ros.online.rod_continuation import StateContinuation, state_of
@@ -28,10 +28,11 @@ __all__ = ["strided_rod_estimate"]
 
 def strided_rod_estimate(robot: Robot, psi: np.ndarray, tau: np.ndarray, stride: int, *,
                          prior: str = "min_norm", tool_offset=None, direction=None,
-                         max_chi: float = DEFAULT_MAX_CHI,
-                         continuation: dict | None = None) -> tuple[WrenchEstimate, dict]:
+                         max_chi: float = DEFAULT_MAX_CHI, continuation: dict | None = None,
+                         sliding=None) -> tuple[WrenchEstimate, dict]:
     """(estimate of every row of psi (N, 2n), tau (N, 3n), the counts) with rod solves at every stride-th row.
 
+    ``sliding`` (N, 3n): the rows' sliding directions; the anchors' go to a rod that models friction.
     The counts: ``rod_solves``, ``served`` ({anchor, state, extrapolated,
     time}) and ``flagged`` ({chi, jump}).
     """
@@ -45,8 +46,11 @@ def strided_rod_estimate(robot: Robot, psi: np.ndarray, tau: np.ndarray, stride:
     N = psi.shape[0]
     anchors = np.arange(0, N, int(stride))
     # one process: the helpers of a large batch do not send G back
+    more = {}
+    if sliding is not None and MODEL.provides("friction"):
+        more["sliding"] = as_sliding(robot, sliding, (N,))[anchors]
     est = MODEL.estimate(rod, psi[anchors], tau[anchors], prior=prior, tool_offset=tool_offset,
-                         direction=direction, parallel=False)
+                         direction=direction, parallel=False, **more)
     est = amplification_rule(est, rod, psi[anchors], max_chi)  # issue 23: rank and chi, as every estimate
     G = est.wrench_sensitivity
     out = {"wrench": np.zeros((N, 6)), "chi": np.zeros(N), "rank": np.zeros(N, np.int64),

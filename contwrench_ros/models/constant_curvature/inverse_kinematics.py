@@ -23,10 +23,10 @@ from typing import Sequence
 
 import numpy as np
 
-from contwrench_ros.models.constant_curvature.kinematics import THETA_0, evaluate
+from contwrench_ros.models.constant_curvature.kinematics import THETA_0, evaluate, joint_values
 from contwrench_ros.core.robot import Robot
 
-__all__ = ["IKResult", "solve_ik", "canonical_configuration", "probe_axis"]
+__all__ = ["IKResult", "solve_ik", "canonical_configuration", "probe_axis", "joint_commands"]
 
 
 @dataclass(eq=False)
@@ -48,6 +48,18 @@ def canonical_configuration(psi: np.ndarray) -> np.ndarray:
     psi[..., 0::2] = THETA_0 - np.abs(phi)
     psi[..., 1::2] = np.pi - np.mod(np.pi - delta, 2.0 * np.pi)
     return psi
+
+
+def joint_commands(robot: Robot, psi: np.ndarray, tau=None) -> np.ndarray:
+    """The joint positions (..., 3n) [m] an actuator must reach for the configuration psi (..., 2n).
+
+    The backbone paths' q(psi) (the constant-curvature map, ``kinematics.joint_values``) plus the
+    stretch of the actuation lines under the joint forces tau (..., 3n) [N] (the corrected forces the
+    lines carry; tension negative) that hold the pose: ``q = q_path + actuation_compliance * tau``
+    (:meth:`~contwrench_ros.core.robot.Robot.measured_joint_values`); without tau or compliance, q_path.
+    """
+    q_path = joint_values(robot, np.asarray(psi, float))
+    return q_path if tau is None else robot.measured_joint_values(q_path, np.asarray(tau, float))
 
 
 def probe_axis(robot: Robot, psi: np.ndarray, axis: Sequence[float] = (0.0, 0.0, 1.0)) -> np.ndarray:
