@@ -54,3 +54,36 @@ def test_worker_answers_with_the_sensitivity_and_takes_new_limits_while_running(
         assert _answer(worker).ok
     finally:
         worker.stop()
+
+
+def test_the_sliding_directions_go_to_a_rod_that_models_friction_only():
+    """Issue 28: a job's sliding reaches ``estimate`` of a model with the capability 'friction' (a stand-in
+    that records it and solves the rod without friction: the same answer as the rod given none)."""
+    from contwrench_ros.models import get_model
+    from contwrench_ros.models.cosserat import CosseratModel
+    from contwrench_ros.online import rod_worker
+
+    class StandIn(CosseratModel):  # the rod, recording the sliding it is given
+        seen: list = []
+
+        def forward(self, robot, tau, wrench=None, warm_start=None, *, sliding=None, **kw):
+            return super().forward(robot, tau, wrench, warm_start, **kw)
+
+        def estimate(self, robot, psi, tau, *args, sliding=None, **kw):
+            self.seen.append(sliding)
+            return super().estimate(robot, psi, tau, *args, **kw)
+
+    robot = load_preset().replace(model="cosserat", friction_coefficient=0.08)
+    psi = np.tile([1.2, 0.3], robot.n_segments)
+    tau = get_model("constant_curvature").joint_forces_for_wrench(robot, psi, np.zeros(6))
+    spec = {"prior": "min_norm", "direction": None, "tool_offset": None, "rcond": 1e-6, "max_force": 50.0,
+            "max_torque": 5.0, "steps": 16}
+    job = {"stamp": 1, "psi": psi.tolist(), "tau": np.asarray(tau).reshape(-1).tolist(),
+           "sliding": [1, -1, 0] * robot.n_segments}
+    stand_in = StandIn()
+    assert stand_in.provides("friction")
+    answer, _ = rod_worker._answer(stand_in, robot, spec, job, None)
+    assert answer["ok"], answer["reason"]
+    np.testing.assert_array_equal(np.asarray(stand_in.seen[-1]).reshape(-1), job["sliding"])
+    plain, _ = rod_worker._answer(get_model("cosserat"), robot, spec, {**job, "sliding": None}, None)
+    assert plain["ok"] == answer["ok"] and np.allclose(plain["wrench"], answer["wrench"], rtol=0, atol=1e-9)
