@@ -405,7 +405,8 @@ class EstimatorCore:
         else:
             with np.errstate(all='ignore'):
                 Q = cc_joint_values(self.robot, X)
-        signs = self.sliding.series(Q)
+        tracker = self.sliding  # a few samples: plain floats per sample; more: the vectorized series
+        signs = tracker.series(Q) if len(Q) > BATCH_MIN_SAMPLES else np.array([tracker.update(q) for q in Q])
         self.sliding_unknown += int(unknown_rows(signs).sum())
         return signs
 

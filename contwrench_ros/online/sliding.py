@@ -30,6 +30,7 @@ holds the two equal sample for sample.  No rclpy here.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,26 +65,52 @@ def _threshold(threshold: float) -> float:
 
 
 class SlidingTracker:
-    """The sliding direction of every backbone, updated one sample of q (3n,) at a time (module docstring)."""
+    """The sliding direction of every backbone, updated one sample of q (3n,) at a time (module docstring).
+
+    One sample costs a few microseconds (plain floats: the node calls it per sample); :meth:`series`
+    takes many rows at once, vectorized, with the same result.
+    """
 
     def __init__(self, n_joints: int, threshold: float = DEFAULT_SLIDING_THRESHOLD) -> None:
         self.threshold = _threshold(threshold)
-        self.state = SlidingState.start(int(n_joints))
+        self._sign = [0] * int(n_joints)
+        self._anchor = [math.nan] * int(n_joints)
+
+    @property
+    def state(self) -> SlidingState:
+        """A copy of the directions and anchors."""
+        return SlidingState(np.array(self._sign, np.int8), np.array(self._anchor, float))
+
+    @state.setter
+    def state(self, state: SlidingState) -> None:
+        self._sign = [int(v) for v in state.sign]
+        self._anchor = [float(v) for v in state.anchor]
 
     def update(self, q) -> np.ndarray:
         """The directions (3n,) int8 after the joint values ``q`` (3n,) [m]; a non-finite q changes nothing."""
-        q = np.asarray(q, float).reshape(self.state.sign.shape)
-        s, a, t = self.state.sign, self.state.anchor, self.threshold
-        ok = np.isfinite(q)
-        a[ok & np.isnan(a)] = q[ok & np.isnan(a)]
-        rising, falling, unknown = ok & (s == -1), ok & (s == 1), ok & (s == 0)
-        a[rising] = np.maximum(a[rising], q[rising])
-        a[falling] = np.minimum(a[falling], q[falling])
-        up = (unknown & (np.abs(q - a) > t) & (q > a)) | (falling & (q > a + t))
-        down = (unknown & (np.abs(q - a) > t) & (q < a)) | (rising & (q < a - t))
-        s[up], s[down] = -1, 1
-        a[up | down] = q[up | down]
-        return s.copy()
+        values = q.tolist() if isinstance(q, np.ndarray) else [float(v) for v in q]
+        sign, anchor, t = self._sign, self._anchor, self.threshold
+        if len(values) != len(sign):
+            raise ValueError(f"q: expected {len(sign)} values, got {len(values)}")
+        for j, x in enumerate(values):
+            if not math.isfinite(x):
+                continue
+            s, a = sign[j], anchor[j]
+            if a != a:  # NaN: the first q is the anchor
+                a = x
+            if s == 0:
+                if abs(x - a) > t:
+                    s, a = (-1 if x > a else 1), x
+            elif s == -1:  # rising: the anchor is the largest q since the turn
+                a = max(a, x)
+                if x < a - t:
+                    s, a = 1, x
+            else:  # falling: the smallest
+                a = min(a, x)
+                if x > a + t:
+                    s, a = -1, x
+            sign[j], anchor[j] = s, a
+        return np.array(sign, np.int8)
 
     def series(self, Q) -> np.ndarray:
         """The directions (N, 3n) of the rows of ``Q`` (N, 3n), continuing this tracker (vectorized)."""
