@@ -263,5 +263,5 @@ def friction_ignored(robot, model: "Model") -> str:
     mu = float(getattr(robot, "friction_coefficient", 0.0))
     if mu > 0.0 and not model.provides("friction"):
         return (f"model {model.name!r} does not model friction: friction_coefficient {mu:g} of the robot "
-                f"description is ignored (the rod, --model cosserat, models it)")
+                f"description is ignored")
     return ""
