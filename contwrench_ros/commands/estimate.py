@@ -12,7 +12,7 @@ backbone's sliding direction (+1 toward the base, q decreasing; -1 away from
 it; 0 unknown), for a model that models friction (the rod, with
 ``friction_coefficient`` > 0); with ``--stream`` and friction a line without
 it gets the directions from the history of q (``--sliding-threshold``,
-:mod:`contwrench_ros.online.sliding`), else 0.  Constant curvature ignores
+:mod:`contwrench_ros.estimation.sliding`), else 0.  Constant curvature ignores
 them (a note on standard error says so once when mu > 0).
 Output: JSON Lines (standard output by default), exactly one line per input
 line and in input order::
@@ -361,7 +361,7 @@ def process_batch(robot, lines: list[bytes], first_line: int, options: dict,
                   noise: dict | None = None, tracker=None) -> list[dict[str, Any]]:
     """Output records for one batch, in order; one ``estimate_wrench`` call on the valid rows
     (``estimate_with_covariance`` with ``noise``).  ``tracker``: a
-    :class:`~contwrench_ros.online.sliding.SlidingTracker` that gives the lines without a ``"sliding"``
+    :class:`~contwrench_ros.estimation.sliding.SlidingTracker` that gives the lines without a ``"sliding"``
     their backbones' sliding directions from the history of q (``--stream`` with friction)."""
     from contwrench_ros.estimation.covariance import estimate_with_covariance
     from contwrench_ros.estimation.estimator import estimate_from_joint_values, estimate_wrench
@@ -433,7 +433,7 @@ def _friction(args: argparse.Namespace, robot):
     """The tracker of the sliding directions (``--stream`` and friction), or None; says once on standard
     error when the model ignores the robot's friction."""
     from contwrench_ros.estimation.estimator import friction_ignored, model_of
-    from contwrench_ros.online.sliding import SlidingTracker
+    from contwrench_ros.estimation.sliding import SlidingTracker
 
     note = friction_ignored(robot, model_of(robot))
     if note:

@@ -274,7 +274,7 @@ def run(args: argparse.Namespace, estimate=estimate_rows) -> int:
         summary["stride"] = {"K": stride, **stride_info}
     if sliding is not None:  # issue 28: friction matters
         from contwrench_ros.estimation.estimator import friction_ignored, model_of
-        from contwrench_ros.online.sliding import unknown_rows
+        from contwrench_ros.estimation.sliding import unknown_rows
 
         summary["friction"] = {
             "friction_coefficient": robot.friction_coefficient, "sliding_threshold": _threshold(args),
@@ -333,7 +333,7 @@ def run(args: argparse.Namespace, estimate=estimate_rows) -> int:
 
 
 def _threshold(args: argparse.Namespace) -> float:
-    from contwrench_ros.online.sliding import DEFAULT_SLIDING_THRESHOLD
+    from contwrench_ros.estimation.sliding import DEFAULT_SLIDING_THRESHOLD
 
     value = getattr(args, "sliding_threshold", None)
     value = DEFAULT_SLIDING_THRESHOLD if value is None else value
@@ -348,7 +348,7 @@ def _sliding(args: argparse.Namespace, robot, x: np.ndarray) -> np.ndarray | Non
     ``x``: the rows' psi (N, 2n), whose q is constant curvature's q(psi), or the backbone paths' q (N, 3n).
     """
     from contwrench_ros.models.constant_curvature.kinematics import joint_values
-    from contwrench_ros.online.sliding import sliding_series
+    from contwrench_ros.estimation.sliding import sliding_series
 
     threshold = _threshold(args)
     if not robot.friction_coefficient > 0.0:

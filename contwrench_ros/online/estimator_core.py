@@ -31,7 +31,7 @@ from contwrench_ros.online.meters import DurationStats, RateMeter
 from contwrench_ros.online.input_rate import StampRate, raw_header_stamp_ns as header_stamp_ns
 from contwrench_ros.online.pairing import (ACCEPTED, TIME_JUMP, LowPassFilter, Pairing, ReasonCounter,
                                            TareAverager, wrench_is_plausible)
-from contwrench_ros.online.sliding import SlidingTracker, unknown_rows
+from contwrench_ros.estimation.sliding import SlidingTracker, unknown_rows
 from contwrench_ros.online.staying_current import OverloadMonitor, SampleCost, select_current
 
 # Magnitudes beyond these in an input message are rejected as 'out_of_range'.

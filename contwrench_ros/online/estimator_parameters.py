@@ -12,7 +12,7 @@ from contwrench_ros.online.parameters import Parameter, Schema
 from contwrench_ros.online.robot_markers import marker_parameters
 from contwrench_ros.online.rod_continuation import JUMP_FORCE, TRUST_FORCE
 from contwrench_ros.online.rod_worker import ONLINE_STEPS
-from contwrench_ros.online.sliding import DEFAULT_SLIDING_THRESHOLD
+from contwrench_ros.estimation.sliding import DEFAULT_SLIDING_THRESHOLD
 
 CONFIGURATION_SOURCES = ("topic", "joint_positions")
 OUTPUT_AGE_REFERENCES = ("stamp", "reception")

@@ -16,7 +16,7 @@ from contwrench_ros.commands.estimate import process_batch
 from contwrench_ros.core.robot import load_preset, save_robot
 from contwrench_ros.io.bags import read_bag, write_bag
 from contwrench_ros.models.constant_curvature.kinematics import joint_values
-from contwrench_ros.online.sliding import SlidingTracker, sliding_series, unknown_rows
+from contwrench_ros.estimation.sliding import SlidingTracker, sliding_series, unknown_rows
 from contwrench_ros.sim.scenarios import table3_pose
 
 ROBOT = load_preset("xu_simaan_2010")

@@ -22,7 +22,7 @@ from contwrench_ros.online.estimator_core import BATCH_MIN_SAMPLES, EstimatorCor
 from contwrench_ros.online.estimator_parameters import SCHEMA
 from contwrench_ros.online.estimator_report import estimator_report
 from contwrench_ros.online.estimator_settings import estimator_settings
-from contwrench_ros.online.sliding import sliding_series, unknown_rows
+from contwrench_ros.estimation.sliding import sliding_series, unknown_rows
 from contwrench_ros.sim.scenarios import table3_pose
 
 ROBOT = load_preset().replace(friction_coefficient=0.08, actuation_compliance=3e-5)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from contwrench_ros.online.sliding import (DEFAULT_SLIDING_THRESHOLD, SlidingState, SlidingTracker,
+from contwrench_ros.estimation.sliding import (DEFAULT_SLIDING_THRESHOLD, SlidingState, SlidingTracker,
                                            sliding_series, unknown_rows)
 
 T = 1e-6  # threshold of the hand-made cases [m]
