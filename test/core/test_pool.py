@@ -18,8 +18,11 @@ def children() -> set[int]:
     """Process ids of this process's pool children (/proc/<pid>/task/*/children; not the resource tracker)."""
     found: set[int] = set()
     for task in os.listdir(f"/proc/{os.getpid()}/task"):
-        with open(f"/proc/{os.getpid()}/task/{task}/children") as f:
-            found.update(int(p) for p in f.read().split())
+        try:
+            with open(f"/proc/{os.getpid()}/task/{task}/children") as f:
+                found.update(int(p) for p in f.read().split())
+        except FileNotFoundError:  # that thread ended since the listing
+            continue
     return {pid for pid in found if b"spawn_main" in _cmdline(pid)}
 
 
