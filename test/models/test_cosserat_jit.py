@@ -166,8 +166,8 @@ def test_a_warm_start_along_a_stream_needs_few_passes(monkeypatch):
     prev = MODEL.forward(PRESET, tau[0], W[0], steps=16)
     calls = []
     real = shooting.shoot
-    monkeypatch.setattr(shooting, "shoot", lambda sec, tau_, base, steps, *a: calls.append(base.shape[0]) or
-                        real(sec, tau_, base, steps, *a))
+    monkeypatch.setattr(shooting, "shoot", lambda sec, tau_, base, steps, *a, **kw: calls.append(base.shape[0])
+                        or real(sec, tau_, base, steps, *a, **kw))
     for i in range(1, 6):
         calls.clear()
         prev = MODEL.forward(PRESET, tau[i], W[i], warm_start=prev, steps=16)

@@ -148,10 +148,21 @@ def test_maxwell_betti_tip_compliance_is_symmetric():
     W = np.array([0.05, -0.02, 0.1, 0.0, 0.0, 0.0])
     C = _tip_compliance(sub_robot(1), np.array([-0.8, 0.3, 0.5]), W)
     assert np.abs(C - C.T).max() < 1e-6 * np.abs(C).max()
-    # with a junction, the junction condition (only the backbones ending at a disk load
-    # it; the kink of the continuing ones is left out) breaks symmetry slightly
+    # with junctions: every crossing backbone loads the disk where its path kinks (N+ t+ - N- t-),
+    # which keeps the potential; the same bound (central differences, h^2 ~ 1e-8 of the load)
+    tau3 = np.array([-0.8, 0.3, 0.5, 0.2, -0.4, 0.2, -0.1, 0.15, -0.05])
+    for n in (2, 3):
+        C = _tip_compliance(sub_robot(n), tau3[:3 * n], W)
+        assert np.abs(C - C.T).max() < 1e-6 * np.abs(C).max(), n
+
+
+def test_the_first_revisions_junction_rule_was_not_symmetric(monkeypatch):
+    """The old rule (only ending backbones load a disk) left a trace in Maxwell-Betti (0.5 %)."""
+    from contwrench_ros.models.cosserat import ode
+    monkeypatch.setattr(ode, "KINK_LOADS", False)
+    W = np.array([0.05, -0.02, 0.1, 0.0, 0.0, 0.0])
     C = _tip_compliance(sub_robot(2), np.array([-0.8, 0.3, 0.5, 0.2, -0.4, 0.2]), W)
-    assert 1e-5 < np.abs(C - C.T).max() / np.abs(C).max() < 0.02
+    assert 1e-4 < np.abs(C - C.T).max() / np.abs(C).max() < 0.02
 
 
 def test_agrees_with_constant_curvature_for_stiff_torsion_and_small_loads():

@@ -18,7 +18,7 @@ Nothing here imports rclpy or the constant-curvature estimator.
 from __future__ import annotations
 
 import math
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -31,51 +31,19 @@ from contwrench_ros.models.cosserat.inverse import PRIORS, solve_inverse
 from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS, shoot
 from contwrench_ros.models.cosserat.outputs import psi_from_rotations, relative_rotations, twist_from_rotations
 from contwrench_ros.models.cosserat.results import ForwardSolution, RodShape, WrenchEstimate
+from contwrench_ros.models.cosserat.rows import BLOCK_SIZE, MIN_CHUNK, batch as _batch, sliding_rows
+from contwrench_ros.models.cosserat.rows import stream_steps as _stream_steps, warm_or_cold as _warm_or_cold
 from contwrench_ros.models.cosserat.section import rod_sections, section_table
 from contwrench_ros.models.cosserat.shooting import solve_base
 
 __all__ = ["MODEL", "CosseratModel", "ForwardSolution", "WrenchEstimate", "RodShape", "section_table",
            "PRIORS", "DEFAULT_STEPS", "BLOCK_SIZE"]
 
-BLOCK_SIZE = 32  # samples solved together (vectorized) in a batch
 # From this many samples on a batch estimate is split between helper processes (contwrench_ros.core.parallel):
 # about 6 s of work in one process here, against 1-2 s for a helper to start (numba's cache)
 PARALLEL_ROWS = 1024
 HELPER_WAIT = 5.0  # s a large batch waits for helpers that are still starting
 _ROW_OUTPUTS = 17  # wrench (6), chi, rank, cond, residual, valid, base wrench (6)
-MIN_CHUNK = 16   # a stream is cut into at most BLOCK_SIZE chunks of at least this many samples
-
-
-def _stream_steps(rows: np.ndarray):
-    """Schedule of a stream: (rows solved together, the row each starts from or -1 for cold).
-
-    The rows are cut into C contiguous chunks (C <= BLOCK_SIZE, each at least
-    MIN_CHUNK long where possible); step j solves the j-th sample of every
-    chunk at once, each warm-started from the sample before it in its chunk.
-    Only the first sample of a chunk starts cold.
-    """
-    count = rows.size
-    chunks = max(1, min(BLOCK_SIZE, count // MIN_CHUNK))
-    bounds = np.linspace(0, count, chunks + 1).round().astype(int)
-    starts, lengths = bounds[:-1], np.diff(bounds)
-    for j in range(int(lengths.max()) if count else 0):
-        live = lengths > j
-        pos = starts[live] + j
-        yield rows[pos], (rows[pos - 1] if j > 0 else np.full(pos.size, -1))
-
-
-def _batch(values: Any, size: int, name: str, batch_shape: tuple | None = None):
-    arr = np.asarray(values, dtype=float)
-    if arr.ndim == 0 or arr.shape[-1] != size:
-        raise ValueError(f"{name}: expected {size} values per sample, got shape {arr.shape}")
-    shape = arr.shape[:-1]
-    if batch_shape is not None and shape != batch_shape:
-        try:
-            arr = np.broadcast_to(arr, batch_shape + (size,))
-        except ValueError:
-            raise ValueError(f"{name}: batch shape {shape} does not match {batch_shape}") from None
-        shape = batch_shape
-    return np.ascontiguousarray(arr.reshape(-1, size)), shape
 
 
 def _warm_base(warm_start, N: int) -> np.ndarray | None:
@@ -176,13 +144,17 @@ class CosseratModel(Model):
 
     # ------------------------------------------------------------------ forward (issue 13)
     def forward(self, robot: Robot, tau, wrench=None, warm_start=None, *, steps: int = DEFAULT_STEPS,
-                points_per_segment: int | None = None, stream: bool = False) -> ForwardSolution:
+                points_per_segment: int | None = None, stream: bool = False, sliding=None) -> ForwardSolution:
         """Solve the rod under joint forces tau (.., 3n) and tip wrench (.., 6) [default zero].
 
         ``warm_start``: a previous :class:`ForwardSolution` or base wrenches (.., 6).
         ``stream``: the rows are a stream (a time series); each is warm-started
         from the one before it (see :func:`_stream_steps`), a failed warm start
         restarts cold.  Without it (default) blocks of BLOCK_SIZE rows start cold.
+        ``sliding`` (.., 3n) in {-1, 0, +1}, broadcastable to tau: each
+        backbone's sliding direction for the capstan friction of the disks
+        (``robot.friction_coefficient``; +1 toward the base, 0 unknown or
+        still: no friction on it; None: all 0; see :func:`.rows.sliding_rows`).
         Rows that do not converge (or whose input is not finite) get
         ``converged = False``, a ``reason`` and zero outputs, never NaN.
         """
@@ -191,6 +163,7 @@ class CosseratModel(Model):
         W_f = np.zeros((tau_f.shape[0], 6)) if wrench is None else _batch(wrench, 6, "wrench", shape)[0]
         N, n = tau_f.shape[0], robot.n_segments
         sec = rod_sections(robot)
+        sl_f = sliding_rows(sliding, robot.n_joints, shape, sec.friction)
         finite = np.isfinite(tau_f).all(axis=1) & np.isfinite(W_f).all(axis=1)
         base0 = _warm_base(warm_start, N)
         out = {
@@ -213,7 +186,8 @@ class CosseratModel(Model):
             j0 = None
             if b0 is not None:
                 j0 = J0[rows_] if J0 is not None else (jac[prev_rows[0]] if prev_rows[0] is not None else None)
-            return solve_base(sec, tau_f[rows_], W_f[rows_], b0, steps, jacobian0=j0)
+            return solve_base(sec, tau_f[rows_], W_f[rows_], b0, steps, jacobian0=j0,
+                              sliding=None if sl_f is None else sl_f[rows_])
 
         prev_rows = [None]
 
@@ -243,6 +217,7 @@ class CosseratModel(Model):
             out["reason"][idx] = sol.reason
         result = ForwardSolution(**{k: v.reshape(shape + v.shape[1:]) for k, v in out.items()})
         result.tau = tau_f.reshape(shape + (robot.n_joints,))
+        result.sliding = None if sl_f is None else sl_f.reshape(shape + (robot.n_joints,))
         # dW/db of the shooting (last computed), reused by a warm start from this solution
         result.shooting_jacobian = jac.reshape(shape + (6, 6))
         if points_per_segment is not None:
@@ -251,13 +226,14 @@ class CosseratModel(Model):
 
     # ------------------------------------------------------------------ shape
     def shape(self, robot: Robot, solution, points_per_segment: int = 20, *, tau=None,
-              steps: int = DEFAULT_STEPS) -> RodShape:
+              steps: int = DEFAULT_STEPS, sliding=None) -> RodShape:
         """Positions (.., n m + 1, 3) and frames (.., n m + 1, 3, 3) along the arc, base first.
 
         ``solution``: a :class:`ForwardSolution` (the rod re-integrated from its
         base wrench under its tau, or ``tau`` given), or a configuration psi
         (.., 2n), drawn as untwisted circular arcs (the rod's own shape needs
-        tau and the wrench: pass a solution for it).
+        tau and the wrench: pass a solution for it).  ``sliding``: as in
+        :meth:`forward` (default: the solution's own).
         """
         m = int(points_per_segment)
         if m < 1:
@@ -270,9 +246,11 @@ class CosseratModel(Model):
                 raise ValueError("tau: the solution carries no tau; pass tau=")
             tau_f, shape = _batch(tau, robot.n_joints, "tau")
             base = np.asarray(solution.base_wrench, float).reshape(-1, 6)
+            sliding = getattr(solution, "sliding", None) if sliding is None else sliding
+            sl_f = sliding_rows(sliding, robot.n_joints, shape, rod_sections(robot).friction)
             fine = max(_steps(steps), m)
             fine = m * math.ceil(fine / m)
-            shot = shoot(rod_sections(robot), tau_f, base, fine, record=True)
+            shot = shoot(rod_sections(robot), tau_f, base, fine, record=True, sliding=sl_f)
             pick = np.concatenate([[0]] + [t * fine + (fine // m) * np.arange(1, m + 1) for t in range(len(L))])
             path = shot.path[:, pick]
             P, R = path[..., :3], path[..., 3:12].reshape(path.shape[:2] + (3, 3))
@@ -284,7 +262,7 @@ class CosseratModel(Model):
     def estimate(self, robot: Robot, psi, tau, prior: str = "min_norm", direction: Sequence[float] | None = None,
                  tool_offset: Sequence[float] | None = None, rcond: float = 1e-6, warm_start=None, *,
                  subtract_offsets: bool = True, steps: int = DEFAULT_STEPS, stream: bool = True,
-                 prior_options=None, parallel: bool = True, joint_values=None) -> WrenchEstimate:
+                 prior_options=None, parallel: bool = True, joint_values=None, sliding=None) -> WrenchEstimate:
         """Tip wrench W (.., 6) with which the rod under tau (.., 3n) has psi (.., 2n).
 
         ``joint_values`` q (.., 3n): estimate from (q, tau) instead (no
@@ -292,6 +270,8 @@ class CosseratModel(Model):
         under tau has the joint values q (``residual`` in m).  tau is
         corrected by the description's load-cell offsets and gains first
         (:meth:`~contwrench_ros.core.robot.Robot.corrected_joint_forces`).
+        ``sliding`` (.., 3n): each backbone's sliding direction, as in
+        :meth:`forward` (capstan friction with ``robot.friction_coefficient``).
 
         With ``stream`` (default) the batch is a time series: it is cut into
         up to BLOCK_SIZE chunks solved side by side, each sample warm-started
@@ -325,10 +305,11 @@ class CosseratModel(Model):
         if subtract_offsets:
             tau_f = robot.corrected_joint_forces(tau_f)
         N = psi_f.shape[0]
+        sec = rod_sections(robot)
+        sl_f = sliding_rows(sliding, robot.n_joints, shape, sec.friction)
         if parallel and warm_start is None and N >= PARALLEL_ROWS:
             return self._estimate_in_helpers(robot, psi_f, tau_f, shape, prior, u, tool_offset, rcond,
-                                             steps, stream, from_q)
-        sec = rod_sections(robot)
+                                             steps, stream, from_q, sl_f)
         base0 = _warm_base(warm_start, N)
         fields = {"wrench": np.zeros((N, 6)), "chi": np.zeros(N), "rank": np.zeros(N, np.int64),
                   "cond": np.full(N, 1e16), "residual": np.zeros(N), "valid": np.zeros(N, bool),
@@ -357,11 +338,12 @@ class CosseratModel(Model):
                     lin0 = tuple(a[rows_] for a in lin_given)
                 elif lin_from[0] is not None:
                     lin0 = tuple(a[lin_from[0]] for a in lin)
+            sl = None if sl_f is None else sl_f[rows_]
             if from_q:
                 return solve_inverse(sec, robot, None, tau_f[rows_], prior, u, tool_offset, rcond, b0, steps,
-                                     lin0=lin0, joint_values=psi_f[rows_])
+                                     lin0=lin0, joint_values=psi_f[rows_], sliding=sl)
             return solve_inverse(sec, robot, psi_f[rows_], tau_f[rows_], prior, u, tool_offset, rcond, b0, steps,
-                                 lin0=lin0)
+                                 lin0=lin0, sliding=sl)
 
         for idx, prev in schedule:
             if base0 is not None:
@@ -391,9 +373,13 @@ class CosseratModel(Model):
         return est
 
     def _estimate_in_helpers(self, robot, psi_f, tau_f, shape, prior, u, tool_offset, rcond, steps,
-                             stream, from_q=False) -> WrenchEstimate:
-        """A large batch split between helper processes (:func:`_estimate_rows` on each share)."""
-        out, why = parallel.map_rows(_estimate_rows, (psi_f, tau_f), _ROW_OUTPUTS,
+                             stream, from_q=False, sliding=None) -> WrenchEstimate:
+        """A large batch split between helper processes (:func:`_estimate_rows` on each share).
+
+        The sliding directions travel as a row input beside psi and tau (zeros: none).
+        """
+        sl = np.zeros_like(tau_f) if sliding is None else sliding
+        out, why = parallel.map_rows(_estimate_rows, (psi_f, tau_f, sl), _ROW_OUTPUTS,
                                      (robot, prior, u, tool_offset, rcond, steps, stream, from_q),
                                      min_rows=PARALLEL_ROWS, wait=HELPER_WAIT)
         N = psi_f.shape[0]
@@ -409,69 +395,18 @@ class CosseratModel(Model):
         return est
 
 
-def _estimate_rows(psi: np.ndarray, tau: np.ndarray, robot: Robot, prior: str, direction, tool_offset,
-                   rcond: float, steps: int, stream: bool, from_q: bool = False):
+def _estimate_rows(psi: np.ndarray, tau: np.ndarray, sliding: np.ndarray, robot: Robot, prior: str, direction,
+                   tool_offset, rcond: float, steps: int, stream: bool, from_q: bool = False):
     """One share of a large batch, for :func:`~contwrench_ros.core.parallel.map_rows` (offsets already off;
-    ``psi`` holds q with ``from_q``)."""
+    ``psi`` holds q with ``from_q``; ``sliding`` (rows, 3n), zeros where no backbone slides)."""
     est = CosseratModel().estimate(robot, None if from_q else psi, tau, prior=prior, direction=direction,
                                    tool_offset=tool_offset, rcond=float(rcond), subtract_offsets=False,
                                    steps=int(steps), stream=bool(stream), parallel=False,
-                                   joint_values=psi if from_q else None)
+                                   joint_values=psi if from_q else None, sliding=sliding)
     out = np.column_stack([est.wrench, est.chi, est.rank, est.cond, est.residual, est.valid,
                            est.base_wrench])
     why = {int(j): str(est.reason[j]) for j in np.flatnonzero(~est.valid)}
     return out, why
-
-
-def _warm_or_cold(solve, idx: np.ndarray, warm: np.ndarray, b0, flag: int):
-    """Solve rows ``idx``: warm ones from ``b0``, the others (and failed warm ones) cold.
-
-    ``solve(rows, b0 or None)`` returns a tuple (or NamedTuple) of per-row
-    arrays whose field ``flag`` is the converged mask.
-    """
-    if warm.all():
-        res = solve(idx, b0)
-        if not res[flag].all():
-            redo = np.flatnonzero(~res[flag])
-            res = _merge_rows(res, solve(idx[redo], None), redo)
-        return res
-    if not warm.any():
-        return solve(idx, None)
-    w = np.flatnonzero(warm)
-    c = np.flatnonzero(~warm)
-    first = _warm_or_cold(solve, idx[w], np.ones(w.size, bool), b0[w], flag)
-    second = solve(idx[c], None)
-    res = _merge_rows(_expand(first, idx.size, w), second, c)
-    return res
-
-
-def _expand(res, size: int, rows: np.ndarray):
-    """Per-row arrays of ``res`` placed at ``rows`` of arrays of ``size`` rows."""
-    def grow(a):
-        if isinstance(a, tuple):
-            return type(a)(*(grow(x) for x in a)) if hasattr(a, "_fields") else tuple(grow(x) for x in a)
-        if a is None:
-            return None
-        full = np.zeros((size,) + a.shape[1:], a.dtype)
-        full[rows] = a
-        return full
-    return grow(res)
-
-
-def _merge_rows(res, other, rows: np.ndarray):
-    """``res`` with its rows ``rows`` replaced by ``other`` (same nested structure)."""
-    if isinstance(res, tuple):
-        merged = [_merge_rows(a, b, rows) for a, b in zip(res, other)]
-        return type(res)(*merged) if hasattr(res, "_fields") else tuple(merged)
-    if res is None:
-        return None
-    return _put(res, other, rows)
-
-
-def _put(a: np.ndarray, c: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    a = a.copy()
-    a[rows] = c
-    return a
 
 
 def _arc_shape(psi: np.ndarray, L: np.ndarray, m: int, s_all: np.ndarray, shape: tuple) -> RodShape:

@@ -38,8 +38,8 @@ from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS
 from contwrench_ros.models.cosserat.outputs import relative_rotations, tilt_from_psi, tilt_from_rotations
 from contwrench_ros.models.cosserat.section import RodSections
 from contwrench_ros.models.cosserat.sensitivity import wrench_sensitivity
-from contwrench_ros.models.cosserat.shooting import (base_columns, jacobian_pass, nominal_pass, scales, sensitivity_pass, solve_base,
-                       straight_guess)
+from contwrench_ros.models.cosserat.shooting import (base_columns, jacobian_pass, nominal_pass, rows_of, scales,
+                                                    sensitivity_pass, solve_base, straight_guess)
 
 __all__ = ["solve_inverse", "PRIORS", "MAX_ITERATIONS", "STEP_TOL"]
 
@@ -128,7 +128,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
                   direction=None, tool_offset=None, rcond: float = 1e-6, base0: np.ndarray | None = None,
                   steps: int = DEFAULT_STEPS, max_iterations: int = MAX_ITERATIONS, *,
                   tilt_target: np.ndarray | None = None, final: bool = True, lin0: tuple | None = None,
-                  joint_values: np.ndarray | None = None):
+                  joint_values: np.ndarray | None = None, sliding: np.ndarray | None = None):
     """N samples at once; returns (W_ref, chi, rank, cond, residual, converged, reason, base) + LIN_KEYS + (G,).
 
     G (N, 6, 3n + 2n) is dW_ref/d[tau, psi] at the solution (:mod:`.sensitivity`; zero where not converged,
@@ -140,6 +140,8 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     ``lin0``: the LIN_KEYS sensitivities of a previous solution near ``base0``
     (a stream); the first pass then integrates no Jacobian columns.  The
     sensitivities returned are those at the solution (for the next sample).
+    ``sliding`` (N, 3n) or None: the backbones' sliding directions (capstan friction); every pass,
+    finite-difference columns included, carries each sample's row.
     """
     N = tau.shape[0]
     s = scales(sec)
@@ -148,14 +150,15 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
                                                             else tilt_target)
     warm = base0
     if base0 is None:  # cold: from the unloaded rod (optionally in stages of the configuration change)
-        zero = solve_base(sec, tau, np.zeros((N, 6)), None, steps)
+        zero = solve_base(sec, tau, np.zeros((N, 6)), None, steps, sliding=sliding)
         b = np.where(zero.converged[:, None], zero.base, straight_guess(sec, tau, np.zeros((N, 6))))
         if HOMOTOPY and not use_q:
             w0 = tilt_from_rotations(relative_rotations(zero.shot.disk_rotations))
             w0 = np.where(zero.converged[:, None], w0, target)
         for frac in () if use_q else HOMOTOPY:
             part = solve_inverse(sec, robot, psi, tau, prior, direction, tool_offset, rcond, b, steps,
-                                 max_iterations, tilt_target=w0 + frac * (target - w0), final=False)
+                                 max_iterations, tilt_target=w0 + frac * (target - w0), final=False,
+                                 sliding=sliding)
             b = np.where(part[5][:, None], part[7], b)
     else:
         b = np.array(base0, float)
@@ -167,13 +170,13 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     lam = np.full(N, (LM_START if warm is None else 1e-7) if damped else 0.0)  # warm: plain Gauss-Newton
     shrink = np.ones(N)
     if lin0 is not None and base0 is not None:  # a stream: S of the previous solution, chord steps from it
-        sh = nominal_pass(sec, tau, b, steps)
+        sh = nominal_pass(sec, tau, b, steps, sliding)
         ok0 = sh.ok
         cur = _nominal(sh.wrench, sh.disk_rotations, target, tool_offset, prior, direction, sh.q if use_q else None)
         cur.update({key: np.array(val, float) for key, val in zip(LIN_KEYS, lin0)})
         fresh = np.zeros(N, bool)
     else:
-        ps = jacobian_pass(sec, tau, b, steps)
+        ps = jacobian_pass(sec, tau, b, steps, sliding=sliding)
         ok0 = ps.ok
         cur = _full(ps, target, tool_offset, prior, direction, s, use_q)
         fresh = np.ones(N, bool)  # S computed at the current b (else: kept from a point before, chord steps)
@@ -208,7 +211,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
         if act.size == 0:
             break
         trial = b[act] + np.einsum("kij,kj->ki", db_dW[~small], dW)
-        tp = nominal_pass(sec, tau[act], trial, steps)  # a trial needs no Jacobian columns
+        tp = nominal_pass(sec, tau[act], trial, steps, rows_of(sliding, act))  # a trial needs no Jacobian columns
         new = _nominal(tp.wrench, tp.disk_rotations, target[act], tool_offset, prior, direction,
                        tp.q if use_q else None)
         old_cost = cur["cost"][act]
@@ -238,7 +241,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
             converged[stuck] = True     # no step reduces the residual: a (local) least-squares minimum
         renew = np.concatenate([idx[~contracted & ~converged[idx]], retry])
         if renew.size:
-            jp = jacobian_pass(sec, tau[renew], b[renew], steps)
+            jp = jacobian_pass(sec, tau[renew], b[renew], steps, sliding=rows_of(sliding, renew))
             fine = jp.ok
             _put_rows(cur, renew[fine], _linearize(jp, s, use_q), fine)
             fresh[renew[fine]] = True
@@ -266,7 +269,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
         # at b: W and the tilts of the nominal pass, then in one pass the 6 base columns (S at the solution,
         # for cond and chi) and the 3n tau columns (chi), differenced against that nominal pass
         if use_q:  # the q columns: a full pass with the 3n tau columns
-            jp = jacobian_pass(sec, tau[good], b[good], steps, extra_tau=True)
+            jp = jacobian_pass(sec, tau[good], b[good], steps, extra_tau=True, sliding=rows_of(sliding, good))
             bp = jp._replace(wrench=jp.wrench[:, :7], positions=jp.positions[:, :7],
                              rotations=jp.rotations[:, :7], q=jp.q[:, :7])
             Wt, tilt_t, tok, htau = jp.wrench[:, 7:], jp.q[:, 7:], jp.ok, jp.htau
@@ -274,7 +277,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
                                           direction, jp.q[:, 0]))
         else:
             bp, Wt, Rt, tok, htau = sensitivity_pass(sec, tau[good], b[good], steps, cur["W"][good],
-                                                     cur["R"][good])
+                                                     cur["R"][good], rows_of(sliding, good))
             tilt_t = _tilts(Rt.reshape((-1,) + Rt.shape[2:])).reshape(Rt.shape[:2] + (-1,))
         _put_rows(cur, good, _linearize(bp, s, use_q))
         W, tilt = cur["W"][good], cur["tilt"][good]

@@ -150,7 +150,7 @@ def _solve6_symmetric(M, b, x):
 
 @njit(error_model="numpy")
 def _derivative(y, G, rg, Tg, kse, kbt, f, hasf, dy, M, rhs, x, z):
-    """dy/ds of one state y (18 + G) under the group tensions Tg (G); M is filled in its upper triangle."""
+    """dy/ds of one state y (19 + G) under the group tensions Tg (G); M is filled in its upper triangle."""
     e0, e1, e2 = y[12], y[13], y[14]
     u0, u1, u2 = y[15], y[16], y[17]
     v0, v1, v2 = e0, e1, e2 + 1.0
@@ -169,7 +169,7 @@ def _derivative(y, G, rg, Tg, kse, kbt, f, hasf, dy, M, rhs, x, z):
         nq = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
         t0, t1, t2 = q0 / nq, q1 / nq, q2 / nq
         c = Tg[g] / nq
-        dy[18 + g] = nq
+        dy[19 + g] = nq
         C += c
         c0 += c * r0
         c1 += c * r1
@@ -236,19 +236,83 @@ def _derivative(y, G, rg, Tg, kse, kbt, f, hasf, dy, M, rhs, x, z):
         dy[3 + 3 * i] = b * u2 - c3 * u1
         dy[4 + 3 * i] = c3 * u0 - a * u2
         dy[5 + 3 * i] = a * u1 - b * u0
+    dy[18] = math.sqrt(u0 * u0 + u1 * u1)  # the wrapped bending angle (capstan friction)
     _solve6_symmetric(M, rhs, x)
     for i in range(6):
         dy[12 + i] = x[i]
 
 
 @njit(error_model="numpy")
-def shoot_kernel(stiff, groups, gcount, members, ending, lengths, fext, hasf, T_all, base, steps):
-    """RK4 over all segments for K trajectories; returns (W, disk positions, disk rotations, q, ok)."""
+def _section_wrench(x, G, rg, Tg, kse, kbt, M, F):
+    """Total body wrench F (6) of a section at strains x = [e; u] (rod + backbones) and, in the upper
+    triangle of M, its derivative in x (the ODE's matrix, see :func:`.ode._tendon_terms`)."""
+    e0, e1, e2, u0, u1, u2 = x[0], x[1], x[2], x[3], x[4], x[5]
+    v0, v1, v2 = e0, e1, e2 + 1.0
+    for i in range(6):
+        for j in range(i, 6):
+            M[i, j] = 0.0
+    F[0], F[1], F[2] = e0 * kse[0], e1 * kse[1], e2 * kse[2]
+    F[3], F[4], F[5] = u0 * kbt[0], u1 * kbt[1], u2 * kbt[2]
+    for i in range(3):
+        M[i, i] = kse[i]
+        M[3 + i, 3 + i] = kbt[i]
+    for g in range(G):
+        r0, r1, r2 = rg[g, 0], rg[g, 1], rg[g, 2]
+        q0 = v0 + (u1 * r2 - u2 * r1)
+        q1 = v1 + (u2 * r0 - u0 * r2)
+        q2 = v2 + (u0 * r1 - u1 * r0)
+        nq = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        t0, t1, t2 = q0 / nq, q1 / nq, q2 / nq
+        T = Tg[g]
+        c = T / nq
+        z0, z1, z2 = t0, t1, t2
+        z3 = r1 * t2 - r2 * t1
+        z4 = r2 * t0 - r0 * t2
+        z5 = r0 * t1 - r1 * t0
+        F[0] += T * z0
+        F[1] += T * z1
+        F[2] += T * z2
+        F[3] += T * z3
+        F[4] += T * z4
+        F[5] += T * z5
+        zz = (z0, z1, z2, z3, z4, z5)
+        # c (Q - z z^T), Q = [I, -r^; r^, |r|^2 I - r r^T] (upper triangle)
+        rr = r0 * r0 + r1 * r1 + r2 * r2
+        M[0, 0] += c
+        M[1, 1] += c
+        M[2, 2] += c
+        M[0, 4] += c * r2
+        M[0, 5] -= c * r1
+        M[1, 3] -= c * r2
+        M[1, 5] += c * r0
+        M[2, 3] += c * r1
+        M[2, 4] -= c * r0
+        M[3, 3] += c * (rr - r0 * r0)
+        M[4, 4] += c * (rr - r1 * r1)
+        M[5, 5] += c * (rr - r2 * r2)
+        M[3, 4] -= c * r0 * r1
+        M[3, 5] -= c * r0 * r2
+        M[4, 5] -= c * r1 * r2
+        for i in range(6):
+            ci = c * zz[i]
+            for j in range(i, 6):
+                M[i, j] -= ci * zz[j]
+
+
+@njit(error_model="numpy")
+def shoot_kernel(stiff, groups, gcount, members, ending, lengths, fext, hasf, T_all, base, steps,
+                 mu, sliding, newton):
+    """RK4 over all segments for K trajectories; returns (W, disk positions, disk rotations, q, ok).
+
+    ``mu`` > 0 with ``sliding`` (K, 3n): capstan friction (the tension of every backbone in segment k is
+    its base tension times exp(-s sgn(N) mu Theta_k)); ``mu`` = 0: no friction (``sliding`` is not read).
+    ``newton``: Newton steps of the kink-load junction (0: the first revision's junction rule).
+    """
     K = base.shape[0]
     n = lengths.shape[0]
     nj = 3 * n
     gmax = groups.shape[1]
-    S = 18 + gmax
+    S = 19 + gmax
     W = np.empty((K, 6))
     P = np.empty((K, n, 3))
     Rs = np.empty((K, n, 3, 3))
@@ -265,6 +329,13 @@ def shoot_kernel(stiff, groups, gcount, members, ending, lengths, fext, hasf, T_
     x = np.empty(6)
     z = np.empty(6)
     Tg = np.empty(gmax)
+    Tn = np.empty(gmax)
+    Nseg = np.empty(nj)
+    Nnext = np.empty(nj)
+    xs = np.empty(6)
+    F = np.empty(6)
+    Ft = np.empty(6)
+    dx = np.empty(6)
     for kk in range(K):
         for i in range(S):
             y[i] = 0.0
@@ -272,6 +343,8 @@ def shoot_kernel(stiff, groups, gcount, members, ending, lengths, fext, hasf, T_
         for i in range(3):
             y[12 + i] = base[kk, i] / stiff[0, i]
             y[15 + i] = base[kk, 3 + i] / stiff[0, 3 + i]
+        for j in range(nj):
+            Nseg[j] = T_all[kk, j]
         alive = True
         for seg in range(n):
             G = gcount[seg]
@@ -282,11 +355,11 @@ def shoot_kernel(stiff, groups, gcount, members, ending, lengths, fext, hasf, T_
             rg = groups[seg]
             f = fext[seg]
             hf = hasf[seg]
-            m = 18 + G
+            m = 19 + G
             for g in range(G):
                 s = 0.0
                 for j in range(nj):
-                    s += T_all[kk, j] * members[seg, j, g]
+                    s += Nseg[j] * members[seg, j, g]
                 Tg[g] = s
             for _ in range(steps):
                 _derivative(y, G, rg, Tg, kse, kbt, f, hf, k1, M, rhs, x, z)
@@ -321,23 +394,37 @@ def shoot_kernel(stiff, groups, gcount, members, ending, lengths, fext, hasf, T_
                 s = 0.0
                 cnt = 0.0
                 for g in range(G):
-                    s += y[18 + g] * members[seg, j, g]
+                    s += y[19 + g] * members[seg, j, g]
                     cnt += members[seg, j, g]
                 q[kk, j] += s - L * cnt
-            # the rod's wrench on the distal side of the disk: + the backbones that end there
+            # tensions distal of the disk: the backbones of segments <= seg end here, the others carry
+            # their base tension times the capstan factor of the angle wrapped so far
+            for j in range(nj):
+                if j < 3 * (seg + 1):
+                    Nnext[j] = 0.0
+                elif mu > 0.0:
+                    Tb = T_all[kk, j]
+                    sg = 1.0 if Tb > 0.0 else (-1.0 if Tb < 0.0 else 0.0)
+                    Nnext[j] = Tb * math.exp(-(sliding[kk, j] * sg) * (mu * y[18]))
+                else:
+                    Nnext[j] = T_all[kk, j]
+            # the rod's wrench on the distal side of the disk, first estimate: sum (N- - N+) t- of every
+            # backbone (the first revision's rule where only ending backbones have N+ != N-)
             v0, v1, v2 = e0, e1, e2 + 1.0
             nb0, nb1, nb2 = e0 * kse[0], e1 * kse[1], e2 * kse[2]
             mb0, mb1, mb2 = u0 * kbt[0], u1 * kbt[1], u2 * kbt[2]
             sn0 = sn1 = sn2 = 0.0
             sm0 = sm1 = sm2 = 0.0
-            for i in range(3):
-                r0, r1, r2 = ending[seg, i, 0], ending[seg, i, 1], ending[seg, i, 2]
+            for j in range(3 * seg, nj):
+                dN = Nseg[j] - Nnext[j]
+                if dN == 0.0:
+                    continue
+                r0, r1, r2 = ending[j // 3, j % 3, 0], ending[j // 3, j % 3, 1], ending[j // 3, j % 3, 2]
                 q0 = v0 + (u1 * r2 - u2 * r1)
                 q1 = v1 + (u2 * r0 - u0 * r2)
                 q2 = v2 + (u0 * r1 - u1 * r0)
                 nq = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
-                T = T_all[kk, 3 * seg + i]
-                f0, f1, f2 = T * (q0 / nq), T * (q1 / nq), T * (q2 / nq)
+                f0, f1, f2 = dN * (q0 / nq), dN * (q1 / nq), dN * (q2 / nq)
                 sn0 += f0
                 sn1 += f1
                 sn2 += f2
@@ -347,14 +434,36 @@ def shoot_kernel(stiff, groups, gcount, members, ending, lengths, fext, hasf, T_
             nb0, nb1, nb2 = nb0 + sn0, nb1 + sn1, nb2 + sn2
             mb0, mb1, mb2 = mb0 + sm0, mb1 + sm1, mb2 + sm2
             if seg + 1 < n:
-                for i in range(18, S):
-                    y[i] = 0.0
-                y[12] = nb0 / stiff[seg + 1, 0]
-                y[13] = nb1 / stiff[seg + 1, 1]
-                y[14] = nb2 / stiff[seg + 1, 2]
-                y[15] = mb0 / stiff[seg + 1, 3]
-                y[16] = mb1 / stiff[seg + 1, 4]
-                y[17] = mb2 / stiff[seg + 1, 5]
+                y[19:S] = 0.0
+                xs[0] = nb0 / stiff[seg + 1, 0]
+                xs[1] = nb1 / stiff[seg + 1, 1]
+                xs[2] = nb2 / stiff[seg + 1, 2]
+                xs[3] = mb0 / stiff[seg + 1, 3]
+                xs[4] = mb1 / stiff[seg + 1, 4]
+                xs[5] = mb2 / stiff[seg + 1, 5]
+                if newton > 0:  # kink loads: F_next(e+, u+) = F_seg(e-, u-), Newton from xs
+                    G2 = gcount[seg + 1]
+                    for g in range(G2):
+                        s = 0.0
+                        for j in range(nj):
+                            s += Nnext[j] * members[seg + 1, j, g]
+                        Tn[g] = s
+                    for i in range(6):
+                        dx[i] = y[12 + i]
+                    _section_wrench(dx, G, rg, Tg, kse, kbt, M, Ft)
+                    kse2 = stiff[seg + 1, 0:3]
+                    kbt2 = stiff[seg + 1, 3:6]
+                    for _ in range(newton):
+                        _section_wrench(xs, G2, groups[seg + 1], Tn, kse2, kbt2, M, F)
+                        for i in range(6):
+                            F[i] -= Ft[i]
+                        _solve6_symmetric(M, F, dx)
+                        for i in range(6):
+                            xs[i] -= dx[i]
+                for i in range(6):
+                    y[12 + i] = xs[i]
+                for j in range(nj):
+                    Nseg[j] = Nnext[j]
             else:
                 for i in range(3):
                     a, b, c = y[3 + 3 * i], y[4 + 3 * i], y[5 + 3 * i]

@@ -34,7 +34,7 @@ import numpy as np
 
 from contwrench_ros.models.cosserat.section import RodSections
 
-__all__ = ["Shot", "shoot", "DEFAULT_STEPS", "jit_enabled", "NO_JIT_ENV"]
+__all__ = ["Shot", "shoot", "DEFAULT_STEPS", "jit_enabled", "NO_JIT_ENV", "friction_active", "kink_junction"]
 
 NO_JIT_ENV = "CONTWRENCH_NO_JIT"
 _LOG = logging.getLogger(__name__)
@@ -61,6 +61,13 @@ def jit_enabled() -> bool:
     return _jit_module() is not None
 
 DEFAULT_STEPS = 64
+THETA = 18   # state index of the wrapped bending angle, the integral of |u_perp| ds from the base
+PATHS = 19   # state index of the first backbone path integral
+# every crossing backbone loads a junction disk (N+ t+ - N- t-), solved by this many Newton steps from
+# the first-revision state; KINK_LOADS False (private, for one comparison test) restores the first
+# revision's rule (only the ending backbones load a disk, with the proximal tangents)
+KINK_LOADS = True
+KINK_NEWTON_STEPS = 2
 MAX_STRAIN = 0.5  # |v - e3| beyond this the rod is torn apart: a load beyond the model's range
 MAX_BEND_PER_SEGMENT = 2.0 * np.pi  # |u| L beyond this a segment curls up: beyond range
 
@@ -113,15 +120,16 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
-def _derivative(y: np.ndarray, T: np.ndarray, c: _SegmentConstants, f_ext: np.ndarray | None) -> np.ndarray:
-    """dy/ds for K states y (K, 18 + G) under group tensions T (K, G)."""
-    K = y.shape[0]
+def _tendon_terms(e: np.ndarray, u: np.ndarray, T: np.ndarray, c: _SegmentConstants):
+    """q_g, |q_g|, t_g, c_g = T_g / |q_g|, z_g = [t_g; r_g x t_g] and the matrix M (K, 6, 6).
+
+    ``M = K + sum c_g Q_g - sum c_g z_g z_g^T`` is both the ODE's matrix and
+    the derivative of the section's total wrench ``[K_se e + sum T_g t_g;
+    K_bt u + sum T_g r_g x t_g]`` with respect to (e, u) (the junction's Newton step).
+    """
+    K = e.shape[0]
     G = c.G
-    R = y[:, 3:12].reshape(K, 3, 3)
-    e = y[:, 12:15]
-    u = y[:, 15:18]
     v = e + (0.0, 0.0, 1.0)
-    uhat = (u @ _HAT).reshape(K, 3, 3)
     q = v[:, None, :] + (u @ c.cross_r).reshape(K, G, 3)
     nq = np.sqrt(np.einsum("kgi,kgi->kg", q, q))
     t = q / nq[..., None]
@@ -131,6 +139,19 @@ def _derivative(y: np.ndarray, T: np.ndarray, c: _SegmentConstants, f_ext: np.nd
     cz = z * cg[..., None]
     M -= (cz[:, :, :, None] * z[:, :, None, :]).sum(axis=1)
     M += c.kmat
+    return q, nq, t, cg, z, M
+
+
+def _derivative(y: np.ndarray, T: np.ndarray, c: _SegmentConstants, f_ext: np.ndarray | None) -> np.ndarray:
+    """dy/ds for K states y (K, 19 + G) under group tensions T (K, G)."""
+    K = y.shape[0]
+    G = c.G
+    R = y[:, 3:12].reshape(K, 3, 3)
+    e = y[:, 12:15]
+    u = y[:, 15:18]
+    v = e + (0.0, 0.0, 1.0)
+    uhat = (u @ _HAT).reshape(K, 3, 3)
+    q, nq, t, cg, z, M = _tendon_terms(e, u, T, c)
     u0, u1, u2 = u[:, 0:1], u[:, 1:2], u[:, 2:3]
     q0, q1, q2 = q[..., 0], q[..., 1], q[..., 2]
     w = np.stack([u1 * q2 - u2 * q1, u2 * q0 - u0 * q2, u0 * q1 - u1 * q0], axis=-1)  # u x q_g
@@ -147,7 +168,8 @@ def _derivative(y: np.ndarray, T: np.ndarray, c: _SegmentConstants, f_ext: np.nd
     dy[:, 0:3] = np.einsum("kij,kj->ki", R, v)
     dy[:, 3:12] = (R @ uhat).reshape(K, 9)
     dy[:, 12:18] = np.linalg.solve(M, rhs[..., None])[..., 0]
-    dy[:, 18:] = nq
+    dy[:, THETA] = np.sqrt(u[:, 0] ** 2 + u[:, 1] ** 2)            # the wrapped bending angle (capstan)
+    dy[:, PATHS:] = nq
     return dy
 
 
@@ -169,36 +191,90 @@ class Shot(NamedTuple):
     path: np.ndarray | None
 
 
-def _end_loads(e, u, kse, kbt, T, ends):
-    """Body wrench on the distal side of a disk: rod wrench + loads of the backbones ending there."""
+def _disk_side_wrench(e, u, kse, kbt, dN, offsets):
+    """Body wrench of the rod on the distal side of a disk, first estimate: the distal strains taken
+    equal to the proximal ones in the backbone tangents.
+
+    ``dN`` (K, 3n) = N_i- - N_i+ of every backbone at the disk (its whole tension where it ends there),
+    ``offsets`` (3n, 3): ``[K_se e; K_bt u] + sum dN_i [t_i; r_i x t_i]`` with the proximal tangents.
+    With no friction only the ending backbones have dN != 0: the junction rule of the first revision.
+    """
     v = e + (0.0, 0.0, 1.0)
-    q = v[:, None, :] + _cross(u[:, None, :], ends[None])
+    q = v[:, None, :] + _cross(u[:, None, :], offsets[None])
     t = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    Tt = T[..., None] * t
+    Tt = dN[..., None] * t
     n_b = e * kse + Tt.sum(axis=1)
-    m_b = u * kbt + _cross(ends[None], Tt).sum(axis=1)
+    m_b = u * kbt + _cross(offsets[None], Tt).sum(axis=1)
     return n_b, m_b
 
 
+def _section_wrench(e, u, T, c: _SegmentConstants):
+    """Total body wrench of a section (rod + backbones) and its derivative M (K, 6, 6) in (e, u)."""
+    _, _, _, _, z, M = _tendon_terms(e, u, T, c)
+    F = np.concatenate([e * c.kse, u * c.kbt], axis=1) + np.einsum("kg,kgi->ki", T, z)
+    return F, M
+
+
+def kink_junction(e, u, T_prox, T_dist, c_prox: _SegmentConstants, c_dist: _SegmentConstants,
+                  x0: np.ndarray, iterations: int) -> np.ndarray:
+    """Distal strains [e+; u+] (K, 6) at a disk where every crossing backbone loads the disk.
+
+    Solves ``F_dist(e+, u+) = F_prox(e-, u-)`` (the total wrench of rod and
+    backbones, continuous across a disk that carries no external load: the
+    rule n(L-) = n(L+) + sum F_i, F_i = N_i+ t_i+ - N_i- t_i-, of
+    docs/cosserat.md) by ``iterations`` Newton steps from ``x0``.
+    """
+    target, _ = _section_wrench(e, u, T_prox, c_prox)
+    x = x0
+    for _ in range(iterations):
+        F, M = _section_wrench(x[:, :3], x[:, 3:], T_dist, c_dist)
+        x = x - np.linalg.solve(M, (F - target)[..., None])[..., 0]
+    return x
+
+
+def friction_factors(sec: RodSections, sliding: np.ndarray | None, T_all: np.ndarray,
+                     theta: np.ndarray) -> np.ndarray | None:
+    """Capstan factors exp(-s sgn(N) mu Theta) (K, 3n) at a wrapped angle theta (K,), None without friction."""
+    if sliding is None:
+        return None
+    return np.exp(-(sliding * np.sign(T_all)) * (sec.friction * theta[:, None]))
+
+
+def friction_active(sec: RodSections, sliding) -> bool:
+    """True when the capstan friction changes anything: mu > 0 and some backbone slides."""
+    return sliding is not None and sec.friction > 0.0 and bool(np.any(np.asarray(sliding) != 0.0))
+
+
 def shoot(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int = DEFAULT_STEPS,
-          record: bool = False) -> Shot:
-    """Integrate from the base internal wrench ``base`` (K, 6) = [n(0); m(0)] under tau (K, 3n)."""
+          record: bool = False, sliding: np.ndarray | None = None) -> Shot:
+    """Integrate from the base internal wrench ``base`` (K, 6) = [n(0); m(0)] under tau (K, 3n).
+
+    ``sliding`` (K, 3n) in {-1, 0, +1} or None: each backbone's sliding
+    direction (+1 toward the base), for the capstan friction of the disks
+    (mu = ``sec.friction``); None, all zero or mu = 0: no friction (the same
+    pass as without it).
+    """
+    fric = friction_active(sec, sliding)
+    sl = np.ascontiguousarray(np.broadcast_to(np.asarray(sliding, float), np.shape(tau))) if fric else None
     if not record and jit_enabled():
         mod = _JIT[0]
         T_all = np.ascontiguousarray(-np.asarray(tau, float))
         W, P, Rs, q, ok = mod.shoot_kernel(*mod.pack_sections(sec), T_all,
-                                           np.ascontiguousarray(base, dtype=float), int(steps))
+                                           np.ascontiguousarray(base, dtype=float), int(steps),
+                                           sec.friction if fric else 0.0,
+                                           sl if fric else np.zeros((1, 1)), KINK_NEWTON_STEPS if KINK_LOADS else 0)
         return Shot(W, P, Rs, q, ok, None)
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-        return _shoot(sec, tau, base, steps, record)
+        return _shoot(sec, tau, base, steps, record, sl)
 
 
-def _shoot(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int, record: bool) -> Shot:
+def _shoot(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int, record: bool,
+           sliding: np.ndarray | None = None) -> Shot:
     K = base.shape[0]
     n = sec.n
-    T_all = -np.asarray(tau, float)  # tension, pull-positive
+    T_all = -np.asarray(tau, float)  # tension, pull-positive, at the base (the load cells)
     consts = [_segment_constants(sec, k) for k in range(n)]
-    y = np.zeros((K, 18 + consts[0].G))
+    y = np.zeros((K, PATHS + consts[0].G))
     y[:, 3:12] = np.eye(3).reshape(9)
     y[:, 12:15] = base[:, :3] / consts[0].kse
     y[:, 15:18] = base[:, 3:] / consts[0].kbt
@@ -208,9 +284,11 @@ def _shoot(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int, reco
     ok = np.ones(K, bool)
     path = [y[:, :12].copy()] if record else None
     W = None
+    N_seg = T_all.copy()  # every backbone's tension in the current segment (0 once it ended)
+    newton = KINK_NEWTON_STEPS if KINK_LOADS else 0
     for k in range(n):
         c = consts[k]
-        T = T_all @ sec.members[k]
+        T = N_seg @ sec.members[k]
         L = float(sec.lengths[k])
         h = L / steps
         f_ext = sec.gamma[k] * sec.gravity if sec.gamma[k] != 0.0 and np.any(sec.gravity) else None
@@ -227,15 +305,24 @@ def _shoot(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int, reco
         Rs[:, k] = R
         e, u = y[:, 12:15], y[:, 15:18]
         ok &= (np.abs(e).max(axis=1) < MAX_STRAIN) & (np.linalg.norm(u, axis=1) * L < MAX_BEND_PER_SEGMENT)
-        q += y[:, 18:] @ sec.members[k].T - L * sec.members[k].sum(axis=1)
-        n_b, m_b = _end_loads(e, u, c.kse, c.kbt, T_all[:, 3 * k:3 * k + 3], sec.ending[k])
+        q += y[:, PATHS:] @ sec.members[k].T - L * sec.members[k].sum(axis=1)
+        # tensions distal of the disk: the backbones of segments <= k end here; the others keep their
+        # base tension times the capstan factor of the angle wrapped so far
+        factor = friction_factors(sec, sliding, T_all, y[:, THETA])
+        N_next = T_all.copy() if factor is None else T_all * factor
+        N_next[:, :3 * (k + 1)] = 0.0
+        n_b, m_b = _disk_side_wrench(e, u, c.kse, c.kbt, N_seg - N_next, sec.offsets)
         if k + 1 < n:
             nxt = consts[k + 1]
-            y2 = np.zeros((K, 18 + nxt.G))
+            y2 = np.zeros((K, PATHS + nxt.G))
             y2[:, :12] = y[:, :12]
-            y2[:, 12:15] = n_b / nxt.kse
-            y2[:, 15:18] = m_b / nxt.kbt
+            y2[:, THETA] = y[:, THETA]
+            x = np.concatenate([n_b / nxt.kse, m_b / nxt.kbt], axis=1)
+            if newton:
+                x = kink_junction(e, u, T, N_next @ sec.members[k + 1], c, nxt, x, newton)
+            y2[:, 12:18] = x
             y = y2
+            N_seg = N_next
         else:
             W = np.concatenate([np.einsum("kij,kj->ki", R, n_b), np.einsum("kij,kj->ki", R, m_b)], axis=1)
     ok &= np.isfinite(W).all(axis=1) & np.isfinite(q).all(axis=1)

@@ -40,7 +40,10 @@ class RodSections:
     ``groups[k]`` is the list of distinct offsets crossing segment k as
     (G_k, 3) body vectors; ``members[k]`` (3n, G_k) maps the 3n tensions onto
     the groups (1 where tendon j sits at group g); ``ending[k]`` (3, 3) the
-    offsets of segment k's own backbones (the point loads at its end disk).
+    offsets of segment k's own backbones (the point loads at its end disk);
+    ``offsets`` (3n, 3) the offset of every backbone in canonical order;
+    ``friction`` the capstan coefficient mu of the backbones in the disks
+    (``friction_coefficient``, docs/cosserat.md).
     """
 
     lengths: np.ndarray
@@ -50,6 +53,8 @@ class RodSections:
     ending: tuple
     gamma: np.ndarray
     gravity: np.ndarray
+    offsets: np.ndarray
+    friction: float = 0.0
 
     @property
     def n(self) -> int:
@@ -112,6 +117,8 @@ def rod_sections(robot: Robot) -> RodSections:
         ending.append(offsets[k])
     out = RodSections(lengths=np.array(robot.lengths, float), stiffness=section_table(robot),
                       groups=tuple(groups), members=tuple(members), ending=tuple(ending),
-                      gamma=np.array(robot.gammas, float), gravity=np.array(robot.gravity, float))
+                      gamma=np.array(robot.gammas, float), gravity=np.array(robot.gravity, float),
+                      offsets=np.concatenate(ending, axis=0),
+                      friction=float(getattr(robot, "friction_coefficient", 0.0)))
     object.__setattr__(robot, "_cosserat_sections", out)
     return out

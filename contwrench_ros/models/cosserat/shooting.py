@@ -17,11 +17,21 @@ import numpy as np
 from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS, Shot, shoot
 from contwrench_ros.models.cosserat.section import RodSections
 
-__all__ = ["BaseSolve", "solve_base", "straight_guess", "DEFAULT_TOL", "MAX_ITERATIONS", "FD_STEP"]
+__all__ = ["BaseSolve", "solve_base", "straight_guess", "DEFAULT_TOL", "MAX_ITERATIONS", "FD_STEP", "rows_of"]
 
 DEFAULT_TOL = 1e-10   # scaled residual (N; moments divided by the length)
 MAX_ITERATIONS = 40
 FD_STEP = 1e-7        # scaled finite-difference step of the base unknowns
+
+
+def rows_of(sliding: np.ndarray | None, rows) -> np.ndarray | None:
+    """The sliding directions of some rows (None stays None: no friction)."""
+    return None if sliding is None else sliding[rows]
+
+
+def _columns(sliding: np.ndarray | None, J: int) -> np.ndarray | None:
+    """Each sample's sliding directions repeated for its J trajectories (N * J, 3n)."""
+    return None if sliding is None else np.repeat(sliding, J, axis=0)
 
 
 def scales(sec: RodSections) -> np.ndarray:
@@ -64,8 +74,13 @@ class Pass(NamedTuple):
 
 
 def jacobian_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int,
-                  extra_tau: bool = False) -> Pass:
-    """Nominal base (column 0), six base finite-difference columns, optionally 3n tau columns."""
+                  extra_tau: bool = False, sliding: np.ndarray | None = None) -> Pass:
+    """Nominal base (column 0), six base finite-difference columns, optionally 3n tau columns.
+
+    Every column is a whole shooting pass (friction and kink loads included): the columns are finite
+    differences of the full pass, so the friction term's tangents are finite differences too (the
+    sliding directions are held, the capstan factors move with the wrapped angle and sgn(N)).
+    """
     N = base.shape[0]
     h = FD_STEP / scales(sec)
     nt = 3 * sec.n if extra_tau else 0
@@ -76,14 +91,14 @@ def jacobian_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: in
     htau = 1e-6 * (1.0 + np.abs(tau).max(axis=1))
     for j in range(nt):
         TAU[:, 7 + j, j] += htau
-    shot = shoot(sec, TAU.reshape(N * J, -1), B.reshape(N * J, 6), steps)
+    shot = shoot(sec, TAU.reshape(N * J, -1), B.reshape(N * J, 6), steps, sliding=_columns(sliding, J))
     return Pass(shot.wrench.reshape(N, J, 6), shot.disk_positions.reshape(N, J, sec.n, 3),
                 shot.disk_rotations.reshape(N, J, sec.n, 3, 3), shot.q.reshape(N, J, -1),
                 shot.ok.reshape(N, J).all(axis=1), h, htau)
 
 
 def sensitivity_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int,
-                     wrench0: np.ndarray, rotations0: np.ndarray):
+                     wrench0: np.ndarray, rotations0: np.ndarray, sliding: np.ndarray | None = None):
     """The 6 base and 3n tau finite-difference trajectories at ``base`` in one call, no nominal.
 
     ``wrench0`` (N, 6) and ``rotations0`` (N, n, 3, 3) are the nominal pass at
@@ -99,7 +114,7 @@ def sensitivity_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps:
     B[:, :6] += np.diag(h)[None]
     TAU = np.repeat(tau[:, None, :], J, axis=1)
     TAU[:, 6 + np.arange(nt), np.arange(nt)] += htau[:, None]
-    shot = shoot(sec, TAU.reshape(N * J, nt), B.reshape(N * J, 6), steps)
+    shot = shoot(sec, TAU.reshape(N * J, nt), B.reshape(N * J, 6), steps, sliding=_columns(sliding, J))
     Wc = shot.wrench.reshape(N, J, 6)
     Rc = shot.disk_rotations.reshape(N, J, sec.n, 3, 3)
     ok = shot.ok.reshape(N, J).all(axis=1)
@@ -120,7 +135,8 @@ CONTINUATION = (0.25, 0.5, 0.75, 1.0)  # load fractions of the fallback for a fa
 
 def solve_base(sec: RodSections, tau: np.ndarray, wrench: np.ndarray, base0: np.ndarray | None = None,
                steps: int = DEFAULT_STEPS, tol: float = DEFAULT_TOL,
-               max_iterations: int = MAX_ITERATIONS, jacobian0: np.ndarray | None = None) -> BaseSolve:
+               max_iterations: int = MAX_ITERATIONS, jacobian0: np.ndarray | None = None,
+               sliding: np.ndarray | None = None) -> BaseSolve:
     """Levenberg-Marquardt on b for N samples at once until ``|W(b) - wrench|_scaled < tol``.
 
     ``jacobian0`` (N, 6, 6): dW/db from a previous solve near ``base0`` (a
@@ -129,21 +145,24 @@ def solve_base(sec: RodSections, tau: np.ndarray, wrench: np.ndarray, base0: np.
     Samples that fail from the given start are solved again by continuation in
     the load (CONTINUATION fractions of the wrench, each warm-started from the
     last, from the straight rod at zero load).
+    ``sliding`` (N, 3n) or None: the backbones' sliding directions (capstan friction, :func:`.ode.shoot`).
     """
     with np.errstate(over="ignore", invalid="ignore"):  # rows that blow up are flagged, not warned about
-        return _solve_with_fallback(sec, tau, wrench, base0, steps, tol, max_iterations, jacobian0)
+        return _solve_with_fallback(sec, tau, wrench, base0, steps, tol, max_iterations, jacobian0, sliding)
 
 
-def _solve_with_fallback(sec, tau, wrench, base0, steps, tol, max_iterations, jacobian0=None) -> BaseSolve:
+def _solve_with_fallback(sec, tau, wrench, base0, steps, tol, max_iterations, jacobian0=None,
+                         sliding=None) -> BaseSolve:
     sol = _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations,
-                      None if base0 is None else jacobian0)
+                      None if base0 is None else jacobian0, sliding)
     redo = np.flatnonzero(~sol.converged)
     if redo.size == 0:
         return sol
     b = straight_guess(sec, tau[redo], np.zeros((redo.size, 6)))
     part = None
     for frac in CONTINUATION:
-        part = _solve_base(sec, tau[redo], frac * wrench[redo], b, steps, tol, max_iterations)
+        part = _solve_base(sec, tau[redo], frac * wrench[redo], b, steps, tol, max_iterations,
+                           sliding=rows_of(sliding, redo))
         b = part.base
     fixed = part.converged
     if fixed.any():
@@ -163,15 +182,16 @@ def _assign(a: np.ndarray, rows: np.ndarray, values: np.ndarray) -> np.ndarray:
     return a
 
 
-def nominal_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int) -> Shot:
+def nominal_pass(sec: RodSections, tau: np.ndarray, base: np.ndarray, steps: int,
+                 sliding: np.ndarray | None = None) -> Shot:
     """The N nominal trajectories only (a chord step's trial: no Jacobian columns)."""
-    return shoot(sec, tau, base, steps)
+    return shoot(sec, tau, base, steps, sliding=sliding)
 
 
 CHORD_CONTRACTION = 0.1  # keep the Jacobian while a step cuts the residual norm at least this much
 
 
-def _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations, jacobian0=None) -> BaseSolve:
+def _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations, jacobian0=None, sliding=None) -> BaseSolve:
     """Levenberg-Marquardt with chord steps.
 
     A trial is integrated without Jacobian columns (1 trajectory instead of
@@ -186,11 +206,11 @@ def _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations, jacobian0=N
     s = scales(sec)
     b = straight_guess(sec, tau, wrench) if base0 is None else np.array(base0, float)
     if jacobian0 is None:
-        ps = jacobian_pass(sec, tau, b, steps)
+        ps = jacobian_pass(sec, tau, b, steps, sliding=sliding)
         dW = base_columns(ps.wrench, ps.h)
         fresh = np.ones(N, bool)
     else:  # a nominal pass; trajectories stored as a pass with one column
-        sh = nominal_pass(sec, tau, b, steps)
+        sh = nominal_pass(sec, tau, b, steps, sliding)
         ps = Pass(sh.wrench[:, None], sh.disk_positions[:, None], sh.disk_rotations[:, None], sh.q[:, None],
                   sh.ok, None, None)
         dW = np.array(jacobian0, float)
@@ -212,7 +232,7 @@ def _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations, jacobian0=N
         step = -np.linalg.solve(JtJ + lam[act, None, None] * np.eye(6) * (diag[:, :, None] + 1e-30),
                                 g[..., None])[..., 0]
         trial = b[act] + step / s
-        tp = nominal_pass(sec, tau[act], trial, steps)
+        tp = nominal_pass(sec, tau[act], trial, steps, rows_of(sliding, act))
         t_r = (tp.wrench - wrench[act]) * s
         t_norm = np.where(tp.ok, np.linalg.norm(t_r, axis=1), np.inf)
         better = t_norm < norm[act]
@@ -229,7 +249,7 @@ def _solve_base(sec, tau, wrench, base0, steps, tol, max_iterations, jacobian0=N
         fresh[idx] = False
         renew = np.concatenate([idx[~contracted & ~done[idx]], worse[~fresh[worse]]])
         if renew.size:
-            jp = jacobian_pass(sec, tau[renew], b[renew], steps)
+            jp = jacobian_pass(sec, tau[renew], b[renew], steps, sliding=rows_of(sliding, renew))
             dW[renew] = base_columns(jp.wrench, jp.h)
             fresh[renew] = True
     reason = np.full(N, "", dtype=object)
