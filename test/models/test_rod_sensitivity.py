@@ -1,6 +1,8 @@
 """G = dW/d[tau, psi] of the rod's estimate (issue 25) against central differences of full estimates."""
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -14,7 +16,7 @@ TAU = 3.0 * np.array([-1.0, 0.5, 0.5, -0.8, 0.3, 0.5, -0.5, 0.2, 0.3])
 STEPS = 16
 
 
-def _central_differences(psi, tau, est, prior):
+def _central_differences(psi, tau, est, prior, robot=PRESET, sliding=None):
     """dW/d[tau, psi] (6, 15) by central differences of full estimates warm-started at the solution."""
     x = np.concatenate([tau, psi])
     fd = np.zeros((6, x.size))
@@ -23,27 +25,32 @@ def _central_differences(psi, tau, est, prior):
         plus, minus = x.copy(), x.copy()
         plus[i] += h
         minus[i] -= h
-        ep = MODEL.estimate(PRESET, plus[tau.size:], plus[:tau.size], prior=prior, steps=STEPS, warm_start=est)
-        em = MODEL.estimate(PRESET, minus[tau.size:], minus[:tau.size], prior=prior, steps=STEPS, warm_start=est)
+        ep = MODEL.estimate(robot, plus[tau.size:], plus[:tau.size], prior=prior, steps=STEPS, warm_start=est,
+                            sliding=sliding)
+        em = MODEL.estimate(robot, minus[tau.size:], minus[:tau.size], prior=prior, steps=STEPS, warm_start=est,
+                            sliding=sliding)
         assert ep.valid and em.valid
         fd[:, i] = (ep.wrench - em.wrench) / (2 * h)
     return fd
 
 
-@pytest.mark.parametrize("scale, wrench", [
-    (1.0, [0.3, -0.2, 0.4, 0.002, -0.003, 0.001]),
-    (0.5, [-1.0, 0.6, -0.3, -0.01, 0.004, 0.002]),
+@pytest.mark.parametrize("scale, wrench, mu", [
+    (1.0, [0.3, -0.2, 0.4, 0.002, -0.003, 0.001], 0.0),
+    (0.5, [-1.0, 0.6, -0.3, -0.01, 0.004, 0.002], 0.0),
+    (1.0, [0.3, -0.2, 0.4, 0.002, -0.003, 0.001], 0.1),  # capstan friction: finite-difference tangents
 ])
-def test_sensitivity_agrees_with_central_differences_of_full_solves(scale, wrench):
+def test_sensitivity_agrees_with_central_differences_of_full_solves(scale, wrench, mu):
     """The square minimum-norm solve (n = 3, the online default), where the theorem is exact."""
     prior, tau = "min_norm", scale * TAU
-    sol = MODEL.forward(PRESET, tau, np.array(wrench), steps=STEPS)
+    robot = dataclasses.replace(PRESET, friction_coefficient=mu)
+    sliding = np.array([1, -1, 1, 1, 1, -1, -1, 1, -1.0]) if mu else None
+    sol = MODEL.forward(robot, tau, np.array(wrench), steps=STEPS, sliding=sliding)
     assert sol.converged
-    est = MODEL.estimate(PRESET, sol.psi, tau, prior=prior, steps=STEPS)
+    est = MODEL.estimate(robot, sol.psi, tau, prior=prior, steps=STEPS, sliding=sliding)
     assert est.valid
     G = est.wrench_sensitivity
     assert G.shape == (6, 15)
-    fd = _central_differences(sol.psi, tau, est, prior)
+    fd = _central_differences(sol.psi, tau, est, prior, robot, sliding)
     # G's tau columns are forward differences at a step of 1e-6 (1 + |tau|) N inside the solver, the base
     # columns at 1e-7 (scaled): relative truncation ~1e-5; the solver's tolerance (1e-10) over the steps
     # here adds ~1e-7.  A missed term of the implicit-function theorem would be of order one.
