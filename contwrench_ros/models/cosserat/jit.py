@@ -148,6 +148,15 @@ def _solve6_symmetric(M, b, x):
         x[r] = s / M[r, r]
 
 
+@njit(error_model="numpy", inline="always")
+def _path_tangent(v0, v1, v2, u0, u1, u2, r0, r1, r2):
+    """q = v + u x r, a backbone's body-frame tangent at offset r, and |q|."""
+    q0 = v0 + (u1 * r2 - u2 * r1)
+    q1 = v1 + (u2 * r0 - u0 * r2)
+    q2 = v2 + (u0 * r1 - u1 * r0)
+    return q0, q1, q2, math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+
+
 @njit(error_model="numpy")
 def _derivative(y, G, rg, Tg, kse, kbt, f, hasf, dy, M, rhs, x, z):
     """dy/ds of one state y (19 + G) under the group tensions Tg (G); M is filled in its upper triangle."""
@@ -163,10 +172,7 @@ def _derivative(y, G, rg, Tg, kse, kbt, f, hasf, dy, M, rhs, x, z):
     s00 = s11 = s22 = s01 = s02 = s12 = 0.0
     for g in range(G):
         r0, r1, r2 = rg[g, 0], rg[g, 1], rg[g, 2]
-        q0 = v0 + (u1 * r2 - u2 * r1)
-        q1 = v1 + (u2 * r0 - u0 * r2)
-        q2 = v2 + (u0 * r1 - u1 * r0)
-        nq = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        q0, q1, q2, nq = _path_tangent(v0, v1, v2, u0, u1, u2, r0, r1, r2)
         t0, t1, t2 = q0 / nq, q1 / nq, q2 / nq
         c = Tg[g] / nq
         dy[19 + g] = nq
@@ -258,10 +264,7 @@ def _section_wrench(x, G, rg, Tg, kse, kbt, M, F):
         M[3 + i, 3 + i] = kbt[i]
     for g in range(G):
         r0, r1, r2 = rg[g, 0], rg[g, 1], rg[g, 2]
-        q0 = v0 + (u1 * r2 - u2 * r1)
-        q1 = v1 + (u2 * r0 - u0 * r2)
-        q2 = v2 + (u0 * r1 - u1 * r0)
-        nq = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+        q0, q1, q2, nq = _path_tangent(v0, v1, v2, u0, u1, u2, r0, r1, r2)
         t0, t1, t2 = q0 / nq, q1 / nq, q2 / nq
         T = Tg[g]
         c = T / nq
@@ -420,10 +423,7 @@ def shoot_kernel(stiff, groups, gcount, members, ending, lengths, fext, hasf, T_
                 if dN == 0.0:
                     continue
                 r0, r1, r2 = ending[j // 3, j % 3, 0], ending[j // 3, j % 3, 1], ending[j // 3, j % 3, 2]
-                q0 = v0 + (u1 * r2 - u2 * r1)
-                q1 = v1 + (u2 * r0 - u0 * r2)
-                q2 = v2 + (u0 * r1 - u1 * r0)
-                nq = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+                q0, q1, q2, nq = _path_tangent(v0, v1, v2, u0, u1, u2, r0, r1, r2)
                 f0, f1, f2 = dN * (q0 / nq), dN * (q1 / nq), dN * (q2 / nq)
                 sn0 += f0
                 sn1 += f1
