@@ -7,6 +7,8 @@ Measures, for the 3-segment Table II robot (RK4, 64 steps per segment):
 * the rod estimator warm-started along a stream, one sample at a time and as
   a batch (a stream cut into chunks solved side by side; issue 14: >= 100
   samples/s per process);
+* one compiled shooting pass of 7 trajectories, the minimum of 300 (the
+  figure that compares two versions of the kernel, run alternately);
 
 each with the compiled fast path (numba) and the numpy path
 (``CONTWRENCH_NO_JIT=1``), measured alternately in the same run, on the same
@@ -97,6 +99,22 @@ class Workload:
         return t
 
 
+def one_pass(robot, tau, W, repeats: int = 300) -> float:
+    """One compiled shooting pass of 7 trajectories (a Jacobian pass's size) [s], the minimum of ``repeats``.
+
+    The minimum is the figure least moved by other load on the machine; it is
+    what compares two versions of the kernel (e.g. before and after a change,
+    run alternately).
+    """
+    from contwrench_ros.models.cosserat.section import rod_sections
+    from contwrench_ros.models.cosserat.shooting import straight_guess
+    sec = rod_sections(robot)
+    T, Ws = np.repeat(tau[:1], 7, axis=0), np.repeat(W[:1], 7, axis=0)
+    base = straight_guess(sec, T, Ws)
+    ode.shoot(sec, T, base, ode.DEFAULT_STEPS)
+    return min(timed(lambda: ode.shoot(sec, T, base, ode.DEFAULT_STEPS)) for _ in range(repeats))
+
+
 def cc_sample(robot, psi, tau) -> float:
     """The CC estimate of one sample [s] (best of 3 runs over the stream)."""
     one_by_one = lambda: [estimate_wrench(robot, psi[i], tau[i]) for i in range(len(psi))]  # noqa: E731
@@ -176,6 +194,7 @@ def main(argv=None):
         print(f"{'':46s} = {lt / cc_one:6.0f} x CC sample (long), {ft / cc_one:.0f} x (short), "
               f"numpy {nt / cc_one:.0f} x")
     print(f"  (long workloads: {long}; short: {short}; batch max |W - truth| {work.batch_error:.1e})")
+    print(f"one compiled shooting pass, 7 trajectories: {1e3 * one_pass(robot, tau, W):.3f} ms (min of 300)")
     if args.compile:
         first, cached = compile_times()
         print(f"first forward solve in a fresh process: {first:.1f} s with an empty numba cache (compile), "

@@ -34,6 +34,7 @@ def stream_steps(rows: np.ndarray):
 
 
 def batch(values: Any, size: int, name: str, batch_shape: tuple | None = None):
+    """Flat rows (N, size) of ``values`` (.., size) and the batch shape; broadcast to ``batch_shape`` if given."""
     arr = np.asarray(values, dtype=float)
     if arr.ndim == 0 or arr.shape[-1] != size:
         raise ValueError(f"{name}: expected {size} values per sample, got shape {arr.shape}")
