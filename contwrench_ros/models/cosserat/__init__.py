@@ -31,7 +31,7 @@ from contwrench_ros.models.cosserat.inverse import PRIORS, solve_inverse
 from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS, shoot
 from contwrench_ros.models.cosserat.outputs import psi_from_rotations, relative_rotations, twist_from_rotations
 from contwrench_ros.models.cosserat.results import ForwardSolution, RodShape, WrenchEstimate
-from contwrench_ros.models.cosserat.rows import BLOCK_SIZE, MIN_CHUNK, batch as _batch, sliding_rows
+from contwrench_ros.models.cosserat.rows import BLOCK_SIZE, MIN_CHUNK, batch as _batch, sliding_rows  # noqa: F401
 from contwrench_ros.models.cosserat.rows import stream_steps as _stream_steps, warm_or_cold as _warm_or_cold
 from contwrench_ros.models.cosserat.section import rod_sections, section_table
 from contwrench_ros.models.cosserat.shooting import solve_base
