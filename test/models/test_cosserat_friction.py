@@ -227,3 +227,16 @@ def test_bad_sliding_is_refused_with_its_name(bad, what):
         MODEL.forward(ROBOT, TAU, W, sliding=bad)
     with pytest.raises(ValueError, match="sliding"):
         MODEL.estimate(ROBOT, np.full(6, 1.2), TAU, sliding=bad)
+
+
+def test_a_strongly_twisted_pose_is_estimated_through_the_first_revisions_solution():
+    """A pose made by constant curvature (5 N joint forces; the rod twists segment 3 by about 1.8 rad):
+    the kink loads move the cold start's basin; a failed cold start restarts from the solution of the
+    old junction rule, and the answer reproduces the pose."""
+    from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
+    psi = np.array([np.pi / 2 - 0.5, 0.3, np.pi / 2 - 0.4, 1.0, np.pi / 2 - 0.6, 2.0])
+    tau = joint_forces_for_wrench(PRESET, psi, np.array([0.3, -0.2, 0.5, 0.002, 0.001, -0.003]))
+    est = MODEL.estimate(PRESET, psi, tau, steps=32)
+    assert est.valid and est.residual < 1e-8, est.reason
+    back = MODEL.forward(PRESET, tau, est.wrench, steps=32)
+    assert back.converged and np.abs(back.psi - psi).max() < 1e-6

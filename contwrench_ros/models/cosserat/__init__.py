@@ -28,11 +28,13 @@ from contwrench_ros.core.linalg import unit_direction
 from contwrench_ros.core.robot import Robot
 from contwrench_ros.models.base import Model
 from contwrench_ros.models.cosserat.inverse import PRIORS, solve_inverse
+from contwrench_ros.models.cosserat import ode
 from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS, shoot
 from contwrench_ros.models.cosserat.outputs import psi_from_rotations, relative_rotations, twist_from_rotations
 from contwrench_ros.models.cosserat.results import ForwardSolution, RodShape, WrenchEstimate
 from contwrench_ros.models.cosserat.rows import BLOCK_SIZE, MIN_CHUNK, batch as _batch, sliding_rows  # noqa: F401
 from contwrench_ros.models.cosserat.rows import stream_steps as _stream_steps, warm_or_cold as _warm_or_cold
+from contwrench_ros.models.cosserat.rows import _merge_rows
 from contwrench_ros.models.cosserat.section import rod_sections, section_table
 from contwrench_ros.models.cosserat.shooting import solve_base
 
@@ -338,12 +340,25 @@ class CosseratModel(Model):
                     lin0 = tuple(a[rows_] for a in lin_given)
                 elif lin_from[0] is not None:
                     lin0 = tuple(a[lin_from[0]] for a in lin)
+            res = inverse_rows(rows_, b0, lin0)
+            if b0 is None and ode.KINK_LOADS and not res[5].all():
+                # a cold start that failed: again from the solution of the first revision's junction rule
+                # (no kink loads), where strongly twisted poses leave the unloaded start's basin
+                bad = np.flatnonzero(~res[5])
+                with ode.first_revision_junctions():
+                    start = inverse_rows(rows_[bad], None, None, final=False)
+                good = np.flatnonzero(start[5])
+                if good.size:
+                    res = _merge_rows(res, inverse_rows(rows_[bad[good]], start[7][good], None), bad[good])
+            return res
+
+        def inverse_rows(rows_, b0, lin0, final=True):
             sl = None if sl_f is None else sl_f[rows_]
             if from_q:
                 return solve_inverse(sec, robot, None, tau_f[rows_], prior, u, tool_offset, rcond, b0, steps,
-                                     lin0=lin0, joint_values=psi_f[rows_], sliding=sl)
+                                     lin0=lin0, joint_values=psi_f[rows_], sliding=sl, final=final)
             return solve_inverse(sec, robot, psi_f[rows_], tau_f[rows_], prior, u, tool_offset, rcond, b0, steps,
-                                 lin0=lin0, sliding=sl)
+                                 lin0=lin0, sliding=sl, final=final)
 
         for idx, prev in schedule:
             if base0 is not None:

@@ -26,6 +26,7 @@ the environment forces the numpy path; without numba the model says so once
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 from typing import NamedTuple
@@ -230,6 +231,21 @@ def kink_junction(e, u, T_prox, T_dist, c_prox: _SegmentConstants, c_dist: _Segm
         F, M = _section_wrench(x[:, :3], x[:, 3:], T_dist, c_dist)
         x = x - np.linalg.solve(M, (F - target)[..., None])[..., 0]
     return x
+
+
+@contextlib.contextmanager
+def first_revision_junctions():
+    """Within the block, the first revision's junction rule (no kink loads): a starting point only.
+
+    The estimate restarts a failed cold solve from the solution of this rule
+    (module state: one solve at a time per process, as the model runs).
+    """
+    global KINK_LOADS
+    was, KINK_LOADS = KINK_LOADS, False
+    try:
+        yield
+    finally:
+        KINK_LOADS = was
 
 
 def friction_factors(sec: RodSections, sliding: np.ndarray | None, T_all: np.ndarray,
