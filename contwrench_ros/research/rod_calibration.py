@@ -12,10 +12,19 @@ Parameters (bounded):
   g_t (GJ_t and GA_t) where the data identify it;
 * per load cell an offset o_j (N, within +-``OFFSET_BOUND``) and a gain
   c_j (in ``GAIN_BOUNDS``), the description's ``load_cell_offsets`` and
-  ``load_cell_gains``: ``tau = c (tau_measured - o)``.
+  ``load_cell_gains``: ``tau = c (tau_measured - o)``;
+* on request (issue 28) the friction coefficient mu of the spacer disks
+  (global, in [0, ``MU_MAX``]; the description's ``friction_coefficient``)
+  and the actuation compliance k_j per line (m/N, in [0, ``COMPLIANCE_MAX``];
+  ``actuation_compliance``): the encoders read ``q = q_path + k tau``.
+  Friction needs each sample's sliding directions (from the q history of
+  the recording: back-and-forth moves hold each pose from both sides, and
+  the band between the two shows mu); compliance shows as the measured q
+  growing with |tau| beyond the path's length change.  A value at the lower
+  bound 0 of these two is a valid answer (no friction, a stiff line).
 
 Data: samples (q_k, tau_k) with a known wrench W_k (zero for an unloaded
-sweep).  Residual per sample: ``(q_rod(c (tau_k - o), W_k) - q_k) / sigma_q``
+sweep).  Residual per sample: ``(q_rod(c (tau_k - o), W_k) + k c (tau_k - o) - q_k) / sigma_q``
 (the rod's joint values, cosserat.md, under the corrected joint forces),
 sigma_q the encoder noise.  With zero wrench the statics are homogeneous in
 (stiffness, joint force): scaling every gain and every section by one factor
@@ -38,10 +47,12 @@ from typing import Sequence
 import numpy as np
 
 from contwrench_ros.core.robot import Robot, RodSection
-from contwrench_ros.models.cosserat import MODEL, section_table
+from contwrench_ros.models.cosserat import section_table
+from contwrench_ros.sim.rod_lab import lab_forward
 
 __all__ = ["RodCalibrationResult", "RodCalibrationError", "calibrate_rod", "apply_rod_parameters",
-           "rod_parameter_names", "wrench_errors", "SCALE_BOUNDS", "GAIN_BOUNDS", "OFFSET_BOUND"]
+           "rod_parameter_names", "wrench_errors", "SCALE_BOUNDS", "GAIN_BOUNDS", "OFFSET_BOUND", "MU_MAX",
+           "COMPLIANCE_MAX"]
 
 SCALE_BOUNDS = (0.5, 2.0)
 GAIN_BOUNDS = (0.8, 1.25)
@@ -51,6 +62,9 @@ GAIN_PRIOR = 1e-4         # std of the gains' mean log (the common scale; unload
 TAU_STEP = 1e-3           # N, finite-difference step of the joint forces
 SCALE_STEP = 1e-4         # relative finite-difference step of the section scales
 BOUND_MARGIN = 0.01       # a fitted value this close to a bound (share of the range) ran against it
+MU_MAX = 0.5              # friction coefficient's upper bound
+COMPLIANCE_MAX = 1e-3     # m/N, actuation compliance's upper bound
+MU_STEP = 1e-3            # finite-difference step of mu
 
 
 class RodCalibrationError(ValueError):
@@ -60,7 +74,8 @@ class RodCalibrationError(ValueError):
 def rod_parameter_names(n: int) -> list[str]:
     return ([f"bending_scale_{t + 1}" for t in range(n)] + [f"torsion_scale_{t + 1}" for t in range(n)]
             + [f"offset_{t + 1}{i + 1}" for t in range(n) for i in range(3)]
-            + [f"gain_{t + 1}{i + 1}" for t in range(n) for i in range(3)])
+            + [f"gain_{t + 1}{i + 1}" for t in range(n) for i in range(3)] + ["friction_coefficient"]
+            + [f"compliance_{t + 1}{i + 1}" for t in range(n) for i in range(3)])
 
 
 def _sections(robot: Robot, bending: np.ndarray, torsion: np.ndarray) -> Robot:
@@ -74,11 +89,15 @@ def _sections(robot: Robot, bending: np.ndarray, torsion: np.ndarray) -> Robot:
 
 
 def apply_rod_parameters(robot: Robot, x: np.ndarray) -> Robot:
-    """``robot`` with the scales of x applied to its rod sections (written as ``rod:``) and x's load cells."""
+    """``robot`` with the scales of x applied to its rod sections (written as ``rod:``), x's load cells and
+    (when x has them: 11 n + 1 values) its friction coefficient and actuation compliance."""
     n = robot.n_segments
     x = np.asarray(x, float)
     out = _sections(robot, x[:n], x[n:2 * n])
-    return out.replace(load_cell_offsets=x[2 * n:5 * n], load_cell_gains=x[5 * n:8 * n])
+    out = out.replace(load_cell_offsets=x[2 * n:5 * n], load_cell_gains=x[5 * n:8 * n])
+    if x.size > 8 * n:
+        out = out.replace(friction_coefficient=float(x[8 * n]), actuation_compliance=x[8 * n + 1:])
+    return out
 
 
 @dataclass(eq=False)
@@ -96,8 +115,10 @@ class RodCalibrationResult:
     samples: int
 
 
-def _q(robot: Robot, tau: np.ndarray, wrench: np.ndarray, warm, steps: int):
-    sol = MODEL.forward(robot, tau, wrench, warm_start=warm, steps=steps)
+def _q(robot: Robot, tau: np.ndarray, wrench: np.ndarray, warm, steps: int, sliding=None):
+    """The rod's path lengths (no compliance) and base wrenches; sliding is used when the robot has mu > 0."""
+    sol = lab_forward(robot.replace(actuation_compliance=None), tau, wrench, warm_start=warm, steps=steps,
+                      sliding=sliding)
     if not sol.converged.all():
         bad = int((~sol.converged).sum())
         raise RodCalibrationError(f"the rod does not converge on {bad} samples at these parameters "
@@ -106,11 +127,14 @@ def _q(robot: Robot, tau: np.ndarray, wrench: np.ndarray, warm, steps: int):
 
 
 def calibrate_rod(robot: Robot, q, tau, wrench=None, *, q_sigma: float = 5e-6, fit_torsion: bool = True,
-                  steps: int | None = None, max_nfev: int = 30) -> RodCalibrationResult:
-    """Fit bending/torsion scales, load-cell offsets and gains to samples q, tau (N, 3n), wrench (N, 6) or None.
+                  steps: int | None = None, max_nfev: int = 30, sliding=None, fit_friction: bool = False,
+                  fit_compliance: bool = False) -> RodCalibrationResult:
+    """Fit bending/torsion scales, load-cell offsets and gains to samples q, tau (N, 3n), wrench (N, 6) or None;
+    with ``fit_friction`` mu (needs ``sliding`` (N, 3n) in {-1, 0, +1}, each sample's sliding directions),
+    with ``fit_compliance`` the actuation compliance per line.
 
     ``robot``: the nominal description (its sections, derived or ``rod:``,
-    are what the scales multiply; its offsets and gains are the start).
+    are what the scales multiply; its offsets, gains, mu and compliance are the start).
     """
     from scipy.optimize import least_squares
 
@@ -126,18 +150,30 @@ def calibrate_rod(robot: Robot, q, tau, wrench=None, *, q_sigma: float = 5e-6, f
         raise RodCalibrationError("samples: q or tau holds NaN or inf")
     loaded = wrench is not None and np.any(np.asarray(wrench) != 0.0)
     W = np.zeros((N, 6)) if wrench is None else np.asarray(wrench, float).reshape(N, 6)
+    S = None
+    if sliding is not None:
+        S = np.asarray(sliding, float)
+        if S.shape != (N, m) or not np.isin(S, (-1.0, 0.0, 1.0)).all():
+            raise RodCalibrationError(f"sliding: expected ({N}, {m}) values in {{-1, 0, +1}}, got {S.shape}")
+    if (fit_friction or robot.friction_coefficient > 0.0) and S is None:
+        raise RodCalibrationError("friction: the fit needs each sample's sliding directions (from the q history)")
     names = rod_parameter_names(n)
     base_robot = _sections(robot, np.ones(n), np.ones(n)).replace(model="cosserat")
-    x0 = np.concatenate([np.ones(2 * n), robot.load_cell_offsets, robot.load_cell_gains])
-    lower = np.concatenate([np.full(2 * n, SCALE_BOUNDS[0]), np.full(m, -OFFSET_BOUND), np.full(m, GAIN_BOUNDS[0])])
-    upper = np.concatenate([np.full(2 * n, SCALE_BOUNDS[1]), np.full(m, OFFSET_BOUND), np.full(m, GAIN_BOUNDS[1])])
+    x0 = np.concatenate([np.ones(2 * n), robot.load_cell_offsets, robot.load_cell_gains,
+                         [robot.friction_coefficient], robot.actuation_compliance])
+    lower = np.concatenate([np.full(2 * n, SCALE_BOUNDS[0]), np.full(m, -OFFSET_BOUND), np.full(m, GAIN_BOUNDS[0]),
+                            np.zeros(1 + m)])
+    upper = np.concatenate([np.full(2 * n, SCALE_BOUNDS[1]), np.full(m, OFFSET_BOUND), np.full(m, GAIN_BOUNDS[1]),
+                            [MU_MAX], np.full(m, COMPLIANCE_MAX)])
+    P = x0.size
     warm = [None]
 
     def model_q(x):
         trial = apply_rod_parameters(base_robot, x)
-        qm, base = _q(trial, trial.corrected_joint_forces(tau), W, warm[0], steps)
+        t_c = trial.corrected_joint_forces(tau)
+        qm, base = _q(trial, t_c, W, warm[0], steps, S)
         warm[0] = base
-        return qm
+        return qm + x[8 * n + 1:] * t_c
 
     def run(free: np.ndarray):
         def full(z):
@@ -146,7 +182,7 @@ def calibrate_rod(robot: Robot, q, tau, wrench=None, *, q_sigma: float = 5e-6, f
             return x
 
         def prior(x):
-            return [] if loaded else [np.mean(np.log(x[5 * n:])) / GAIN_PRIOR]
+            return [] if loaded else [np.mean(np.log(x[5 * n:8 * n])) / GAIN_PRIOR]
 
         def residual(z):
             x = full(z)
@@ -159,27 +195,31 @@ def calibrate_rod(robot: Robot, q, tau, wrench=None, *, q_sigma: float = 5e-6, f
             cols = np.repeat(t_c[:, None], m + 1, axis=1)
             cols[:, 1:] += TAU_STEP * np.eye(m)
             qc, _ = _q(trial, cols.reshape(-1, m), np.repeat(W, m + 1, axis=0),
-                       None if warm[0] is None else np.repeat(warm[0], m + 1, axis=0), steps)
+                       None if warm[0] is None else np.repeat(warm[0], m + 1, axis=0), steps,
+                       None if S is None else np.repeat(S, m + 1, axis=0))
             qc = qc.reshape(N, m + 1, m)
-            dq_dtau = (qc[:, 1:] - qc[:, :1]) / TAU_STEP          # (N, j, 3n): column j
-            J = np.zeros((N, m, 8 * n))
+            k_line = x[8 * n + 1:]
+            dq_dtau = (qc[:, 1:] - qc[:, :1]) / TAU_STEP + k_line[None, None, :] * np.eye(m)  # (N, j, 3n)
+            J = np.zeros((N, m, P))
             raw = tau - x[2 * n:5 * n]
-            J[:, :, 2 * n:5 * n] = -np.swapaxes(dq_dtau, 1, 2) * x[5 * n:][None, None, :]
-            J[:, :, 5 * n:] = np.swapaxes(dq_dtau, 1, 2) * raw[:, None, :]
-            for k in np.flatnonzero(free < 2 * n):
-                j = free[k]
+            J[:, :, 2 * n:5 * n] = -np.swapaxes(dq_dtau, 1, 2) * x[5 * n:8 * n][None, None, :]
+            J[:, :, 5 * n:8 * n] = np.swapaxes(dq_dtau, 1, 2) * raw[:, None, :]
+            J[:, np.arange(m), 8 * n + 1 + np.arange(m)] = t_c
+            q_here = qc[:, 0] + k_line * t_c
+            for j in free[(free < 2 * n) | (free == 8 * n)]:
+                step = MU_STEP if j == 8 * n else SCALE_STEP
                 xs = x.copy()
-                xs[j] += SCALE_STEP
-                J[:, :, j] = (model_q(xs) - qc[:, 0]) / SCALE_STEP
+                xs[j] += step
+                J[:, :, j] = (model_q(xs) - q_here) / step
             rows = [J.reshape(N * m, -1) / q_sigma]
             if not loaded:
-                g = np.zeros(8 * n)
-                g[5 * n:] = 1.0 / (m * x[5 * n:] * GAIN_PRIOR)
+                g = np.zeros(P)
+                g[5 * n:8 * n] = 1.0 / (m * x[5 * n:8 * n] * GAIN_PRIOR)
                 rows.append(g[None])
             return np.concatenate(rows)[:, free]
 
         sol = least_squares(residual, x0[free], jac=jacobian, bounds=(lower[free], upper[free]), method="trf",
-                            x_scale=np.where(free < 2 * n, 0.02, np.where(free < 5 * n, 0.02, 0.01)),
+                            x_scale=np.select([free < 5 * n, free <= 8 * n], [0.02, 0.01], 1e-5),
                             max_nfev=max_nfev)
         dof = max(sol.fun.size - free.size, 1)
         s2 = 2.0 * sol.cost / dof
@@ -189,6 +229,8 @@ def calibrate_rod(robot: Robot, q, tau, wrench=None, *, q_sigma: float = 5e-6, f
         return full(sol.x), np.sqrt(np.maximum(np.diag(cov), 0.0)), sol
 
     free = np.arange(8 * n) if fit_torsion else np.r_[np.arange(n), np.arange(2 * n, 8 * n)]
+    free = np.r_[free, [8 * n] if fit_friction else [],
+                 np.arange(8 * n + 1, P) if fit_compliance else []].astype(int)
     rms_before = float(np.sqrt(np.mean((model_q(x0) - q) ** 2)))
     x, sig, sol = run(free)
     notes = []
@@ -202,30 +244,43 @@ def calibrate_rod(robot: Robot, q, tau, wrench=None, *, q_sigma: float = 5e-6, f
         notes.append("the common scale of gains and stiffness is not seen by unloaded data: the gains' "
                      "geometric mean is held at 1")
     span = upper - lower
-    at_bound = [j for j in free if min(x[j] - lower[j], upper[j] - x[j]) < BOUND_MARGIN * span[j]]
+    floor_ok = free >= 8 * n     # mu and the compliance may lie at 0
+    at_bound = [j for j, ok0 in zip(free, floor_ok) if (upper[j] - x[j]) < BOUND_MARGIN * span[j]
+                or (not ok0 and x[j] - lower[j] < BOUND_MARGIN * span[j])]
     if at_bound:
         raise RodCalibrationError("the fit leaves the accepted range: " + ", ".join(
             f"{names[j]} = {x[j]:.6g} at its bound [{lower[j]:g}, {upper[j]:g}]" for j in at_bound)
             + "; nothing written (check the recording: joint values, joint forces, the applied wrench)")
-    unc = np.zeros(8 * n)
+    unc = np.zeros(P)
     unc[free] = sig
-    fitted = np.zeros(8 * n, bool)
+    fitted = np.zeros(P, bool)
     fitted[free] = True
     rms_after = float(np.sqrt(np.mean((model_q(x) - q) ** 2)))
     final = apply_rod_parameters(base_robot, x)
     return RodCalibrationResult(final, names, x, unc, fitted, notes, rms_before, rms_after, N)
 
 
-def wrench_errors(robot: Robot, tau, wrench, *, q=None, psi=None, steps: int | None = None) -> dict:
+def wrench_errors(robot: Robot, tau, wrench, *, q=None, psi=None, steps: int | None = None,
+                  sliding=None) -> dict:
     """Force [N] and moment [N m] errors of the rod estimate from q (or psi) against the truth wrench.
 
-    One estimate per sample, each started cold (independent samples).
+    One estimate per sample, each started cold (independent samples).  The
+    robot's actuation compliance is taken off the measured q here
+    (:meth:`Robot.path_joint_values` at the corrected joint forces); with its
+    friction coefficient the rod is told ``sliding`` (N, 3n), each sample's
+    directions (zeros: friction ignored; None on a robot with mu > 0: zeros).
     Returns ``{"force", "moment"}`` (NaN where rejected) and ``"valid"``.
     """
+    from contwrench_ros.models.cosserat import MODEL
     from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS
 
-    est = MODEL.estimate(robot.replace(model="cosserat"), psi, tau, joint_values=q, stream=False,
-                         steps=DEFAULT_STEPS if steps is None else int(steps))
+    if q is not None and robot.has_actuation_compliance:
+        q = robot.path_joint_values(np.asarray(q, float), robot.corrected_joint_forces(np.asarray(tau, float)))
+    extra = {}
+    if robot.friction_coefficient > 0.0:
+        extra["sliding"] = np.zeros(np.shape(tau)) if sliding is None else np.asarray(sliding, float)
+    est = MODEL.estimate(robot.replace(model="cosserat", actuation_compliance=None), psi, tau, joint_values=q,
+                         stream=False, steps=DEFAULT_STEPS if steps is None else int(steps), **extra)
     wrench = np.asarray(wrench, float)
     f = np.linalg.norm(est.wrench[:, :3] - wrench[:, :3], axis=1)
     mo = np.linalg.norm(est.wrench[:, 3:] - wrench[:, 3:], axis=1)

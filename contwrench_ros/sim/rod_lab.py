@@ -19,7 +19,15 @@ every effect can be switched off alone):
   (psi from the noisy frames), and encoders with ``encoder_std`` (m) on q;
 * held joints: a pose is set by joint forces tau_0 at zero load (its q_0);
   under a load the actuators hold q_0 and tau changes (solved so that the
-  loaded rod has q = q_0 to 1e-10 m).
+  loaded rod has q = q_0 to 1e-10 m);
+* (issue 28, off unless set) capstan friction in the spacer disks with the
+  truth's ``friction_coefficient`` (the rod's ``sliding`` input, cosserat.md
+  "What real robots add"), and actuation lines that stretch: the encoders
+  read ``q = q_path + c tau`` with the truth's compliance c per line
+  (``compliance`` m/N, uniform in ``1 +- compliance_spread`` of it); the
+  actuators then hold the measured q.  Trajectories with moves and holds,
+  whose sliding directions follow the q history, are
+  :mod:`contwrench_ros.sim.rod_trajectory`.
 
 Unloaded sweeps are for calibration; loaded poses (a force of 0.05-0.45 N
 in a random direction and a moment up to 3 mN m on the end disk) are held
@@ -42,9 +50,14 @@ from contwrench_ros.models.cosserat.outputs import psi_from_rotations, relative_
 from contwrench_ros.sim.simulation import ScenarioSamples
 
 __all__ = ["RodLabEffects", "RodLoadCells", "RodPoses", "rod_lab_truth", "rod_lab_poses", "measure_poses",
-           "rod_lab_recording", "hold_means", "EFFECT_NAMES", "NO_EFFECTS"]
+           "rod_lab_recording", "hold_means", "lab_forward", "EFFECT_NAMES", "NO_EFFECTS", "LAB_EFFECTS"]
 
-EFFECT_NAMES = ("modulus", "torsion", "bias", "gain", "tracker", "encoder", "load_cell_noise")
+EFFECT_NAMES = ("modulus", "torsion", "bias", "gain", "tracker", "encoder", "load_cell_noise", "friction",
+                "compliance")
+_OFF = {"modulus": ("modulus_spread", 0.0), "torsion": ("poisson_ratio", None), "bias": ("bias_std", 0.0),
+        "gain": ("gain_std", 0.0), "tracker": ("tracker_std", 0.0), "encoder": ("encoder_std", 0.0),
+        "load_cell_noise": ("load_cell_noise", 0.0), "friction": ("friction_coefficient", 0.0),
+        "compliance": ("compliance", 0.0)}
 HOLD_TOL = 1e-10   # m: the loaded rod's q equals the held q_0 to this
 HOLD_ITERATIONS = 8
 
@@ -61,18 +74,36 @@ class RodLabEffects:
     encoder_std: float = 5e-6               # m
     load_cell_noise: float = 0.003          # N
     truth_steps: int = 2 * DEFAULT_STEPS
+    friction_coefficient: float = 0.0       # the truth's mu (issue 28; LAB_EFFECTS: 0.08)
+    compliance: float = 0.0                 # m/N per actuation line (LAB_EFFECTS: 4e-5)
+    compliance_spread: float = 0.0          # per line uniform in 1 +- this, times ``compliance``
 
     def only(self, effect: str) -> "RodLabEffects":
         """These sizes with every effect but ``effect`` (one of :data:`EFFECT_NAMES`) off."""
         if effect not in EFFECT_NAMES:
             raise ValueError(f"effect: {effect!r} is not one of {', '.join(EFFECT_NAMES)}")
-        off = {"modulus": ("modulus_spread", 0.0), "torsion": ("poisson_ratio", None), "bias": ("bias_std", 0.0),
-               "gain": ("gain_std", 0.0), "tracker": ("tracker_std", 0.0), "encoder": ("encoder_std", 0.0),
-               "load_cell_noise": ("load_cell_noise", 0.0)}
-        return dataclasses.replace(self, **{key: value for name, (key, value) in off.items() if name != effect})
+        return dataclasses.replace(self, **{key: value for name, (key, value) in _OFF.items() if name != effect})
+
+    def without(self, effect: str) -> "RodLabEffects":
+        """These sizes with ``effect`` (one of :data:`EFFECT_NAMES`) off and the others as they are."""
+        if effect not in EFFECT_NAMES:
+            raise ValueError(f"effect: {effect!r} is not one of {', '.join(EFFECT_NAMES)}")
+        return dataclasses.replace(self, **{_OFF[effect][0]: _OFF[effect][1]})
 
 
 NO_EFFECTS = RodLabEffects(0.0, None, 0.0, 0.0, 0.0, 0.0, 0.0)
+#: Issue 28's lab: issue 27's effects plus friction (mu 0.08) and actuation compliance (4e-5 m/N +- 20 %).
+LAB_EFFECTS = RodLabEffects(friction_coefficient=0.08, compliance=4e-5, compliance_spread=0.2)
+
+
+def lab_forward(robot: Robot, tau, wrench=None, warm_start=None, *, steps: int, sliding=None):
+    """The rod's forward statics; ``sliding`` (.., 3n) in {-1, 0, +1} is passed only when the robot has
+    friction (mu = 0: the first revision's rod, which takes no sliding directions)."""
+    if robot.friction_coefficient > 0.0:
+        if sliding is None:
+            raise ValueError("lab_forward: a robot with friction needs the sliding directions")
+        return MODEL.forward(robot, tau, wrench, warm_start=warm_start, steps=steps, sliding=sliding)
+    return MODEL.forward(robot, tau, wrench, warm_start=warm_start, steps=steps)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,15 +139,18 @@ def rod_lab_truth(nominal: Robot, effects: RodLabEffects = RodLabEffects(), seed
     table = section_table(scaled_robot)
     with_rod = tuple(dataclasses.replace(seg, rod=RodSection(*map(float, row)))
                      for seg, row in zip(nominal.segments, table))
-    truth = nominal.replace(name=nominal.name + "_rod_lab_truth", segments=with_rod, model="cosserat",
-                            load_cell_offsets=np.zeros(3 * n), load_cell_gains=None)
     cells = RodLoadCells(bias=rng.normal(0.0, effects.bias_std, 3 * n) if effects.bias_std else np.zeros(3 * n),
                          gain=1.0 + (rng.normal(0.0, effects.gain_std, 3 * n) if effects.gain_std else 0.0)
                          * np.ones(3 * n), noise_std=effects.load_cell_noise)
+    compliance = effects.compliance * (1.0 + effects.compliance_spread * rng.uniform(-1.0, 1.0, 3 * n))
+    truth = nominal.replace(name=nominal.name + "_rod_lab_truth", segments=with_rod, model="cosserat",
+                            load_cell_offsets=np.zeros(3 * n), load_cell_gains=None,
+                            friction_coefficient=float(effects.friction_coefficient),
+                            actuation_compliance=compliance)
     return truth, cells, factor
 
 
-def _pose_forces(robot: Robot, rng: np.random.Generator, count: int, bending_max: float,
+def pose_forces(robot: Robot, rng: np.random.Generator, count: int, bending_max: float,
                  preload_max: float) -> np.ndarray:
     """Joint forces tau_0 (count, 3n) bending segment t by up to ``bending_max`` rad (unloaded arcs, the
     backbones' lumped EI) in a random direction, plus a common-mode preload per segment."""
@@ -136,10 +170,15 @@ def _pose_forces(robot: Robot, rng: np.random.Generator, count: int, bending_max
     return -T.reshape(count, 3 * n)         # tau = -T (push > 0)
 
 
-def _held_forces(truth: Robot, tau0: np.ndarray, q0: np.ndarray, wrench: np.ndarray, steps: int):
-    """tau with which the loaded rod keeps the joint values q0 (Newton on tau, dq/dtau at fixed W by
-    forward differences); (tau, converged)."""
+_pose_forces = pose_forces   # the name tests of issue 27 import
+
+
+def held_forces(truth: Robot, tau0: np.ndarray, q0: np.ndarray, wrench: np.ndarray, steps: int, sliding=None):
+    """tau with which the loaded rod keeps the measured joint values q0 = q_path + c tau (the truth's
+    ``actuation_compliance`` c; Newton on tau, dq/dtau at fixed W by forward differences); (tau, converged)."""
     N, m = tau0.shape
+    c = np.asarray(truth.actuation_compliance, float)
+    S = None if sliding is None else np.broadcast_to(sliding, (N, m))
     h = 1e-3
     tau, base = tau0.copy(), None
     ok = np.ones(N, bool)
@@ -151,9 +190,9 @@ def _held_forces(truth: Robot, tau0: np.ndarray, q0: np.ndarray, wrench: np.ndar
         cols = np.repeat(tau[act, None], m + 1, axis=1)
         cols[:, 1:] += h * np.eye(m)
         warm = None if base is None else np.repeat(base[act], m + 1, axis=0)
-        sol = MODEL.forward(truth, cols.reshape(-1, m), np.repeat(wrench[act], m + 1, axis=0), warm_start=warm,
-                            steps=steps)
-        qc = sol.q.reshape(act.size, m + 1, m)
+        sol = lab_forward(truth, cols.reshape(-1, m), np.repeat(wrench[act], m + 1, axis=0), warm_start=warm,
+                          steps=steps, sliding=None if S is None else np.repeat(S[act], m + 1, axis=0))
+        qc = sol.q.reshape(act.size, m + 1, m) + c * cols
         base = np.zeros((N, 6)) if base is None else base
         base[act] = sol.base_wrench.reshape(act.size, m + 1, 6)[:, 0]
         ok[act] &= sol.converged.reshape(act.size, m + 1).all(axis=1)
@@ -183,8 +222,9 @@ class RodPoses:
 
     tau: np.ndarray        # (P, 3n) what the backbones carry
     wrench: np.ndarray     # (P, 6) applied, about the end-disk centre
-    q: np.ndarray          # (P, 3n)
+    q: np.ndarray          # (P, 3n) what the encoders read without noise (q_path + c tau)
     disks: np.ndarray      # (P, n, 3, 3) end-disk rotations in {b1}
+    sliding: np.ndarray | None = None  # (P, 3n) the backbones' sliding directions (with friction)
 
 
 def rod_lab_poses(truth: Robot, *, poses: int = 200, loaded: bool = False, steps: int = 2 * DEFAULT_STEPS,
@@ -192,46 +232,56 @@ def rod_lab_poses(truth: Robot, *, poses: int = 200, loaded: bool = False, steps
                   bending_max: float = math.radians(60.0), preload_max: float = 1.0, seed: int = 0) -> RodPoses:
     """``poses`` held poses of the rod ``truth`` (unloaded, or loaded with the joints held; the module
     docstring).  Poses whose rod does not converge are replaced by further draws (a ValueError if too few
-    remain)."""
+    remain).  With friction (the truth's ``friction_coefficient`` > 0) each backbone of each pose slides in
+    a random direction (+-1; a trajectory's come from its moves: :mod:`contwrench_ros.sim.rod_trajectory`)."""
     if poses < 1:
         raise ValueError(f"poses: need >= 1, got {poses}")
     rng = np.random.default_rng(seed)
     n, steps = truth.n_segments, int(steps)
     draw = poses + max(8, poses // 5)
-    tau0 = _pose_forces(truth, rng, draw, bending_max, preload_max)
-    zero = MODEL.forward(truth, tau0, steps=steps)
+    tau0 = pose_forces(truth, rng, draw, bending_max, preload_max)
     W = np.zeros((draw, 6))
+    S = rng.choice([-1.0, 1.0], (draw, 3 * n)) if truth.friction_coefficient > 0.0 else None
+    zero = lab_forward(truth, tau0, steps=steps, sliding=S)
     if loaded:
         d = rng.normal(size=(draw, 3))
         W[:, :3] = d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(*force_range, (draw, 1))
         m = rng.normal(size=(draw, 3))
         W[:, 3:] = m / np.linalg.norm(m, axis=1, keepdims=True) * rng.uniform(0.0, moment_max, (draw, 1))
-        tau, ok = _held_forces(truth, tau0, zero.q, W, steps)
+        tau, ok = held_forces(truth, tau0, zero.q + truth.actuation_compliance * tau0, W, steps, S)
         ok &= zero.converged
     else:
         tau, ok = tau0, zero.converged
     keep = np.flatnonzero(ok)[:poses]
     if keep.size < poses:
         raise ValueError(f"rod_lab_poses: only {keep.size} of {poses} poses converged")
-    sol = MODEL.forward(truth, tau[keep], W[keep], steps=steps)
-    absolute = np.empty((poses, n, 3, 3))
-    R = np.broadcast_to(np.eye(3), (poses, 3, 3))
+    sol = lab_forward(truth, tau[keep], W[keep], steps=steps, sliding=None if S is None else S[keep])
+    return RodPoses(tau[keep], W[keep], sol.q + truth.actuation_compliance * tau[keep],
+                    absolute_disk_rotations(sol.disk_rotations), None if S is None else S[keep])
+
+
+def absolute_disk_rotations(relative: np.ndarray) -> np.ndarray:
+    """End-disk rotations in {b1} (P, n, 3, 3) from each segment's relative rotation (P, n, 3, 3)."""
+    P, n = relative.shape[:2]
+    absolute = np.empty((P, n, 3, 3))
+    R = np.broadcast_to(np.eye(3), (P, 3, 3))
     for t in range(n):
-        R = R @ sol.disk_rotations[:, t]
+        R = R @ relative[:, t]
         absolute[:, t] = R
-    return RodPoses(tau[keep], W[keep], sol.q, absolute)
+    return absolute
 
 
 def measure_poses(held: RodPoses, cells: RodLoadCells, *, samples_per_pose: int = 1,
                   effects: RodLabEffects = RodLabEffects(), rate: float = 100.0, seed: int = 0,
-                  name: str = "rod_lab") -> ScenarioSamples:
+                  name: str = "rod_lab", index: np.ndarray | None = None) -> ScenarioSamples:
     """What the lab records of ``held``: ``samples_per_pose`` samples per pose with the tracker, encoder and
-    load-cell effects of ``effects`` (bias and gain are ``cells``'; its noise is ``effects.load_cell_noise``)."""
+    load-cell effects of ``effects`` (bias and gain are ``cells``'; its noise is ``effects.load_cell_noise``).
+    ``index`` (N,): record pose ``index[k]`` as sample k instead (a trajectory's states)."""
     if samples_per_pose < 1:
         raise ValueError(f"samples_per_pose: need >= 1, got {samples_per_pose}")
     rng = np.random.default_rng(seed)
     poses, n = held.disks.shape[:2]
-    rep = np.repeat(np.arange(poses), samples_per_pose)
+    rep = np.repeat(np.arange(poses), samples_per_pose) if index is None else np.asarray(index, int)
     N = rep.size
     seen = held.disks[rep]
     if effects.tracker_std > 0.0:
@@ -281,5 +331,6 @@ def effects_used(effects: RodLabEffects) -> Sequence[str]:
     """Names of the effects that are on (for the caption of a figure)."""
     on = {"modulus": effects.modulus_spread > 0, "torsion": effects.poisson_ratio is not None,
           "bias": effects.bias_std > 0, "gain": effects.gain_std > 0, "tracker": effects.tracker_std > 0,
-          "encoder": effects.encoder_std > 0, "load_cell_noise": effects.load_cell_noise > 0}
+          "encoder": effects.encoder_std > 0, "load_cell_noise": effects.load_cell_noise > 0,
+          "friction": effects.friction_coefficient > 0, "compliance": effects.compliance > 0}
     return [name for name in EFFECT_NAMES if on[name]]

@@ -57,5 +57,5 @@ def test_noise_effects_and_hold_means():
     with pytest.raises(ValueError, match="samples_per_pose"):
         hold_means(rec, 3)
     with pytest.raises(ValueError, match="effect"):
-        RodLabEffects().only("friction")
+        RodLabEffects().only("backlash")
     assert RodLabEffects().only("bias").gain_std == 0.0 and RodLabEffects().only("bias").bias_std == 0.03
