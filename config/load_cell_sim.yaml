@@ -66,6 +66,32 @@
     # timer rate [Hz]; each tick publishes every sample that is due (range 10 .. 5000,
     #   read-only)
     tick_rate: 1000.0
+    # capstan friction mu of the spacer disks (model cosserat only; each backbone's sliding
+    #   direction follows its target path length); 0 = none (range 0 .. 1, read-only)
+    realism.friction_coefficient: 0.0
+    # stretch of each actuation line [m/N]: published q = path length change + this x tau (range
+    #   0 .. 0.01, read-only)
+    realism.actuation_compliance: 0.0
+    # each segment's backbone moduli times this (one value for all, or one per segment) (range
+    #   0.1 .. 10, read-only)
+    realism.modulus_factors: [1.0]
+    # std of each load cell's constant bias [N] (drawn once from realism.seed) (range 0 .. 100,
+    #   read-only)
+    realism.load_cell_bias_std: 0.0
+    # std of each load cell's relative gain error: tau_measured = tau / gain + bias (range 0 ..
+    #   0.5, read-only)
+    realism.load_cell_gain_std: 0.0
+    # Gaussian load-cell noise [N] per sample, after gain and bias (beside noise_std) (range 0
+    #   .. 100, read-only)
+    realism.load_cell_noise: 0.0
+    # tracker rotation noise [rad per axis] of each end disk's frame; configuration read off the
+    #   noisy frames (range 0 .. 1, read-only)
+    realism.tracker_noise: 0.0
+    # Gaussian noise [m] on each published q (range 0 .. 0.1, read-only)
+    realism.encoder_noise: 0.0
+    # seed of the realism block's draws (the same numbers as `contwrench synth --realism-seed`)
+    #   (range 0 .. 2.14748e+09, read-only)
+    realism.seed: 0
     # publish robot_markers_truth, the simulated shape and applied wrench in green (synthetic
     #   mode only) (visualization_msgs/MarkerArray; docs/visualization.md) (read-only)
     publish_markers: false

@@ -75,6 +75,16 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                    help="largest stamp difference when pairing topics [s] (default 0.005)")
     p.add_argument("--q-sigma", type=float, default=5e-6, metavar="M",
                    help="--model cosserat: encoder noise per joint value [m] for the weights (default 5e-6)")
+    p.add_argument("--fit-friction", action="store_true",
+                   help="--model cosserat: also fit the friction coefficient mu of the spacer disks (needs a "
+                        "time-ordered recording with back-and-forth moves between held poses; the sliding "
+                        "directions come from each backbone's path-length history)")
+    p.add_argument("--fit-compliance", action="store_true",
+                   help="--model cosserat: also fit the actuation compliance of each line [m/N] "
+                        "(q = path length change + compliance x tau)")
+    p.add_argument("--sliding-threshold", type=float, default=None, metavar="M",
+                   help="with --fit-friction/--fit-compliance: a path-length change that turns a sliding "
+                        "direction and ends a hold [m] (default 3e-5, six times 5 um of encoder noise)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.set_defaults(run=run)
     return p
@@ -211,8 +221,7 @@ ROD_MAX_SAMPLES = 300  # a rod fit integrates every sample 16 times per iteratio
 
 def _run_rod(args: argparse.Namespace, robot, samples, validation, use_truth: bool, out: Path) -> int:
     """``calibrate --model cosserat``: the rod's sections and load cells from joint values (see the docstring)."""
-    from contwrench_ros.research.rod_calibration import (RodCalibrationError, calibrate_rod, summary,
-                                                         wrench_errors)
+    from contwrench_ros.research.rod_calibration import RodCalibrationError, calibrate_rod, wrench_errors
 
     if not (math.isfinite(args.q_sigma) and args.q_sigma > 0):
         raise CommandError(f"--q-sigma: must be a finite number > 0, got {args.q_sigma}")
@@ -220,6 +229,10 @@ def _run_rod(args: argparse.Namespace, robot, samples, validation, use_truth: bo
         raise CommandError(f"{args.bag}: /joint_forces carries no joint positions (q); the rod is calibrated "
                            f"from q")
     N = samples.q.shape[0]
+    if args.fit_friction or args.fit_compliance:
+        return _run_rod_friction(args, robot, samples, validation, use_truth, out)
+    if args.sliding_threshold is not None:
+        raise CommandError("--sliding-threshold: only with --fit-friction or --fit-compliance")
     pick = np.unique(np.linspace(0, N - 1, min(N, args.max_samples, ROD_MAX_SAMPLES)).round().astype(int))
     wrench = None if samples.wrench_truth is None else samples.wrench_truth[pick]
     try:
@@ -228,6 +241,28 @@ def _run_rod(args: argparse.Namespace, robot, samples, validation, use_truth: bo
         raise CommandError(f"{args.bag}: {exc}", 2) from None
     print(f"{args.bag}: {N} samples with joint values; {pick.size} used in the rod fit; applied wrench: "
           f"{'/wrench_truth' if use_truth else 'zero'}")
+    _report_rod(args, robot, result, out, f"{pick.size} samples")
+    if validation is not None:
+        if validation.q is None:
+            raise CommandError(f"{args.validate}: /joint_forces carries no joint positions (q)", 1)
+        print(f"validation on {args.validate}: {validation.q.shape[0]} samples with /wrench_truth, rod from q, "
+              f"one cold estimate per sample")
+        for label, rob in (("nominal", robot), ("fitted", result.robot)):
+            _print_validation(label, wrench_errors(rob, validation.tau, validation.wrench_truth, q=validation.q))
+    return 0
+
+
+def _print_validation(label: str, errors: dict) -> None:
+    from contwrench_ros.research.rod_calibration import summary
+
+    s = summary(errors)
+    print(f"validation {label:8}: force error median {s['force_median'] * 1e3:.3g} mN, p90 "
+          f"{s['force_p90'] * 1e3:.3g} mN, p99 {s['force_p99'] * 1e3:.3g} mN; moment error median "
+          f"{s['moment_median'] * 1e3:.3g} mN m ({s['valid']:.1%} estimated)")
+
+
+def _report_rod(args: argparse.Namespace, robot, result, out: Path, used: str) -> None:
+    """Print the rod fit's parameters and write the description."""
     print(f"{'parameter':18} {'fitted':>12} {'1-sigma':>10}")
     for name, x, u, fitted in zip(result.names, result.values, result.uncertainty, result.fitted):
         print(f"{name:18} {x:12.6g} {(f'{u:10.3g}' if fitted else 'not fitted'):>10}")
@@ -235,18 +270,43 @@ def _run_rod(args: argparse.Namespace, robot, samples, validation, use_truth: bo
         print(f"not identifiable: {note}")
     print(f"joint-value residual RMS: {result.rms_before * 1e6:.3g} um before, {result.rms_after * 1e6:.3g} um "
           f"after (encoder noise {args.q_sigma * 1e6:.3g} um)")
-    header = (f"Rod calibrated by contwrench calibrate --model cosserat from {args.bag} ({pick.size} samples); "
+    header = (f"Rod calibrated by contwrench calibrate --model cosserat from {args.bag} ({used}); "
               f"joint-value residual RMS {result.rms_after * 1e6:.3g} um.")
     _save(result.robot.replace(name=robot.name + "_calibrated"), out, header)
     print(f"wrote {out}")
+
+
+ROD_MAX_HOLDS = 120  # holds (one mean sample each) in a friction fit
+
+
+def _run_rod_friction(args: argparse.Namespace, robot, samples, validation, use_truth: bool, out: Path) -> int:
+    """``--fit-friction``/``--fit-compliance``: the rod with mu and the compliance from a time-ordered recording
+    (:mod:`contwrench_ros.research.rod_friction`); validation at the held loaded samples."""
+    from contwrench_ros.research.rod_calibration import RodCalibrationError
+    from contwrench_ros.research.rod_friction import RECORDING_THRESHOLD, calibrate_from_recording, recording_errors
+
+    threshold = RECORDING_THRESHOLD if args.sliding_threshold is None else args.sliding_threshold
+    if not (math.isfinite(threshold) and threshold > 0):
+        raise CommandError(f"--sliding-threshold: must be a finite number > 0, got {threshold}")
+    try:
+        fit = calibrate_from_recording(robot, samples.q, samples.tau, samples.wrench_truth, threshold=threshold,
+                                       q_sigma=args.q_sigma, fit_friction=args.fit_friction,
+                                       fit_compliance=args.fit_compliance, max_holds=ROD_MAX_HOLDS)
+    except RodCalibrationError as exc:
+        raise CommandError(f"{args.bag}: {exc}", 2) from None
+    print(f"{args.bag}: {samples.q.shape[0]} samples with joint values; {fit.holds} holds (still within "
+          f"{threshold:g} m), one mean sample each, in the rod fit; applied wrench: "
+          f"{'/wrench_truth' if use_truth else 'zero'}; sliding directions from the path-length history, "
+          f"{fit.passes} passes (directions turned between passes: {fit.changed_directions or 'none'})")
+    _report_rod(args, robot, fit.result, out, f"{fit.holds} holds")
     if validation is not None:
         if validation.q is None:
             raise CommandError(f"{args.validate}: /joint_forces carries no joint positions (q)", 1)
-        print(f"validation on {args.validate}: {validation.q.shape[0]} samples with /wrench_truth, rod from q, "
-              f"one cold estimate per sample")
-        for label, rob in (("nominal", robot), ("fitted", result.robot)):
-            s = summary(wrench_errors(rob, validation.tau, validation.wrench_truth, q=validation.q))
-            print(f"validation {label:8}: force error median {s['force_median'] * 1e3:.3g} mN, p90 "
-                  f"{s['force_p90'] * 1e3:.3g} mN, p99 {s['force_p99'] * 1e3:.3g} mN; moment error median "
-                  f"{s['moment_median'] * 1e3:.3g} mN m ({s['valid']:.1%} estimated)")
+        for label, rob in (("nominal", robot.replace(model="cosserat")), ("fitted", fit.result.robot)):
+            e = recording_errors(rob, validation.q, validation.tau, validation.wrench_truth, threshold=threshold)
+            if label == "nominal":
+                print(f"validation on {args.validate}: {e['index'].size} held loaded samples of "
+                      f"{validation.q.shape[0]}, rod from q, sliding directions from the path history, one cold "
+                      f"estimate per sample")
+            _print_validation(label, e)
     return 0

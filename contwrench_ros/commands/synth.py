@@ -72,6 +72,24 @@ def add_parser(subparsers) -> None:
     p.add_argument("--tool-offset", metavar="X,Y,Z", default=None,
                    help="point (end-disk frame) [m] the truth wrench is taken about "
                         "(default: the end disk)")
+    g = p.add_argument_group("realism", "what a real robot adds (contwrench_ros.sim.realism; each off by default, "
+                                        "seeded by --realism-seed; the load_cell_sim parameters realism.*)")
+    g.add_argument("--friction-coefficient", type=float, default=0.0, metavar="MU",
+                   help="capstan friction of the spacer disks (needs --model cosserat)")
+    g.add_argument("--actuation-compliance", type=float, default=0.0, metavar="M_PER_N",
+                   help="stretch of each actuation line: q = path length change + this x tau")
+    g.add_argument("--modulus-factors", default=None, metavar="F1,...",
+                   help="each segment's backbone moduli times this (one value, or one per segment)")
+    g.add_argument("--load-cell-bias-std", type=float, default=0.0, metavar="N",
+                   help="std of each load cell's constant bias [N]")
+    g.add_argument("--load-cell-gain-std", type=float, default=0.0, metavar="REL",
+                   help="std of each load cell's relative gain error (tau_measured = tau / gain + bias)")
+    g.add_argument("--load-cell-noise", type=float, default=0.0, metavar="N",
+                   help="load-cell noise [N] after gain and bias (beside --noise-std)")
+    g.add_argument("--tracker-noise", type=float, default=0.0, metavar="RAD",
+                   help="rotation noise of each end disk's frame [rad per axis]")
+    g.add_argument("--encoder-noise", type=float, default=0.0, metavar="M", help="noise on each q [m]")
+    g.add_argument("--realism-seed", type=int, default=0, help="seed of the realism draws (default 0)")
     p.add_argument("--start-time", type=float, default=DEFAULT_START_TIME,
                    help=f"stamp of the first sample [s] (default {DEFAULT_START_TIME:.0f})")
     p.add_argument("--frame-id", default=DEFAULT_FRAME_ID,
@@ -105,7 +123,8 @@ def _check_finite(value: float, what: str, minimum: float = 0.0, strict: bool = 
 def run(args: argparse.Namespace) -> int:
     """Build the scenario and write the bag; prints one summary line."""
     from contwrench_ros.io.bags import BagError, write_bag
-    from contwrench_ros.sim.scenarios import LoadCellModel, ScenarioError, build_scenario
+    from contwrench_ros.sim.realism import realistic_scenario
+    from contwrench_ros.sim.scenarios import LoadCellModel, ScenarioError
 
     robot = load_robot_argument(args)
     _check_finite(args.rate, "--rate", strict=True)
@@ -121,11 +140,12 @@ def run(args: argparse.Namespace) -> int:
     tool = None if args.tool_offset is None else parse_vector(args.tool_offset, 3, "--tool-offset")
     bias = None if args.bias is None else tuple(parse_vector(args.bias, robot.n_joints, "--bias"))
     out = Path(args.out if args.out is not None else args.scenario)
+    realism = _realism(args)
     try:
         model = LoadCellModel(noise_std=args.noise_std, resolution=args.resolution,
                               friction=args.friction, bias=bias)
         extra = {} if args.solve_rate is None else {"solve_rate": args.solve_rate}
-        samples = build_scenario(args.scenario, robot, rate=args.rate, duration=args.duration,
+        samples = realistic_scenario(args.scenario, robot, realism, rate=args.rate, duration=args.duration,
                                  load_cell=model, seed=args.seed, preload=args.preload,
                                  tool_offset=tool, progress=ProgressBar(f"synth {args.scenario} ({robot.model})"),
                                  **extra)
@@ -139,8 +159,25 @@ def run(args: argparse.Namespace) -> int:
     print(f"contwrench synth: wrote {out} ({args.storage}): scenario {args.scenario}, "
           f"{len(samples)} samples x 3 topics at {args.rate:g} Hz, {len(samples) / args.rate:g} s, "
           f"seed {args.seed}, robot {robot.name}"
-          + ("" if robot.model == "constant_curvature" else f", model {robot.model}"))
+          + ("" if robot.model == "constant_curvature" else f", model {robot.model}")
+          + (f", realism {realism}" if realism.active else ""))
     return 0
+
+
+def _realism(args: argparse.Namespace):
+    """The realism block of the ``--friction-coefficient`` ... ``--realism-seed`` options."""
+    from contwrench_ros.sim.realism import Realism
+
+    factors = (1.0,) if args.modulus_factors is None else tuple(
+        parse_vector(args.modulus_factors, None, "--modulus-factors"))
+    try:
+        return Realism(args.friction_coefficient, args.actuation_compliance, factors, args.load_cell_bias_std,
+                       args.load_cell_gain_std, args.load_cell_noise, args.tracker_noise, args.encoder_noise,
+                       args.realism_seed)
+    except ValueError as exc:
+        name, _, rest = str(exc).partition(":")
+        flag = "--realism-seed" if name == "realism.seed" else "--" + name.removeprefix("realism.").replace("_", "-")
+        raise CommandError(flag + ":" + rest) from None
 
 
 

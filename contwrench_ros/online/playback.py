@@ -47,7 +47,7 @@ class SyntheticScenario:
     def __init__(self, p: Mapping[str, Any], progress: Callable[[int, int], None] | None = None) -> None:
         from contwrench_ros.core.robot import RobotDescriptionError, load_preset, load_robot
         from contwrench_ros.models import get_model
-        from contwrench_ros.sim.scenarios import LoadCellModel, ScenarioError, build_scenario
+        from contwrench_ros.sim.scenarios import LoadCellModel, ScenarioError
 
         try:
             robot = load_preset() if p["robot_file"] == "" else load_robot(p["robot_file"])
@@ -58,9 +58,16 @@ class SyntheticScenario:
         tool = list(p["tool_offset"])
         if len(tool) != 3 or not all(math.isfinite(v) for v in tool):
             raise ParameterError(f"tool_offset: expected 3 finite numbers [m], got {tool}")
+        from contwrench_ros.online.simulator_parameters import realism_from_parameters
+        from contwrench_ros.sim.realism import realistic_scenario
+
         try:
-            samples = build_scenario(
-                p["scenario"], robot, rate=p["rate"], duration=p["duration"] or None,
+            realism = realism_from_parameters(p)
+        except ValueError as exc:
+            raise ParameterError(str(exc)) from None
+        try:
+            samples = realistic_scenario(
+                p["scenario"], robot, realism, rate=p["rate"], duration=p["duration"] or None,
                 load_cell=LoadCellModel(noise_std=p["noise_std"], resolution=p["resolution"],
                                         friction=p["friction"]),
                 seed=p["seed"], preload=p["preload"], tool_offset=tool, solve_rate=p["solve_rate"],
@@ -77,7 +84,8 @@ class SyntheticScenario:
         self.next_index = 0  # counts over loops
         self.description = (f"scenario {p['scenario']}: {self.count} samples at {self.rate:g} Hz "
                             f"({self.count / self.rate:g} s), robot {robot.name} ({robot.model} model makes the "
-                            f"data), noise_std {p['noise_std']:g} N, seed {p['seed']}")
+                            f"data), noise_std {p['noise_std']:g} N, seed {p['seed']}"
+                            + (f", realism {realism}" if realism.active else ""))
 
     def offset_ns(self, k: int) -> int:
         """Schedule time of sample k from the start [ns] (k counts over loops)."""

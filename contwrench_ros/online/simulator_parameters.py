@@ -73,7 +73,36 @@ SCHEMA = Schema(
                   "there)", (0.0, 1.0)),
         Parameter("tick_rate", "double", 1000.0,
                   "timer rate [Hz]; each tick publishes every sample that is due", (10.0, 5000.0)),
+        # the realism block (issue 28; contwrench_ros.sim.realism): every effect off by default, seeded
+        Parameter("realism.friction_coefficient", "double", 0.0,
+                  "capstan friction mu of the spacer disks (model cosserat only; each backbone's sliding "
+                  "direction follows its target path length); 0 = none", (0.0, 1.0)),
+        Parameter("realism.actuation_compliance", "double", 0.0,
+                  "stretch of each actuation line [m/N]: published q = path length change + this x tau", (0.0, 0.01)),
+        Parameter("realism.modulus_factors", "double_array", [1.0],
+                  "each segment's backbone moduli times this (one value for all, or one per segment)", (0.1, 10.0)),
+        Parameter("realism.load_cell_bias_std", "double", 0.0,
+                  "std of each load cell's constant bias [N] (drawn once from realism.seed)", (0.0, 100.0)),
+        Parameter("realism.load_cell_gain_std", "double", 0.0,
+                  "std of each load cell's relative gain error: tau_measured = tau / gain + bias", (0.0, 0.5)),
+        Parameter("realism.load_cell_noise", "double", 0.0,
+                  "Gaussian load-cell noise [N] per sample, after gain and bias (beside noise_std)", (0.0, 100.0)),
+        Parameter("realism.tracker_noise", "double", 0.0,
+                  "tracker rotation noise [rad per axis] of each end disk's frame; configuration read off "
+                  "the noisy frames", (0.0, 1.0)),
+        Parameter("realism.encoder_noise", "double", 0.0, "Gaussian noise [m] on each published q", (0.0, 0.1)),
+        Parameter("realism.seed", "integer", 0, "seed of the realism block's draws (the same numbers as "
+                  "`contwrench synth --realism-seed`)", (0, 2**31 - 1)),
         *marker_parameters(False, "robot_markers_truth",
                            ", the simulated shape and applied wrench in green (synthetic mode only)"),
     ),
 )
+
+
+def realism_from_parameters(p) -> "Realism":
+    """The :class:`contwrench_ros.sim.realism.Realism` of a parameter mapping (``realism.*`` keys)."""
+    from contwrench_ros.sim.realism import REALISM_FIELDS, Realism
+
+    values = {name: p[f"realism.{name}"] for name in REALISM_FIELDS}
+    values["modulus_factors"] = tuple(values["modulus_factors"])
+    return Realism(**values)

@@ -47,6 +47,7 @@ from contwrench_ros.core.robot import Robot, RodSection
 from contwrench_ros.models.cosserat import MODEL, section_table
 from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS
 from contwrench_ros.models.cosserat.outputs import psi_from_rotations, relative_rotations
+from contwrench_ros.sim.realism import scale_moduli
 from contwrench_ros.sim.simulation import ScenarioSamples
 
 __all__ = ["RodLabEffects", "RodLoadCells", "RodPoses", "rod_lab_truth", "rod_lab_poses", "measure_poses",
@@ -125,17 +126,9 @@ def rod_lab_truth(nominal: Robot, effects: RodLabEffects = RodLabEffects(), seed
     rng = np.random.default_rng(seed)
     n = nominal.n_segments
     factor = 1.0 + effects.modulus_spread * rng.uniform(-1.0, 1.0, n)
-    segments = []
-    for t, seg in enumerate(nominal.segments):
-        scaled = {}
-        for key in ("primary", "secondary"):
-            bb = getattr(seg, key)
-            scaled[key] = dataclasses.replace(
-                bb, bending_stiffness=bb.bending_stiffness * factor[t],
-                youngs_modulus=None if bb.youngs_modulus is None else bb.youngs_modulus * factor[t])
-        segments.append(dataclasses.replace(seg, rod=None, **scaled))
+    derived = nominal.replace(segments=tuple(dataclasses.replace(seg, rod=None) for seg in nominal.segments))
     nu = nominal.poisson_ratio if effects.poisson_ratio is None else effects.poisson_ratio
-    scaled_robot = nominal.replace(segments=tuple(segments), poisson_ratio=nu)
+    scaled_robot = scale_moduli(derived, factor).replace(poisson_ratio=nu)
     table = section_table(scaled_robot)
     with_rod = tuple(dataclasses.replace(seg, rod=RodSection(*map(float, row)))
                      for seg, row in zip(nominal.segments, table))
@@ -204,7 +197,7 @@ def held_forces(truth: Robot, tau0: np.ndarray, q0: np.ndarray, wrench: np.ndarr
     return tau, ok & done
 
 
-def _small_rotations(rng: np.random.Generator, shape: tuple, std: float) -> np.ndarray:
+def small_rotations(rng: np.random.Generator, shape: tuple, std: float) -> np.ndarray:
     """Rotation matrices exp([w]x) with w ~ N(0, std^2) per axis, (*shape, 3, 3) (Rodrigues)."""
     w = rng.normal(0.0, std, shape + (3,))
     a = np.linalg.norm(w, axis=-1, keepdims=True)
@@ -285,7 +278,7 @@ def measure_poses(held: RodPoses, cells: RodLoadCells, *, samples_per_pose: int 
     N = rep.size
     seen = held.disks[rep]
     if effects.tracker_std > 0.0:
-        seen = seen @ _small_rotations(rng, (N, n), effects.tracker_std)
+        seen = seen @ small_rotations(rng, (N, n), effects.tracker_std)
     psi = psi_from_rotations(relative_rotations(seen))
     q = held.q[rep] + (rng.normal(0.0, effects.encoder_std, (N, 3 * n)) if effects.encoder_std else 0.0)
     tau_true = held.tau[rep]

@@ -19,12 +19,17 @@ The trajectory (``rate`` Hz, every sample solved by the rod at the truth's
   above, so every target is held once in each sliding direction;
 * a move of ``move_time`` s between waypoints: the joint forces follow a
   smooth step (3 s^2 - 2 s^3), unloaded, the sliding directions those of the
-  move's change of path length;
+  move's change of path length (found by a few passes, since with friction
+  the path lengths depend on them; a direction that still turns after
+  ``MAX_SLIDING_PASSES`` is stuck inside the hysteresis band and gets 0, no
+  friction on that backbone for that waypoint);
 * a hold of ``hold_time`` s at each waypoint: unloaded at tau_k, or (with
   ``loaded``) the actuators hold the measured joint values
   q = q_path + c tau (the truth's actuation compliance c) while a load is on
   the end disk (a force of ``force_range`` N in a random direction and a
-  moment up to ``moment_max``), so tau changes and the directions stay.
+  moment up to ``moment_max``), so tau changes and the directions stay (a
+  hold whose loaded rod does not converge, about 1 in 20 with friction, is
+  recorded unloaded: judge on the samples with a nonzero wrench).
 
 Each sample is then measured as :func:`contwrench_ros.sim.rod_lab.measure_poses`
 measures a pose (fresh noise per sample).  The data are the rod's (with
@@ -42,8 +47,9 @@ from contwrench_ros.sim.rod_lab import (LAB_EFFECTS, RodLabEffects, RodLoadCells
                                         absolute_disk_rotations, held_forces, lab_forward, measure_poses,
                                         pose_forces)
 from contwrench_ros.sim.simulation import ScenarioSamples
+from contwrench_ros.sim.sliding_history import sliding_from_history
 
-__all__ = ["RodTrajectory", "rod_lab_trajectory", "sliding_from_history", "SLIDING_THRESHOLD"]
+__all__ = ["RodTrajectory", "rod_lab_trajectory", "SLIDING_THRESHOLD"]
 
 SLIDING_THRESHOLD = 1e-5   # m: a change of path length below this does not turn a backbone's sliding
 MAX_SLIDING_PASSES = 4
@@ -63,24 +69,6 @@ class RodTrajectory:
         return len(self.samples)
 
 
-def sliding_from_history(q_path: np.ndarray, threshold: float = SLIDING_THRESHOLD,
-                     initial: np.ndarray | None = None) -> np.ndarray:
-    """Sliding directions (W, 3n) after each of W waypoints' path lengths q_path (W, 3n), the moves in turn:
-    -sign of the change from the previous waypoint where it exceeds ``threshold``, else the previous
-    direction (``initial`` before the first waypoint: zeros, no friction yet)."""
-    q_path = np.asarray(q_path, float)
-    last = np.zeros(q_path.shape[1]) if initial is None else np.asarray(initial, float)
-    S = np.empty(q_path.shape)
-    S[0], reference = last, q_path[0]
-    for j in range(1, q_path.shape[0]):
-        d = q_path[j] - reference
-        moved = np.abs(d) > threshold
-        last = np.where(moved, -np.sign(d), last)
-        reference = np.where(moved, q_path[j], reference)
-        S[j] = last
-    return S
-
-
 def _waypoints(targets: np.ndarray, back_and_forth: bool, overshoot: float) -> np.ndarray:
     if not back_and_forth:
         return targets
@@ -89,7 +77,7 @@ def _waypoints(targets: np.ndarray, back_and_forth: bool, overshoot: float) -> n
 
 def rod_lab_trajectory(truth: Robot, cells: RodLoadCells, *, effects: RodLabEffects = LAB_EFFECTS,
                        poses: int = 10, loaded: bool = False, back_and_forth: bool = True,
-                       overshoot: float = 0.25, move_time: float = 0.1, hold_time: float = 0.3,
+                       overshoot: float = 0.5, move_time: float = 0.1, hold_time: float = 0.3,
                        rate: float = 100.0, threshold: float = SLIDING_THRESHOLD, seed: int = 0,
                        force_range: tuple[float, float] = (0.05, 0.45), moment_max: float = 3e-3,
                        bending_max: float = math.radians(60.0), preload_max: float = 1.0) -> RodTrajectory:
@@ -107,14 +95,19 @@ def rod_lab_trajectory(truth: Robot, cells: RodLoadCells, *, effects: RodLabEffe
     ends = np.concatenate([start, tau_w])
     # the sliding directions follow the path lengths, which (with friction) depend on them: a few passes
     S = np.zeros((P + 1, m))
-    for _ in range(MAX_SLIDING_PASSES):
+    unsettled = np.zeros(S.shape, bool)
+    for k in range(MAX_SLIDING_PASSES + 1):
         sol = lab_forward(truth, ends, steps=steps, sliding=S)
         if not sol.converged.all():
             raise ValueError(f"rod_lab_trajectory: the rod does not converge at waypoint "
                              f"{int(np.flatnonzero(~sol.converged)[0])}")
-        new = sliding_from_history(sol.q, threshold)
-        if np.array_equal(new, S):
+        new = np.where(unsettled, 0.0, sliding_from_history(sol.q, threshold))
+        if np.array_equal(new, S) or k == MAX_SLIDING_PASSES:
             break
+        if k == MAX_SLIDING_PASSES - 1:
+            # a direction that still turns is stuck inside the band: no sliding, no friction on it
+            unsettled |= new != S
+            new[unsettled] = 0.0
         S = new
     M, H = max(1, round(move_time * rate)), max(1, round(hold_time * rate))
     s = np.arange(1, M + 1) / M
@@ -131,9 +124,7 @@ def rod_lab_trajectory(truth: Robot, cells: RodLoadCells, *, effects: RodLabEffe
         W[:, 3:] = mo / np.linalg.norm(mo, axis=1, keepdims=True) * rng.uniform(0.0, moment_max, (P, 1))
         c = np.asarray(truth.actuation_compliance, float)
         hold_tau, ok = held_forces(truth, tau_w, sol.q[1:] + c * tau_w, W, steps, hold_S)
-        if not ok.all():
-            raise ValueError(f"rod_lab_trajectory: the held joints do not converge at waypoint "
-                             f"{int(np.flatnonzero(~ok)[0])}")
+        W[~ok], hold_tau[~ok] = 0.0, tau_w[~ok]     # a hold whose loaded rod does not converge stays unloaded
     hold = lab_forward(truth, hold_tau, W, steps=steps, sliding=hold_S)
     if not (move.converged.all() and hold.converged.all()):
         raise ValueError("rod_lab_trajectory: the rod does not converge along a move or in a hold")

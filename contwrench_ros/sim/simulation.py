@@ -252,9 +252,19 @@ def plant_samples(targets: ScenarioSamples, robot: Robot, *, load_cell: LoadCell
     W[:, 3:] += np.cross(arm, W[:, :3])  # the plant takes its wrench about the end disk
     dt = float(np.median(np.diff(targets.time))) if n_rows > 1 else 1.0
     every = max(1, int(round(1.0 / (solve_rate * dt))))
-    knots = solve_knots(n_rows, np.hstack([tau_true, W]), every)
+    # capstan friction (the robot's friction_coefficient): each backbone's sliding direction follows the
+    # history of its target path length (sim.sliding_history); a turn is an edge of the pieces
+    S = np.zeros_like(tau_true)
+    extra = {}
+    if robot.friction_coefficient > 0.0:
+        from contwrench_ros.models.constant_curvature.kinematics import joint_values
+        from contwrench_ros.sim.realism import SLIDING_THRESHOLD
+        from contwrench_ros.sim.sliding_history import sliding_from_history
+
+        S = sliding_from_history(joint_values(robot, psi_t), SLIDING_THRESHOLD)
+    knots = solve_knots(n_rows, np.hstack([tau_true, W, S]), every)
     # identical inputs are solved once
-    inputs = np.hstack([tau_true[knots], W[knots]])
+    inputs = np.hstack([tau_true[knots], W[knots], S[knots]])
     same = np.r_[False, (inputs[1:] == inputs[:-1]).all(axis=1)]
     unique = np.flatnonzero(~same)
     owner = np.cumsum(~same) - 1
@@ -266,7 +276,9 @@ def plant_samples(targets: ScenarioSamples, robot: Robot, *, load_cell: LoadCell
         rows = knots[unique[start:start + SOLVE_BLOCK]]
         warm = previous is not None and (b == 1 or pace.get(True, 0.0) <= pace.get(False, np.inf))
         began = time.perf_counter()
-        sol = plant.forward(robot, tau_true[rows], W[rows], warm_start=previous if warm else None)
+        if robot.friction_coefficient > 0.0:
+            extra["sliding"] = S[rows]
+        sol = plant.forward(robot, tau_true[rows], W[rows], warm_start=previous if warm else None, **extra)
         if b < 2:  # the first block runs cold, the second warm: the rest the faster way
             pace[warm] = (time.perf_counter() - began) / rows.size
         if not sol.converged.all():

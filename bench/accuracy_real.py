@@ -1,0 +1,153 @@
+"""Accuracy on lab-like trajectories with friction and actuation compliance (issue 28).
+
+Data (``contwrench_ros.sim.rod_trajectory``, the truth is the Cosserat rod of
+``models.cosserat`` at 128 RK4 steps per segment, the estimators use 64):
+the Table II robot (kappa = 1, theta_c = 0) with every effect of
+``sim.rod_lab.LAB_EFFECTS``: secret per-segment modulus factors (+-6 %),
+the truth's Poisson ratio 0.33, load cells with bias (30 mN std), gain
+(1 % std) and 3 mN noise, a tracker with 0.3 deg on each end disk, encoders
+with 5 um, capstan friction mu = 0.08 in the spacer disks (sliding
+directions from each backbone's history) and actuation compliance
+4e-5 m/N +- 20 % per line.  Trajectories at 100 Hz: moves of 0.1 s between
+poses, holds of ``--hold`` s.  Calibration: an unloaded recording with
+back-and-forth moves (each target held from both sides) through
+``--poses`` targets; ``research.rod_friction.calibrate_from_recording`` fits
+the rod's bending scales, load-cell offsets and gains, mu and the compliance
+per line, the sliding directions from the path history (q - k tau, the sign
+of the last change above 30 um).  Judged: a loaded recording through
+``--loaded`` other poses (0.05-0.45 N in a random direction, <= 3 mN m, the
+actuators holding the measured joint values), every held loaded sample,
+one cold estimate each, the sliding directions from the same path history.
+
+Rows: the constant-curvature estimate (the nested-stiffness description,
+from q and from the tracker's psi); the rod nominal; the rod calibrated
+without friction and compliance (issue 27's fit); calibrated with them
+(friction compensated, and the same with sliding 0); the exact model (true
+sections, cells, mu, compliance) with the true and the estimated
+directions; then the calibrated rod with each effect switched off in turn
+(smaller recordings: ``--effect-poses``).
+
+    python -P bench/accuracy_real.py [--poses 20 --loaded 20 --effect-poses 12 --seed 1]
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+import numpy as np
+
+from contwrench_ros.core.robot import load_preset
+from contwrench_ros.estimation.estimator import estimate_from_joint_values, estimate_wrench
+from contwrench_ros.research.rod_calibration import RodCalibrationError, summaries, summary, wrench_errors
+from contwrench_ros.research.rod_friction import calibrate_from_recording, recording_errors, still_stretches
+from contwrench_ros.sim.rod_lab import EFFECT_NAMES, LAB_EFFECTS, rod_lab_truth
+from contwrench_ros.sim.rod_trajectory import rod_lab_trajectory
+
+
+def _cc_errors(robot, samples, index, from_q: bool) -> dict:
+    psi, tau, q, W = samples.psi[index], samples.tau[index], samples.q[index], samples.wrench[index]
+    if from_q:
+        est = estimate_from_joint_values(robot, q, tau, model="constant_curvature")
+    else:
+        est = estimate_wrench(robot, psi, tau, model="constant_curvature")
+    f = np.linalg.norm(est.wrench[:, :3] - W[:, :3], axis=1)
+    m = np.linalg.norm(est.wrench[:, 3:] - W[:, 3:], axis=1)
+    return {"force": np.where(est.valid, f, np.nan), "moment": np.where(est.valid, m, np.nan), "valid": est.valid}
+
+
+def _recordings(nominal, effects, seed, poses, loaded, hold):
+    truth, cells, _ = rod_lab_truth(nominal, effects, seed)
+    cal = rod_lab_trajectory(truth, cells, effects=effects, poses=poses, hold_time=hold, seed=seed + 1)
+    test = rod_lab_trajectory(truth, cells, effects=effects, poses=loaded, loaded=True, back_and_forth=False,
+                              hold_time=hold, seed=seed + 2)
+    return truth, cells, cal, test
+
+
+def _calibrated(nominal, cal, friction: bool, effects):
+    s = cal.samples
+    fit = calibrate_from_recording(nominal, s.q, s.tau, fit_friction=friction, fit_compliance=friction,
+                                   q_sigma=max(effects.encoder_std, 1e-7))
+    return fit
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--poses", type=int, default=20, help="targets of the unloaded calibration recording")
+    p.add_argument("--loaded", type=int, default=20, help="poses of the loaded recording that is judged")
+    p.add_argument("--effect-poses", type=int, default=12, help="targets / poses of the each-effect-off rows")
+    p.add_argument("--hold", type=float, default=0.1, help="hold length [s] (100 Hz samples)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--skip-effects", action="store_true", help="only the main table")
+    args = p.parse_args()
+    t0 = time.perf_counter()
+    nominal = load_preset()
+    nominal = nominal.replace(segments=tuple(dataclasses.replace(s, kappa=1.0, theta_c=0.0)
+                                             for s in nominal.segments))
+    effects = LAB_EFFECTS
+    truth, cells, cal, test = _recordings(nominal, effects, args.seed, args.poses, args.loaded, args.hold)
+    s = test.samples
+    runs = still_stretches(nominal, s.q, s.tau)
+    print(f"data: rod (models.cosserat, 128 RK4 steps) with {', '.join(EFFECT_NAMES)} (mu 0.08, compliance "
+          f"4e-5 m/N +- 20 %); calibration: {len(cal)} unloaded samples, {args.poses} targets back and forth; "
+          f"judged: {int((test.holding & (np.abs(s.wrench).max(1) > 0)).sum())} held loaded samples of "
+          f"{args.loaded} poses  [{time.perf_counter() - t0:.0f} s]")
+    names, rows = [], []
+
+    def add(name, errors):
+        names.append(name)
+        rows.append(summary(errors))
+        print(f"  {name}: {1e3 * rows[-1]['force_median']:.1f} mN  [{time.perf_counter() - t0:.0f} s]", flush=True)
+
+    loaded = np.flatnonzero(test.holding & (np.abs(s.wrench).max(1) > 0))
+    nested = nominal.replace(nested_backbone_energy=True)
+    add("CC (nested stiffness), from q", _cc_errors(nested, s, loaded, True))
+    add("CC (nested stiffness), from tracker psi", _cc_errors(nested, s, loaded, False))
+    rod = nominal.replace(model="cosserat")
+    add("rod nominal, from q", wrench_errors(rod, s.tau[loaded], s.wrench[loaded], q=s.q[loaded]))
+    try:
+        plain = _calibrated(nominal, cal, False, effects)
+        add("rod calibrated without mu, compliance", recording_errors(plain.result.robot, s.q, s.tau, s.wrench))
+    except RodCalibrationError as exc:
+        print(f"rod calibration (no friction) stopped: {exc}")
+    fit = None
+    try:
+        fit = _calibrated(nominal, cal, True, effects)
+        r = fit.result
+        n = nominal.n_segments
+        print(f"calibrated: mu {r.values[8 * n]:.4f} +- {r.uncertainty[8 * n]:.4f} (truth "
+              f"{truth.friction_coefficient}); compliance [um/N] {np.round(1e6 * r.values[8 * n + 1:], 1).tolist()} "
+              f"(truth {np.round(1e6 * truth.actuation_compliance, 1).tolist()}); {fit.holds} holds, "
+              f"{fit.passes} passes; q residual {1e6 * r.rms_after:.2f} um")
+        add("rod calibrated with mu, compliance (sliding from q)",
+            recording_errors(r.robot, s.q, s.tau, s.wrench))
+        add("  the same, sliding 0 (friction ignored)",
+            recording_errors(r.robot, s.q, s.tau, s.wrench, use_sliding=False))
+    except RodCalibrationError as exc:
+        print(f"rod calibration stopped: {exc}")
+    exact = truth.replace(load_cell_offsets=cells.bias, load_cell_gains=cells.gain)
+    add("exact model (truth's sections, cells, mu, c), true sliding",
+        wrench_errors(exact, s.tau[loaded], s.wrench[loaded], q=s.q[loaded], sliding=test.sliding[loaded]))
+    add("exact model, sliding from q", recording_errors(exact, s.q, s.tau, s.wrench))
+    print(summaries(names, rows))
+    if args.skip_effects:
+        return 0
+    names, rows = [], []
+    for effect in EFFECT_NAMES:
+        off = effects.without(effect)
+        _, _, cal_e, test_e = _recordings(nominal, off, args.seed, args.effect_poses, args.effect_poses, args.hold)
+        try:
+            fit_e = _calibrated(nominal, cal_e, True, off)
+            se = test_e.samples
+            add(f"without {effect}: rod calibrated, sliding from q",
+                recording_errors(fit_e.result.robot, se.q, se.tau, se.wrench))
+        except RodCalibrationError as exc:
+            print(f"without {effect}: calibration stopped: {exc}")
+    print(f"each effect off in turn ({args.effect_poses} targets / poses):")
+    print(summaries(names, rows))
+    print(f"[{time.perf_counter() - t0:.0f} s]")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
