@@ -79,12 +79,17 @@ def main() -> int:
     p.add_argument("--hold", type=float, default=0.1, help="hold length [s] (100 Hz samples)")
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--skip-effects", action="store_true", help="only the main table")
+    p.add_argument("--only-effects", action="store_true", help="only the each-effect-off rows")
+    p.add_argument("--effects", default=",".join(EFFECT_NAMES),
+                   help="comma-separated effects of the each-effect-off rows (default: all)")
     args = p.parse_args()
     t0 = time.perf_counter()
     nominal = load_preset()
     nominal = nominal.replace(segments=tuple(dataclasses.replace(s, kappa=1.0, theta_c=0.0)
                                              for s in nominal.segments))
     effects = LAB_EFFECTS
+    if args.only_effects:
+        return _each_effect_off(args, nominal, effects, t0)
     truth, cells, cal, test = _recordings(nominal, effects, args.seed, args.poses, args.loaded, args.hold)
     s = test.samples
     runs = still_stretches(nominal, s.q, s.tau)
@@ -132,8 +137,18 @@ def main() -> int:
     print(summaries(names, rows))
     if args.skip_effects:
         return 0
+    return _each_effect_off(args, nominal, effects, t0)
+
+
+def _each_effect_off(args, nominal, effects, t0) -> int:
     names, rows = [], []
-    for effect in EFFECT_NAMES:
+
+    def add(name, errors):
+        names.append(name)
+        rows.append(summary(errors))
+        print(f"  {name}: {1e3 * rows[-1]['force_median']:.1f} mN  [{time.perf_counter() - t0:.0f} s]", flush=True)
+
+    for effect in [e for e in args.effects.split(",") if e]:
         off = effects.without(effect)
         _, _, cal_e, test_e = _recordings(nominal, off, args.seed, args.effect_poses, args.effect_poses, args.hold)
         try:

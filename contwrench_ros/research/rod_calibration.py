@@ -128,10 +128,12 @@ def _q(robot: Robot, tau: np.ndarray, wrench: np.ndarray, warm, steps: int, slid
 
 def calibrate_rod(robot: Robot, q, tau, wrench=None, *, q_sigma: float = 5e-6, fit_torsion: bool = True,
                   steps: int | None = None, max_nfev: int = 30, sliding=None, fit_friction: bool = False,
-                  fit_compliance: bool = False) -> RodCalibrationResult:
+                  fit_compliance: bool = False, loss: str = "linear") -> RodCalibrationResult:
     """Fit bending/torsion scales, load-cell offsets and gains to samples q, tau (N, 3n), wrench (N, 6) or None;
     with ``fit_friction`` mu (needs ``sliding`` (N, 3n) in {-1, 0, +1}, each sample's sliding directions),
-    with ``fit_compliance`` the actuation compliance per line.
+    with ``fit_compliance`` the actuation compliance per line.  ``loss``: that of
+    ``scipy.optimize.least_squares`` (``"soft_l1"`` bounds the pull of samples whose sliding directions are
+    wrong; the 1-sigma are then those of the linearized fit at the solution).
 
     ``robot``: the nominal description (its sections, derived or ``rod:``,
     are what the scales multiply; its offsets, gains, mu and compliance are the start).
@@ -220,9 +222,9 @@ def calibrate_rod(robot: Robot, q, tau, wrench=None, *, q_sigma: float = 5e-6, f
 
         sol = least_squares(residual, x0[free], jac=jacobian, bounds=(lower[free], upper[free]), method="trf",
                             x_scale=np.select([free < 5 * n, free <= 8 * n], [0.02, 0.01], 1e-5),
-                            max_nfev=max_nfev)
+                            max_nfev=max_nfev, loss=loss, f_scale=3.0)
         dof = max(sol.fun.size - free.size, 1)
-        s2 = 2.0 * sol.cost / dof
+        s2 = float(np.sum(sol.fun ** 2)) / dof
         JtJ = sol.jac.T @ sol.jac
         # a direction the data do not see gets a huge variance (not the pseudo-inverse's 0)
         cov = np.linalg.inv(JtJ + 1e-12 * np.trace(JtJ) * np.eye(free.size)) * max(s2, 1.0)

@@ -84,7 +84,8 @@ def _means(q, tau, wrench, sliding, runs):
 def calibrate_from_recording(robot: Robot, q, tau, wrench=None, *, threshold: float = RECORDING_THRESHOLD,
                              min_still: int = MIN_STILL, q_sigma: float = 5e-6, fit_friction: bool = True,
                              fit_compliance: bool = True, fit_torsion: bool = False, passes: int = 3,
-                             max_holds: int | None = None, steps: int | None = None) -> FrictionCalibration:
+                             max_holds: int | None = None, steps: int | None = None,
+                             loss: str = "linear") -> FrictionCalibration:
     """Fit the rod (sections, load cells) with mu and the actuation compliance to a time-ordered recording
     q, tau (N, 3n) (wrench (N, 6) or None: unloaded), alternating with its sliding directions (the module
     docstring).  ``max_holds``: at most this many holds, evenly spaced.  RodCalibrationError as
@@ -107,7 +108,7 @@ def calibrate_from_recording(robot: Robot, q, tau, wrench=None, *, threshold: fl
                 break
         result = calibrate_rod(current, qm, tm, wm, q_sigma=q_sigma / np.sqrt(min(len(r) for r in runs)),
                                fit_torsion=fit_torsion, steps=steps, sliding=S, fit_friction=fit_friction,
-                               fit_compliance=fit_compliance)
+                               fit_compliance=fit_compliance, loss=loss)
         # the next pass starts from this description but refits its sections from the nominal ones
         current = robot.replace(model="cosserat", load_cell_offsets=result.robot.load_cell_offsets,
                                 load_cell_gains=result.robot.load_cell_gains,

@@ -241,6 +241,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     encoder noise, held joints): DIR/nominal.yaml (model cosserat), truth.yaml
     (rod sections, offsets = biases, gains), DIR/unloaded (``--poses`` poses
     of ``--samples-per-pose``) and DIR/loaded (``--loaded-poses``, held joints).
+
+    rod_trajectory (issue 28): the rod with friction (mu 0.08) and actuation
+    compliance besides (:data:`contwrench_ros.sim.rod_lab.LAB_EFFECTS`), as
+    100 Hz trajectories (:mod:`contwrench_ros.sim.rod_trajectory`):
+    DIR/unloaded moves back and forth through ``--poses`` targets,
+    DIR/loaded through ``--loaded-poses`` poses held under loads;
+    ``--hold-time`` s per hold.  truth.yaml carries mu and the compliance.
     """
     import argparse
     from pathlib import Path
@@ -249,7 +256,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from contwrench_ros.core.robot import load_preset, load_robot, save_robot
 
     p = argparse.ArgumentParser(prog="python -m contwrench_ros.sim.lab_recordings", description=main.__doc__)
-    p.add_argument("kind", choices=("calibration", "rod"))
+    p.add_argument("kind", choices=("calibration", "rod", "rod_trajectory"))
     p.add_argument("--out", required=True, help="directory to create")
     p.add_argument("--robot", default=None, help="robot description (default: the Table II preset)")
     p.add_argument("--seed", type=int, default=0)
@@ -257,11 +264,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--samples-per-pose", type=int, default=10, help="calibration: samples per pose (default 10)")
     p.add_argument("--loaded-poses", type=int, default=200, help="calibration: held-out loaded poses (default 200)")
     p.add_argument("--noise-std", type=float, default=0.003, help="load-cell noise [N] (default 0.003)")
+    p.add_argument("--hold-time", type=float, default=0.1, help="rod_trajectory: hold length [s] (default 0.1)")
     args = p.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     base = load_preset() if args.robot is None else load_robot(args.robot)
-    if args.kind == "rod":
+    if args.kind in ("rod", "rod_trajectory"):
         return _write_rod_set(base, out, args)
     if args.kind == "calibration":
         nominal = base.replace(segments=tuple(dataclasses.replace(s, kappa=1.0, theta_c=0.0) for s in base.segments),
@@ -288,21 +296,29 @@ def _write_rod_set(base: Robot, out, args) -> int:
     """``rod``: the rod's unloaded sweep and held-out loaded poses (see :func:`main`)."""
     from contwrench_ros.io.bags import write_bag
     from contwrench_ros.core.robot import save_robot
-    from contwrench_ros.sim.rod_lab import RodLabEffects, effects_used, rod_lab_recording, rod_lab_truth
+    from contwrench_ros.sim.rod_lab import LAB_EFFECTS, RodLabEffects, effects_used, rod_lab_recording, rod_lab_truth
+    from contwrench_ros.sim.rod_trajectory import rod_lab_trajectory
 
     nominal = base.replace(segments=tuple(dataclasses.replace(s, kappa=1.0, theta_c=0.0) for s in base.segments),
                            load_cell_offsets=np.zeros(base.n_joints), load_cell_gains=None, model="cosserat")
-    effects = dataclasses.replace(RodLabEffects(), load_cell_noise=args.noise_std)
+    moving = args.kind == "rod_trajectory"
+    effects = dataclasses.replace(LAB_EFFECTS if moving else RodLabEffects(), load_cell_noise=args.noise_std)
     truth, cells, factor = rod_lab_truth(nominal, effects, args.seed)
     save_robot(nominal, out / "nominal.yaml", header="Nominal robot of a rod lab recording (model cosserat).")
     save_robot(truth.replace(load_cell_offsets=cells.bias, load_cell_gains=cells.gain), out / "truth.yaml",
                header=f"Truth of the rod lab recording (seed {args.seed}): modulus factors "
                       f"{', '.join(f'{f:.4f}' for f in factor)}; effects {', '.join(effects_used(effects))}. "
                       f"Not used by the fit.")
-    cal = rod_lab_recording(truth, cells, poses=args.poses, samples_per_pose=args.samples_per_pose,
-                            effects=effects, seed=args.seed + 1)
-    val = rod_lab_recording(truth, cells, poses=args.loaded_poses, samples_per_pose=1, loaded=True,
-                            effects=effects, seed=args.seed + 100)
+    if moving:
+        cal = rod_lab_trajectory(truth, cells, effects=effects, poses=args.poses, hold_time=args.hold_time,
+                                 seed=args.seed + 1).samples
+        val = rod_lab_trajectory(truth, cells, effects=effects, poses=args.loaded_poses, loaded=True,
+                                 back_and_forth=False, hold_time=args.hold_time, seed=args.seed + 100).samples
+    else:
+        cal = rod_lab_recording(truth, cells, poses=args.poses, samples_per_pose=args.samples_per_pose,
+                                effects=effects, seed=args.seed + 1)
+        val = rod_lab_recording(truth, cells, poses=args.loaded_poses, samples_per_pose=1, loaded=True,
+                                effects=effects, seed=args.seed + 100)
     write_bag(str(out / "unloaded"), _series(cal, truth))
     write_bag(str(out / "loaded"), _series(val, truth))
     print(f"wrote {out}/nominal.yaml, truth.yaml, unloaded ({len(cal)} samples, {args.poses} poses), "

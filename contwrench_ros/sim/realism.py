@@ -13,7 +13,7 @@ Physics (the robot that makes the data, :meth:`Realism.plant`):
   (cosserat.md, "What real robots add"), the rod model only; each
   backbone's sliding direction follows the history of its target path
   length (:func:`contwrench_ros.sim.sliding_history.sliding_from_history`,
-  threshold :data:`SLIDING_THRESHOLD`);
+  threshold :data:`~contwrench_ros.sim.sliding_history.PLANT_SLIDING_THRESHOLD`);
 * ``actuation_compliance`` [m/N per line]: the encoders read
   ``q = q_path + c tau`` (tau what the backbone carries).
 
@@ -37,11 +37,11 @@ from typing import Sequence
 import numpy as np
 
 from contwrench_ros.core.robot import Robot, RodSection
+from contwrench_ros.sim.frames import absolute_disk_rotations, psi_rotations, small_rotations
 from contwrench_ros.sim.simulation import ScenarioSamples
 
-__all__ = ["Realism", "REALISM_FIELDS", "SLIDING_THRESHOLD", "scale_moduli", "psi_rotations"]
+__all__ = ["Realism", "REALISM_FIELDS", "scale_moduli", "realistic_scenario"]
 
-SLIDING_THRESHOLD = 1e-5   # m: the plant's sliding directions turn on a path change beyond this
 REALISM_FIELDS = ("friction_coefficient", "actuation_compliance", "modulus_factors", "load_cell_bias_std",
                   "load_cell_gain_std", "load_cell_noise", "tracker_noise", "encoder_noise", "seed")
 
@@ -61,23 +61,6 @@ def scale_moduli(robot: Robot, factor: Sequence[float]) -> Robot:
             scaled["rod"] = RodSection(*(float(v) * f for v in dataclasses.astuple(seg.rod)))
         segments.append(dataclasses.replace(seg, **scaled))
     return robot.replace(segments=tuple(segments))
-
-
-def psi_rotations(psi: np.ndarray) -> np.ndarray:
-    """Each segment's end-disk rotation relative to its base disk (N, n, 3, 3) of an arc psi (N, 2n):
-    R_t = Rz(-delta) Ry(phi) Rz(delta), phi = pi/2 - theta (cosserat.md, outputs)."""
-    psi = np.asarray(psi, float)
-    phi, delta = np.pi / 2 - psi[:, 0::2], psi[:, 1::2]
-
-    def rz(a):
-        c, s = np.cos(a), np.sin(a)
-        z, o = np.zeros_like(a), np.ones_like(a)
-        return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
-
-    c, s = np.cos(phi), np.sin(phi)
-    z, o = np.zeros_like(phi), np.ones_like(phi)
-    ry = np.stack([np.stack([c, z, s], -1), np.stack([z, o, z], -1), np.stack([-s, z, c], -1)], -2)
-    return rz(-delta) @ ry @ rz(delta)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -166,7 +149,6 @@ class Realism:
         psi = samples.psi
         if self.tracker_noise:
             from contwrench_ros.models.cosserat.outputs import psi_from_rotations, relative_rotations
-            from contwrench_ros.sim.rod_lab import absolute_disk_rotations, small_rotations
 
             seen = absolute_disk_rotations(psi_rotations(psi)) @ small_rotations(rng, (N, n), self.tracker_noise)
             psi = psi_from_rotations(relative_rotations(seen))

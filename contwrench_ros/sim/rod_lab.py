@@ -47,6 +47,7 @@ from contwrench_ros.core.robot import Robot, RodSection
 from contwrench_ros.models.cosserat import MODEL, section_table
 from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS
 from contwrench_ros.models.cosserat.outputs import psi_from_rotations, relative_rotations
+from contwrench_ros.sim.frames import absolute_disk_rotations, small_rotations
 from contwrench_ros.sim.realism import scale_moduli
 from contwrench_ros.sim.simulation import ScenarioSamples
 
@@ -197,18 +198,6 @@ def held_forces(truth: Robot, tau0: np.ndarray, q0: np.ndarray, wrench: np.ndarr
     return tau, ok & done
 
 
-def small_rotations(rng: np.random.Generator, shape: tuple, std: float) -> np.ndarray:
-    """Rotation matrices exp([w]x) with w ~ N(0, std^2) per axis, (*shape, 3, 3) (Rodrigues)."""
-    w = rng.normal(0.0, std, shape + (3,))
-    a = np.linalg.norm(w, axis=-1, keepdims=True)
-    k = w / np.where(a > 0, a, 1.0)
-    K = np.zeros(shape + (3, 3))
-    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -k[..., 2], k[..., 1], -k[..., 0]
-    K = K - np.swapaxes(K, -1, -2)
-    a = a[..., None]
-    return np.eye(3) + np.sin(a) * K + (1.0 - np.cos(a)) * K @ K
-
-
 @dataclasses.dataclass(frozen=True)
 class RodPoses:
     """Held poses of the rod, noise-free: joint forces, wrench, joint values and end-disk frames in {b1}."""
@@ -251,17 +240,6 @@ def rod_lab_poses(truth: Robot, *, poses: int = 200, loaded: bool = False, steps
     sol = lab_forward(truth, tau[keep], W[keep], steps=steps, sliding=None if S is None else S[keep])
     return RodPoses(tau[keep], W[keep], sol.q + truth.actuation_compliance * tau[keep],
                     absolute_disk_rotations(sol.disk_rotations), None if S is None else S[keep])
-
-
-def absolute_disk_rotations(relative: np.ndarray) -> np.ndarray:
-    """End-disk rotations in {b1} (P, n, 3, 3) from each segment's relative rotation (P, n, 3, 3)."""
-    P, n = relative.shape[:2]
-    absolute = np.empty((P, n, 3, 3))
-    R = np.broadcast_to(np.eye(3), (P, 3, 3))
-    for t in range(n):
-        R = R @ relative[:, t]
-        absolute[:, t] = R
-    return absolute
 
 
 def measure_poses(held: RodPoses, cells: RodLoadCells, *, samples_per_pose: int = 1,

@@ -27,7 +27,10 @@ The trajectory (``rate`` Hz, every sample solved by the rod at the truth's
   ``loaded``) the actuators hold the measured joint values
   q = q_path + c tau (the truth's actuation compliance c) while a load is on
   the end disk (a force of ``force_range`` N in a random direction and a
-  moment up to ``moment_max``), so tau changes and the directions stay (a
+  moment up to ``moment_max``), so tau changes; the paths move by -c dtau
+  as the lines stretch, and a path that moves more than ``threshold`` that
+  way slides that way (a direction that keeps turning is stuck: 0); the
+  directions then stay for the hold (a
   hold whose loaded rod does not converge, about 1 in 20 with friction, is
   recorded unloaded: judge on the samples with a nonzero wrench).
 
@@ -43,9 +46,9 @@ import math
 import numpy as np
 
 from contwrench_ros.core.robot import Robot
-from contwrench_ros.sim.rod_lab import (LAB_EFFECTS, RodLabEffects, RodLoadCells, RodPoses,
-                                        absolute_disk_rotations, held_forces, lab_forward, measure_poses,
-                                        pose_forces)
+from contwrench_ros.sim.frames import absolute_disk_rotations
+from contwrench_ros.sim.rod_lab import (LAB_EFFECTS, RodLabEffects, RodLoadCells, RodPoses, held_forces,
+                                        lab_forward, measure_poses, pose_forces)
 from contwrench_ros.sim.simulation import ScenarioSamples
 from contwrench_ros.sim.sliding_history import sliding_from_history
 
@@ -73,6 +76,28 @@ def _waypoints(targets: np.ndarray, back_and_forth: bool, overshoot: float) -> n
     if not back_and_forth:
         return targets
     return np.stack([targets, targets * (1.0 + overshoot), targets], axis=1).reshape(-1, targets.shape[1])
+
+
+def _loaded_holds(truth: Robot, tau_w, q_path_w, S_w, W, steps: int, threshold: float):
+    """Joint forces of the loaded holds with the actuators at the measured q of each waypoint, and the
+    sliding directions there: under the load the paths move by -c dtau (the lines stretch), and a path that
+    moves more than ``threshold`` slides that way; a direction that keeps turning is stuck (0)."""
+    c = np.asarray(truth.actuation_compliance, float)
+    target = q_path_w + c * tau_w
+    S, tau = S_w.copy(), tau_w
+    stuck = np.zeros(S.shape, bool)
+    for k in range(MAX_SLIDING_PASSES):
+        tau, ok = held_forces(truth, tau, target, W, steps, S)
+        d = (target - c * tau) - q_path_w              # the held path lengths' change under the load
+        new = np.where(stuck, 0.0, np.where(np.abs(d) > threshold, -np.sign(d), S_w))
+        turned = (new != S) & ok[:, None]
+        if not turned.any() or not c.any():
+            break
+        if k >= 1:
+            stuck |= turned
+            new[stuck] = 0.0
+        S = np.where(ok[:, None], new, S)
+    return tau, S, ok
 
 
 def rod_lab_trajectory(truth: Robot, cells: RodLoadCells, *, effects: RodLabEffects = LAB_EFFECTS,
@@ -122,9 +147,9 @@ def rod_lab_trajectory(truth: Robot, cells: RodLoadCells, *, effects: RodLabEffe
         W[:, :3] = d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(*force_range, (P, 1))
         mo = rng.normal(size=(P, 3))
         W[:, 3:] = mo / np.linalg.norm(mo, axis=1, keepdims=True) * rng.uniform(0.0, moment_max, (P, 1))
-        c = np.asarray(truth.actuation_compliance, float)
-        hold_tau, ok = held_forces(truth, tau_w, sol.q[1:] + c * tau_w, W, steps, hold_S)
+        hold_tau, hold_S, ok = _loaded_holds(truth, tau_w, sol.q[1:], S[1:], W, steps, threshold)
         W[~ok], hold_tau[~ok] = 0.0, tau_w[~ok]     # a hold whose loaded rod does not converge stays unloaded
+        hold_S[~ok] = S[1:][~ok]
     hold = lab_forward(truth, hold_tau, W, steps=steps, sliding=hold_S)
     if not (move.converged.all() and hold.converged.all()):
         raise ValueError("rod_lab_trajectory: the rod does not converge along a move or in a hold")

@@ -258,10 +258,9 @@ def plant_samples(targets: ScenarioSamples, robot: Robot, *, load_cell: LoadCell
     extra = {}
     if robot.friction_coefficient > 0.0:
         from contwrench_ros.models.constant_curvature.kinematics import joint_values
-        from contwrench_ros.sim.realism import SLIDING_THRESHOLD
-        from contwrench_ros.sim.sliding_history import sliding_from_history
+        from contwrench_ros.sim.sliding_history import PLANT_SLIDING_THRESHOLD, sliding_from_history
 
-        S = sliding_from_history(joint_values(robot, psi_t), SLIDING_THRESHOLD)
+        S = sliding_from_history(joint_values(robot, psi_t), PLANT_SLIDING_THRESHOLD)
     knots = solve_knots(n_rows, np.hstack([tau_true, W, S]), every)
     # identical inputs are solved once
     inputs = np.hstack([tau_true[knots], W[knots], S[knots]])

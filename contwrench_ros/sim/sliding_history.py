@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["sliding_from_history"]
+__all__ = ["sliding_from_history", "PLANT_SLIDING_THRESHOLD"]
+
+PLANT_SLIDING_THRESHOLD = 1e-5   # m: a simulated plant's directions turn on a path change beyond this
 
 
 def sliding_from_history(q_path, threshold: float, initial=None) -> np.ndarray:
