@@ -33,27 +33,42 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-from contwrench_ros.core.robot import load_preset
-from contwrench_ros.estimation.estimator import estimate_from_joint_values, estimate_wrench
+sys.path.insert(0, str(Path(__file__).resolve().parent))   # python -P: bench/accuracy_lab.py beside this one
+from accuracy_lab import _cc_errors as cc_errors  # noqa: E402
+
+from contwrench_ros.core.robot import load_preset  # noqa: E402
 from contwrench_ros.research.rod_calibration import RodCalibrationError, summaries, summary, wrench_errors
-from contwrench_ros.research.rod_friction import calibrate_from_recording, recording_errors, still_stretches
+from contwrench_ros.research.rod_friction import calibrate_from_recording, recording_errors
 from contwrench_ros.sim.rod_lab import EFFECT_NAMES, LAB_EFFECTS, rod_lab_truth
 from contwrench_ros.sim.rod_trajectory import rod_lab_trajectory
 
 
 def _cc_errors(robot, samples, index, from_q: bool) -> dict:
-    psi, tau, q, W = samples.psi[index], samples.tau[index], samples.q[index], samples.wrench[index]
-    if from_q:
-        est = estimate_from_joint_values(robot, q, tau, model="constant_curvature")
-    else:
-        est = estimate_wrench(robot, psi, tau, model="constant_curvature")
-    f = np.linalg.norm(est.wrench[:, :3] - W[:, :3], axis=1)
-    m = np.linalg.norm(est.wrench[:, 3:] - W[:, 3:], axis=1)
-    return {"force": np.where(est.valid, f, np.nan), "moment": np.where(est.valid, m, np.nan), "valid": est.valid}
+    """The constant-curvature estimate's errors at the samples ``index`` (bench/accuracy_lab.py's rule)."""
+    return cc_errors(robot, dataclasses.replace(samples, psi=samples.psi[index], tau=samples.tau[index],
+                                                q=samples.q[index], wrench=samples.wrench[index]), from_q)
+
+
+class _Table:
+    """Rows of the table, each printed as it comes."""
+
+    def __init__(self, t0: float) -> None:
+        self.t0, self.names, self.rows = t0, [], []
+
+    def add(self, name: str, errors: dict) -> None:
+        self.names.append(name)
+        self.rows.append(summary(errors))
+        print(f"  {name}: {1e3 * self.rows[-1]['force_median']:.1f} mN  [{time.perf_counter() - self.t0:.0f} s]",
+              flush=True)
+
+    def __str__(self) -> str:
+        return summaries(self.names, self.rows)
 
 
 def _recordings(nominal, effects, seed, poses, loaded, hold):
@@ -80,8 +95,9 @@ def main() -> int:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--skip-effects", action="store_true", help="only the main table")
     p.add_argument("--only-effects", action="store_true", help="only the each-effect-off rows")
-    p.add_argument("--effects", default=",".join(EFFECT_NAMES),
-                   help="comma-separated effects of the each-effect-off rows (default: all)")
+    p.add_argument("--effects", default=",".join(("none",) + EFFECT_NAMES),
+                   help="comma-separated effects of the each-effect-off rows, 'none' for the reference with every "
+                        "effect on (default: none and all effects)")
     args = p.parse_args()
     t0 = time.perf_counter()
     nominal = load_preset()
@@ -92,17 +108,12 @@ def main() -> int:
         return _each_effect_off(args, nominal, effects, t0)
     truth, cells, cal, test = _recordings(nominal, effects, args.seed, args.poses, args.loaded, args.hold)
     s = test.samples
-    runs = still_stretches(nominal, s.q, s.tau)
     print(f"data: rod (models.cosserat, 128 RK4 steps) with {', '.join(EFFECT_NAMES)} (mu 0.08, compliance "
           f"4e-5 m/N +- 20 %); calibration: {len(cal)} unloaded samples, {args.poses} targets back and forth; "
           f"judged: {int((test.holding & (np.abs(s.wrench).max(1) > 0)).sum())} held loaded samples of "
           f"{args.loaded} poses  [{time.perf_counter() - t0:.0f} s]")
-    names, rows = [], []
-
-    def add(name, errors):
-        names.append(name)
-        rows.append(summary(errors))
-        print(f"  {name}: {1e3 * rows[-1]['force_median']:.1f} mN  [{time.perf_counter() - t0:.0f} s]", flush=True)
+    table = _Table(t0)
+    add = table.add
 
     loaded = np.flatnonzero(test.holding & (np.abs(s.wrench).max(1) > 0))
     nested = nominal.replace(nested_backbone_energy=True)
@@ -134,32 +145,28 @@ def main() -> int:
     add("exact model (truth's sections, cells, mu, c), true sliding",
         wrench_errors(exact, s.tau[loaded], s.wrench[loaded], q=s.q[loaded], sliding=test.sliding[loaded]))
     add("exact model, sliding from q", recording_errors(exact, s.q, s.tau, s.wrench))
-    print(summaries(names, rows))
+    print(table)
     if args.skip_effects:
         return 0
     return _each_effect_off(args, nominal, effects, t0)
 
 
 def _each_effect_off(args, nominal, effects, t0) -> int:
-    names, rows = [], []
-
-    def add(name, errors):
-        names.append(name)
-        rows.append(summary(errors))
-        print(f"  {name}: {1e3 * rows[-1]['force_median']:.1f} mN  [{time.perf_counter() - t0:.0f} s]", flush=True)
+    table = _Table(t0)
+    add = table.add
 
     for effect in [e for e in args.effects.split(",") if e]:
-        off = effects.without(effect)
+        off = effects if effect == "none" else effects.without(effect)   # none: every effect on (the reference)
         _, _, cal_e, test_e = _recordings(nominal, off, args.seed, args.effect_poses, args.effect_poses, args.hold)
         try:
             fit_e = _calibrated(nominal, cal_e, True, off)
             se = test_e.samples
-            add(f"without {effect}: rod calibrated, sliding from q",
+            add(("every effect on" if effect == "none" else f"without {effect}") + ": rod calibrated, sliding from q",
                 recording_errors(fit_e.result.robot, se.q, se.tau, se.wrench))
         except RodCalibrationError as exc:
             print(f"without {effect}: calibration stopped: {exc}")
     print(f"each effect off in turn ({args.effect_poses} targets / poses):")
-    print(summaries(names, rows))
+    print(table)
     print(f"[{time.perf_counter() - t0:.0f} s]")
     return 0
 
