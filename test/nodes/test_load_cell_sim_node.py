@@ -77,6 +77,29 @@ def test_synthetic_mode_publishes_the_scenario_at_the_rate(launch_node, ros_node
     assert arrival_rate == pytest.approx(rate, rel=0.2)
 
 
+def test_the_realism_block_publishes_what_synth_writes(launch_node, ros_node):
+    from contwrench_ros.sim.realism import Realism, realistic_scenario
+
+    realism = Realism(actuation_compliance=4e-5, load_cell_bias_std=0.03, load_cell_gain_std=0.01,
+                      encoder_noise=5e-6, tracker_noise=0.005, seed=3)
+    samples = realistic_scenario("sweep", ROBOT, realism, rate=100.0, duration=0.5, seed=1)
+    jf, cfg, truth, _ = _subscribe(ros_node)
+    proc = launch_node("load_cell_sim", parameters={
+        "rate": 100.0, "scenario": "sweep", "duration": 0.5, "seed": 1, "loop": False, "wait_for_subscribers": 1,
+        "reliable": True, "realism.actuation_compliance": 4e-5, "realism.load_cell_bias_std": 0.03,
+        "realism.load_cell_gain_std": 0.01, "realism.encoder_noise": 5e-6, "realism.tracker_noise": 0.005,
+        "realism.seed": 3})
+    n = len(samples)
+    assert ros_node.spin_until(lambda: len(jf) >= n and len(cfg) >= n, timeout=60.0), launch_node.read_log(proc)
+    first = _stamp(jf[0])
+    for msg in jf:
+        k = (_stamp(msg) - first) // int(NS / 100.0)
+        assert np.array_equal(np.asarray(msg.effort), samples.tau[k])
+        assert np.array_equal(np.asarray(msg.position), samples.q[k])
+    plain = build_scenario("sweep", ROBOT, rate=100.0, duration=0.5, seed=1)
+    assert np.abs(samples.tau - plain.tau).max() > 1e-3       # the block is on
+
+
 def test_bag_mode_plays_every_message_in_order(launch_node, ros_node):
     bag = read_bag(BAGS / "table3")
     jf, cfg, truth, _ = _subscribe(ros_node)
@@ -121,6 +144,8 @@ def test_bag_mode_restamp_and_loop_keep_stamps_increasing_at_the_scaled_spacing(
     ({"mode": "bag", "bag_path": "/nonexistent/bag"}, "/nonexistent/bag"),
     ({"scenario": "nope"}, "nope"),
     ({"tool_offset": [0.0, 0.1]}, "tool_offset"),
+    ({"realism.friction_coefficient": 0.08}, "cosserat"),
+    ({"realism.modulus_factors": [1.0, 1.1]}, "modulus_factors"),
 ])
 def test_bad_parameters_stop_the_node_with_a_clear_error(launch_node, parameters, words):
     proc = launch_node("load_cell_sim", parameters=parameters)
