@@ -68,7 +68,7 @@
     #   direction is the sign of its last change of q larger than this, held while it is still
     #   (unknown, no friction assumed, until its first such move; counted 'sliding_unknown') [m]
     #   (range 0 .. 0.01, read-only)
-    sliding_threshold: 2.0e-06
+    sliding_threshold: 2.0e-05
     # number of estimates ~/tare averages (range 1 .. 100000, live)
     tare_samples: 100
     # period of the diagnostics message [s] (range 0.05 .. 60, read-only)

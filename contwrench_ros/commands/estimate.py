@@ -61,6 +61,7 @@ import numpy as np
 
 from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
 from contwrench_ros.commands.json_lines import json_lines_io
+from contwrench_ros.estimation.sliding import DEFAULT_SLIDING_THRESHOLD
 
 NAME = "estimate"
 DEFAULT_BATCH_SIZE = 4096
@@ -102,10 +103,10 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--stream", action="store_true",
                    help="the lines are one time series: the rod warm-starts each from the one before "
                         "(default: independent lines, each started cold)")
-    p.add_argument("--sliding-threshold", type=float, default=2e-6, metavar="M",
+    p.add_argument("--sliding-threshold", type=float, default=DEFAULT_SLIDING_THRESHOLD, metavar="M",
                    help="with --stream and friction (friction_coefficient > 0): a line without \"sliding\" "
                         "gets each backbone's direction from the sign of its last change of q larger than M "
-                        "metres (default 2e-6)")
+                        "metres (default 2e-5)")
     p.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE, metavar="K",
                    help=f"lines per vectorized batch (default {DEFAULT_BATCH_SIZE})")
     p.add_argument("--strict", action="store_true",

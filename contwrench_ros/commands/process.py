@@ -82,7 +82,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--sliding-threshold", type=float, default=None, metavar="M",
                    help="with friction (friction_coefficient > 0 in the robot description): a backbone's "
                         "sliding direction is the sign of its last change of q larger than M metres "
-                        "(default 2e-6, as the node's sliding_threshold)")
+                        "(default 2e-5, as the node's sliding_threshold)")
     p.add_argument("--frame-id", default=None,
                    help=f"frame_id of /wrench (default: that of /wrench_truth, else {DEFAULT_FRAME_ID})")
     add_covariance_arguments(p)

@@ -37,9 +37,10 @@ import numpy as np
 
 __all__ = ["DEFAULT_SLIDING_THRESHOLD", "SlidingState", "SlidingTracker", "sliding_series", "unknown_rows"]
 
-#: Default hysteresis [m]: a move of 2 um of q (about 1e-3 rad of bending on the Table II robot, ten times
-#: a typical encoder's resolution) counts as sliding; jitter below it does not turn the direction.
-DEFAULT_SLIDING_THRESHOLD = 2e-6
+#: Default hysteresis [m]: a move of 20 um of q counts as sliding; encoder noise below it does not turn the
+#: direction (four times a lab robot's 5 um encoder noise: with 2 um the direction turns on noise). On the
+#: issue-28 lab data the exact model from q gets 35.6 mN at 20 um against 48.8 mN at 30 um (docs/models.md).
+DEFAULT_SLIDING_THRESHOLD = 2e-5
 
 
 @dataclass

@@ -13,8 +13,9 @@ the fit alternates (at most ``passes`` times):
 
 1. the sliding directions of every sample from the history of the path
    lengths q - k tau under the current description
-   (:func:`contwrench_ros.sim.sliding_history.sliding_from_history`: the
-   sign of the last change above ``threshold``);
+   (:func:`contwrench_ros.estimation.sliding.sliding_series`, the rule the
+   estimator applies: the sign of the last change above ``threshold``, held
+   while still);
 2. the holds: stretches of at least ``min_still`` samples in which no
    backbone's path changed by more than ``threshold``; one mean sample each
    (their directions are those of the move that led there);
@@ -35,7 +36,7 @@ import numpy as np
 from contwrench_ros.core.robot import Robot
 from contwrench_ros.research.rod_calibration import (RodCalibrationError, RodCalibrationResult, calibrate_rod,
                                                      wrench_errors)
-from contwrench_ros.sim.sliding_history import sliding_from_history
+from contwrench_ros.estimation.sliding import sliding_series
 
 __all__ = ["FrictionCalibration", "path_sliding", "still_stretches", "calibrate_from_recording",
            "recording_errors", "RECORDING_THRESHOLD", "MIN_STILL"]
@@ -48,7 +49,7 @@ def path_sliding(robot: Robot, q, tau, threshold: float = RECORDING_THRESHOLD) -
     """Sliding directions (N, 3n) of a time-ordered recording q, tau (N, 3n) from the history of the path
     lengths ``robot.path_joint_values(q, corrected tau)`` (the actuation compliance taken off)."""
     q, tau = np.asarray(q, float), np.asarray(tau, float)
-    return sliding_from_history(robot.path_joint_values(q, robot.corrected_joint_forces(tau)), threshold)
+    return sliding_series(robot.path_joint_values(q, robot.corrected_joint_forces(tau)), threshold)[0].astype(float)
 
 
 def still_stretches(robot: Robot, q, tau, threshold: float = RECORDING_THRESHOLD,
