@@ -40,6 +40,7 @@ from contwrench_ros.nodes.diagnostics import WarnThrottle, make_array, make_stat
 from contwrench_ros.nodes.marker_messages import PARAMETERS as MARKER_PARAMETERS, RobotMarkerPublisher
 from contwrench_ros.nodes.messages import fill_wrench, wrench_to_msg
 from contwrench_ros.nodes.polling import InputReader, LoopThread, sensor_data_qos
+from contwrench_ros.nodes.lazy_publisher import lazy_publisher
 from contwrench_ros.nodes.rod_messages import RodPublisher
 from contwrench_ros.nodes.runner import declare_schema, exit_with, run_node
 from contwrench_ros.online.estimator_core import BATCH_MIN_SAMPLES, INPUT_QUEUE_DEPTH, EstimatorCore
@@ -100,14 +101,13 @@ class WrenchEstimatorNode(Node):
         self._filtered_msg = wrench_to_msg(np.zeros(6), 0, s.frame_id)
         self._chi_msg = Float64()
         self.wrench_pub = self.create_publisher(WrenchStamped, 'wrench', output_qos)
-        self.filtered_pub = self.create_publisher(WrenchStamped, 'wrench_filtered', output_qos)
-        self.chi_pub = self.create_publisher(Float64, 'performance_index', output_qos)
+        self.filtered_pub = lazy_publisher(self, WrenchStamped, 'wrench_filtered', output_qos)  # only while
+        self.chi_pub = lazy_publisher(self, Float64, 'performance_index', output_qos)  # someone subscribes
         # Relative (unlike the usual /diagnostics) so that a namespace moves it (docs/conventions.md).
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, 'diagnostics', QoSProfile(depth=10))
         latched = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.tare_pub = self.create_publisher(WrenchStamped, '~/tare_offset', latched)
-        # High-rate inputs: polled by a loop thread, not called back by the executor
-        # (nodes/polling.py), serialized: a sample skipped for its age costs no deserialization.
+        # High-rate inputs: polled by a loop thread (nodes/polling.py), deserialized only when used.
         self._lock = threading.RLock()
         self._input = InputReader(self)
         input_qos = sensor_data_qos(INPUT_QUEUE_DEPTH)
