@@ -33,10 +33,14 @@ def test_demo_runs_the_graph_and_ends_by_itself(install_prefix, tmp_path):
 
 
 def test_demo_listener_keeps_up_at_a_rate_the_estimator_sustains(install_prefix, tmp_path):
-    """At 100 Hz the estimator keeps up even on a busy machine: the listener then sees (nearly) every estimate.
+    """At 100 Hz the estimator keeps up even on a busy machine: the listener sees an estimate of (nearly)
+    every sample whose truth it saw.
 
     The run ends on a condition (400 estimates received), not after a fixed time,
-    so a slow start-up on a busy machine does not shorten what is counted.
+    so a slow start-up on a busy machine does not shorten what is counted. The
+    estimates are counted against the truths the same listener received, not
+    against the stamps between the first and the last: the simulator may drop a
+    late sample (its ``max_publish_lag``), and then there is no estimate to see.
     """
     env = dict(os.environ, CONTWRENCH_INSTALL_PREFIX=str(install_prefix), PYTHONUNBUFFERED="1")
     result = subprocess.run(
@@ -46,6 +50,8 @@ def test_demo_listener_keeps_up_at_a_rate_the_estimator_sustains(install_prefix,
         stdin=subprocess.DEVNULL, start_new_session=True)
     out = result.stdout + result.stderr
     assert result.returncode == 0, out
-    said = re.search(r"wrench: received (\d+) of the (\d+) estimates stamped", out)
-    assert said and int(said.group(1)) >= 400, out
-    assert int(said.group(1)) >= 0.95 * int(said.group(2)), out
+    received = re.search(r"received wrench (\d+), wrench_truth (\d+)", out)
+    assert received and int(received.group(1)) >= 400, out
+    assert int(received.group(1)) >= 0.95 * int(received.group(2)), out
+    paired = int(re.search(r"paired with truth (\d+)", out).group(1))
+    assert paired >= 0.95 * int(received.group(1)), out  # the estimates are of the samples seen
