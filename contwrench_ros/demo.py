@@ -84,6 +84,7 @@ class _Monitor:
         self.reader = InputReader(self.node)  # polled subscriptions on the monitor node itself
         self.start = time.monotonic()
         self.truth: OrderedDict[int, np.ndarray] = OrderedDict()
+        self.truth_stamps: list[int] = []  # every truth stamp received (for the summary's share)
         self.latest_truth: np.ndarray | None = None
         self.latest_estimate: np.ndarray | None = None
         self.latest_error: np.ndarray | None = None
@@ -122,6 +123,7 @@ class _Monitor:
         stamp, w = self._vec(msg)
         self._seen("wrench_truth")
         self.truth[stamp] = w
+        self.truth_stamps.append(stamp)
         self.latest_truth = w
         while len(self.truth) > _TRUTH_MEMORY:
             self.truth.popitem(last=False)
@@ -187,6 +189,13 @@ class _Monitor:
         if period <= 0:
             return None
         return int(round((self.wrench_span[1] - self.wrench_span[0]) / period)) + 1
+
+    def truths_in_span(self) -> int | None:
+        """Truths received with a stamp between the first and the last estimate received; None before one."""
+        if self.wrench_span is None:
+            return None
+        stamps = np.asarray(self.truth_stamps, dtype=np.int64)
+        return int(np.count_nonzero((stamps >= self.wrench_span[0]) & (stamps <= self.wrench_span[1])))
 
     def close(self) -> None:
         import rclpy
@@ -326,6 +335,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             if expected:
                 print(f"summary: wrench: received {m.counts['wrench']} of the {expected} estimates stamped "
                       f"between the first and the last one received ({m.counts['wrench'] / expected:.1%})")
+            in_span = m.truths_in_span()
+            if in_span:
+                print(f"summary: wrench: an estimate of {m.paired} of the {in_span} samples whose truth was "
+                      f"received between the first and the last estimate ({m.paired / in_span:.1%})")
             if m.paired:
                 print(f"summary: RMS error |force| {1e3 * math.sqrt(m.sq_force / m.paired):.4f} mN, "
                       f"|torque| {1e3 * math.sqrt(m.sq_torque / m.paired):.4f} mN m")

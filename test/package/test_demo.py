@@ -38,9 +38,10 @@ def test_demo_listener_keeps_up_at_a_rate_the_estimator_sustains(install_prefix,
 
     The run ends on a condition (400 estimates received), not after a fixed time,
     so a slow start-up on a busy machine does not shorten what is counted. The
-    estimates are counted against the truths the same listener received, not
-    against the stamps between the first and the last: the simulator may drop a
-    late sample (its ``max_publish_lag``), and then there is no estimate to see.
+    estimates are counted against the truths the same listener received between
+    the first and the last estimate, not against the stamps in that span: a
+    sample that never reached the listener (the simulator dropped it as late, or
+    DDS lost it with its truth) has no estimate to see either.
     """
     env = dict(os.environ, CONTWRENCH_INSTALL_PREFIX=str(install_prefix), PYTHONUNBUFFERED="1")
     result = subprocess.run(
@@ -52,6 +53,5 @@ def test_demo_listener_keeps_up_at_a_rate_the_estimator_sustains(install_prefix,
     assert result.returncode == 0, out
     received = re.search(r"received wrench (\d+), wrench_truth (\d+)", out)
     assert received and int(received.group(1)) >= 400, out
-    assert int(received.group(1)) >= 0.95 * int(received.group(2)), out
-    paired = int(re.search(r"paired with truth (\d+)", out).group(1))
-    assert paired >= 0.95 * int(received.group(1)), out  # the estimates are of the samples seen
+    share = re.search(r"an estimate of (\d+) of the (\d+) samples whose truth was received", out)
+    assert share and int(share.group(1)) >= 0.95 * int(share.group(2)), out
