@@ -35,7 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["DEFAULT_SLIDING_THRESHOLD", "SlidingState", "SlidingTracker", "sliding_series", "unknown_rows"]
+__all__ = ["DEFAULT_SLIDING_THRESHOLD", "SlidingState", "SlidingTracker", "sliding_series", "path_sliding",
+           "unknown_rows"]
 
 #: Default hysteresis [m]: a move of 20 um of q counts as sliding; encoder noise below it does not turn the
 #: direction (four times a lab robot's 5 um encoder noise: with 2 um the direction turns on noise). On the
@@ -179,6 +180,14 @@ def _scan(q: np.ndarray, t: float, s: int, a: float) -> tuple[np.ndarray, int, f
         i += k + 1
         block = 64
     return out, s, a
+
+
+def path_sliding(robot, q, tau, threshold: float = DEFAULT_SLIDING_THRESHOLD) -> np.ndarray:
+    """Sliding directions (N, 3n) float of a time-ordered recording of encoder values q and joint forces tau
+    (N, 3n), from the history of the path lengths ``robot.path_joint_values(q, corrected tau)`` (the
+    actuation compliance taken off; ``robot``: a :class:`contwrench_ros.core.robot.Robot`)."""
+    q, tau = np.asarray(q, float), np.asarray(tau, float)
+    return sliding_series(robot.path_joint_values(q, robot.corrected_joint_forces(tau)), threshold)[0].astype(float)
 
 
 def unknown_rows(signs) -> np.ndarray:

@@ -36,7 +36,7 @@ import numpy as np
 from contwrench_ros.core.robot import Robot
 from contwrench_ros.research.rod_calibration import (RodCalibrationError, RodCalibrationResult, calibrate_rod,
                                                      wrench_errors)
-from contwrench_ros.estimation.sliding import sliding_series
+from contwrench_ros.estimation.sliding import path_sliding as _path_sliding
 
 __all__ = ["FrictionCalibration", "path_sliding", "still_stretches", "calibrate_from_recording",
            "recording_errors", "RECORDING_THRESHOLD", "MIN_STILL"]
@@ -46,10 +46,8 @@ MIN_STILL = 5                # samples: a hold is at least this long
 
 
 def path_sliding(robot: Robot, q, tau, threshold: float = RECORDING_THRESHOLD) -> np.ndarray:
-    """Sliding directions (N, 3n) of a time-ordered recording q, tau (N, 3n) from the history of the path
-    lengths ``robot.path_joint_values(q, corrected tau)`` (the actuation compliance taken off)."""
-    q, tau = np.asarray(q, float), np.asarray(tau, float)
-    return sliding_series(robot.path_joint_values(q, robot.corrected_joint_forces(tau)), threshold)[0].astype(float)
+    """:func:`contwrench_ros.estimation.sliding.path_sliding` with the recording's threshold."""
+    return _path_sliding(robot, q, tau, threshold)
 
 
 def still_stretches(robot: Robot, q, tau, threshold: float = RECORDING_THRESHOLD,

@@ -124,6 +124,16 @@ LIN_KEYS = ("S", "db_dW", "dw_db", "dW_db")  # the sensitivities a warm start al
 CHORD_CONTRACTION = 0.1  # keep S while a step cuts the tilt residual norm at least this much
 
 
+def _damped_step(M: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """The Levenberg-Marquardt steps M dx = g for a stack of normal matrices M (K, k, k); a row whose M is
+    singular in floating point (a column the prior leaves without effect, damping too small to lift it)
+    gets the least-norm step of the pseudo-inverse instead of stopping the whole batch."""
+    try:
+        return np.linalg.solve(M, g[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        return np.einsum("kij,kj->ki", np.linalg.pinv(M), g)
+
+
 def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, prior: str = "min_norm",
                   direction=None, tool_offset=None, rcond: float = 1e-6, base0: np.ndarray | None = None,
                   steps: int = DEFAULT_STEPS, max_iterations: int = MAX_ITERATIONS, *,
@@ -195,7 +205,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
             AtA = np.swapaxes(A, 1, 2) @ A
             g = np.einsum("kji,kj->ki", A, rhs - np.einsum("kij,kj->ki", A, x_cur))
             D = np.einsum("kii->ki", AtA) + 1e-30
-            dx = np.linalg.solve(AtA + lam[act, None, None] * (D[:, :, None] * np.eye(k)), g[..., None])[..., 0]
+            dx = _damped_step(AtA + lam[act, None, None] * (D[:, :, None] * np.eye(k)), g)
             x = x_cur + dx
         else:
             X, _ = _pinv(A, rcond)
