@@ -84,7 +84,7 @@ class _Monitor:
         self.reader = InputReader(self.node)  # polled subscriptions on the monitor node itself
         self.start = time.monotonic()
         self.truth: OrderedDict[int, np.ndarray] = OrderedDict()
-        self.truth_stamps: list[int] = []  # every truth stamp received (for the summary's share)
+        self._truths_from_first = 0  # truths received stamped at or after the first estimate (bounded count)
         self.latest_truth: np.ndarray | None = None
         self.latest_estimate: np.ndarray | None = None
         self.latest_error: np.ndarray | None = None
@@ -123,7 +123,8 @@ class _Monitor:
         stamp, w = self._vec(msg)
         self._seen("wrench_truth")
         self.truth[stamp] = w
-        self.truth_stamps.append(stamp)
+        if self.wrench_span is not None and stamp >= self.wrench_span[0]:
+            self._truths_from_first += 1
         self.latest_truth = w
         while len(self.truth) > _TRUTH_MEMORY:
             self.truth.popitem(last=False)
@@ -131,6 +132,8 @@ class _Monitor:
     def _on_wrench(self, msg) -> None:
         stamp, w = self._vec(msg)
         self._seen("wrench")
+        if self.wrench_span is None:  # the truths already kept from this stamp on count too
+            self._truths_from_first = sum(1 for t in self.truth if t >= stamp)
         self.wrench_span = (stamp if self.wrench_span is None else self.wrench_span[0], stamp)
         self.latest_estimate = w
         truth = self.truth.get(stamp)
@@ -191,11 +194,20 @@ class _Monitor:
         return int(round((self.wrench_span[1] - self.wrench_span[0]) / period)) + 1
 
     def truths_in_span(self) -> int | None:
-        """Truths received with a stamp between the first and the last estimate received; None before one."""
+        """Truths received with a stamp between the first and the last estimate received; None before one.
+
+        A running count of the truths from the first estimate's stamp on, less those of the kept recent
+        truths stamped after the last estimate (the estimate lags its truth by far less than the
+        ``_TRUTH_MEMORY`` samples kept), so the memory stays bounded however long the demo runs.
+        """
         if self.wrench_span is None:
             return None
-        stamps = np.asarray(self.truth_stamps, dtype=np.int64)
-        return int(np.count_nonzero((stamps >= self.wrench_span[0]) & (stamps <= self.wrench_span[1])))
+        after_last = 0
+        for t in reversed(self.truth):
+            if t <= self.wrench_span[1]:
+                break
+            after_last += 1
+        return self._truths_from_first - after_last
 
     def close(self) -> None:
         import rclpy

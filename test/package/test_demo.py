@@ -6,6 +6,8 @@ import re
 import subprocess
 import sys
 
+import pytest
+
 
 def test_demo_runs_the_graph_and_ends_by_itself(install_prefix, tmp_path):
     env = dict(os.environ, CONTWRENCH_INSTALL_PREFIX=str(install_prefix), PYTHONUNBUFFERED="1")
@@ -55,3 +57,36 @@ def test_demo_listener_keeps_up_at_a_rate_the_estimator_sustains(install_prefix,
     assert received and int(received.group(1)) >= 400, out
     share = re.search(r"an estimate of (\d+) of the (\d+) samples whose truth was received", out)
     assert share and int(share.group(1)) >= 0.95 * int(share.group(2)), out
+
+
+@pytest.mark.dds
+def test_monitor_counts_the_truths_between_the_first_and_last_estimate_in_bounded_memory(monkeypatch):
+    """The summary's share: truths stamped from the first to the last estimate, counted without keeping
+    every stamp (the monitor's memory holds at most ``_TRUTH_MEMORY`` truths however long the demo runs)."""
+    from geometry_msgs.msg import WrenchStamped
+
+    from contwrench_ros import demo
+
+    monkeypatch.setattr(demo, "_TRUTH_MEMORY", 50)
+    m = demo._Monitor()
+    try:
+        def msg(stamp_ms: int) -> WrenchStamped:
+            w = WrenchStamped()
+            w.header.stamp.sec, w.header.stamp.nanosec = divmod(stamp_ms * 1_000_000, 1_000_000_000)
+            return w
+
+        for k in range(10):        # truths before the estimator starts
+            m._on_truth(msg(k))
+        m._on_wrench(msg(7))       # the first estimate: truths 7, 8, 9 are already in
+        for k in range(10, 300):   # far more truths than the memory keeps
+            m._on_truth(msg(k))
+            if k % 3 == 0 and k < 290:
+                m._on_wrench(msg(k - 2))
+        assert len(m.truth) == 50
+        grown = {k: len(v) for k, v in vars(m).items() if isinstance(v, (list, dict)) and len(v) > 50}
+        assert not grown, f"monitor memory grows with the run: {grown}"
+        first_ms, last_ms = (t // 1_000_000 for t in m.wrench_span)
+        assert (first_ms, last_ms) == (7, 286)
+        assert m.truths_in_span() == last_ms - first_ms + 1   # one truth per millisecond stamp
+    finally:
+        m.close()
