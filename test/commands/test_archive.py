@@ -135,10 +135,15 @@ def test_a_failing_recording_is_named_and_the_others_are_written(recordings, tmp
 
 def test_resume_after_an_interrupt_redoes_only_what_was_not_written(recordings, tmp_path):
     folder, serial = recordings
+    # a third recording that can only start once one of the first two is written (one worker reads two
+    # recordings at a time): the interrupt at the first summary finds at least it unwritten, on any
+    # machine, however the first two's chunks interleave on the pool
+    (tmp_path / "in").mkdir()
+    cli("synth", "--scenario", "table3", "--rate", "100", "--duration", "2", "--out", tmp_path / "in" / "late")
     out = tmp_path / "out"
-    args = ["process", str(folder / "rod"), str(folder / "sweep"), "--out", str(out), "--csv", "--workers", "1",
-            "--chunk", "50", "--model", "cosserat"]
-    # one worker, the rod for both: interrupted (Ctrl-C) as soon as the first recording is written
+    args = ["process", str(folder / "rod"), str(folder / "sweep"), str(tmp_path / "in" / "late"), "--out", str(out),
+            "--csv", "--workers", "1", "--chunk", "50", "--model", "cosserat"]
+    # one worker, the rod for all: interrupted (Ctrl-C) as soon as the first recording is written
     proc = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     deadline = time.monotonic() + 120
@@ -150,10 +155,10 @@ def test_resume_after_an_interrupt_redoes_only_what_was_not_written(recordings, 
     assert "Traceback" not in err, err
     written = {p.name[:-len(".summary.json")]: (p.stat().st_mtime_ns, (out / p.name[:-13]).stat().st_ino)
                for p in out.glob("*.summary.json")}
-    assert len(written) == 1, f"written before the interrupt: {sorted(written)}"
+    assert 1 <= len(written) <= 2 and "late" not in written, f"written before the interrupt: {sorted(written)}"
     assert not [p for p in out.iterdir() if p.name.startswith(".")], "temporary files left"
     result = cli(*args, "--resume")
-    assert result.stdout.count(" kept ") == 1 and "2 ok, 0 failed" in result.stdout
+    assert result.stdout.count(" kept ") == len(written) and "3 ok, 0 failed" in result.stdout, result.stdout
     for name, stat in written.items():  # kept as they were
         assert (out / f"{name}.summary.json").stat().st_mtime_ns == stat[0] and (out / name).stat().st_ino == stat[1]
     assert_rod_equal(out, serial)

@@ -180,8 +180,10 @@ def test_helpers_end_with_their_parent(tmp_path, how):
             parent.kill()
         else:
             os.killpg(parent.pid, signal.SIGINT)
-        stderr = parent.communicate(timeout=30)[1]
-        deadline = time.monotonic() + 30
+        # generous: on a loaded machine (CI with other work on both cores) the parent's exit, which joins the
+        # pool's manager thread and its children, once took over 30 s
+        stderr = parent.communicate(timeout=180)[1]
+        deadline = time.monotonic() + 60
         while any(_alive(pid) for pid in pids) and time.monotonic() < deadline:
             time.sleep(0.1)
         assert not any(_alive(pid) for pid in pids), "a helper outlived its parent"

@@ -89,9 +89,32 @@ def rounding_bounds(data) -> dict[str, np.ndarray]:
             "force": eps * np.linalg.norm(W, axis=1)[:, None], "torque": eps * np.linalg.norm(W, axis=1)[:, None]}
 
 
+# The palpation scan's configurations come from the plan's inverse kinematics, an iterative solver that
+# stops within its tolerances (1e-7 m, 1e-6 rad): another CPU may stop one step earlier or later, at
+# another point within them (seen: 3.8e-7 rad apart). Everything else in the bag is computed from psi.
+ITERATIVE_PSI = {"palpation": 1e-5}  # rad: within the IK's tolerances; another solution would be 1e-2 away
+# Carried to the fields computed from psi: none moves by its whole range over a milliradian of psi (the tip
+# moves about 0.1 mm per mrad, which changes the contact force by a few percent), a loose but safe rate.
+FIELD_RANGE_PER_RAD = 1e3
+
+
+def resolution(name: str) -> float:
+    """The load-cell resolution [N] the sample bag ``name`` is made with (0: none)."""
+    args = SAMPLE_BAGS[name]
+    return float(args[args.index("--resolution") + 1]) if "--resolution" in args else 0.0
+
+
 def assert_regenerated(shipped, fresh, name) -> None:
-    """Same stamps and names; floating-point arrays within what rounding allows (not bit for bit)."""
+    """Same stamps and names; floating-point arrays within what rounding allows (not bit for bit), and for a
+    bag whose psi an iterative solver made, within what its tolerance allows, carried to the other fields."""
     bounds = rounding_bounds(shipped)
+    dpsi = np.zeros((len(shipped["/configuration"].position), 1))
+    if name in ITERATIVE_PSI:
+        dpsi = np.abs(shipped["/configuration"].position - fresh["/configuration"].position).max(axis=1,
+                                                                                                  keepdims=True)
+        assert dpsi.max() <= ITERATIVE_PSI[name], (name, "psi", dpsi.max())
+    w = shipped["/wrench_truth"]
+    wrench_scale = np.linalg.norm(np.hstack([w.force, w.torque]), axis=1).max()  # a moment is an arm times it
     for topic in TYPES:
         a, b = shipped[topic], fresh[topic]
         for field in ("stamp_ns", "position", "effort", "force", "torque"):
@@ -104,6 +127,13 @@ def assert_regenerated(shipped, fresh, name) -> None:
                 np.testing.assert_array_equal(x, y)  # integers
             elif x.size:
                 bound = bounds[field] if len(x) == len(bounds[field]) else bounds[field].max()
+                if topic == "/configuration":
+                    bound = np.maximum(bound, dpsi)
+                else:
+                    scale = wrench_scale if field in ("force", "torque") else np.abs(x).max()
+                    bound = bound + FIELD_RANGE_PER_RAD * scale * dpsi
+                    if field == "effort":  # a load cell's reading near a resolution step may take the next one
+                        bound = bound + resolution(name) * (dpsi > 0)
                 assert (np.abs(x - y) <= bound).all(), (name, topic, field, np.abs(x - y).max())
 
 
