@@ -16,7 +16,9 @@ has them (recorded live), else they are computed offline as ``contwrench
 process`` does (its pairing and the core's vectorized ``estimate_wrench``);
 ``--source`` forces one or the other.  The shape needs ``/configuration``
 (or, with ``--configuration-source joint_positions``, the joint positions
-in ``/joint_forces``).  Lines of more than :data:`MAX_LINE_POINTS` samples
+in ``/joint_forces``: constant curvature's psi(q) of the backbone paths'
+q, the actuation compliance ``c tau`` taken off as ``contwrench process``
+does, ``estimation.estimator.path_joint_values``).  Lines of more than :data:`MAX_LINE_POINTS` samples
 are thinned for drawing by keeping each bucket's minimum and maximum, so
 spikes stay visible; lines are broken where samples are missing (a step
 longer than :data:`GAP_FACTOR` times the median step).
@@ -185,9 +187,12 @@ def _configurations(args, robot, data):
 
     jf = data.joint_forces
     if args.configuration_source == "joint_positions":
+        from contwrench_ros.estimation.estimator import path_joint_values
+
         q = bag_columns(jf, "position", robot.joint_names, f"{args.bag}: /joint_forces (joint positions)")
-        with np.errstate(all="ignore"):
-            psi = configuration_from_joint_values(robot, q)
+        tau = bag_columns(jf, "effort", robot.joint_names, f"{args.bag}: /joint_forces")
+        with np.errstate(all="ignore"):  # the backbone paths' q: actuation compliance taken off, as process does
+            psi = configuration_from_joint_values(robot, path_joint_values(robot, q, tau))
         return psi, np.isfinite(psi).all(axis=1)
     cfg = data.configuration
     if cfg is None or len(cfg) == 0:

@@ -23,6 +23,30 @@ without covariance by reason).  A sample whose estimate is fine but whose
 covariance is undefined (configuration noise at a straight segment) keeps
 its ``/wrench`` and has no ``/wrench_stddev``.
 
+The rod from joint positions (issue 28).  With ``--model cosserat
+--configuration-source joint_positions`` the rod fits its own q(tau, W) to
+the encoders' q of /joint_forces, the actuation compliance c tau taken off
+(:func:`contwrench_ros.estimation.estimator.estimate_from_joint_values`);
+no /configuration is needed.  Each sample starts cold (``--rod-start cold``,
+the default).  A bag is a stream, where issue 27 allows warm starts, but a
+loaded hold follows an unloaded move: the first sample of a hold would be
+warm-started from an unloaded neighbour, and a warm start that lands on
+another equilibrium of the rod carries it along the hold.  Cold starts land
+on the applied wrench's branch more often (issue 27: 287 of 300 lines
+against 264), and each answer is independent of the samples before it; on
+the lab bags of ``bench/accuracy_process.py`` (seed 1) the force error's p99
+was 228 mN cold against 8.3 N warm, the median the same, for 17 s against
+12 s.  ``--rod-start stream`` warm-starts each sample from the one before.
+``--stride`` is refused with the rod from q (its continuation works in the
+tracker's state (psi, tau)), as is a covariance.
+
+Sliding directions (issue 28, with ``friction_coefficient`` > 0): from the
+recording's encoder positions when /joint_forces carries a position for
+every joint (:func:`contwrench_ros.estimation.sliding.path_sliding`, the
+path history, ``--sliding-threshold``), in either configuration source; else
+from constant curvature's q(psi) of /configuration.  The summary's
+``friction.sliding_source`` says which.
+
 Nothing is left half-written: the CSV and the summary are written under
 temporary names and renamed after the bag (itself atomic) is in place.
 """
@@ -46,6 +70,8 @@ from contwrench_ros.commands.recordings import bag_columns
 NAME = "process"
 DEFAULT_MAX_TIME_DIFFERENCE = 0.01  # s, as the wrench_estimator node
 DEFAULT_FRAME_ID = "b1"
+ROD_STARTS = ("stream", "cold")
+DEFAULT_ROD_START = "cold"  # the rod from q: each sample cold (module docstring, "The rod from joint positions")
 _COMPONENTS = ("fx", "fy", "fz", "mx", "my", "mz")
 
 
@@ -79,6 +105,9 @@ def add_parser(subparsers) -> None:
     p.add_argument("--configuration-source", choices=("topic", "joint_positions"), default="topic",
                    help="psi from /configuration (default) or from the joint positions q "
                         "of /joint_forces")
+    p.add_argument("--rod-start", choices=ROD_STARTS, default=DEFAULT_ROD_START,
+                   help="the rod from joint positions: each sample starts cold (default), or warm from the "
+                        "sample before it (stream: the bag's consecutive stamps)")
     p.add_argument("--sliding-threshold", type=float, default=None, metavar="M",
                    help="with friction (friction_coefficient > 0 in the robot description): a backbone's "
                         "sliding direction is the sign of its last change of q larger than M metres "
@@ -189,6 +218,11 @@ def run(args: argparse.Namespace, estimate=estimate_rows) -> int:
         raise CommandError(f"{out}: exists and is not a bag; refusing to replace it")
 
     use_topic = args.configuration_source == "topic"
+    rod_from_q = not use_topic and robot.model == "cosserat"
+    rod_stream = _rod_start(args) == "stream"
+    if rod_from_q and noise is not None:
+        raise CommandError("--joint-force-std / --configuration-std: no covariance with the rod from joint "
+                           "positions (--model cosserat --configuration-source joint_positions)", 2)
     require = ["/joint_forces"] + (["/configuration"] if use_topic else [])
     try:
         data = read_bag(bag_in, topics=["/joint_forces", "/configuration", "/wrench_truth"],
@@ -215,28 +249,34 @@ def run(args: argparse.Namespace, estimate=estimate_rows) -> int:
         index, found = pair_nearest(stamp, cfg.stamp_ns, int(round(args.max_time_difference * 1e9)))
         psi = psi_cfg[index]
         reasons["no configuration within max_time_difference"] += int((~found).sum())
+        q_enc = _encoder_positions(jf, robot)
     else:
-        q = bag_columns(jf, "position", robot.joint_names, f"{bag_in}: /joint_forces (joint positions)")
-        try:  # the rod: q alone does not fix its configuration
-            model = require_capability(robot.model, "configuration", "--configuration-source joint_positions")
-        except ValueError as exc:
-            raise CommandError(str(exc), 2) from None
-        from contwrench_ros.estimation.estimator import path_joint_values
+        q_enc = bag_columns(jf, "position", robot.joint_names, f"{bag_in}: /joint_forces (joint positions)")
+        found, psi = np.ones(len(jf), bool), None
+        if not rod_from_q:
+            try:  # a model whose configuration is a function of q (constant curvature: psi(q))
+                model = require_capability(robot.model, "configuration", "--configuration-source joint_positions")
+            except ValueError as exc:
+                raise CommandError(str(exc), 2) from None
+            from contwrench_ros.estimation.estimator import path_joint_values
 
-        q = path_joint_values(robot, q, tau)  # the backbone paths' q: actuation compliance taken off
-        with np.errstate(all="ignore"):
-            psi = model.configuration_from_joint_values(robot, q)
-        found = np.ones(len(jf), bool)
+            q = path_joint_values(robot, q_enc, tau)  # the backbone paths' q: actuation compliance taken off
+            with np.errstate(all="ignore"):
+                psi = model.configuration_from_joint_values(robot, q)
 
     rows = np.flatnonzero(found)
-    stride = _stride(args, robot, noise)
+    stride = _stride(args, robot, noise, rod_from_q)
     stride_info = None
-    sliding = _sliding(args, robot, psi[rows] if use_topic else q[rows])
+    sliding, sliding_source = _sliding(args, robot, rows, psi, q_enc, tau)
     try:
         kw = dict(prior=args.prior, tool_offset=tool, direction=direction, **max_chi_option(args))
         if sliding is not None:
             kw["sliding"] = sliding
-        if stride > 1:
+        if rod_from_q:  # issue 28: the rod fits its own q(tau, W) to the encoders' q (compliance taken off)
+            from contwrench_ros.estimation.estimator import estimate_from_joint_values
+
+            est, cov = estimate_from_joint_values(robot, q_enc[rows], tau[rows], stream=rod_stream, **kw), None
+        elif stride > 1:
             from contwrench_ros.online.rod_stride import strided_rod_estimate
             (est, stride_info), cov = strided_rod_estimate(robot, psi[rows], tau[rows], stride, **kw), None
         else:
@@ -263,7 +303,8 @@ def run(args: argparse.Namespace, estimate=estimate_rows) -> int:
         truth.frame_id if truth is not None and truth.frame_id else DEFAULT_FRAME_ID)
     summary: dict = {
         "input": str(bag_in), "output": str(out), "robot": robot.name, "prior": args.prior,
-        "configuration_source": args.configuration_source,
+        "configuration_source": args.configuration_source, "model": robot.model,
+        **({"rod_start": "stream" if rod_stream else "cold"} if rod_from_q else {}),
         "tool_offset": [0.0, 0.0, 0.0] if tool is None else tool,
         "inputs_read": n_read, "outputs_written": n_written, "inputs_rejected": n_rejected,
         "rejected_by_reason": dict(reasons),
@@ -278,7 +319,7 @@ def run(args: argparse.Namespace, estimate=estimate_rows) -> int:
 
         summary["friction"] = {
             "friction_coefficient": robot.friction_coefficient, "sliding_threshold": _threshold(args),
-            "sliding_unknown": int(unknown_rows(sliding)[ok].sum()),
+            "sliding_source": sliding_source, "sliding_unknown": int(unknown_rows(sliding)[ok].sum()),
             "note": friction_ignored(robot, model_of(robot)) or None}
     cov_out = None
     if cov is not None:
@@ -342,27 +383,53 @@ def _threshold(args: argparse.Namespace) -> float:
     return value
 
 
-def _sliding(args: argparse.Namespace, robot, x: np.ndarray) -> np.ndarray | None:
-    """The sliding directions (N, 3n) of the paired rows from the history of q (issue 28), or None (mu = 0).
+def _encoder_positions(jf, robot) -> np.ndarray | None:
+    """The encoders' q (N, 3n) of /joint_forces when its messages carry a position for every joint, else None."""
+    if jf.position is None:
+        return None
+    try:
+        return bag_columns(jf, "position", robot.joint_names, "/joint_forces")
+    except CommandError:  # positions, but not for every joint of the robot
+        return None
 
-    ``x``: the rows' psi (N, 2n), whose q is constant curvature's q(psi), or the backbone paths' q (N, 3n).
+
+def _sliding(args: argparse.Namespace, robot, rows: np.ndarray, psi, q_enc, tau: np.ndarray):
+    """(the sliding directions (len(rows), 3n) of the estimated rows, where they came from), (None, None) at mu 0.
+
+    Issue 28.  With the encoders' q of every joint-force sample (``q_enc`` (N, 3n): the joint positions of
+    /joint_forces) the directions follow the whole recording's path history,
+    :func:`contwrench_ros.estimation.sliding.path_sliding` (actuation compliance taken off); without them
+    (``--configuration-source topic`` and a bag whose /joint_forces has no positions) from constant
+    curvature's q(psi) of the rows' paired /configuration (``psi`` (N, 2n)), which knows no compliance.
     """
+    from contwrench_ros.estimation.sliding import path_sliding, sliding_series
     from contwrench_ros.models.constant_curvature.kinematics import joint_values
-    from contwrench_ros.estimation.sliding import sliding_series
 
     threshold = _threshold(args)
     if not robot.friction_coefficient > 0.0:
-        return None
-    if x.shape[-1] == robot.n_config:
-        with np.errstate(all="ignore"):
-            x = joint_values(robot, x)
-    return sliding_series(x, threshold)[0]
+        return None, None
+    if q_enc is not None:
+        return path_sliding(robot, q_enc, tau, threshold)[rows], "encoder positions of /joint_forces"
+    with np.errstate(all="ignore"):
+        q = joint_values(robot, psi[rows])
+    return sliding_series(q, threshold)[0], "constant curvature's q(psi) of /configuration"
 
 
-def _stride(args: argparse.Namespace, robot, noise) -> int:
+def _rod_start(args: argparse.Namespace) -> str:
+    value = getattr(args, "rod_start", None) or DEFAULT_ROD_START
+    if value not in ROD_STARTS:
+        raise CommandError(f"--rod-start: one of {', '.join(ROD_STARTS)}, got {value!r}")
+    return value
+
+
+def _stride(args: argparse.Namespace, robot, noise, rod_from_q: bool = False) -> int:
     stride = int(getattr(args, "stride", 1))
     if stride < 1:
         raise CommandError(f"--stride: must be an integer >= 1, got {stride}")
+    if stride > 1 and rod_from_q:
+        raise CommandError(f"--stride {stride}: not with the rod from joint positions (--configuration-source "
+                           f"joint_positions): the continuation between rod solves (online/rod_stride.py) works "
+                           f"in the tracker's state (psi, tau); use --configuration-source topic or --stride 1", 2)
     if stride > 1 and robot.model != "cosserat":
         raise CommandError(f"--stride {stride}: only with the rod (--model cosserat); the model is {robot.model!r}")
     if stride > 1 and noise is not None:
@@ -385,8 +452,9 @@ def _print_summary(summary: dict) -> None:
               + ("; flagged " + ", ".join(f"{k} {v}" for k, v in st["flagged"].items()) if st["flagged"] else ""))
     fr = summary.get("friction")
     if fr:
-        print(f"  friction mu {fr['friction_coefficient']:g}: {fr['sliding_unknown']} samples with a backbone "
-              f"whose sliding direction is still unknown" + (f"; {fr['note']}" if fr["note"] else ""))
+        print(f"  friction mu {fr['friction_coefficient']:g}: sliding directions from the {fr['sliding_source']}; "
+              f"{fr['sliding_unknown']} samples with a backbone whose direction is still unknown"
+              + (f"; {fr['note']}" if fr["note"] else ""))
     err = summary.get("error")
     if err:
         print(f"  error vs /wrench_truth over {err['count']} samples "

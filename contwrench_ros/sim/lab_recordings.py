@@ -248,6 +248,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     DIR/unloaded moves back and forth through ``--poses`` targets,
     DIR/loaded through ``--loaded-poses`` poses held under loads;
     ``--hold-time`` s per hold.  truth.yaml carries mu and the compliance.
+    ``contwrench calibrate DIR/unloaded --wrench zero --robot DIR/nominal.yaml
+    --model cosserat --fit-friction --fit-compliance --out CAL.yaml`` and
+    ``contwrench process DIR/loaded --robot CAL.yaml --configuration-source
+    joint_positions --out OUT`` read them (``bench/accuracy_process.py``).
+    An existing set is replaced only with ``--overwrite``.
     """
     import argparse
     from pathlib import Path
@@ -265,12 +270,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--loaded-poses", type=int, default=200, help="calibration: held-out loaded poses (default 200)")
     p.add_argument("--noise-std", type=float, default=0.003, help="load-cell noise [N] (default 0.003)")
     p.add_argument("--hold-time", type=float, default=0.1, help="rod_trajectory: hold length [s] (default 0.1)")
+    p.add_argument("--overwrite", action="store_true", help="replace the files and bags of an existing set")
     args = p.parse_args(argv)
     out = Path(args.out)
+    existing = [str(out / name) for name in ("nominal.yaml", "truth.yaml", "unloaded", "loaded")
+                if (out / name).exists()]
+    if existing and not args.overwrite:
+        p.error(f"{', '.join(existing)}: exist already; not overwriting (pass --overwrite)")
+    if args.kind == "rod_trajectory" and not (args.poses >= 1 and args.loaded_poses >= 1 and args.hold_time > 0):
+        p.error(f"rod_trajectory: --poses and --loaded-poses >= 1 and --hold-time > 0 s, got {args.poses}, "
+                f"{args.loaded_poses}, {args.hold_time}")
     out.mkdir(parents=True, exist_ok=True)
     base = load_preset() if args.robot is None else load_robot(args.robot)
     if args.kind in ("rod", "rod_trajectory"):
-        return _write_rod_set(base, out, args)
+        try:
+            return _write_rod_set(base, out, args)
+        except ValueError as exc:  # a waypoint whose rod does not converge: another --seed
+            p.error(f"{args.kind}: {exc} (try another --seed)")
     if args.kind == "calibration":
         nominal = base.replace(segments=tuple(dataclasses.replace(s, kappa=1.0, theta_c=0.0) for s in base.segments),
                                load_cell_offsets=np.zeros(base.n_joints))
@@ -285,8 +301,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                         noise_std=noise, seed=args.seed)
         val = lab_calibration_recording(truth, bias, poses=args.loaded_poses, samples_per_pose=1, loaded=True,
                                         noise_std=noise, seed=args.seed + 100)
-        write_bag(str(out / "unloaded"), _series(cal, truth))
-        write_bag(str(out / "loaded"), _series(val, truth))
+        write_bag(str(out / "unloaded"), _series(cal, truth), overwrite=args.overwrite)
+        write_bag(str(out / "loaded"), _series(val, truth), overwrite=args.overwrite)
         print(f"wrote {out}/nominal.yaml, truth.yaml, unloaded ({len(cal)} samples, {args.poses} poses), "
               f"loaded ({len(val)} samples)")
     return 0
@@ -319,8 +335,8 @@ def _write_rod_set(base: Robot, out, args) -> int:
                                 effects=effects, seed=args.seed + 1)
         val = rod_lab_recording(truth, cells, poses=args.loaded_poses, samples_per_pose=1, loaded=True,
                                 effects=effects, seed=args.seed + 100)
-    write_bag(str(out / "unloaded"), _series(cal, truth))
-    write_bag(str(out / "loaded"), _series(val, truth))
+    write_bag(str(out / "unloaded"), _series(cal, truth), overwrite=args.overwrite)
+    write_bag(str(out / "loaded"), _series(val, truth), overwrite=args.overwrite)
     print(f"wrote {out}/nominal.yaml, truth.yaml, unloaded ({len(cal)} samples, {args.poses} poses), "
           f"loaded ({len(val)} samples, held joints)")
     return 0

@@ -117,12 +117,17 @@ def test_configuration_from_joint_positions_needs_no_configuration_topic(tmp_pat
     assert summary_of(out)["error"]["rms"][0] < 1e-9
 
 
-def test_joint_positions_with_the_rod_is_a_clear_error_not_a_traceback(tmp_path, capsys):
+def test_joint_positions_with_the_rod_and_a_stride_is_a_clear_error_not_a_traceback(tmp_path, capsys):
     bag = synth(tmp_path, "in", "--rate", "20")
     out = tmp_path / "est"
-    assert process(bag, out, "--model", "cosserat", "--configuration-source", "joint_positions") == 2
+    assert process(bag, out, "--model", "cosserat", "--configuration-source", "joint_positions",
+                   "--stride", "2") == 2
     err = capsys.readouterr().err
-    assert "--configuration-source joint_positions" in err and "Traceback" not in err
+    assert "--stride 2" in err and "joint_positions" in err and "Traceback" not in err
+    assert not outputs_of(out)
+    assert process(bag, out, "--model", "cosserat", "--configuration-source", "joint_positions",
+                   "--joint-force-std", "0.01") == 2
+    assert "no covariance with the rod from joint positions" in capsys.readouterr().err
     assert not outputs_of(out)
 
 
