@@ -34,9 +34,11 @@ warm-started from an unloaded neighbour, and a warm start that lands on
 another equilibrium of the rod carries it along the hold.  Cold starts land
 on the applied wrench's branch more often (issue 27: 287 of 300 lines
 against 264), and each answer is independent of the samples before it; on
-the lab bags of ``bench/accuracy_process.py`` (seed 1) the force error's p99
-was 228 mN cold against 8.3 N warm, the median the same, for 17 s against
-12 s.  ``--rod-start stream`` warm-starts each sample from the one before.
+the lab bags of ``bench/accuracy_process.py`` the force error's p99 was 228
+mN cold against 8.3 N warm (seed 1: a warm start kept a wrong equilibrium;
+seeds 2, 3: 201 / 201 and 537 / 580 mN), the medians the same (docs/models.md,
+"From the command line (issue 28)").  ``--rod-start stream`` warm-starts
+each sample from the one before (somewhat faster).
 ``--stride`` is refused with the rod from q (its continuation works in the
 tracker's state (psi, tau)), as is a covariance.
 
@@ -104,13 +106,14 @@ def add_parser(subparsers) -> None:
                    f"pair [s] (default {DEFAULT_MAX_TIME_DIFFERENCE})")
     p.add_argument("--configuration-source", choices=("topic", "joint_positions"), default="topic",
                    help="psi from /configuration (default) or from the joint positions q "
-                        "of /joint_forces")
+                        "of /joint_forces (constant curvature: psi(q); the rod fits its own q)")
     p.add_argument("--rod-start", choices=ROD_STARTS, default=DEFAULT_ROD_START,
                    help="the rod from joint positions: each sample starts cold (default), or warm from the "
                         "sample before it (stream: the bag's consecutive stamps)")
     p.add_argument("--sliding-threshold", type=float, default=None, metavar="M",
                    help="with friction (friction_coefficient > 0 in the robot description): a backbone's "
-                        "sliding direction is the sign of its last change of q larger than M metres "
+                        "sliding direction is the sign of its last change of q (the encoders' when "
+                        "/joint_forces has positions, else q(psi)) larger than M metres "
                         "(default 2e-5, as the node's sliding_threshold)")
     p.add_argument("--frame-id", default=None,
                    help=f"frame_id of /wrench (default: that of /wrench_truth, else {DEFAULT_FRAME_ID})")
