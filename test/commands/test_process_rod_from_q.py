@@ -166,3 +166,19 @@ def test_plot_takes_psi_from_q_with_the_actuation_compliance_taken_off(tmp_path)
     assert np.abs(psi - psi_true).max() < 1e-9
     psi_raw, _ = _configurations(args, ROBOT, read_bag(measured))
     assert np.abs(psi_raw - psi_true).max() > 1e3 * np.abs(psi - psi_true).max() + 1e-6  # uncompensated
+
+
+def test_rod_from_q_rejects_a_sample_without_finite_q_with_a_reason(lab_set, tmp_path):
+    data = read_bag(lab_set / "loaded")
+    jf = data.joint_forces
+    position = jf.position.copy()
+    position[3, 4] = np.nan  # an encoder value lost
+    bag = tmp_path / "gap"
+    write_bag(bag, {"/joint_forces": dataclasses.replace(jf, position=position), "/wrench_truth": data.wrench_truth})
+    out = tmp_path / "est"
+    assert cli_main(["process", str(bag), "--out", str(out), "--robot", str(lab_set / "truth.yaml"),
+                     "--configuration-source", "joint_positions"]) == 0
+    s = _summary(out)
+    _balanced(s)
+    assert s["rejected_by_reason"].get("estimate: input: q or tau is not finite") == 1
+    assert jf.stamp_ns[3] not in read_bag(out).wrench.stamp_ns
