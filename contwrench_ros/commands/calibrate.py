@@ -272,7 +272,9 @@ def _report_rod(args: argparse.Namespace, robot, result, out: Path, used: str) -
           f"after (encoder noise {args.q_sigma * 1e6:.3g} um)")
     header = (f"Rod calibrated by contwrench calibrate --model cosserat from {args.bag} ({used}); "
               f"joint-value residual RMS {result.rms_after * 1e6:.3g} um.")
-    _save(result.robot.replace(name=robot.name + "_calibrated"), out, header)
+    # fitted from the encoders' q: process estimates this robot from them unless told otherwise
+    _save(result.robot.replace(name=robot.name + "_calibrated", configuration_source="joint_positions"), out,
+          header)
     print(f"wrote {out}")
 
 

@@ -104,9 +104,10 @@ def add_parser(subparsers) -> None:
     p.add_argument("--max-time-difference", type=float, default=DEFAULT_MAX_TIME_DIFFERENCE,
                    metavar="S", help="largest |stamp difference| of a joint-force/configuration "
                    f"pair [s] (default {DEFAULT_MAX_TIME_DIFFERENCE})")
-    p.add_argument("--configuration-source", choices=("topic", "joint_positions"), default="topic",
-                   help="psi from /configuration (default) or from the joint positions q "
-                        "of /joint_forces (constant curvature: psi(q); the rod fits its own q)")
+    p.add_argument("--configuration-source", choices=("topic", "joint_positions"), default=None,
+                   help="psi from /configuration or from the joint positions q of /joint_forces (constant "
+                        "curvature: psi(q); the rod fits its own q); default: the robot description's "
+                        "configuration_source (calibrate --model cosserat writes joint_positions), else topic")
     p.add_argument("--rod-start", choices=ROD_STARTS, default=DEFAULT_ROD_START,
                    help="the rod from joint positions: each sample starts cold (default), or warm from the "
                         "sample before it (stream: the bag's consecutive stamps)")
@@ -220,7 +221,8 @@ def run(args: argparse.Namespace, estimate=estimate_rows) -> int:
     if out.exists() and not (out / "metadata.yaml").is_file():
         raise CommandError(f"{out}: exists and is not a bag; refusing to replace it")
 
-    use_topic = args.configuration_source == "topic"
+    source = args.configuration_source or robot.configuration_source or "topic"  # the flag, else the robot's
+    use_topic = source == "topic"
     rod_from_q = not use_topic and robot.model == "cosserat"
     rod_stream = _rod_start(args) == "stream"
     if rod_from_q and noise is not None:
@@ -306,7 +308,7 @@ def run(args: argparse.Namespace, estimate=estimate_rows) -> int:
         truth.frame_id if truth is not None and truth.frame_id else DEFAULT_FRAME_ID)
     summary: dict = {
         "input": str(bag_in), "output": str(out), "robot": robot.name, "prior": args.prior,
-        "configuration_source": args.configuration_source, "model": robot.model,
+        "configuration_source": source, "model": robot.model,
         **({"rod_start": "stream" if rod_stream else "cold"} if rod_from_q else {}),
         "tool_offset": [0.0, 0.0, 0.0] if tool is None else tool,
         "inputs_read": n_read, "outputs_written": n_written, "inputs_rejected": n_rejected,

@@ -55,7 +55,7 @@ from contwrench_ros.core.robot_types import (Backbone, Robot, RobotDescriptionEr
 _TOP_KEYS = {
     "name", "backbone_radius", "youngs_modulus", "gravity", "segments",
     "load_cell_offsets", "nested_backbone_energy", "description", "model", "poisson_ratio",
-    "load_cell_gains", "friction_coefficient", "actuation_compliance",
+    "load_cell_gains", "friction_coefficient", "actuation_compliance", "configuration_source",
 }
 _SEGMENT_KEYS = {
     "length", "primary", "secondary", "mass_per_length", "kappa", "theta_c",
@@ -217,8 +217,11 @@ def _robot_from_dict(spec: Any) -> Robot:
         compliance = (np.full(3 * len(segments), _number(raw, "actuation_compliance"))
                       if not isinstance(raw, (list, tuple))
                       else _vector(raw, "actuation_compliance", 3 * len(segments)))
+    source = spec.get("configuration_source")
+    if source is not None and not isinstance(source, str):
+        raise RobotDescriptionError(f"configuration_source: expected topic or joint_positions, got {source!r}")
     return Robot(name, tuple(segments), gravity, offsets, nested, _model_name(spec.get("model")), nu, gains,
-                 mu, compliance)
+                 mu, compliance, source)
 
 
 def _model_name(value: Any) -> str:
@@ -291,6 +294,8 @@ def robot_to_dict(robot: Robot) -> dict[str, Any]:
     if robot.has_actuation_compliance:
         c = robot.actuation_compliance
         out["actuation_compliance"] = float(c[0]) if np.all(c == c[0]) else [float(v) for v in c]
+    if robot.configuration_source is not None:
+        out["configuration_source"] = robot.configuration_source
     return out
 
 

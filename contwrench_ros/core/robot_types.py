@@ -21,6 +21,10 @@ class RobotDescriptionError(ValueError):
     """A robot description is malformed; the message names the key."""
 
 
+
+#: Values of a description's ``configuration_source`` (None: not said; the tracker's topic).
+CONFIGURATION_SOURCES = (None, "topic", "joint_positions")
+
 @dataclass(frozen=True)
 class Backbone:
     """One backbone tube or rod.
@@ -108,6 +112,11 @@ class Robot:
     (3n values, m/N, default 0) is the stretch of each backbone's actuation
     line per newton: a measured joint position is the backbone path's length
     change plus ``actuation_compliance * tau`` (:meth:`path_joint_values`).
+    ``configuration_source`` (None, ``"topic"`` or ``"joint_positions"``) is
+    where the configuration comes from when the description was calibrated:
+    ``contwrench calibrate --model cosserat`` fits the rod from the encoders'
+    q and writes ``joint_positions``, and ``contwrench process`` then
+    estimates from them unless told otherwise (None: the tracker's topic).
     """
 
     name: str
@@ -120,6 +129,7 @@ class Robot:
     load_cell_gains: np.ndarray | None = None
     friction_coefficient: float = 0.0
     actuation_compliance: np.ndarray | None = None
+    configuration_source: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "segments", tuple(self.segments))
@@ -162,6 +172,10 @@ class Robot:
                 f"actuation_compliance: must be finite and >= 0 (m/N), got {compliance.tolist()}")
         compliance.setflags(write=False)
         object.__setattr__(self, "actuation_compliance", compliance)
+        if self.configuration_source not in CONFIGURATION_SOURCES:
+            raise RobotDescriptionError(
+                f"configuration_source: expected one of {', '.join(str(v) for v in CONFIGURATION_SOURCES[1:])}, "
+                f"got {self.configuration_source!r}")
         self._cache_arrays()
 
     # Arrays used by the vectorized kinematics and statics (one entry per segment).

@@ -133,15 +133,20 @@ def test_the_lab_trajectory_set_round_trips_through_calibrate_and_process(lab_se
                      "--out", str(cal)]) == 0
     fitted = load_robot(cal)
     assert fitted.friction_coefficient > 0.0 and fitted.has_actuation_compliance
+    assert fitted.configuration_source == "joint_positions"  # fitted from the encoders' q
     n_samples = len(read_bag(lab_set / "loaded").joint_forces)
-    for source in ("joint_positions", "topic"):
-        out = tmp_path / source
+    for source in ("joint_positions", "topic", None):
+        out = tmp_path / str(source)
         assert cli_main(["process", str(lab_set / "loaded"), "--out", str(out), "--robot", str(cal),
-                         "--model", "cosserat", "--configuration-source", source]) == 0
+                         "--model", "cosserat"] + ([] if source is None else ["--configuration-source", source])) == 0
         s = _summary(out)
         _balanced(s)
+        assert s["configuration_source"] == (source or "joint_positions")  # no flag: the description's
         assert s["inputs_read"] == n_samples and s["outputs_written"] > n_samples // 2
         assert s["error"]["count"] == s["outputs_written"] and np.isfinite(s["error"]["force_median"])
+    default, explicit = read_bag(tmp_path / "None").wrench, read_bag(tmp_path / "joint_positions").wrench
+    np.testing.assert_array_equal(default.stamp_ns, explicit.stamp_ns)
+    assert np.abs(default.force - explicit.force).max() <= SAME  # the same rows through the same solve
     capsys.readouterr()
     # an existing set is not replaced silently; with --overwrite it is
     with pytest.raises(SystemExit) as exc:

@@ -470,3 +470,15 @@ def test_friction_and_actuation_compliance_are_read_checked_written_and_applied(
         bad_spec = dict(spec, **{key: bad})
         with pytest.raises(RobotDescriptionError, match=f"{key}.*{why}"):
             robot_from_dict(bad_spec)
+
+
+def test_configuration_source_is_read_checked_and_written():
+    preset = load_preset()
+    assert preset.configuration_source is None and "configuration_source" not in robot_to_dict(preset)
+    spec = dict(robot_to_dict(preset), configuration_source="joint_positions")
+    robot = robot_from_dict(spec)
+    assert robot.configuration_source == "joint_positions"
+    assert robot_to_dict(robot)["configuration_source"] == "joint_positions"
+    for bad in ("encoders", 3):
+        with pytest.raises(RobotDescriptionError, match="configuration_source"):
+            robot_from_dict(dict(spec, configuration_source=bad))
