@@ -41,6 +41,13 @@ Fixtures
     At teardown every process still running is stopped as by ``stop``. When a
     test fails, the tail of each node's log is added to its report.
 
+``ctrl_c_child`` (function) -> dict of ``subprocess.Popen`` keywords for a
+    child a test will interrupt with SIGINT: its own session, and SIGINT at
+    its default disposition. A shell starts background jobs (``make test &``,
+    ``nohup``) with SIGINT ignored, and Python then installs no
+    KeyboardInterrupt handler, so without this the child would never see the
+    Ctrl-C the test sends.
+
 Markers and profiles
 --------------------
 ``dds``: every test that needs DDS or the installed executables (all of
@@ -271,6 +278,17 @@ class NodeLauncher:
     def stop_all(self) -> None:
         for proc in reversed(self.processes):
             self.stop(proc)
+
+
+def _default_sigint() -> None:
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.fixture
+def ctrl_c_child() -> dict:
+    return {"start_new_session": True, "preexec_fn": _default_sigint}
 
 
 @pytest.fixture

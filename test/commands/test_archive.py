@@ -133,7 +133,7 @@ def test_a_failing_recording_is_named_and_the_others_are_written(recordings, tmp
     assert not (tmp_path / "out" / "broken").exists()
 
 
-def test_resume_after_an_interrupt_redoes_only_what_was_not_written(recordings, tmp_path):
+def test_resume_after_an_interrupt_redoes_only_what_was_not_written(recordings, tmp_path, ctrl_c_child):
     folder, serial = recordings
     # a third recording that can only start once one of the first two is written (one worker reads two
     # recordings at a time): the interrupt at the first summary finds at least it unwritten, on any
@@ -145,13 +145,13 @@ def test_resume_after_an_interrupt_redoes_only_what_was_not_written(recordings, 
             "--csv", "--workers", "1", "--chunk", "50", "--model", "cosserat"]
     # one worker, the rod for all: interrupted (Ctrl-C) as soon as the first recording is written
     proc = subprocess.Popen(CLI + args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            **ctrl_c_child)
     deadline = time.monotonic() + 120
     while not list(out.glob("*.summary.json")) and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
     os.killpg(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    stdout, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (stdout, err)
     assert "Traceback" not in err, err
     written = {p.name[:-len(".summary.json")]: (p.stat().st_mtime_ns, (out / p.name[:-13]).stat().st_ino)
                for p in out.glob("*.summary.json")}

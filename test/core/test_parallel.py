@@ -160,7 +160,7 @@ def test_only_package_functions_run_in_helpers():
 
 
 @pytest.mark.parametrize("how", ["parent killed", "ctrl-c to the group"])
-def test_helpers_end_with_their_parent(tmp_path, how):
+def test_helpers_end_with_their_parent(tmp_path, how, ctrl_c_child):
     """No helper outlives its parent: killed outright (no atexit) or by Ctrl-C, which helpers ignore."""
     script = tmp_path / "parent.py"
     script.write_text(textwrap.dedent("""
@@ -172,7 +172,7 @@ def test_helpers_end_with_their_parent(tmp_path, how):
         time.sleep(120)
     """))
     parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                              text=True, start_new_session=True)
+                              text=True, **ctrl_c_child)
     try:
         pids = [int(p) for p in parent.stdout.readline().split()]
         assert len(pids) == 2 and all(_alive(pid) for pid in pids)
@@ -180,9 +180,7 @@ def test_helpers_end_with_their_parent(tmp_path, how):
             parent.kill()
         else:
             os.killpg(parent.pid, signal.SIGINT)
-        # generous: on a loaded machine (CI with other work on both cores) the parent's exit, which joins the
-        # pool's manager thread and its children, once took over 30 s
-        stderr = parent.communicate(timeout=180)[1]
+        stderr = parent.communicate(timeout=60)[1]   # well before the parent's own 120 s sleep ends
         deadline = time.monotonic() + 60
         while any(_alive(pid) for pid in pids) and time.monotonic() < deadline:
             time.sleep(0.1)
