@@ -64,11 +64,18 @@
     #   load-cell error of 1 N could move it by up to max_chi N [N per N] (range 1e-06 .. 1e+16,
     #   read-only)
     max_chi: 500.0
-    # with friction (friction_coefficient > 0 in the robot description): a backbone's sliding
-    #   direction is the sign of its last change of q larger than this, held while it is still
-    #   (unknown, no friction assumed, until its first such move; counted 'sliding_unknown') [m]
-    #   (range 0 .. 0.01, read-only)
+    # with friction (friction_coefficient > 0 in the robot description): the encoder's dead
+    #   band; the held value of q moves once q leaves it by more than this (encoder noise does
+    #   not move it); a backbone's path is that held q less its line's stretch c tau, its
+    #   sliding direction the sign of the path's last change beyond sliding_path_threshold, held
+    #   while it is still (unknown, no friction assumed, until its first such move; counted
+    #   'sliding_unknown') [m] (range 0 .. 0.01, read-only)
     sliding_threshold: 2.0e-05
+    # with friction: a change of a backbone's path (held q less c tau) larger than this turns
+    #   its sliding direction; the stretch c tau is measured by the load cells, much finer than
+    #   an encoder, so a path that moves under load with the encoder still counts [m] (range 0
+    #   .. 0.01, read-only)
+    sliding_path_threshold: 1.0e-05
     # number of estimates ~/tare averages (range 1 .. 100000, live)
     tare_samples: 100
     # period of the diagnostics message [s] (range 0.05 .. 60, read-only)

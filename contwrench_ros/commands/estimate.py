@@ -61,7 +61,7 @@ import numpy as np
 
 from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
 from contwrench_ros.commands.json_lines import json_lines_io
-from contwrench_ros.estimation.sliding import DEFAULT_SLIDING_THRESHOLD
+from contwrench_ros.estimation.sliding import DEFAULT_PATH_THRESHOLD, DEFAULT_SLIDING_THRESHOLD
 
 NAME = "estimate"
 DEFAULT_BATCH_SIZE = 4096
@@ -105,8 +105,12 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
                         "(default: independent lines, each started cold)")
     p.add_argument("--sliding-threshold", type=float, default=DEFAULT_SLIDING_THRESHOLD, metavar="M",
                    help="with --stream and friction (friction_coefficient > 0): a line without \"sliding\" "
-                        "gets each backbone's direction from the sign of its last change of q larger than M "
-                        "metres (default 2e-5)")
+                        "gets each backbone's direction from the history of q and tau "
+                        "(contwrench_ros.estimation.sliding): q through a dead band of M metres "
+                        f"(default {DEFAULT_SLIDING_THRESHOLD:g})")
+    p.add_argument("--sliding-path-threshold", type=float, default=DEFAULT_PATH_THRESHOLD, metavar="M",
+                   help="with --stream and friction: a change of a backbone's path (the held q less the line's "
+                        f"stretch c tau) larger than M metres turns its direction (default {DEFAULT_PATH_THRESHOLD:g})")
     p.add_argument("--batch-size", type=int, default=DEFAULT_BATCH_SIZE, metavar="K",
                    help=f"lines per vectorized batch (default {DEFAULT_BATCH_SIZE})")
     p.add_argument("--strict", action="store_true",
@@ -342,16 +346,16 @@ def _batch_sliding(robot, from_q: bool, x: np.ndarray, tau: np.ndarray, given: l
     A line's own ``"sliding"`` counts; the others get the tracker's (``--stream`` with friction: the
     history of q, the backbone paths' q or constant curvature's q(psi)) or 0 (unknown).
     """
-    from contwrench_ros.estimation.estimator import path_joint_values
+    from contwrench_ros.estimation.sliding import line_stretch
     from contwrench_ros.models.constant_curvature.kinematics import joint_values
 
     if tracker is None and all(g is None for g in given):
         return None
     out = np.zeros((x.shape[0], robot.n_joints), np.int8)
-    if tracker is not None:
+    if tracker is not None:  # q from the lines with the lines' stretch c tau, or q(psi) without
         with np.errstate(all="ignore"):
-            q = path_joint_values(robot, x, tau) if from_q else joint_values(robot, x)
-        out[:] = tracker.series(q)
+            q, stretch = (x, line_stretch(robot, tau)) if from_q else (joint_values(robot, x), None)
+        out[:] = tracker.series(q, stretch)
     for j, g in enumerate(given):
         if g is not None:
             out[j] = g
@@ -425,8 +429,10 @@ def _options(args: argparse.Namespace) -> dict[str, Any]:
         raise CommandError(f"--batch-size: must be >= 1, got {args.batch_size}")
     options["configuration_source"] = args.configuration_source
     options["stream"] = bool(args.stream)
-    if not (math.isfinite(args.sliding_threshold) and args.sliding_threshold >= 0.0):
-        raise CommandError(f"--sliding-threshold: must be a finite number >= 0 m, got {args.sliding_threshold}")
+    for flag, value in (("--sliding-threshold", args.sliding_threshold),
+                        ("--sliding-path-threshold", args.sliding_path_threshold)):
+        if not (math.isfinite(value) and value >= 0.0):
+            raise CommandError(f"{flag}: must be a finite number >= 0 m, got {value}")
     return options
 
 
@@ -440,7 +446,7 @@ def _friction(args: argparse.Namespace, robot):
     if note:
         print(f"contwrench estimate: {note}", file=sys.stderr)
     if args.stream and robot.friction_coefficient > 0.0:
-        return SlidingTracker(robot.n_joints, args.sliding_threshold)
+        return SlidingTracker(robot.n_joints, args.sliding_threshold, args.sliding_path_threshold)
     return None
 
 

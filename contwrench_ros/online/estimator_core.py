@@ -31,7 +31,7 @@ from contwrench_ros.online.meters import DurationStats, RateMeter
 from contwrench_ros.online.input_rate import StampRate, raw_header_stamp_ns as header_stamp_ns
 from contwrench_ros.online.pairing import (ACCEPTED, TIME_JUMP, LowPassFilter, Pairing, ReasonCounter,
                                            TareAverager, wrench_is_plausible)
-from contwrench_ros.estimation.sliding import SlidingTracker, unknown_rows
+from contwrench_ros.estimation.sliding import SlidingTracker, line_stretch, unknown_rows
 from contwrench_ros.online.staying_current import OverloadMonitor, SampleCost, select_current
 
 # Magnitudes beyond these in an input message are rejected as 'out_of_range'.
@@ -150,7 +150,7 @@ class EstimatorCore:
         self.last_cond: float | None = None
         self.last_residual: float | None = None
         # issue 28: each backbone's sliding direction from the history of q, while friction matters (mu > 0)
-        self.sliding = (SlidingTracker(robot.n_joints, s.sliding_threshold)
+        self.sliding = (SlidingTracker(robot.n_joints, s.sliding_threshold, s.sliding_path_threshold)
                         if robot.friction_coefficient > 0.0 else None)
         self.sliding_unknown = 0  # estimated samples with a backbone whose direction is still unknown
         self.friction_note = friction_ignored(robot, model)  # '' or: this model ignores mu (diagnostics)
@@ -393,20 +393,23 @@ class EstimatorCore:
     def _sliding(self, jobs: list) -> np.ndarray | None:
         """The sliding directions (N, 3n) of the jobs (stamp, psi or q, tau, received), in order (issue 28).
 
-        From the backbone paths' q: the measured q compensated for the
-        actuation compliance, or q(psi) of constant curvature with a
-        configuration topic. None when friction does not matter (mu = 0).
+        From the two channels of :mod:`contwrench_ros.estimation.sliding`:
+        the measured q through the encoder's dead band and the lines'
+        stretch c tau (the actuation compliance), or q(psi) of constant
+        curvature with a configuration topic (no stretch). None when friction
+        does not matter (mu = 0).
         """
         if self.sliding is None:
             return None
         X, tau = np.array([job[1] for job in jobs]), np.array([job[2] for job in jobs])
         if self.settings.from_joint_positions:
-            Q = path_joint_values(self.robot, X, tau)
+            Q, stretch = X, line_stretch(self.robot, tau)
         else:
             with np.errstate(all='ignore'):
-                Q = cc_joint_values(self.robot, X)
+                Q, stretch = cc_joint_values(self.robot, X), np.zeros(X.shape[:-1] + (self.robot.n_joints,))
         tracker = self.sliding  # a few samples: plain floats per sample; more: the vectorized series
-        signs = tracker.series(Q) if len(Q) > BATCH_MIN_SAMPLES else np.array([tracker.update(q) for q in Q])
+        signs = tracker.series(Q, stretch) if len(Q) > BATCH_MIN_SAMPLES else \
+            np.array([tracker.update(q, c) for q, c in zip(Q, stretch)])
         self.sliding_unknown += int(unknown_rows(signs).sum())
         return signs
 

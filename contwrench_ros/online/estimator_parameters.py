@@ -12,7 +12,7 @@ from contwrench_ros.online.parameters import Parameter, Schema
 from contwrench_ros.online.robot_markers import marker_parameters
 from contwrench_ros.online.rod_continuation import JUMP_FORCE, TRUST_FORCE
 from contwrench_ros.online.rod_worker import ONLINE_STEPS
-from contwrench_ros.estimation.sliding import DEFAULT_SLIDING_THRESHOLD
+from contwrench_ros.estimation.sliding import DEFAULT_PATH_THRESHOLD, DEFAULT_SLIDING_THRESHOLD
 
 CONFIGURATION_SOURCES = ("topic", "joint_positions")
 OUTPUT_AGE_REFERENCES = ("stamp", "reception")
@@ -81,9 +81,16 @@ SCHEMA = Schema(
                   "an estimate whose chi (eq. 23) exceeds this is rejected (counted by its reason): a "
                   "load-cell error of 1 N could move it by up to max_chi N [N per N]", (1e-6, 1e16)),
         Parameter("sliding_threshold", "double", DEFAULT_SLIDING_THRESHOLD,
-                  "with friction (friction_coefficient > 0 in the robot description): a backbone's sliding "
-                  "direction is the sign of its last change of q larger than this, held while it is still "
-                  "(unknown, no friction assumed, until its first such move; counted 'sliding_unknown') [m]",
+                  "with friction (friction_coefficient > 0 in the robot description): the encoder's dead "
+                  "band; the held value of q moves once q leaves it by more than this (encoder noise does "
+                  "not move it); a backbone's path is that held q less its line's stretch c tau, its sliding "
+                  "direction the sign of the path's last change beyond sliding_path_threshold, held while "
+                  "it is still (unknown, no friction assumed, until its first such move; counted "
+                  "'sliding_unknown') [m]", (0.0, 0.01)),
+        Parameter("sliding_path_threshold", "double", DEFAULT_PATH_THRESHOLD,
+                  "with friction: a change of a backbone's path (held q less c tau) larger than this turns "
+                  "its sliding direction; the stretch c tau is measured by the load cells, much finer than "
+                  "an encoder, so a path that moves under load with the encoder still counts [m]",
                   (0.0, 0.01)),
         Parameter("tare_samples", "integer", 100, "number of estimates ~/tare averages", (1, 100000),
                   live=True),

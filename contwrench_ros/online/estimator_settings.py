@@ -57,7 +57,8 @@ class EstimatorSettings:
     hold_ns: int
     marker_max_input_rate: float
     diagnostics_period: float
-    sliding_threshold: float = 2e-6  # m: a move of q beyond this turns a backbone's sliding direction
+    sliding_threshold: float = 2e-5  # m: the encoder's dead band (estimation/sliding.py)
+    sliding_path_threshold: float = 1e-5  # m: a path change beyond this turns a backbone's sliding direction
 
     @property
     def estimate_options(self) -> dict[str, Any]:
@@ -107,4 +108,5 @@ def estimator_settings(p: Mapping[str, Any], robot: Robot) -> EstimatorSettings:
         age_from_stamp=p['output_age_reference'] == 'stamp',
         hold_ns=int(p['max_time_difference'] * 1e9),
         marker_max_input_rate=p['marker_max_input_rate'],
-        diagnostics_period=p['diagnostics_period'], sliding_threshold=p['sliding_threshold'])
+        diagnostics_period=p['diagnostics_period'], sliding_threshold=p['sliding_threshold'],
+        sliding_path_threshold=p['sliding_path_threshold'])

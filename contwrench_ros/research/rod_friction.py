@@ -11,11 +11,12 @@ path's length change, which sets the sliding direction, is
 q - k tau (the corrected tau).  Neither k nor mu is known at the start, so
 the fit alternates (at most ``passes`` times):
 
-1. the sliding directions of every sample from the history of the path
-   lengths q - k tau under the current description
-   (:func:`contwrench_ros.estimation.sliding.sliding_series`, the rule the
-   estimator applies: the sign of the last change above ``threshold``, held
-   while still);
+1. the sliding directions of every sample from the history of q and tau
+   under the current description
+   (:func:`contwrench_ros.estimation.sliding.path_sliding`, the rule the
+   estimator applies: q through a dead band of ``threshold``, less the
+   lines' stretch k tau, the sign of that path's last change above
+   ``path_threshold``, held while still);
 2. the holds: stretches of at least ``min_still`` samples in which no
    backbone's path changed by more than ``threshold``; one mean sample each
    (their directions are those of the move that led there);
@@ -36,7 +37,7 @@ import numpy as np
 from contwrench_ros.core.robot import Robot
 from contwrench_ros.research.rod_calibration import (RodCalibrationError, RodCalibrationResult, calibrate_rod,
                                                      wrench_errors)
-from contwrench_ros.estimation.sliding import path_sliding as _path_sliding
+from contwrench_ros.estimation.sliding import DEFAULT_PATH_THRESHOLD, path_sliding as _path_sliding
 
 __all__ = ["FrictionCalibration", "path_sliding", "still_stretches", "calibrate_from_recording",
            "recording_errors", "RECORDING_THRESHOLD", "MIN_STILL"]
@@ -45,9 +46,11 @@ RECORDING_THRESHOLD = 3e-5   # m: six times 5 um of encoder noise
 MIN_STILL = 5                # samples: a hold is at least this long
 
 
-def path_sliding(robot: Robot, q, tau, threshold: float = RECORDING_THRESHOLD) -> np.ndarray:
-    """:func:`contwrench_ros.estimation.sliding.path_sliding` with the recording's threshold."""
-    return _path_sliding(robot, q, tau, threshold)
+def path_sliding(robot: Robot, q, tau, threshold: float = RECORDING_THRESHOLD,
+                 path_threshold: float = DEFAULT_PATH_THRESHOLD) -> np.ndarray:
+    """:func:`contwrench_ros.estimation.sliding.path_sliding` with the recording's threshold as the
+    encoder's dead band."""
+    return _path_sliding(robot, q, tau, threshold, path_threshold)
 
 
 def still_stretches(robot: Robot, q, tau, threshold: float = RECORDING_THRESHOLD,
@@ -84,10 +87,12 @@ def calibrate_from_recording(robot: Robot, q, tau, wrench=None, *, threshold: fl
                              min_still: int = MIN_STILL, q_sigma: float = 5e-6, fit_friction: bool = True,
                              fit_compliance: bool = True, fit_torsion: bool = False, passes: int = 3,
                              max_holds: int | None = None, steps: int | None = None,
-                             loss: str = "linear") -> FrictionCalibration:
+                             loss: str = "linear", path_threshold: float = DEFAULT_PATH_THRESHOLD
+                             ) -> FrictionCalibration:
     """Fit the rod (sections, load cells) with mu and the actuation compliance to a time-ordered recording
     q, tau (N, 3n) (wrench (N, 6) or None: unloaded), alternating with its sliding directions (the module
-    docstring).  ``max_holds``: at most this many holds, evenly spaced.  RodCalibrationError as
+    docstring).  ``threshold``: the holds' stillness and the encoder's dead band of the sliding rule;
+    ``path_threshold``: the rule's path hysteresis.  ``max_holds``: at most this many holds, evenly spaced.  RodCalibrationError as
     :func:`calibrate_rod`, or when the recording has fewer than 3 holds."""
     q, tau = np.asarray(q, float), np.asarray(tau, float)
     current, previous, changed = robot.replace(model="cosserat"), None, []
@@ -99,7 +104,7 @@ def calibrate_from_recording(robot: Robot, q, tau, wrench=None, *, threshold: fl
         if len(runs) < 3:
             raise RodCalibrationError(f"the recording has {len(runs)} holds of >= {min_still} still samples "
                                       f"(threshold {threshold:g} m); a fit needs >= 3")
-        qm, tm, wm, S = _means(q, tau, wrench, path_sliding(current, q, tau, threshold), runs)
+        qm, tm, wm, S = _means(q, tau, wrench, path_sliding(current, q, tau, threshold, path_threshold), runs)
         if previous is not None:
             turned = int((previous != S).sum()) if previous.shape == S.shape else S.size
             changed.append(turned)
@@ -118,7 +123,8 @@ def calibrate_from_recording(robot: Robot, q, tau, wrench=None, *, threshold: fl
 
 
 def recording_errors(robot: Robot, q, tau, wrench, *, threshold: float = RECORDING_THRESHOLD,
-                     min_still: int = MIN_STILL, use_sliding: bool = True, steps: int | None = None) -> dict:
+                     min_still: int = MIN_STILL, use_sliding: bool = True, steps: int | None = None,
+                     path_threshold: float = DEFAULT_PATH_THRESHOLD) -> dict:
     """Wrench errors of the rod from q (:func:`wrench_errors`) at the loaded held samples of a time-ordered
     recording (still, nonzero truth wrench), with the sliding directions from the path history (zeros when
     ``use_sliding`` is False: friction ignored).  Adds ``"index"``: the samples judged."""
@@ -126,7 +132,7 @@ def recording_errors(robot: Robot, q, tau, wrench, *, threshold: float = RECORDI
     runs = still_stretches(robot, q, tau, threshold, min_still)
     held = np.concatenate(runs) if runs else np.zeros(0, int)
     held = held[np.abs(wrench[held]).max(axis=1) > 0.0]
-    S = path_sliding(robot, q, tau, threshold)[held]
+    S = path_sliding(robot, q, tau, threshold, path_threshold)[held]
     errors = wrench_errors(robot, tau[held], wrench[held], q=q[held], steps=steps,
                            sliding=S if use_sliding else np.zeros_like(S))
     errors["index"] = held

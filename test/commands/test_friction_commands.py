@@ -134,3 +134,22 @@ def test_estimate_stream_with_friction_fills_in_the_tracker_directions():
     lines = [json.dumps(s).encode() for s in samples]
     records = process_batch(robot, lines, 1, _options(stream=True), None, SlidingTracker(robot.n_joints))
     assert all(r["ok"] for r in records) and len(records) == 6
+
+
+def test_estimate_stream_from_joint_positions_uses_the_encoder_and_the_stretch():
+    from contwrench_ros.commands.estimate import _batch_sliding
+    from contwrench_ros.estimation.sliding import line_stretch
+
+    robot = ROBOT.replace(friction_coefficient=0.08, actuation_compliance=C)
+    rng = np.random.default_rng(2)
+    N = 40
+    q = np.cumsum(rng.normal(0.0, 2e-5, (N, 9)), axis=0)   # encoder values [m]
+    tau = -5.0 + np.cumsum(rng.normal(0.0, 0.5, (N, 9)), axis=0)
+    tracker = SlidingTracker(robot.n_joints)
+    got = np.concatenate([_batch_sliding(robot, True, q[a:b], tau[a:b], [None] * (b - a), tracker)
+                          for a, b in ((0, 15), (15, N))])
+    expected = sliding_series(q, stretch=line_stretch(robot, tau))[0]
+    np.testing.assert_array_equal(got, expected)
+    # the same encoder values with the stretch left in the path's q would turn some backbones otherwise
+    assert (expected != sliding_series(q - line_stretch(robot, tau))[0]).any()
+    assert cli_main(["estimate", "--sliding-path-threshold", "-1"]) == 2

@@ -15,14 +15,14 @@ from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 
 from contwrench_ros.core.robot import load_preset
-from contwrench_ros.estimation.estimator import estimate_wrench, path_joint_values
+from contwrench_ros.estimation.estimator import estimate_wrench
 from contwrench_ros.models import get_model
 from contwrench_ros.models.constant_curvature.kinematics import joint_values
 from contwrench_ros.online.estimator_core import BATCH_MIN_SAMPLES, EstimatorCore
 from contwrench_ros.online.estimator_parameters import SCHEMA
 from contwrench_ros.online.estimator_report import estimator_report
 from contwrench_ros.online.estimator_settings import estimator_settings
-from contwrench_ros.estimation.sliding import sliding_series, unknown_rows
+from contwrench_ros.estimation.sliding import line_stretch, sliding_series, unknown_rows
 from contwrench_ros.sim.scenarios import table3_pose
 
 ROBOT = load_preset().replace(friction_coefficient=0.08, actuation_compliance=3e-5)
@@ -124,8 +124,11 @@ def test_joint_positions_are_compensated_and_give_the_directions():
     published_psi = np.array([p for _, p in out.wrenches])
     # psi from the paths' q: the actuation lines' stretch (up to 0.3 mm here) is taken off first
     np.testing.assert_allclose(published_psi, psi, rtol=0, atol=1e-9)
-    expected = sliding_series(path_joint_values(ROBOT, q_measured, tau), core.settings.sliding_threshold)[0]
+    # the directions: the measured q through the encoder's dead band, the lines' stretch c tau taken off
+    expected = sliding_series(q_measured, core.settings.sliding_threshold, stretch=line_stretch(ROBOT, tau),
+                              path_threshold=core.settings.sliding_path_threshold)[0]
     np.testing.assert_array_equal(out.calls[0][1], expected)
+    assert (expected != 0).any()
     uncompensated = CC.configuration_from_joint_values(ROBOT, q_measured)
     assert np.abs(uncompensated - psi).max() > 1e-3  # the stretch matters: the check could fail
 
