@@ -13,8 +13,10 @@ poses, holds of ``--hold`` s.  Calibration: an unloaded recording with
 back-and-forth moves (each target held from both sides) through
 ``--poses`` targets; ``research.rod_friction.calibrate_from_recording`` fits
 the rod's bending scales, load-cell offsets and gains, mu and the compliance
-per line, the sliding directions from the path history (q - k tau, the sign
-of the last change above 30 um).  Judged: a loaded recording through
+per line, the sliding directions from the history of q and tau
+(``estimation.sliding``, two channels: the encoder through a dead band of
+30 um with a creep allowance of 10 um, less the lines' stretch k tau from the
+load cells; the sign of that path's last change above 10 um).  Judged: a loaded recording through
 ``--loaded`` other poses (0.05-0.45 N in a random direction, <= 3 mN m, the
 actuators holding the measured joint values), every held loaded sample,
 one cold estimate each, the sliding directions from the same path history.
@@ -24,10 +26,14 @@ from q and from the tracker's psi); the rod nominal; the rod calibrated
 without friction and compliance (issue 27's fit); calibrated with them
 (friction compensated, and the same with sliding 0); the exact model (true
 sections, cells, mu, compliance) with the true and the estimated
-directions; then the calibrated rod with each effect switched off in turn
+directions (and, an oracle, the estimated ones with the truth's zeros: the
+backbones stuck in the band); the calibrated rod and the exact model with
+the one-channel rule of before (the compensated path q - k tau through one
+hysteresis of 30 um); then the calibrated rod with each effect switched off
+in turn beside the constant-curvature estimate from the tracker's psi
 (smaller recordings: ``--effect-poses``).
 
-    python -P bench/accuracy_real.py [--poses 20 --loaded 20 --effect-poses 12 --seed 1]
+    python -P bench/accuracy_real.py [--poses 20 --loaded 20 --effect-poses 8 --seed 1]
 """
 from __future__ import annotations
 
@@ -44,7 +50,9 @@ from accuracy_lab import _cc_errors as cc_errors  # noqa: E402
 
 from contwrench_ros.core.robot import load_preset  # noqa: E402
 from contwrench_ros.research.rod_calibration import RodCalibrationError, summaries, summary, wrench_errors
-from contwrench_ros.research.rod_friction import calibrate_from_recording, recording_errors
+from contwrench_ros.estimation.sliding import sliding_series
+from contwrench_ros.research.rod_friction import (RECORDING_THRESHOLD, calibrate_from_recording, path_sliding,
+                                                  recording_errors)
 from contwrench_ros.sim.rod_lab import EFFECT_NAMES, LAB_EFFECTS, rod_lab_truth
 from contwrench_ros.sim.rod_trajectory import rod_lab_trajectory
 
@@ -77,6 +85,18 @@ def _recordings(nominal, effects, seed, poses, loaded, hold):
     test = rod_lab_trajectory(truth, cells, effects=effects, poses=loaded, loaded=True, back_and_forth=False,
                               hold_time=hold, seed=seed + 2)
     return truth, cells, cal, test
+
+
+def _one_channel(robot, s, index) -> np.ndarray:
+    """The directions (len(index), 3n) of the one-channel rule of before: the compensated path q - k tau
+    through one hysteresis of RECORDING_THRESHOLD (no dead band, no creep allowance)."""
+    path = robot.path_joint_values(s.q, robot.corrected_joint_forces(s.tau))
+    return sliding_series(path, 0.0, path_threshold=RECORDING_THRESHOLD, creep=0.0)[0][index]
+
+
+def path_sliding_at(robot, s, index) -> np.ndarray:
+    """The two-channel directions (``research.rod_friction.path_sliding``) at the samples ``index``."""
+    return path_sliding(robot, s.q, s.tau)[index]
 
 
 def _calibrated(nominal, cal, friction: bool, effects):
@@ -135,8 +155,11 @@ def main() -> int:
               f"{truth.friction_coefficient}); compliance [um/N] {np.round(1e6 * r.values[8 * n + 1:], 1).tolist()} "
               f"(truth {np.round(1e6 * truth.actuation_compliance, 1).tolist()}); {fit.holds} holds, "
               f"{fit.passes} passes; q residual {1e6 * r.rms_after:.2f} um")
-        add("rod calibrated with mu, compliance (sliding from q)",
-            recording_errors(r.robot, s.q, s.tau, s.wrench))
+        errors = recording_errors(r.robot, s.q, s.tau, s.wrench)
+        add("rod calibrated with mu, compliance (sliding from q)", errors)
+        held = errors["index"]
+        add("  the same, one-channel rule (30 um)", wrench_errors(r.robot, s.tau[held], s.wrench[held], q=s.q[held],
+                                                              sliding=_one_channel(r.robot, s, held)))
         add("  the same, sliding 0 (friction ignored)",
             recording_errors(r.robot, s.q, s.tau, s.wrench, use_sliding=False))
     except RodCalibrationError as exc:
@@ -144,7 +167,19 @@ def main() -> int:
     exact = truth.replace(load_cell_offsets=cells.bias, load_cell_gains=cells.gain)
     add("exact model (truth's sections, cells, mu, c), true sliding",
         wrench_errors(exact, s.tau[loaded], s.wrench[loaded], q=s.q[loaded], sliding=test.sliding[loaded]))
-    add("exact model, sliding from q", recording_errors(exact, s.q, s.tau, s.wrench))
+    errors = recording_errors(exact, s.q, s.tau, s.wrench)
+    add("exact model, sliding from q", errors)
+    held = errors["index"]
+    add("exact model, one-channel rule (30 um)", wrench_errors(exact, s.tau[held], s.wrench[held], q=s.q[held],
+                                                               sliding=_one_channel(exact, s, held)))
+    S = np.asarray(_one_channel(exact, s, held)), path_sliding_at(exact, s, held)
+    truth_zero = test.sliding[held] == 0
+    add("exact model, sliding from q, the truth's zeros (an oracle)",
+        wrench_errors(exact, s.tau[held], s.wrench[held], q=s.q[held], sliding=np.where(truth_zero, 0, S[1])))
+    for name, got in (("one-channel", S[0]), ("two-channel", S[1])):
+        print(f"  directions at the judged samples, {name}: {100 * np.mean(got == test.sliding[held]):.1f} % as the "
+              f"truth's, {100 * np.mean(got * test.sliding[held] < 0):.1f} % opposite, truth 0: "
+              f"{100 * np.mean(test.sliding[held] == 0):.1f} %")
     print(table)
     if args.skip_effects:
         return 0
@@ -158,10 +193,14 @@ def _each_effect_off(args, nominal, effects, t0) -> int:
     for effect in [e for e in args.effects.split(",") if e]:
         off = effects if effect == "none" else effects.without(effect)   # none: every effect on (the reference)
         _, _, cal_e, test_e = _recordings(nominal, off, args.seed, args.effect_poses, args.effect_poses, args.hold)
+        name = "every effect on" if effect == "none" else f"without {effect}"
+        se = test_e.samples
+        loaded = np.flatnonzero(test_e.holding & (np.abs(se.wrench).max(1) > 0))
+        add(f"{name}: CC (nested stiffness), from tracker psi",
+            _cc_errors(nominal.replace(nested_backbone_energy=True), se, loaded, False))
         try:
             fit_e = _calibrated(nominal, cal_e, True, off)
-            se = test_e.samples
-            add(("every effect on" if effect == "none" else f"without {effect}") + ": rod calibrated, sliding from q",
+            add(f"{name}: rod calibrated, sliding from q",
                 recording_errors(fit_e.result.robot, se.q, se.tau, se.wrench))
         except RodCalibrationError as exc:
             print(f"without {effect}: calibration stopped: {exc}")

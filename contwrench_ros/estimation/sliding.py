@@ -61,18 +61,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["DEFAULT_SLIDING_THRESHOLD", "DEFAULT_PATH_THRESHOLD", "DEFAULT_CREEP", "SlidingState", "SlidingTracker",
-           "sliding_series", "held_encoder_series", "line_stretch", "path_sliding", "unknown_rows"]
+__all__ = ["DEFAULT_SLIDING_THRESHOLD", "DEFAULT_PATH_THRESHOLD", "DEFAULT_CREEP", "SlidingState",
+           "SlidingTracker", "sliding_series", "held_encoder_series", "line_stretch", "path_sliding", "unknown_rows"]
 
 #: Default dead band of the encoder channel [m]: the held encoder value moves once q leaves it by more than
 #: 20 um (four times a lab robot's 5 um encoder noise; its noise then moves it almost never, a 40 um swing).
 DEFAULT_SLIDING_THRESHOLD = 2e-5
 #: Default hysteresis of the estimated path [m]: 10 um, far above the stretch's noise (3 mN * 4e-5 m/N = 0.1 um)
-#: and the held encoder value's creep at a hold (what is left of it after the creep allowance below).  Chosen on the issue-28 lab data (seed 1, docs/models.md) among 5-15 um: 5 um turns backbones that
-#: the load moved by a few um inside the band, 15 um misses turns (note: that data's plant turns at 10 um).
+#: and what is left of the held encoder value's creep after the creep allowance below.  Chosen on the issue-28
+#: lab data (seed 1, docs/models.md) among 5-15 um: 5 um turns backbones that the load moved by a few um inside
+#: the band, 15 um misses turns (note: that data's simulated plant turns at 10 um of true path change).
 DEFAULT_PATH_THRESHOLD = 1e-5
 #: Default creep allowance of the encoder channel [m]: pushes of the held value below 10 um (two sigmas of a lab
-#: encoder) count as noise, up to 10 um in all since the last larger push.
+#: encoder) count as noise, up to 10 um in all since the last larger push (chosen on the same data among 0, 10,
+#: 15 and 20 um: larger allowances lose the short moves of some backbones).
 DEFAULT_CREEP = 1e-5
 
 
@@ -112,8 +114,9 @@ class SlidingTracker:
     """The sliding direction of every backbone, updated one sample (q, stretch) at a time (module docstring).
 
     ``threshold``: the encoder channel's dead band [m]; ``path_threshold``: the estimated path's hysteresis
-    [m]; ``creep``: the encoder channel's creep allowance [m].  One sample costs a few microseconds (plain floats: the node calls it per sample); :meth:`series`
-    takes many rows at once, vectorized, with the same result.
+    [m]; ``creep``: the encoder channel's creep allowance [m].  One sample costs a few microseconds (plain
+    floats: the node calls it per sample); :meth:`series` takes many rows at once, vectorized, with the same
+    result.
     """
 
     def __init__(self, n_joints: int, threshold: float = DEFAULT_SLIDING_THRESHOLD,

@@ -92,8 +92,8 @@ def calibrate_from_recording(robot: Robot, q, tau, wrench=None, *, threshold: fl
     """Fit the rod (sections, load cells) with mu and the actuation compliance to a time-ordered recording
     q, tau (N, 3n) (wrench (N, 6) or None: unloaded), alternating with its sliding directions (the module
     docstring).  ``threshold``: the holds' stillness and the encoder's dead band of the sliding rule;
-    ``path_threshold``: the rule's path hysteresis.  ``max_holds``: at most this many holds, evenly spaced.  RodCalibrationError as
-    :func:`calibrate_rod`, or when the recording has fewer than 3 holds."""
+    ``path_threshold``: the rule's path hysteresis.  ``max_holds``: at most this many holds, evenly spaced.
+    RodCalibrationError as :func:`calibrate_rod`, or when the recording has fewer than 3 holds."""
     q, tau = np.asarray(q, float), np.asarray(tau, float)
     current, previous, changed = robot.replace(model="cosserat"), None, []
     result, used = None, 0

@@ -75,7 +75,8 @@ def test_signs_follow_the_contract():
 
 def _load_steps(rng, count, noise=5e-6):
     """A synthetic recording of ``count`` backbones: a rise of 1 mm in 10 samples (smooth step), 10 samples
-    held (0.1 s at 100 Hz, as the issue-28 lab recordings), the encoder held still (``noise`` of encoder noise on every sample), a load step at the first held
+    held (0.1 s at 100 Hz, as the issue-28 lab recordings), the encoder held still (``noise`` of encoder
+    noise on every sample), a load step at the first held
     sample that changes each line's stretch c tau by ``step`` (the path by -step), and 0.1 um of stretch
     noise.  Returns q, the stretch, step (count,) and the first held sample."""
     s = np.arange(1, 11) / 10
