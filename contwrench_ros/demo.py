@@ -85,6 +85,9 @@ class _Monitor:
         self.start = time.monotonic()
         self.truth: OrderedDict[int, np.ndarray] = OrderedDict()
         self._truths_from_first = 0  # truths received stamped at or after the first estimate (bounded count)
+        # estimates whose truth has not arrived yet (two topics: DDS keeps no order between them, and on a
+        # busy machine a truth may come after the estimate made from its sample); paired when it comes
+        self.unpaired: OrderedDict[int, np.ndarray] = OrderedDict()
         self.latest_truth: np.ndarray | None = None
         self.latest_estimate: np.ndarray | None = None
         self.latest_error: np.ndarray | None = None
@@ -128,6 +131,9 @@ class _Monitor:
         self.latest_truth = w
         while len(self.truth) > _TRUTH_MEMORY:
             self.truth.popitem(last=False)
+        estimate = self.unpaired.pop(stamp, None)
+        if estimate is not None:
+            self._pair(estimate, w)
 
     def _on_wrench(self, msg) -> None:
         stamp, w = self._vec(msg)
@@ -138,11 +144,18 @@ class _Monitor:
         self.latest_estimate = w
         truth = self.truth.get(stamp)
         if truth is not None:
-            err = w - truth
-            self.latest_error = err
-            self.paired += 1
-            self.sq_force += float(err[:3] @ err[:3])
-            self.sq_torque += float(err[3:] @ err[3:])
+            self._pair(w, truth)
+        else:
+            self.unpaired[stamp] = w
+            while len(self.unpaired) > _TRUTH_MEMORY:
+                self.unpaired.popitem(last=False)
+
+    def _pair(self, estimate: np.ndarray, truth: np.ndarray) -> None:
+        err = estimate - truth
+        self.latest_error = err
+        self.paired += 1
+        self.sq_force += float(err[:3] @ err[:3])
+        self.sq_torque += float(err[3:] @ err[3:])
 
     def _on_chi(self, raw: bytes) -> None:
         from rclpy.serialization import deserialize_message

@@ -83,6 +83,12 @@ def test_monitor_counts_the_truths_between_the_first_and_last_estimate_in_bounde
             if k % 3 == 0 and k < 290:
                 m._on_wrench(msg(k - 2))
         assert len(m.truth) == 50
+        paired = m.paired
+        m._on_wrench(msg(300))     # an estimate before its truth (two topics, no order between them)
+        assert m.paired == paired and len(m.unpaired) == 1
+        m._on_truth(msg(300))
+        assert m.paired == paired + 1 and not m.unpaired
+        m._on_wrench(msg(286))     # restore the last estimate's stamp for the share below
         grown = {k: len(v) for k, v in vars(m).items() if isinstance(v, (list, dict)) and len(v) > 50}
         assert not grown, f"monitor memory grows with the run: {grown}"
         first_ms, last_ms = (t // 1_000_000 for t in m.wrench_span)
