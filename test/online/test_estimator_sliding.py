@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 import pytest
-from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 
 from contwrench_ros.core.robot import load_preset
@@ -24,6 +24,7 @@ from contwrench_ros.online.estimator_report import estimator_report
 from contwrench_ros.online.estimator_settings import estimator_settings
 from contwrench_ros.estimation.sliding import line_stretch, sliding_series, unknown_rows
 from contwrench_ros.sim.scenarios import table3_pose
+from test_estimator_core import _msg  # the serialized JointState of the core's tests
 
 ROBOT = load_preset().replace(friction_coefficient=0.08, actuation_compliance=3e-5)
 CC = get_model("constant_curvature")
@@ -63,12 +64,6 @@ class Recorder:
 
     def time_jumped(self, topic):
         pass
-
-
-def _msg(stamp, names, **fields):
-    m = JointState(name=list(names), **{k: [float(v) for v in vals] for k, vals in fields.items()})
-    m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
-    return serialize_message(m)
 
 
 def _core(robot=ROBOT, **changes):
