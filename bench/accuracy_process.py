@@ -19,8 +19,9 @@ What a user runs, end to end, through the real CLI (each step a subprocess):
    --model cosserat --fit-friction --fit-compliance --out CAL.yaml``.
 3. ``contwrench process DIR/loaded --model cosserat --robot CAL.yaml
    --configuration-source joint_positions`` (the rod from q, each sample cold;
-   and once more with ``--rod-start stream``), the same with the default
-   configuration source (the tracker's /configuration), and constant
+   and once more with ``--rod-start stream``), the same without
+   ``--configuration-source`` (CAL.yaml's own ``joint_positions``: the
+   command of issue 28) and with ``topic`` (the tracker's /configuration), and constant
    curvature beside (nominal description with nested stiffness, from the
    tracker and from q).
 
@@ -124,7 +125,10 @@ def main(argv=None) -> int:
         ("rod calibrated, from q, `--rod-start stream`",
          ["--model", "cosserat", "--robot", str(cal), "--configuration-source", "joint_positions",
           "--rod-start", "stream"]),
-        ("rod calibrated, from the tracker's psi (default source)", ["--model", "cosserat", "--robot", str(cal)]),
+        ("rod calibrated, no `--configuration-source` (issue 28's command: CAL.yaml's joint_positions)",
+         ["--model", "cosserat", "--robot", str(cal)]),
+        ("rod calibrated, from the tracker's psi (`--configuration-source topic`)",
+         ["--model", "cosserat", "--robot", str(cal), "--configuration-source", "topic"]),
         ("CC nominal (nested stiffness), from the tracker's psi", ["--robot", str(cc)]),
         ("CC nominal (nested stiffness), from q", ["--robot", str(cc), "--configuration-source", "joint_positions"]),
     ]
