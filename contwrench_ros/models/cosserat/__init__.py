@@ -28,7 +28,7 @@ from contwrench_ros.core.linalg import unit_direction
 from contwrench_ros.core.robot import Robot
 from contwrench_ros.models.base import Model
 from contwrench_ros.models.cosserat.inverse import PRIORS, solve_inverse
-from contwrench_ros.models.cosserat import ode
+from contwrench_ros.models.cosserat import ode, starts
 from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS, shoot
 from contwrench_ros.models.cosserat.outputs import psi_from_rotations, relative_rotations, twist_from_rotations
 from contwrench_ros.models.cosserat.results import ForwardSolution, RodShape, WrenchEstimate
@@ -332,6 +332,7 @@ class CosseratModel(Model):
         lin_given = _warm_sensitivity(warm_start, N, n2)
         lin_from = [None]  # rows whose sensitivities the current step's warm rows reuse
         sens = np.zeros((N, 6, robot.n_joints + robot.n_config))
+        ambiguous, alternative = np.zeros(N, bool), np.zeros((N, 6))  # cold samples with several solutions
 
         def solve(rows_, b0):
             lin0 = None
@@ -350,14 +351,33 @@ class CosseratModel(Model):
                 good = np.flatnonzero(start[5])
                 if good.size:
                     res = _merge_rows(res, inverse_rows(rows_[bad[good]], start[7][good], None), bad[good])
+            if b0 is None and len(starts.COLD_STARTS) > 1 and prior == "min_norm":
+                res = cold_starts(rows_, res)
             return res
 
-        def inverse_rows(rows_, b0, lin0, final=True):
+        def cold_starts(rows_, res):
+            # the other starts of a cold estimate (starts.py); the least-moment exact solution is kept
+            sl = None if sl_f is None else sl_f[rows_]
+            unloaded = solve_base(sec, tau_f[rows_], np.zeros((rows_.size, 6)), None, steps, sliding=sl)
+            bases = starts.start_bases(sec, tau_f[rows_], unloaded,
+                                       lambda: inverse_rows(rows_, None, None, final=False, prior_="force"),
+                                       steps, sl)
+            found = [res] + [inverse_rows(rows_, b, None) for b in bases.values()]
+            pick, amb, alt = starts.choose(found, sec, from_q)
+            for c in range(1, len(found)):
+                take = np.flatnonzero(pick == c)
+                if take.size:
+                    res = _merge_rows(res, tuple(None if a is None else a[take] for a in found[c]), take)
+            ambiguous[rows_] = amb
+            alternative[rows_] = alt
+            return res
+
+        def inverse_rows(rows_, b0, lin0, final=True, prior_=prior):
             sl = None if sl_f is None else sl_f[rows_]
             if from_q:
-                return solve_inverse(sec, robot, None, tau_f[rows_], prior, u, tool_offset, rcond, b0, steps,
+                return solve_inverse(sec, robot, None, tau_f[rows_], prior_, u, tool_offset, rcond, b0, steps,
                                      lin0=lin0, joint_values=psi_f[rows_], sliding=sl, final=final)
-            return solve_inverse(sec, robot, psi_f[rows_], tau_f[rows_], prior, u, tool_offset, rcond, b0, steps,
+            return solve_inverse(sec, robot, psi_f[rows_], tau_f[rows_], prior_, u, tool_offset, rcond, b0, steps,
                                  lin0=lin0, sliding=sl, final=final)
 
         for idx, prev in schedule:
@@ -381,6 +401,8 @@ class CosseratModel(Model):
         est = WrenchEstimate(**{k: v.reshape(shape + v.shape[1:]) for k, v in fields.items()}, prior=prior,
                              model=self.name)
         est.base_wrench = base.reshape(shape + (6,))
+        est.ambiguous = (ambiguous & fields["valid"]).reshape(shape)
+        est.alternative_wrench = np.where(est.ambiguous.reshape(-1, 1), alternative, 0.0).reshape(shape + (6,))
         # the sensitivities at each solution, reused by a warm start from this estimate
         est.rod_sensitivity = tuple(a.reshape(shape + a.shape[1:]) for a in lin)
         est.wrench_sensitivity = np.where(fields["valid"][:, None, None], sens, 0.0).reshape(  # dW/d[tau, psi]

@@ -13,9 +13,10 @@ and the prior's parametrization ``W = P x`` (about the end-disk centre):
 
 each Gauss-Newton step solves ``S P x = w_target - w(b) + S W(b)`` with the
 pseudo-inverse truncated at ``rcond`` and moves b by ``(dW/db)^-1 (P x - W)``.
-A cold estimate starts from the unloaded rod under tau (a forward solve at
-W = 0), which keeps Gauss-Newton on the branch reached by loading: with
-twist, other wrenches can give the same end-disk tilts.  A final pass with
+A cold ``solve_inverse`` starts from the unloaded rod under tau (a forward
+solve at W = 0); with twist, other wrenches can give the same end-disk
+tilts, and the model's cold estimate also solves from the starts of
+:mod:`.starts` and keeps the least-moment exact solution.  A final pass with
 3n tau columns gives ``dW/dtau`` at fixed psi, whose
 Frobenius norm is the chi analogue (23).  ``cond`` is the 2-norm condition of
 ``dw/dW`` about the reference point (1e16 when it has rank < 6, as for n < 3).
@@ -25,10 +26,12 @@ measurement w is the rod's q (backbone path-length changes, cosserat.md)
 instead of the tilts, everything else the same: with the joints held the load
 shows in tau and q, and the least squares of the 3n q rows (n = 3: 9 rows, 6
 unknowns, Levenberg-Marquardt) gives W; chi is ``|dW/dtau|_F`` at fixed q.
-The q rows are not convex in W: from the unloaded start a few poses in ten
-(bends near 60 degrees, loads of 0.3-0.4 N) stop in a local minimum a few
-um of q from the data (staging the target, as HOMOTOPY does for psi, does
-not avoid it); these are the tail of the error figures.
+The q rows are not convex in W: from the unloaded start about one pose in
+fifteen of exact rod data (bends near 60 degrees, loads of 0.3-0.4 N) stops
+in a local minimum 0.2-35 um of q from the data (staging the target, as
+HOMOTOPY does for psi, does not avoid it); the model's cold estimate
+therefore also solves from the starts of :mod:`.starts` and keeps the least
+residual.
 """
 from __future__ import annotations
 

@@ -27,11 +27,17 @@ class WrenchEstimate(base.WrenchEstimate):
     deficient); ``chi`` ``||dW/dtau||_F`` at fixed psi; ``residual`` the
     configuration mismatch [rad] left; ``valid`` False with a ``reason``
     (wrench zero) when the input was rejected or the solver did not converge.
-    ``base_wrench`` (.., 6) seeds the next warm start.
+    ``base_wrench`` (.., 6) seeds the next warm start.  ``ambiguous`` (..,):
+    a cold estimate found two or more wrenches that fit the data equally
+    (:mod:`.starts`); ``wrench`` is the least-moment one, ``alternative_wrench``
+    (.., 6) the runner-up (zero where not ambiguous; None for batches split
+    between helper processes).
     """
 
     model: str = "cosserat"
     base_wrench: np.ndarray | None = None
+    ambiguous: np.ndarray | None = None
+    alternative_wrench: np.ndarray | None = None
 
 
 @dataclass(eq=False)

@@ -1,0 +1,104 @@
+"""Cold starts of a rod estimate and the choice between their solutions (issue 27's branch check).
+
+The rod's inverse is not unique: at fixed tau the map W -> psi has folds
+(det dpsi/dW changes sign inside the load range), and about one line in
+five of exact rod data (300 loaded poses of the Table II robot, 0.05-0.45 N,
+<= 3 mN m) has two or more wrenches whose tilts match psi to 1e-10 rad,
+all stable equilibria (det dW/db > 0, as for the unloaded rod).  psi
+(two angles per end disk) does not see the disks' twist; the solutions
+differ mostly in it.  From q (3n joint values, 6 unknowns) the fit is over-
+determined and the trouble is local minima of the least squares instead.
+
+A cold estimate (no warm start) therefore solves every sample from
+COLD_STARTS starts:
+
+* ``unloaded``: the unloaded rod under tau (the single start before);
+* ``force``: the best pure-force fit (the ``force`` prior, Levenberg-Marquardt
+  from the unloaded rod), then all six unknowns from there;
+* ``torsion+`` / ``torsion-``: the rod under tau and a tip moment of
+  +-TORSION_START about the unloaded tip axis (the direction psi sees least),
+
+and keeps, per sample, among the converged solutions whose residual is
+within ``tie`` of the best one (psi: RESIDUAL_TIE rad; q: Q_RESIDUAL_TIE m),
+the one with the least moment |M| about the reference point: with q the
+global least-squares minimum (ties aside), with psi the least-moment exact
+solution (a tip contact loads the rod with a force; the twist that an extra
+moment buys is what psi does not measure).  ``ambiguous`` marks samples with
+two or more such solutions farther apart than DISTINCT (scaled wrench, N;
+moments divided by the robot's length); ``alternative`` is the runner-up.
+This is a rule, not a proof: on the branch check it picks the applied wrench
+in 300 of 300 lines (seed 27) and 295 of 300 (seed 28); an ``ambiguous``
+sample's answer is one of two (or more) wrenches the data cannot tell apart.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from contwrench_ros.models.cosserat.section import RodSections
+from contwrench_ros.models.cosserat.shooting import scales, solve_base
+
+__all__ = ["COLD_STARTS", "TORSION_START", "RESIDUAL_TIE", "Q_RESIDUAL_TIE", "DISTINCT", "start_bases",
+           "choose"]
+
+COLD_STARTS = ("unloaded", "force", "torsion+", "torsion-")  # () or ("unloaded",): the single start
+TORSION_START = 3e-3   # N m: tip moment of the torsion starts (the rated moment of the Table II loads)
+RESIDUAL_TIE = 1e-8    # rad: solutions this close to the best residual (psi) count as exact ties
+Q_RESIDUAL_TIE = 1e-9  # m: the same from joint values
+DISTINCT = 1e-3        # scaled wrench distance (N) beyond which two solutions are different wrenches
+
+
+def start_bases(sec: RodSections, tau: np.ndarray, unloaded, force_fit: Callable[[], tuple] | None,
+                steps: int, sliding: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """Base wrenches (N, 6) of the starts after ``unloaded`` in COLD_STARTS.
+
+    ``unloaded``: the :class:`~.shooting.BaseSolve` of the rod under tau at W = 0 (its tip axis orients
+    the torsion starts); ``force_fit()``: the ``force``-prior solve (``solve_inverse(..., final=False)``),
+    whose last base is the start (its rows whose passes left the range fall back to the unloaded base).
+    """
+    out: dict[str, np.ndarray] = {}
+    b0 = unloaded.base
+    for name in COLD_STARTS:
+        if name == "unloaded":
+            continue
+        if name == "force":
+            if force_fit is None:
+                continue
+            fit = force_fit()
+            b = np.asarray(fit[7], float)
+            out[name] = np.where(np.isfinite(b).all(axis=1, keepdims=True), b, b0)
+        elif name in ("torsion+", "torsion-"):
+            sign = 1.0 if name.endswith("+") else -1.0
+            W = np.zeros((tau.shape[0], 6))
+            W[:, 3:] = sign * TORSION_START * unloaded.shot.disk_rotations[:, -1, :, 2]
+            sol = solve_base(sec, tau, W, b0, steps, sliding=sliding)
+            out[name] = np.where(sol.converged[:, None], sol.base, b0)
+        else:
+            raise ValueError(f"COLD_STARTS: unknown start {name!r}; known: unloaded, force, torsion+, torsion-")
+    return out
+
+
+def choose(candidates: list[tuple], sec: RodSections, use_q: bool):
+    """Per sample, the index of the candidate kept, ``ambiguous`` (N,) and the runner-up's wrench (N, 6).
+
+    ``candidates``: results of :func:`~.inverse.solve_inverse` (``final=True``) for the same rows from
+    different starts (field 0 the wrench about the reference point, 4 the residual, 5 converged).
+    """
+    W = np.stack([c[0] for c in candidates], axis=1)            # (N, C, 6)
+    res = np.stack([np.where(c[5], c[4], np.inf) for c in candidates], axis=1)
+    N, C = res.shape
+    best = res.min(axis=1)
+    tie = Q_RESIDUAL_TIE if use_q else RESIDUAL_TIE
+    exact = np.isfinite(res) & (res <= best[:, None] + tie)
+    moment = np.where(exact, np.linalg.norm(W[..., 3:], axis=2), np.inf)
+    pick = np.argmin(moment, axis=1)
+    pick = np.where(np.isfinite(best), pick, 0)                 # none converged: the unloaded start's failure
+    s = scales(sec)
+    rows = np.arange(N)
+    far = np.linalg.norm((W - W[rows, pick][:, None]) * s, axis=2) > DISTINCT
+    other = exact & far
+    ambiguous = other.any(axis=1)
+    second = np.argmin(np.where(other, moment, np.inf), axis=1)
+    alternative = np.where(ambiguous[:, None], W[rows, second], 0.0)
+    return pick, ambiguous, alternative
