@@ -20,7 +20,8 @@ exact model of the data's physics).  Then each effect alone (the others
 off), estimated by the rod with the nominal description from q (from psi for
 the tracker).
 
-    python -P bench/accuracy_lab.py [--poses 100 --hold 5 --loaded 150 --seed 1]
+    python -P bench/accuracy_lab.py [--poses 100 --hold 5 --loaded 150 --seed 1] [--effect-poses 0]
+                                    [--single-start]
 """
 from __future__ import annotations
 
@@ -32,6 +33,7 @@ import numpy as np
 
 from contwrench_ros.core.robot import load_preset
 from contwrench_ros.estimation.estimator import estimate_from_joint_values, estimate_wrench
+from contwrench_ros.models.cosserat import starts
 from contwrench_ros.research.calibration import calibrate
 from contwrench_ros.research.rod_calibration import (RodCalibrationError, calibrate_rod, summaries, summary,
                                                      wrench_errors)
@@ -54,9 +56,14 @@ def main() -> int:
     p.add_argument("--poses", type=int, default=100, help="unloaded calibration poses (default 100)")
     p.add_argument("--hold", type=int, default=5, help="samples per unloaded hold (default 5)")
     p.add_argument("--loaded", type=int, default=150, help="held-out loaded poses (default 150)")
-    p.add_argument("--effect-poses", type=int, default=60, help="loaded poses of the each-effect rows")
+    p.add_argument("--effect-poses", type=int, default=60, help="loaded poses of the each-effect rows (0: skip them)")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--single-start", action="store_true",
+                   help="cold rod estimates from the unloaded rod only (models/cosserat/starts.py before issue "
+                        "27's branch rule), for a before/after comparison")
     args = p.parse_args()
+    if args.single_start:
+        starts.COLD_STARTS = ("unloaded",)
     t0 = time.perf_counter()
     nominal = load_preset()
     nominal = nominal.replace(segments=tuple(dataclasses.replace(s, kappa=1.0, theta_c=0.0)
@@ -107,6 +114,8 @@ def main() -> int:
     print(summaries(names, rows))
     print(f"[{time.perf_counter() - t0:.0f} s]")
 
+    if args.effect_poses < 1:
+        return 0
     # each effect alone: the rod with the nominal description on data with only that effect
     plain, _, _ = rod_lab_truth(nominal, NO_EFFECTS, args.seed)
     plain_held = rod_lab_poses(plain, poses=args.effect_poses, loaded=True, seed=args.seed + 5)

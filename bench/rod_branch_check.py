@@ -1,15 +1,21 @@
 #!/usr/bin/env python3
-"""Does the rod's estimate from psi land on the applied wrench's branch? (issue 27's check)
+"""Does the rod's estimate land on the applied wrench's branch? (issue 27's check)
 
 Data: ``--lines`` independent loaded poses of the Table II robot made by the
 rod itself at twice the estimator's steps (``sim.rod_lab``, no lab effects:
 exact measurements, true sections; poses up to 60 degrees, 0.05-0.45 N and
 up to 3 mN m on the end disk, the joints held while the load is applied).
-Each line is estimated cold (independent lines, as ``contwrench estimate``
-without ``--stream``), and, for comparison, once more started from the
-constant-curvature estimate.  A line is on the branch when its force is
-within 1 mN of the applied one.  A consistency check of the rod with itself:
-both solutions fit the data exactly where the rod has more than one.
+The estimator is fed what an ``estimate`` line carries, one line per sample:
+psi (two angles per end disk, from the end-disks' orientations; their twist
+is not in psi) and tau; and, second, q and tau (``--configuration-source
+joint_positions``).  Each line is estimated cold (independent lines, as
+``contwrench estimate`` without ``--stream``): by default from the cold
+starts of ``models/cosserat/starts.py`` (the least-moment exact solution;
+from q the least-squares minimum), for comparison from the unloaded rod
+only (the single start before), and started from the constant-curvature
+estimate.  A line is on the branch when its force is within 1 mN of the
+applied one; "ambiguous" counts the lines where the estimate found two or
+more wrenches that fit equally (both exact: psi cannot tell them apart).
 
     python -P bench/rod_branch_check.py [--lines 300] [--seed 27]
 """
@@ -23,7 +29,7 @@ import numpy as np
 
 from contwrench_ros.core.robot import load_preset
 from contwrench_ros.estimation.estimator import estimate_wrench
-from contwrench_ros.models.cosserat import MODEL
+from contwrench_ros.models.cosserat import MODEL, starts
 from contwrench_ros.sim.rod_lab import NO_EFFECTS, measure_poses, rod_lab_poses, rod_lab_truth
 
 ON_BRANCH = 1e-3  # N
@@ -39,18 +45,34 @@ def main(argv=None) -> int:
     truth, cells, _ = rod_lab_truth(nominal, NO_EFFECTS, seed=args.seed)
     held = rod_lab_poses(truth, poses=args.lines, loaded=True, seed=args.seed)
     s = measure_poses(held, cells, effects=NO_EFFECTS, seed=args.seed)
-    print(f"data: {args.lines} loaded poses made by the rod (no lab effects), {time.perf_counter() - started:.0f} s")
-    cold = MODEL.estimate(truth, s.psi, s.tau, stream=False, parallel=False)
-    cc = estimate_wrench(nominal, s.psi, s.tau).wrench
-    start = MODEL.forward(truth, s.tau, cc)
-    from_cc = MODEL.estimate(truth, s.psi, s.tau, stream=False, parallel=False,
-                             warm_start=np.where(start.converged[:, None], start.base_wrench, 0.0))
-    for name, est in (("cold (the default)", cold), ("from the CC estimate", from_cc)):
+    print(f"data: {args.lines} loaded poses made by the rod (no lab effects), seed {args.seed}, "
+          f"{time.perf_counter() - started:.0f} s", flush=True)
+
+    def report(name, est):
         error = np.linalg.norm((est.wrench - s.wrench)[:, :3], axis=1)
         right = est.valid & (error < ON_BRANCH)
+        amb = np.zeros(args.lines, bool) if est.ambiguous is None else est.ambiguous
         print(f"{name}: on the applied branch {int(right.sum())} of {args.lines}, not valid "
-              f"{int((~est.valid).sum())}, valid elsewhere {int((est.valid & ~right).sum())}")
-    print(f"({time.perf_counter() - started:.0f} s)")
+              f"{int((~est.valid).sum())}, valid elsewhere {int((est.valid & ~right).sum())}; ambiguous "
+              f"{int(amb.sum())} (of them elsewhere {int((amb & est.valid & ~right).sum())})  "
+              f"[{time.perf_counter() - started:.0f} s]", flush=True)
+
+    cold = dict(stream=False, parallel=False)
+    report(f"psi, cold starts {', '.join(starts.COLD_STARTS)} (the default)",
+           MODEL.estimate(truth, s.psi, s.tau, **cold))
+    report(f"q, cold starts {', '.join(starts.COLD_STARTS)} (the default)",
+           MODEL.estimate(truth, None, s.tau, joint_values=s.q, **cold))
+    chosen = starts.COLD_STARTS
+    starts.COLD_STARTS = ("unloaded",)
+    try:
+        report("psi, the unloaded start only", MODEL.estimate(truth, s.psi, s.tau, **cold))
+        report("q, the unloaded start only", MODEL.estimate(truth, None, s.tau, joint_values=s.q, **cold))
+        cc = estimate_wrench(nominal, s.psi, s.tau).wrench
+        start = MODEL.forward(truth, s.tau, cc)
+        report("psi, from the CC estimate", MODEL.estimate(
+            truth, s.psi, s.tau, warm_start=np.where(start.converged[:, None], start.base_wrench, 0.0), **cold))
+    finally:
+        starts.COLD_STARTS = chosen
     return 0
 
 

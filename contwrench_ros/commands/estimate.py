@@ -320,8 +320,13 @@ def _result_line(est, i: int) -> dict[str, Any]:
     chi, cond, resid = float(est.chi[i]), float(est.cond[i]), float(est.residual[i])
     if not all(math.isfinite(v) for v in force + torque + [chi, cond, resid]):
         raise LineError("estimate is not finite (degenerate configuration)")
-    return {"ok": True, "force": force, "torque": torque, "chi": chi, "rank": int(est.rank[i]),
-            "cond": cond, "residual": resid}
+    record = {"ok": True, "force": force, "torque": torque, "chi": chi, "rank": int(est.rank[i]),
+              "cond": cond, "residual": resid}
+    ambiguous = getattr(est, "ambiguous", None)
+    if ambiguous is not None and bool(np.reshape(ambiguous, -1)[i]):  # the rod: another wrench fits as well
+        alt = np.reshape(est.alternative_wrench, (-1, 6))[i]
+        record["ambiguous"] = {"force": [float(v) for v in alt[:3]], "torque": [float(v) for v in alt[3:]]}
+    return record
 
 
 def _add_covariance(record: dict[str, Any], cov, i: int) -> dict[str, Any]:

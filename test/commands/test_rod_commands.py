@@ -49,6 +49,21 @@ def test_rod_estimate_from_joint_positions_answers_every_line(tmp_path):
     assert not out[7]["ok"] and "missing key 'q'" in out[7]["error"]
 
 
+def test_rod_estimate_line_with_two_exact_wrenches_says_ambiguous():
+    """Consistency check: a psi line of bench/rod_branch_check.py (seed 27, line 133) that two wrenches fit."""
+    tau = np.array([[5.539744, -6.706609, -1.412108, 4.747572, -3.017381, -2.207038, 0.746654, -1.109196,
+                     0.842416]])
+    W = np.array([[0.215008, -0.049839, -0.024156, 9e-06, -0.000104, -0.000139]])
+    sol = MODEL.forward(PRESET.replace(model="cosserat"), tau, W)
+    run = contwrench("estimate", "--model", "cosserat", stdin=_lines("psi", sol.psi, tau))
+    assert run.returncode == 0, run.stderr.decode()
+    out = json.loads(run.stdout.decode())
+    assert out["ok"] and np.abs(np.array(out["force"]) - W[0, :3]).max() < 1e-6
+    other = np.array(out["ambiguous"]["force"] + out["ambiguous"]["torque"])
+    assert np.abs(other[:3] - W[0, :3]).max() > 0.01
+    assert np.linalg.norm(other[3:]) > np.linalg.norm(out["torque"])
+
+
 def test_constant_curvature_estimate_from_joint_positions_and_stream_flag():
     rng = np.random.default_rng(1)
     psi = np.empty((5, 6))
