@@ -54,3 +54,27 @@ def test_bad_joint_values_are_rejected_with_a_reason():
     assert est.valid[0] and not est.valid[1]
     assert "q or tau is not finite" in est.reason[1]
     assert np.all(est.wrench[1] == 0.0)
+
+
+def test_consistency_noisy_q_fit_converges_where_40_iterations_did_not():
+    """5 um of encoder noise on q (a residual the 9 rows cannot fit): the least squares creeps; the
+    lines 40 iterations left 'did not settle' (issue 27's ~4 % of rejected lab samples) converge."""
+    from contwrench_ros.models.cosserat.inverse import MAX_ITERATIONS, solve_inverse
+    from contwrench_ros.models.cosserat.section import rod_sections
+
+    rng = np.random.default_rng(0)
+    tau = _pose_forces(ROBOT, rng, 60, np.radians(60.0), 1.0)
+    d = rng.normal(size=(60, 3))
+    W = np.zeros((60, 6))
+    W[:, :3] = d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(0.05, 0.45, (60, 1))
+    sol = MODEL.forward(ROBOT, tau, W)
+    q = sol.q + rng.normal(0.0, 5e-6, sol.q.shape)
+    rows = [13, 29, 48, 50]
+    short = solve_inverse(rod_sections(ROBOT), ROBOT, None, tau[rows], max_iterations=MAX_ITERATIONS,
+                          joint_values=q[rows])
+    assert not short[5].any() and all("did not settle" in r for r in short[6])
+    est = MODEL.estimate(ROBOT, None, tau[rows], joint_values=q[rows], stream=False)
+    assert est.valid.all()
+    # the fit explains q to about the noise (9 rows of 5 um: 15 um rms-sum) and the force is near the truth
+    assert np.all(est.residual < 4.0 * np.sqrt(9) * 5e-6)
+    assert np.all(np.linalg.norm(est.wrench[:, :3] - W[rows, :3], axis=1) < 0.05)

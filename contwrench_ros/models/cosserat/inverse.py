@@ -44,10 +44,13 @@ from contwrench_ros.models.cosserat.sensitivity import wrench_sensitivity
 from contwrench_ros.models.cosserat.shooting import (base_columns, jacobian_pass, nominal_pass, rows_of, scales,
                                                     sensitivity_pass, solve_base, straight_guess)
 
-__all__ = ["solve_inverse", "PRIORS", "MAX_ITERATIONS", "STEP_TOL"]
+__all__ = ["solve_inverse", "PRIORS", "MAX_ITERATIONS", "Q_MAX_ITERATIONS", "STEP_TOL"]
 
 PRIORS = ("min_norm", "force", "direction")
 MAX_ITERATIONS = 40
+# the q fit (least squares, a residual at the encoders' noise) creeps: 40 iterations left ~4 % of loaded lab
+# samples 'did not settle' that converge (to the noise, 3-24 mN off) within 100-300
+Q_MAX_ITERATIONS = 300
 LM_START = 1e-2   # initial Levenberg-Marquardt damping (relative to the diagonal)
 HOMOTOPY: tuple = ()  # optional intermediate fractions of the configuration change of a cold estimate
 STEP_TOL = 1e-10  # scaled wrench step (N; moments divided by the length)
@@ -139,7 +142,7 @@ def _damped_step(M: np.ndarray, g: np.ndarray) -> np.ndarray:
 
 def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, prior: str = "min_norm",
                   direction=None, tool_offset=None, rcond: float = 1e-6, base0: np.ndarray | None = None,
-                  steps: int = DEFAULT_STEPS, max_iterations: int = MAX_ITERATIONS, *,
+                  steps: int = DEFAULT_STEPS, max_iterations: int | None = None, *,
                   tilt_target: np.ndarray | None = None, final: bool = True, lin0: tuple | None = None,
                   joint_values: np.ndarray | None = None, sliding: np.ndarray | None = None):
     """N samples at once; returns (W_ref, chi, rank, cond, residual, converged, reason, base) + LIN_KEYS + (G,).
@@ -149,6 +152,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
 
     ``joint_values`` (N, 3n): fit the rod's q to them instead of the tilts of
     ``psi`` (which is then not used and may be None); ``residual`` is then in m.
+    ``max_iterations`` None: MAX_ITERATIONS from psi, Q_MAX_ITERATIONS from q.
 
     ``lin0``: the LIN_KEYS sensitivities of a previous solution near ``base0``
     (a stream); the first pass then integrates no Jacobian columns.  The
@@ -159,6 +163,8 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     N = tau.shape[0]
     s = scales(sec)
     use_q = joint_values is not None
+    if max_iterations is None:
+        max_iterations = Q_MAX_ITERATIONS if use_q else MAX_ITERATIONS
     target = np.asarray(joint_values, float) if use_q else (tilt_from_psi(psi) if tilt_target is None
                                                             else tilt_target)
     warm = base0
