@@ -27,7 +27,7 @@ moment buys is what psi does not measure).  ``ambiguous`` marks samples with
 two or more such solutions farther apart than DISTINCT (scaled wrench, N;
 moments divided by the robot's length); ``alternative`` is the runner-up.
 This is a rule, not a proof: on the branch check it picks the applied wrench
-in 300 of 300 lines (seed 27) and 295 of 300 (seed 28); an ``ambiguous``
+in 300 of 300 lines (seed 27) and 293 of 300 (seed 28); an ``ambiguous``
 sample's answer is one of two (or more) wrenches the data cannot tell apart.
 """
 from __future__ import annotations
