@@ -360,7 +360,8 @@ class CosseratModel(Model):
             sl = None if sl_f is None else sl_f[rows_]
             unloaded = solve_base(sec, tau_f[rows_], np.zeros((rows_.size, 6)), None, steps, sliding=sl)
             bases = starts.start_bases(sec, tau_f[rows_], unloaded,
-                                       lambda: inverse_rows(rows_, None, None, final=False, prior_="force"),
+                                       lambda: inverse_rows(rows_, None, None, final=False, prior_="force",
+                                                            iterations=starts.FORCE_FIT_ITERATIONS),
                                        steps, sl)
             found = [res] + [inverse_rows(rows_, b, None) for b in bases.values()]
             pick, amb, alt = starts.choose(found, sec, from_q)
@@ -372,13 +373,13 @@ class CosseratModel(Model):
             alternative[rows_] = alt
             return res
 
-        def inverse_rows(rows_, b0, lin0, final=True, prior_=prior):
+        def inverse_rows(rows_, b0, lin0, final=True, prior_=prior, iterations=None):
             sl = None if sl_f is None else sl_f[rows_]
             if from_q:
                 return solve_inverse(sec, robot, None, tau_f[rows_], prior_, u, tool_offset, rcond, b0, steps,
-                                     lin0=lin0, joint_values=psi_f[rows_], sliding=sl, final=final)
+                                     iterations, lin0=lin0, joint_values=psi_f[rows_], sliding=sl, final=final)
             return solve_inverse(sec, robot, psi_f[rows_], tau_f[rows_], prior_, u, tool_offset, rcond, b0, steps,
-                                 lin0=lin0, sliding=sl, final=final)
+                                 iterations, lin0=lin0, sliding=sl, final=final)
 
         for idx, prev in schedule:
             if base0 is not None:

@@ -39,13 +39,16 @@ import numpy as np
 from contwrench_ros.models.cosserat.section import RodSections
 from contwrench_ros.models.cosserat.shooting import scales, solve_base
 
-__all__ = ["COLD_STARTS", "TORSION_START", "RESIDUAL_TIE", "Q_RESIDUAL_TIE", "DISTINCT", "start_bases",
+__all__ = ["COLD_STARTS", "TORSION_START", "RESIDUAL_TIE", "Q_RESIDUAL_TIE", "FORCE_FIT_ITERATIONS", "DISTINCT",
+           "start_bases",
            "choose"]
 
 COLD_STARTS = ("unloaded", "force", "torsion+", "torsion-")  # () or ("unloaded",): the single start
 TORSION_START = 3e-3   # N m: tip moment of the torsion starts (the rated moment of the Table II loads)
 RESIDUAL_TIE = 1e-8    # rad: solutions this close to the best residual (psi) count as exact ties
 Q_RESIDUAL_TIE = 1e-9  # m: the same from joint values
+FORCE_FIT_ITERATIONS = 10  # Levenberg-Marquardt iterations of the pure-force fit (a start: 40 found the same
+#                            solutions on both seeds of the branch check, 30 % slower from psi)
 DISTINCT = 1e-3        # scaled wrench distance (N) beyond which two solutions are different wrenches
 
 
