@@ -44,7 +44,7 @@ __all__ = ["COLD_STARTS", "TORSION_START", "RESIDUAL_TIE", "Q_RESIDUAL_TIE", "FO
            "choose"]
 
 COLD_STARTS = ("unloaded", "force", "torsion+", "torsion-")  # () or ("unloaded",): the single start
-TORSION_START = 3e-3   # N m: tip moment of the torsion starts (the rated moment of the Table II loads)
+TORSION_START = 3e-3   # N m: tip moment of the torsion starts (the largest moment of sim.rod_lab's loads; not tuned)
 RESIDUAL_TIE = 1e-8    # rad: solutions this close to the best residual (psi) count as exact ties
 Q_RESIDUAL_TIE = 1e-9  # m: the same from joint values
 FORCE_FIT_ITERATIONS = 10  # Levenberg-Marquardt iterations of the pure-force fit (a start: 40 found the same
