@@ -13,9 +13,10 @@ and the prior's parametrization ``W = P x`` (about the end-disk centre):
 
 each Gauss-Newton step solves ``S P x = w_target - w(b) + S W(b)`` with the
 pseudo-inverse truncated at ``rcond`` and moves b by ``(dW/db)^-1 (P x - W)``.
-A cold estimate starts from the unloaded rod under tau (a forward solve at
-W = 0), which keeps Gauss-Newton on the branch reached by loading: with
-twist, other wrenches can give the same end-disk tilts.  A final pass with
+A cold ``solve_inverse`` starts from the unloaded rod under tau (a forward
+solve at W = 0); with twist, other wrenches can give the same end-disk
+tilts, and the model's cold estimate also solves from the starts of
+:mod:`.starts` and keeps the least-moment exact solution.  A final pass with
 3n tau columns gives ``dW/dtau`` at fixed psi, whose
 Frobenius norm is the chi analogue (23).  ``cond`` is the 2-norm condition of
 ``dw/dW`` about the reference point (1e16 when it has rank < 6, as for n < 3).
@@ -25,10 +26,12 @@ measurement w is the rod's q (backbone path-length changes, cosserat.md)
 instead of the tilts, everything else the same: with the joints held the load
 shows in tau and q, and the least squares of the 3n q rows (n = 3: 9 rows, 6
 unknowns, Levenberg-Marquardt) gives W; chi is ``|dW/dtau|_F`` at fixed q.
-The q rows are not convex in W: from the unloaded start a few poses in ten
-(bends near 60 degrees, loads of 0.3-0.4 N) stop in a local minimum a few
-um of q from the data (staging the target, as HOMOTOPY does for psi, does
-not avoid it); these are the tail of the error figures.
+The q rows are not convex in W: from the unloaded start about one pose in
+fifteen of exact rod data (bends near 60 degrees, loads of 0.3-0.4 N) stops
+in a local minimum 0.2-35 um of q from the data (staging the target, as
+HOMOTOPY does for psi, does not avoid it); the model's cold estimate
+therefore also solves from the starts of :mod:`.starts` and keeps the least
+residual.
 """
 from __future__ import annotations
 
@@ -41,10 +44,13 @@ from contwrench_ros.models.cosserat.sensitivity import wrench_sensitivity
 from contwrench_ros.models.cosserat.shooting import (base_columns, jacobian_pass, nominal_pass, rows_of, scales,
                                                     sensitivity_pass, solve_base, straight_guess)
 
-__all__ = ["solve_inverse", "PRIORS", "MAX_ITERATIONS", "STEP_TOL"]
+__all__ = ["solve_inverse", "PRIORS", "MAX_ITERATIONS", "Q_MAX_ITERATIONS", "STEP_TOL"]
 
 PRIORS = ("min_norm", "force", "direction")
 MAX_ITERATIONS = 40
+# the q fit (least squares, a residual at the encoders' noise) creeps: 40 iterations left ~4 % of loaded lab
+# samples 'did not settle' that converge (to the noise, 3-24 mN off) within 100-300
+Q_MAX_ITERATIONS = 300
 LM_START = 1e-2   # initial Levenberg-Marquardt damping (relative to the diagonal)
 HOMOTOPY: tuple = ()  # optional intermediate fractions of the configuration change of a cold estimate
 STEP_TOL = 1e-10  # scaled wrench step (N; moments divided by the length)
@@ -136,7 +142,7 @@ def _damped_step(M: np.ndarray, g: np.ndarray) -> np.ndarray:
 
 def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, prior: str = "min_norm",
                   direction=None, tool_offset=None, rcond: float = 1e-6, base0: np.ndarray | None = None,
-                  steps: int = DEFAULT_STEPS, max_iterations: int = MAX_ITERATIONS, *,
+                  steps: int = DEFAULT_STEPS, max_iterations: int | None = None, *,
                   tilt_target: np.ndarray | None = None, final: bool = True, lin0: tuple | None = None,
                   joint_values: np.ndarray | None = None, sliding: np.ndarray | None = None):
     """N samples at once; returns (W_ref, chi, rank, cond, residual, converged, reason, base) + LIN_KEYS + (G,).
@@ -146,6 +152,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
 
     ``joint_values`` (N, 3n): fit the rod's q to them instead of the tilts of
     ``psi`` (which is then not used and may be None); ``residual`` is then in m.
+    ``max_iterations`` None: MAX_ITERATIONS from psi, Q_MAX_ITERATIONS from q.
 
     ``lin0``: the LIN_KEYS sensitivities of a previous solution near ``base0``
     (a stream); the first pass then integrates no Jacobian columns.  The
@@ -156,6 +163,8 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     N = tau.shape[0]
     s = scales(sec)
     use_q = joint_values is not None
+    if max_iterations is None:
+        max_iterations = Q_MAX_ITERATIONS if use_q else MAX_ITERATIONS
     target = np.asarray(joint_values, float) if use_q else (tilt_from_psi(psi) if tilt_target is None
                                                             else tilt_target)
     warm = base0
