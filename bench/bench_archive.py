@@ -42,13 +42,13 @@ ROD_CHUNK = 250  # four chunks of the 1000-sample sweep (each solves 32 samples 
 BEFORE_RATIO = 1.9  # two helper processes vs one, hand-written pool (docs/performance.md, bench_core.py)
 
 
-def rod_run(workers: int, out: Path) -> float:
+def rod_run(workers: int, out: Path, chunk: int = ROD_CHUNK) -> float:
     """Seconds of one ``contwrench process bags/sweep --model cosserat --workers N``."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH")) if p)}
     started = time.perf_counter()
     subprocess.run([sys.executable, "-P", "-m", "contwrench_ros", "process", str(SWEEP), "--out", str(out),
                     "--model", "cosserat", "--workers", str(workers), "--quiet", "--overwrite",
-                    "--chunk", str(ROD_CHUNK)],
+                    "--chunk", str(chunk)],
                    check=True, capture_output=True, env=env)
     return time.perf_counter() - started
 
@@ -71,6 +71,7 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="rounds of the rod (default 3)")
     ap.add_argument("--samples", type=int, default=100_000, help="constant-curvature batch size")
     ap.add_argument("--check", action="store_true", help="exit 1 when a target is missed")
+    ap.add_argument("--chunk", type=int, default=ROD_CHUNK, help=f"rod samples per task (default {ROD_CHUNK})")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(REPO))
     from contwrench_ros.core import parallel
@@ -78,11 +79,11 @@ def main(argv=None) -> int:
     from contwrench_ros.models.constant_curvature.kinematics import THETA_0
 
     with tempfile.TemporaryDirectory() as tmp:
-        rod_run(2, Path(tmp) / "warm")  # numba's cache and the file cache, before anything is timed
+        rod_run(2, Path(tmp) / "warm", args.chunk)  # numba's cache and the file cache, before anything is timed
         one, two = [], []
         for k in range(args.repeat):
-            one.append(rod_run(1, Path(tmp) / "one"))
-            two.append(rod_run(2, Path(tmp) / "two"))
+            one.append(rod_run(1, Path(tmp) / "one", args.chunk))
+            two.append(rod_run(2, Path(tmp) / "two", args.chunk))
         import json
 
         samples = json.loads((Path(tmp) / "two" / "sweep.summary.json").read_text())["inputs_read"]
@@ -104,7 +105,7 @@ def main(argv=None) -> int:
     ratio = min(one_t) / min(pool_t)
 
     print("contwrench process over recordings (issue 26)")
-    print(f"  rod over {SWEEP.relative_to(REPO)} ({samples} samples), whole command: 1 worker "
+    print(f"  rod over {SWEEP.relative_to(REPO)} ({samples} samples, chunks of {args.chunk}), whole command: 1 worker "
           f"{statistics.median(one):.1f} s, 2 workers {statistics.median(two):.1f} s (medians of {args.repeat}); "
           f"speed-up per round {', '.join(f'{s:.2f}' for s in speedups)}, median "
           f"{statistics.median(speedups):.2f}x  [target >= 1.7]")
