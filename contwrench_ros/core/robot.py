@@ -217,11 +217,8 @@ def _robot_from_dict(spec: Any) -> Robot:
         compliance = (np.full(3 * len(segments), _number(raw, "actuation_compliance"))
                       if not isinstance(raw, (list, tuple))
                       else _vector(raw, "actuation_compliance", 3 * len(segments)))
-    source = spec.get("configuration_source")
-    if source is not None and not isinstance(source, str):
-        raise RobotDescriptionError(f"configuration_source: expected topic or joint_positions, got {source!r}")
     return Robot(name, tuple(segments), gravity, offsets, nested, _model_name(spec.get("model")), nu, gains,
-                 mu, compliance, source)
+                 mu, compliance, spec.get("configuration_source"))  # Robot checks its value
 
 
 def _model_name(value: Any) -> str:

@@ -21,9 +21,9 @@ class RobotDescriptionError(ValueError):
     """A robot description is malformed; the message names the key."""
 
 
-
 #: Values of a description's ``configuration_source`` (None: not said; the tracker's topic).
 CONFIGURATION_SOURCES = (None, "topic", "joint_positions")
+
 
 @dataclass(frozen=True)
 class Backbone:

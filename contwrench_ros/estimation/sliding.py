@@ -318,6 +318,8 @@ def _ignored_pushes(H: np.ndarray, state: SlidingState, c: float) -> np.ndarray:
         state.held[j], state.small_sum[j] = filled[-1], total[-1]
         state.small_start[j], state.ignored[j] = start[-1], ignored[-1]
     return out
+
+
 def _scan(q: np.ndarray, t: float, s: int, a: float) -> tuple[np.ndarray, int, float]:
     """One backbone's directions along its estimated path ``q`` (N,) from direction ``s`` and anchor ``a``
     (hysteresis ``t``; non-finite entries change nothing); the end state."""

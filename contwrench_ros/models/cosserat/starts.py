@@ -40,8 +40,7 @@ from contwrench_ros.models.cosserat.section import RodSections
 from contwrench_ros.models.cosserat.shooting import scales, solve_base
 
 __all__ = ["COLD_STARTS", "TORSION_START", "RESIDUAL_TIE", "Q_RESIDUAL_TIE", "FORCE_FIT_ITERATIONS", "DISTINCT",
-           "start_bases",
-           "choose"]
+           "start_bases", "choose"]
 
 COLD_STARTS = ("unloaded", "force", "torsion+", "torsion-")  # () or ("unloaded",): the single start
 TORSION_START = 3e-3   # N m: tip moment of the torsion starts (the largest moment of sim.rod_lab's loads; not tuned)
@@ -90,7 +89,7 @@ def choose(candidates: list[tuple], sec: RodSections, use_q: bool):
     """
     W = np.stack([c[0] for c in candidates], axis=1)            # (N, C, 6)
     res = np.stack([np.where(c[5], c[4], np.inf) for c in candidates], axis=1)
-    N, C = res.shape
+    N = res.shape[0]
     best = res.min(axis=1)
     tie = Q_RESIDUAL_TIE if use_q else RESIDUAL_TIE
     exact = np.isfinite(res) & (res <= best[:, None] + tie)
