@@ -4,7 +4,7 @@
 Measures, in one run:
 
 * the rod (``--model cosserat``) over the sample sweep bag (``bags/sweep``,
-  1000 samples, in chunks of 250) with ``contwrench process BAG --out DIR
+  1000 samples, in the command's own chunks, ``chunks.rod_chunk_size``) with ``contwrench process BAG --out DIR
   --workers 1`` and ``--workers 2``,
   the two in turn ``--repeat`` times (so a slow spell of the machine hits
   both), each a whole command (start-up, reading, the children's start,
@@ -38,17 +38,16 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 SWEEP = REPO / "bags" / "sweep"
-ROD_CHUNK = 250  # four chunks of the 1000-sample sweep (each solves 32 samples more to start warm)
 BEFORE_RATIO = 1.9  # two helper processes vs one, hand-written pool (docs/performance.md, bench_core.py)
 
 
-def rod_run(workers: int, out: Path, chunk: int = ROD_CHUNK) -> float:
+def rod_run(workers: int, out: Path, chunk: int | None = None) -> float:
     """Seconds of one ``contwrench process bags/sweep --model cosserat --workers N``."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (str(REPO), os.environ.get("PYTHONPATH")) if p)}
     started = time.perf_counter()
     subprocess.run([sys.executable, "-P", "-m", "contwrench_ros", "process", str(SWEEP), "--out", str(out),
                     "--model", "cosserat", "--workers", str(workers), "--quiet", "--overwrite",
-                    "--chunk", str(chunk)],
+                    *([] if chunk is None else ["--chunk", str(chunk)])],
                    check=True, capture_output=True, env=env)
     return time.perf_counter() - started
 
@@ -71,7 +70,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="rounds of the rod (default 3)")
     ap.add_argument("--samples", type=int, default=100_000, help="constant-curvature batch size")
     ap.add_argument("--check", action="store_true", help="exit 1 when a target is missed")
-    ap.add_argument("--chunk", type=int, default=ROD_CHUNK, help=f"rod samples per task (default {ROD_CHUNK})")
+    ap.add_argument("--chunk", type=int, default=None,
+                    help="rod samples per task (default: the command's own, chunks.rod_chunk_size)")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(REPO))
     from contwrench_ros.core import parallel
@@ -105,7 +105,7 @@ def main(argv=None) -> int:
     ratio = min(one_t) / min(pool_t)
 
     print("contwrench process over recordings (issue 26)")
-    print(f"  rod over {SWEEP.relative_to(REPO)} ({samples} samples, chunks of {args.chunk}), whole command: 1 worker "
+    print(f"  rod over {SWEEP.relative_to(REPO)} ({samples} samples, chunks of {args.chunk or "the default"}), whole command: 1 worker "
           f"{statistics.median(one):.1f} s, 2 workers {statistics.median(two):.1f} s (medians of {args.repeat}); "
           f"speed-up per round {', '.join(f'{s:.2f}' for s in speedups)}, median "
           f"{statistics.median(speedups):.2f}x  [target >= 1.7]")

@@ -243,7 +243,7 @@ def _chunked(pool, bar, size: int | None, stop: threading.Event):
     from contwrench_ros.estimation.chunks import chunk_plan, concatenate, estimate_chunk
 
     def estimate(robot, psi, tau, noise, **options):
-        plan = chunk_plan(robot, psi.shape[0], size)
+        plan = chunk_plan(robot, psi.shape[0], size, pool.workers)
         if stop.is_set():
             raise Interrupted("interrupted")
         if bar is not None:

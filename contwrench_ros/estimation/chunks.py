@@ -25,10 +25,13 @@ import numpy as np
 
 from contwrench_ros.core.robot import Robot
 
-__all__ = ["ROD_CHUNK", "CC_CHUNK", "ROD_OVERLAP", "time_chunks", "chunk_plan", "estimate_chunk", "concatenate"]
+__all__ = ["ROD_CHUNK", "ROD_CHUNK_MIN", "TASKS_PER_WORKER", "CC_CHUNK", "ROD_OVERLAP", "time_chunks",
+           "rod_chunk_size", "chunk_plan", "estimate_chunk", "concatenate"]
 
-ROD_CHUNK = 1024  # samples of the rod per task: seconds of one core (docs/performance.md)
-ROD_OVERLAP = 32  # rows a rod chunk solves before its own, to start warm
+ROD_CHUNK = 1024  # most samples of the rod per task: seconds of one core (docs/performance.md)
+ROD_CHUNK_MIN = 48  # fewest: a chunk solves ROD_OVERLAP rows more than it keeps
+TASKS_PER_WORKER = 8  # rod tasks per worker a short recording is cut into (the load balance, below)
+ROD_OVERLAP = 8  # rows a rod chunk solves before its own, to start warm
 CC_CHUNK = 1 << 17  # samples of constant curvature per task (a tenth of a second)
 
 
@@ -43,10 +46,32 @@ def time_chunks(count: int, size: int, overlap: int = 0) -> list[tuple[int, int,
     return [(a, min(a + size, count), min(overlap, a)) for a in range(0, count, size)]
 
 
-def chunk_plan(robot: Robot, count: int, size: int | None = None) -> list[tuple[int, int, int]]:
-    """The chunks of a recording for ``robot``'s model (the rod: small and overlapping)."""
-    rod = robot.model == "cosserat"
-    return time_chunks(count, size or (ROD_CHUNK if rod else CC_CHUNK), ROD_OVERLAP if rod else 0)
+def rod_chunk_size(count: int, workers: int = 1) -> int:
+    """Rod samples per task for ``count`` rows on ``workers``: TASKS_PER_WORKER tasks each, within
+    [ROD_CHUNK_MIN, ROD_CHUNK].
+
+    The rod's cost per sample is far from even along a recording: a warm sample
+    costs a few milliseconds, one where the rod does not converge (it then tries
+    every cold start) 20-30 times that, and such samples come in runs (a pose
+    the data cannot reach).  The pool hands the chunks out in order, so the
+    last chunk to start decides when a run ends; with several chunks per worker
+    no single one holds much of the work (``bench/bench_archive.py``: the rod
+    over ``bags/sweep``, whose first 40 and last 30 samples fail).
+    """
+    if count < 0 or workers < 1:
+        raise ValueError(f"rod_chunk_size: count >= 0 and workers >= 1, got {count} and {workers}")
+    return int(min(ROD_CHUNK, max(ROD_CHUNK_MIN, -(-count // (TASKS_PER_WORKER * workers)))))
+
+
+def chunk_plan(robot: Robot, count: int, size: int | None = None, workers: int = 1) -> list[tuple[int, int, int]]:
+    """The chunks of a recording for ``robot``'s model (the rod: small and overlapping).
+
+    ``size``: samples per chunk; by default :func:`rod_chunk_size` for the rod on ``workers``, CC_CHUNK
+    for constant curvature.
+    """
+    if robot.model == "cosserat":
+        return time_chunks(count, size or rod_chunk_size(count, workers), ROD_OVERLAP)
+    return time_chunks(count, size or CC_CHUNK, 0)
 
 
 def estimate_chunk(robot: Robot, psi: np.ndarray, tau: np.ndarray, head: int, noise: dict | None,
