@@ -20,8 +20,14 @@ exact model of the data's physics).  Then each effect alone (the others
 off), estimated by the rod with the nominal description from q (from psi for
 the tracker).
 
+With ``--loaded-hold K`` each loaded pose is held for K samples (fresh
+noise each, the load and the joints constant): the rows are then estimated
+per sample and, marked "hold mean", once per pose on the mean of its K
+samples (the paper's 9.2 mN is an average of a hold, Table III; issue 27's
+goal beyond a single sample).
+
     python -P bench/accuracy_lab.py [--poses 100 --hold 5 --loaded 150 --seed 1] [--effect-poses 0]
-                                    [--single-start]
+                                    [--single-start] [--loaded-hold K]
 """
 from __future__ import annotations
 
@@ -37,8 +43,9 @@ from contwrench_ros.models.cosserat import starts
 from contwrench_ros.research.calibration import calibrate
 from contwrench_ros.research.rod_calibration import (RodCalibrationError, calibrate_rod, summaries, summary,
                                                      wrench_errors)
-from contwrench_ros.sim.rod_lab import (EFFECT_NAMES, NO_EFFECTS, RodLabEffects, hold_means, measure_poses,
-                                        rod_lab_poses, rod_lab_truth)
+from contwrench_ros.models.cosserat.inverse import tilt_weight
+from contwrench_ros.sim.rod_lab import (EFFECT_NAMES, NO_EFFECTS, RodLabEffects, effects_used, hold_means,
+                                        measure_poses, rod_lab_poses, rod_lab_truth)
 
 
 def _cc_errors(robot, samples, from_q: bool) -> dict:
@@ -58,6 +65,9 @@ def main() -> int:
     p.add_argument("--loaded", type=int, default=150, help="held-out loaded poses (default 150)")
     p.add_argument("--effect-poses", type=int, default=60, help="loaded poses of the each-effect rows (0: skip them)")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--loaded-hold", type=int, default=1, metavar="K",
+                   help="samples per held-out loaded pose (default 1); above 1 the calibrated rod and the exact "
+                        "model are also judged on the mean of each hold")
     p.add_argument("--single-start", action="store_true",
                    help="cold rod estimates from the unloaded rod only (models/cosserat/starts.py before issue "
                         "27's branch rule), for a before/after comparison")
@@ -73,11 +83,12 @@ def main() -> int:
     sweep_poses = rod_lab_poses(truth, poses=args.poses, steps=effects.truth_steps, seed=args.seed + 1)
     sweep = measure_poses(sweep_poses, cells, samples_per_pose=args.hold, effects=effects, seed=args.seed + 2)
     held = rod_lab_poses(truth, poses=args.loaded, loaded=True, steps=effects.truth_steps, seed=args.seed + 3)
-    test = measure_poses(held, cells, effects=effects, seed=args.seed + 4)
+    test = measure_poses(held, cells, samples_per_pose=args.loaded_hold, effects=effects, seed=args.seed + 4)
+    held_means = hold_means(test, args.loaded_hold) if args.loaded_hold > 1 else None
     means = hold_means(sweep, args.hold)
     print(f"data: rod (models.cosserat, 128 RK4 steps), modulus factors {np.round(factor, 4).tolist()}, "
-          f"nu 0.33, effects {', '.join(EFFECT_NAMES)}; {args.poses} unloaded poses x {args.hold}, "
-          f"{args.loaded} held-out loaded poses (one sample each, held joints)  [{time.perf_counter() - t0:.0f} s]")
+          f"nu 0.33, effects {', '.join(effects_used(effects))}; {args.poses} unloaded poses x {args.hold}, "
+          f"{args.loaded} held-out loaded poses ({args.loaded_hold} sample(s) each, held joints)  [{time.perf_counter() - t0:.0f} s]")
 
     rows, names = [], []
 
@@ -99,6 +110,7 @@ def main() -> int:
         add(f"CC nested, calibrated ({', '.join(fit)}), from q", _cc_errors(cc, test, True))
         break
     rod = nominal.replace(model="cosserat")
+    rho = tilt_weight(effects.encoder_std, effects.tracker_std)  # the fused fit's weight: the sensors' data sheets
     add("rod nominal, from q", wrench_errors(rod, test.tau, test.wrench, q=test.q))
     add("rod nominal, from tracker psi", wrench_errors(rod, test.tau, test.wrench, psi=test.psi))
     try:
@@ -107,10 +119,23 @@ def main() -> int:
             print(f"rod calibration: {note}")
         add("rod calibrated, from q", wrench_errors(fit.robot, test.tau, test.wrench, q=test.q))
         add("rod calibrated, from tracker psi", wrench_errors(fit.robot, test.tau, test.wrench, psi=test.psi))
+        add("rod calibrated, q and tracker psi fused", wrench_errors(fit.robot, test.tau, test.wrench, q=test.q,
+                                                                      psi=test.psi, tracker_weight=rho))
+        if held_means is not None:
+            add(f"rod calibrated, from q, hold mean of {args.loaded_hold}",
+                wrench_errors(fit.robot, held_means.tau, held_means.wrench, q=held_means.q))
+            add(f"rod calibrated, from tracker psi, hold mean of {args.loaded_hold}",
+                wrench_errors(fit.robot, held_means.tau, held_means.wrench, psi=held_means.psi))
+            add(f"rod calibrated, fused, hold mean of {args.loaded_hold}",
+                wrench_errors(fit.robot, held_means.tau, held_means.wrench, q=held_means.q, psi=held_means.psi,
+                              tracker_weight=rho))
     except RodCalibrationError as exc:
         print(f"rod calibration stopped: {exc}")
     exact = truth.replace(load_cell_offsets=cells.bias, load_cell_gains=cells.gain)
     add("exact model (true sections and cells), from q", wrench_errors(exact, test.tau, test.wrench, q=test.q))
+    if held_means is not None:
+        add(f"exact model, from q, hold mean of {args.loaded_hold}",
+            wrench_errors(exact, held_means.tau, held_means.wrench, q=held_means.q))
     print(summaries(names, rows))
     print(f"[{time.perf_counter() - t0:.0f} s]")
 

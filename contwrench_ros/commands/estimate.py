@@ -5,6 +5,10 @@ Input: JSON Lines (standard input by default), one sample per line,
 With ``--configuration-source joint_positions`` the lines are
 ``{"q": [3n numbers], "tau": [3n numbers]}`` (joint values, no tracker; every
 model: constant curvature through psi(q), the rod by fitting its own q).
+With ``--configuration-source fused`` (the rod only) the lines carry both,
+``{"q": [3n], "psi": [2n], "tau": [3n]}``, and the rod fits q and the tracker's
+end-disk tilts in one least squares, each weighed by its noise
+(``--encoder-std`` m, ``--tracker-std`` rad, the sensors' data sheets).
 Lines are independent samples (the rod starts each cold, from the unloaded
 rod under its tau) unless ``--stream`` says they are one time series (warm
 starts from the line before).  A line may carry ``"sliding": [3n]``, each
@@ -60,7 +64,8 @@ from typing import IO, Any, Iterator
 import numpy as np
 
 from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
-from contwrench_ros.commands.json_lines import json_lines_io
+from contwrench_ros.commands.json_lines import ENCODER as _ENCODER, LineError, decode_object, json_lines_io
+from contwrench_ros.commands.json_lines import vector as _vector
 from contwrench_ros.estimation.sliding import DEFAULT_PATH_THRESHOLD, DEFAULT_SLIDING_THRESHOLD
 
 NAME = "estimate"
@@ -97,9 +102,14 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--direction", metavar="X,Y,Z", default=None,
                    help="force direction in {b1} for --prior direction")
     add_covariance_arguments(p)
-    p.add_argument("--configuration-source", choices=("psi", "joint_positions"), default="psi",
+    p.add_argument("--configuration-source", choices=("psi", "joint_positions", "fused"), default="psi",
                    help="psi (default): lines {\"psi\", \"tau\"}; joint_positions: lines {\"q\", \"tau\"} "
-                        "(joint values [m], no tracker)")
+                        "(joint values [m], no tracker); fused (the rod): lines {\"q\", \"psi\", \"tau\"}, "
+                        "encoders and tracker in one fit (needs --encoder-std and --tracker-std)")
+    p.add_argument("--encoder-std", type=float, default=None, metavar="M",
+                   help="with --configuration-source fused: the encoders' noise, 1-sigma [m]")
+    p.add_argument("--tracker-std", type=float, default=None, metavar="RAD",
+                   help="with --configuration-source fused: the tracker's noise per end-disk angle, 1-sigma [rad]")
     p.add_argument("--stream", action="store_true",
                    help="the lines are one time series: the rod warm-starts each from the one before "
                         "(default: independent lines, each started cold)")
@@ -189,75 +199,7 @@ def model_options(args: argparse.Namespace) -> dict[str, Any]:
     return {"tool_offset": tool, "rcond": rcond}
 
 
-# --------------------------------------------------------------------------- parsing
-
-
-class LineError(ValueError):
-    """One input line cannot be used; the message names the problem."""
-
-
-def _reject_constant(token: str) -> float:
-    raise LineError(f"non-finite number {token} is not allowed")
-
-
-_NUMBER_TYPES = {int, float}
-_DECODER = json.JSONDecoder(parse_constant=_reject_constant)
-_ENCODER = json.JSONEncoder(allow_nan=False)
-
-
-def _vector(sample: dict, key: str, size: int) -> list[float]:
-    if key not in sample:
-        raise LineError(f"missing key {key!r}")
-    value = sample[key]
-    if not isinstance(value, list):
-        raise LineError(f"{key}: expected a list of {size} numbers, got {type(value).__name__}")
-    if len(value) != size:
-        raise LineError(f"{key}: expected {size} values, got {len(value)}")
-    # fast path: plain numbers with a finite sum (overflow or a bad value falls through to the check)
-    try:
-        if {*map(type, value)} <= _NUMBER_TYPES and math.isfinite(sum(value)):
-            return value
-    except OverflowError:  # an integer beyond the float range
-        pass
-    out = []
-    for i, v in enumerate(value):
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise LineError(f"{key}[{i}]: expected a number, got {type(v).__name__} {json.dumps(v)[:40]}")
-        try:
-            f = float(v)
-        except OverflowError:  # an integer literal beyond the float range
-            f = math.inf
-        if not math.isfinite(f):  # e.g. 1e400 overflows to inf
-            raise LineError(f"{key}[{i}]: non-finite number {repr(v)[:40]} is not allowed")
-        out.append(f)
-    return out
-
-
-def decode_object(raw: bytes, expected: str) -> dict:
-    """The JSON object of one input line; :class:`LineError` naming the problem.
-
-    ``expected`` describes the object in the message for a blank line (for
-    example ``{"psi": [...], "tau": [...]}``).
-    """
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise LineError(f"not valid UTF-8 ({exc.reason} at byte {exc.start})") from None
-    if not text.strip():
-        raise LineError(f"blank line (expected a JSON object {expected})")
-    try:
-        sample = _DECODER.decode(text)
-    except LineError:
-        raise
-    except json.JSONDecodeError as exc:
-        raise LineError(f"malformed JSON: {exc.msg} (column {exc.colno})") from None
-    except RecursionError:
-        raise LineError("malformed JSON: nested too deeply") from None
-    except ValueError as exc:  # e.g. an integer literal beyond Python's digit limit
-        raise LineError(f"malformed JSON: {str(exc).splitlines()[0][:80]}") from None
-    if not isinstance(sample, dict):
-        raise LineError(f"expected a JSON object, got {type(sample).__name__}")
-    return sample
+# --------------------------------------------------------------------------- parsing (json_lines has the rest)
 
 
 def parse_line(raw: bytes, n_config: int, n_joints: int, key: str = "psi") -> tuple[list[float], list[float]]:
@@ -377,14 +319,21 @@ def process_batch(robot, lines: list[bytes], first_line: int, options: dict,
     from contwrench_ros.estimation.estimator import estimate_from_joint_values, estimate_wrench
 
     options = dict(options)
-    from_q = options.pop("configuration_source", "psi") == "joint_positions"
+    source = options.pop("configuration_source", "psi")
+    from_q = source in ("joint_positions", "fused")
     stream = options.pop("stream", None)
     records: list[dict[str, Any] | None] = [None] * len(lines)
-    rows, psis, taus, given = [], [], [], []
+    rows, psis, taus, given, tracked = [], [], [], [], []
     for k, raw in enumerate(lines):
         try:
-            psi, tau, sliding = parse_sample(raw, robot.n_joints if from_q else robot.n_config, robot.n_joints,
-                                             "q" if from_q else "psi")
+            if source == "fused":
+                sample = decode_object(raw, '{"q": [...], "psi": [...], "tau": [...]}')
+                psi, tau, sliding = (_vector(sample, "q", robot.n_joints), _vector(sample, "tau", robot.n_joints),
+                                     _sliding_field(sample, robot.n_joints))
+                tracked.append(_vector(sample, "psi", robot.n_config))
+            else:
+                psi, tau, sliding = parse_sample(raw, robot.n_joints if from_q else robot.n_config,
+                                                 robot.n_joints, "q" if from_q else "psi")
         except LineError as exc:
             records[k] = {"ok": False, "error": f"line {first_line + k}: {exc}"}
             continue
@@ -392,6 +341,8 @@ def process_batch(robot, lines: list[bytes], first_line: int, options: dict,
         psis.append(psi)
         taus.append(tau)
         given.append(sliding)
+    if source == "fused" and rows:
+        options["psi"] = np.array(tracked, float)
     if rows:
         sliding = _batch_sliding(robot, from_q, np.array(psis, float), np.array(taus, float), given, tracker)
         if sliding is not None:
@@ -433,12 +384,30 @@ def _options(args: argparse.Namespace) -> dict[str, Any]:
     if args.batch_size < 1:
         raise CommandError(f"--batch-size: must be >= 1, got {args.batch_size}")
     options["configuration_source"] = args.configuration_source
+    options.update(_fusion(args))
     options["stream"] = bool(args.stream)
     for flag, value in (("--sliding-threshold", args.sliding_threshold),
                         ("--sliding-path-threshold", args.sliding_path_threshold)):
         if not (math.isfinite(value) and value >= 0.0):
             raise CommandError(f"{flag}: must be a finite number >= 0 m, got {value}")
     return options
+
+
+def _fusion(args: argparse.Namespace) -> dict[str, float]:
+    """``tracker_weight`` for ``--configuration-source fused`` (from the two noise levels), else {}."""
+    from contwrench_ros.models.cosserat.inverse import tilt_weight
+
+    given = [flag for flag, v in (("--encoder-std", args.encoder_std), ("--tracker-std", args.tracker_std))
+             if v is not None]
+    if args.configuration_source != "fused":
+        if given:
+            raise CommandError(f"{given[0]} is only used with --configuration-source fused")
+        return {}
+    for flag, value, unit in (("--encoder-std", args.encoder_std, "m"), ("--tracker-std", args.tracker_std, "rad")):
+        if value is None or not (math.isfinite(value) and value > 0.0):
+            raise CommandError(f"--configuration-source fused needs {flag}: the sensor's noise, a finite "
+                               f"number > 0 {unit}, got {value}")
+    return {"tracker_weight": tilt_weight(args.encoder_std, args.tracker_std)}
 
 
 def _friction(args: argparse.Namespace, robot):
@@ -460,9 +429,12 @@ def run(args: argparse.Namespace) -> int:
     options = _options(args)
     robot = load_robot_argument(args)
     noise = covariance_options(args, robot)
-    if noise is not None and options["configuration_source"] == "joint_positions":
+    if noise is not None and options["configuration_source"] != "psi":
         raise CommandError("--joint-force-std: the covariance is computed from psi; not available with "
-                           "--configuration-source joint_positions")
+                           f"--configuration-source {options['configuration_source']}")
+    if options["configuration_source"] == "fused" and robot.model != "cosserat":
+        raise CommandError(f"--configuration-source fused: the encoders and the tracker are fused by the rod; "
+                           f"use --model cosserat (the robot's model is {robot.model})")
 
     tracker = _friction(args, robot)
     n_read = n_ok = 0

@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from contwrench_ros.cli import add_robot_argument, load_robot_argument
-from contwrench_ros.commands.estimate import _ENCODER, LineError, _vector, decode_object
+from contwrench_ros.commands.json_lines import ENCODER as _ENCODER, LineError, decode_object
+from contwrench_ros.commands.json_lines import vector as _vector
 from contwrench_ros.commands.json_lines import json_lines_io
 
 NAME = "forward"

@@ -26,13 +26,11 @@ The same rule holds for every prior and for every model (a model that
 solves for itself, the rod, reports the rank of its prior's system and its
 chi; :func:`amplification_rule` applies the rule to its result).
 
-Square, well-conditioned systems (n = 3, Frobenius condition below
-``1 / rcond``) skip the SVD: a batch inverts its (N, 6, 6) stack by LU
-(numpy); one sample may take the model's private fast path
-(``Model.solve_one``, for constant curvature one LAPACK ``dgesv`` on
-floats).  Both are LU with partial pivoting, so the two paths agree to
-rounding times the condition number (the tests check ``1e-15 cond``), not
-bit for bit.
+Square, well-conditioned systems (n = 3, Frobenius condition below ``1 / rcond``) skip the SVD: a
+batch inverts its (N, 6, 6) stack by LU (numpy); one sample may take the model's private fast path
+(``Model.solve_one``, for constant curvature one LAPACK ``dgesv`` on floats).  Both are LU with partial
+pivoting, so the two paths agree to rounding times the condition number (the tests check ``1e-15 cond``),
+not bit for bit.
 
 The index chi (23) is ``|| (J_nx^T)^+ J_nq^T ||_F`` with the same truncated
 pseudo-inverse (or the prior's solution operator), in SI units;
@@ -458,7 +456,8 @@ def estimate_from_joint_values(robot: Robot, q, tau, prior: str = "min_norm",
                                tool_offset: Sequence[float] | None = None, direction: Sequence[float] | None = None,
                                rcond: float = DEFAULT_RCOND, subtract_offsets: bool = True, *,
                                model: str | Model | None = None, stream: bool = False,
-                               max_chi: float = DEFAULT_MAX_CHI, sliding=None) -> WrenchEstimate:
+                               max_chi: float = DEFAULT_MAX_CHI, sliding=None, psi=None,
+                               tracker_weight: float | None = None) -> WrenchEstimate:
     """W from joint values q (..., 3n) and joint forces tau (..., 3n): no configuration tracker (issue 27).
 
     A model whose configuration is a function of q (constant curvature:
@@ -470,8 +469,16 @@ def estimate_from_joint_values(robot: Robot, q, tau, prior: str = "min_norm",
     forces (``robot.actuation_compliance``) is taken off first
     (:func:`path_joint_values`), so both models see the backbone paths' q.
     ``sliding`` as for :func:`estimate_wrench`.
+
+    With ``psi`` (..., 2n) and ``tracker_weight`` rho (m/rad) the tracker is fused with the encoders (the
+    rod only): W fits q and rho times the end-disk tilts of psi in one least squares, each weighed by its
+    noise (rho = encoder std / tracker std, :func:`contwrench_ros.models.cosserat.inverse.tilt_weight`).
     """
     mech = model_of(robot, model)
+    if (psi is None) != (tracker_weight is None):
+        raise ValueError("psi and tracker_weight: fusing the tracker with the encoders needs both")
+    if psi is not None and mech.name != "cosserat":
+        raise ValueError(f"psi: fusing the tracker with the encoders needs the rod (cosserat), not {mech.name}")
     q_path = path_joint_values(robot, q, tau, subtract_offsets)
     if mech.name == "cosserat":
         entry = get_prior(prior)
@@ -480,7 +487,9 @@ def estimate_from_joint_values(robot: Robot, q, tau, prior: str = "min_norm",
         if sliding is not None and mech.provides("friction"):
             shape = np.shape(q)[:-1]
             more["sliding"] = as_sliding(robot, sliding, shape).reshape(shape + (robot.n_joints,))
-        est = mech.estimate(robot, None, tau, prior=prior, prior_options=options, tool_offset=tool_offset,
+        if psi is not None:
+            more["tracker_weight"] = tracker_weight
+        est = mech.estimate(robot, psi, tau, prior=prior, prior_options=options, tool_offset=tool_offset,
                             rcond=rcond, subtract_offsets=subtract_offsets, joint_values=q_path, stream=stream,
                             **more)
         return amplification_rule(est, robot, q, max_chi, rcond)

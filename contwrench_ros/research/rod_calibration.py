@@ -263,7 +263,7 @@ def calibrate_rod(robot: Robot, q, tau, wrench=None, *, q_sigma: float = 5e-6, f
 
 
 def wrench_errors(robot: Robot, tau, wrench, *, q=None, psi=None, steps: int | None = None,
-                  sliding=None) -> dict:
+                  sliding=None, tracker_weight: float | None = None) -> dict:
     """Force [N] and moment [N m] errors of the rod estimate from q (or psi) against the truth wrench.
 
     One estimate per sample, each started cold (independent samples).  The
@@ -271,6 +271,7 @@ def wrench_errors(robot: Robot, tau, wrench, *, q=None, psi=None, steps: int | N
     (:meth:`Robot.path_joint_values` at the corrected joint forces); with its
     friction coefficient the rod is told ``sliding`` (N, 3n), each sample's
     directions (zeros: friction ignored; None on a robot with mu > 0: zeros).
+    ``tracker_weight`` (m/rad) with both q and psi: the two fused (``MODEL.estimate``).
     Returns ``{"force", "moment"}`` (NaN where rejected) and ``"valid"``.
     """
     from contwrench_ros.models.cosserat import MODEL
@@ -281,6 +282,8 @@ def wrench_errors(robot: Robot, tau, wrench, *, q=None, psi=None, steps: int | N
     extra = {}
     if robot.friction_coefficient > 0.0:
         extra["sliding"] = np.zeros(np.shape(tau)) if sliding is None else np.asarray(sliding, float)
+    if tracker_weight is not None:
+        extra["tracker_weight"] = tracker_weight
     est = MODEL.estimate(robot.replace(model="cosserat", actuation_compliance=None), psi, tau, joint_values=q,
                          stream=False, steps=DEFAULT_STEPS if steps is None else int(steps), **extra)
     wrench = np.asarray(wrench, float)

@@ -107,3 +107,32 @@ def test_calibrate_cosserat_writes_a_robot_every_command_reads(tmp_path):
         assert not (tmp_path / "cc.yaml").exists()
     else:
         load_robot(tmp_path / "cc.yaml")   # a file that was written loads
+
+
+def test_rod_estimate_fused_answers_every_line_and_names_what_it_needs():
+    """Consistency check (the rod that estimates made the lines): ``--configuration-source fused`` takes
+    lines with q, psi and tau, answers each (a line without psi is an error line), and refuses to run
+    without the two noise levels or without the rod."""
+    rng = np.random.default_rng(7)
+    tau = _pose_forces(PRESET, rng, 4, np.radians(40.0), 0.5)
+    W = np.column_stack([rng.normal(0.0, 0.1, (4, 3)), np.zeros((4, 3))])
+    sol = MODEL.forward(PRESET.replace(model="cosserat"), tau, W)
+    text = "".join(json.dumps({"q": q.tolist(), "psi": p.tolist(), "tau": t.tolist()}) + "\n"
+                   for q, p, t in zip(sol.q, sol.psi, tau)) + _lines("q", sol.q[:1], tau[:1])
+    fused = ("estimate", "--model", "cosserat", "--configuration-source", "fused")
+    run = contwrench(*fused, "--encoder-std", "5e-6", "--tracker-std", "0.005", stdin=text)
+    assert run.returncode == 0, run.stderr
+    out = [json.loads(line) for line in run.stdout.decode().splitlines()]
+    assert len(out) == 5 and [o["ok"] for o in out] == [True] * 4 + [False]
+    assert "psi" in out[4]["error"] and out[4]["error"].startswith("line 5:")
+    got = np.array([o["force"] + o["torque"] for o in out[:4]])
+    exact = np.array([o["residual"] for o in out[:4]]) < 1e-9  # m: the q rows may stop in a local minimum
+    assert exact.sum() >= 3 and np.abs(got - W)[exact].max() < 1e-6
+    for args, named in ((("--encoder-std", "5e-6"), "--tracker-std"), (("--tracker-std", "0"), "--encoder-std")):
+        bad = contwrench(*fused, *args, stdin=text)
+        assert bad.returncode == 2 and named in bad.stderr.decode()
+    cc = contwrench("estimate", "--configuration-source", "fused", "--encoder-std", "5e-6", "--tracker-std",
+                    "0.005", stdin=text)
+    assert cc.returncode == 2 and "--model cosserat" in cc.stderr.decode()
+    stray = contwrench("estimate", "--tracker-std", "0.005", stdin=text)
+    assert stray.returncode == 2 and "only used with --configuration-source fused" in stray.stderr.decode()

@@ -264,7 +264,8 @@ class CosseratModel(Model):
     def estimate(self, robot: Robot, psi, tau, prior: str = "min_norm", direction: Sequence[float] | None = None,
                  tool_offset: Sequence[float] | None = None, rcond: float = 1e-6, warm_start=None, *,
                  subtract_offsets: bool = True, steps: int = DEFAULT_STEPS, stream: bool = True,
-                 prior_options=None, parallel: bool = True, joint_values=None, sliding=None) -> WrenchEstimate:
+                 prior_options=None, parallel: bool = True, joint_values=None, sliding=None,
+                 tracker_weight: float | None = None) -> WrenchEstimate:
         """Tip wrench W (.., 6) with which the rod under tau (.., 3n) has psi (.., 2n).
 
         ``joint_values`` q (.., 3n): estimate from (q, tau) instead (no
@@ -274,6 +275,9 @@ class CosseratModel(Model):
         (:meth:`~contwrench_ros.core.robot.Robot.corrected_joint_forces`).
         ``sliding`` (.., 3n): each backbone's sliding direction, as in
         :meth:`forward` (capstan friction with ``robot.friction_coefficient``).
+        ``tracker_weight`` rho (m/rad) with both ``joint_values`` and ``psi``: the encoders and the
+        tracker fused, W fitting [q; rho w] in least squares (w the end-disk tilts of psi; rho = the
+        encoders' noise over the tracker's, :func:`tracker_weight`); ``residual`` in m.
 
         With ``stream`` (default) the batch is a time series: it is cut into
         up to BLOCK_SIZE chunks solved side by side, each sample warm-started
@@ -301,8 +305,13 @@ class CosseratModel(Model):
             if not np.isfinite(tool_offset).all():
                 raise ValueError("tool_offset: must be finite")
         from_q = joint_values is not None
+        fused = tracker_weight is not None
+        if fused and (not from_q or psi is None or not float(tracker_weight) > 0.0):
+            raise ValueError("tracker_weight: fusing needs joint_values, psi and a weight > 0 (m/rad)")
         psi_f, shape = _batch(joint_values if from_q else psi, robot.n_joints if from_q else robot.n_config,
                               "q" if from_q else "psi")
+        if fused:  # the measured values of a row: q (3n), then psi (2n)
+            psi_f = np.concatenate([psi_f, _batch(psi, robot.n_config, "psi", shape)[0]], axis=1)
         tau_f, _ = _batch(tau, robot.n_joints, "tau", shape)
         if subtract_offsets:
             tau_f = robot.corrected_joint_forces(tau_f)
@@ -311,14 +320,16 @@ class CosseratModel(Model):
         sl_f = sliding_rows(sliding, robot.n_joints, shape, sec.friction)
         if parallel and warm_start is None and N >= PARALLEL_ROWS:
             return self._estimate_in_helpers(robot, psi_f, tau_f, shape, prior, u, tool_offset, rcond,
-                                             steps, stream, from_q, sl_f)
+                                             steps, stream, from_q, sl_f, tracker_weight)
         base0 = _warm_base(warm_start, N)
         fields = {"wrench": np.zeros((N, 6)), "chi": np.zeros(N), "rank": np.zeros(N, np.int64),
                   "cond": np.full(N, 1e16), "residual": np.zeros(N), "valid": np.zeros(N, bool),
                   "reason": np.full(N, "", dtype=object), "base": np.zeros((N, 6))}
         finite = np.isfinite(psi_f).all(axis=1) & np.isfinite(tau_f).all(axis=1)
         fields["reason"][~finite] = "input: q or tau is not finite" if from_q else "input: psi or tau is not finite"
-        bent = np.abs(np.pi / 2 - psi_f[:, 0::2]).max(axis=1) if N and not from_q else np.zeros(N)
+        tilts_at = robot.n_joints if fused else 0  # where psi starts in a row (fused: after q)
+        bent = (np.abs(np.pi / 2 - psi_f[:, tilts_at::2]).max(axis=1) if N and (fused or not from_q)
+                else np.zeros(N))
         wild = finite & (bent > np.pi)
         fields["reason"][wild] = "input: a bending angle beyond pi"
         rows = np.flatnonzero(finite & ~wild)
@@ -327,7 +338,7 @@ class CosseratModel(Model):
         else:
             schedule = ((rows[i:i + BLOCK_SIZE], None) for i in range(0, rows.size, BLOCK_SIZE))
 
-        n2 = psi_f.shape[1]  # measured values: 2n tilts, or 3n joint values
+        n2 = psi_f.shape[1]  # measured values: 2n tilts, 3n joint values, or both (fused)
         lin = [np.zeros((N, n2, 6)), np.zeros((N, 6, 6)), np.zeros((N, n2, 6)), np.zeros((N, 6, 6))]
         lin_given = _warm_sensitivity(warm_start, N, n2)
         lin_from = [None]  # rows whose sensitivities the current step's warm rows reuse
@@ -376,8 +387,11 @@ class CosseratModel(Model):
         def inverse_rows(rows_, b0, lin0, final=True, prior_=prior, iterations=None):
             sl = None if sl_f is None else sl_f[rows_]
             if from_q:
-                return solve_inverse(sec, robot, None, tau_f[rows_], prior_, u, tool_offset, rcond, b0, steps,
-                                     iterations, lin0=lin0, joint_values=psi_f[rows_], sliding=sl, final=final)
+                nq = robot.n_joints
+                return solve_inverse(sec, robot, psi_f[rows_, nq:] if fused else None, tau_f[rows_], prior_, u,
+                                     tool_offset, rcond, b0, steps, iterations, lin0=lin0,
+                                     joint_values=psi_f[rows_, :nq], sliding=sl, final=final,
+                                     tilt_weight=tracker_weight)
             return solve_inverse(sec, robot, psi_f[rows_], tau_f[rows_], prior_, u, tool_offset, rcond, b0, steps,
                                  iterations, lin0=lin0, sliding=sl, final=final)
 
@@ -411,14 +425,14 @@ class CosseratModel(Model):
         return est
 
     def _estimate_in_helpers(self, robot, psi_f, tau_f, shape, prior, u, tool_offset, rcond, steps,
-                             stream, from_q=False, sliding=None) -> WrenchEstimate:
+                             stream, from_q=False, sliding=None, tracker_weight=None) -> WrenchEstimate:
         """A large batch split between helper processes (:func:`_estimate_rows` on each share).
 
         The sliding directions travel as a row input beside psi and tau (zeros: none).
         """
         sl = np.zeros_like(tau_f) if sliding is None else sliding
         out, why = parallel.map_rows(_estimate_rows, (psi_f, tau_f, sl), _ROW_OUTPUTS,
-                                     (robot, prior, u, tool_offset, rcond, steps, stream, from_q),
+                                     (robot, prior, u, tool_offset, rcond, steps, stream, from_q, tracker_weight),
                                      min_rows=PARALLEL_ROWS, wait=HELPER_WAIT)
         N = psi_f.shape[0]
         reason = np.full(N, "", dtype=object)
@@ -434,13 +448,18 @@ class CosseratModel(Model):
 
 
 def _estimate_rows(psi: np.ndarray, tau: np.ndarray, sliding: np.ndarray, robot: Robot, prior: str, direction,
-                   tool_offset, rcond: float, steps: int, stream: bool, from_q: bool = False):
+                   tool_offset, rcond: float, steps: int, stream: bool, from_q: bool = False,
+                   tracker_weight: float | None = None):
     """One share of a large batch, for :func:`~contwrench_ros.core.parallel.map_rows` (offsets already off;
-    ``psi`` holds q with ``from_q``; ``sliding`` (rows, 3n), zeros where no backbone slides)."""
-    est = CosseratModel().estimate(robot, None if from_q else psi, tau, prior=prior, direction=direction,
+    ``psi`` holds q with ``from_q``, q then psi with ``tracker_weight``; ``sliding`` (rows, 3n), zeros where
+    no backbone slides)."""
+    nq = robot.n_joints
+    q = (psi[:, :nq] if tracker_weight is not None else psi) if from_q else None
+    psi = psi[:, nq:] if tracker_weight is not None else (None if from_q else psi)
+    est = CosseratModel().estimate(robot, psi, tau, prior=prior, direction=direction,
                                    tool_offset=tool_offset, rcond=float(rcond), subtract_offsets=False,
                                    steps=int(steps), stream=bool(stream), parallel=False,
-                                   joint_values=psi if from_q else None, sliding=sliding)
+                                   joint_values=q, sliding=sliding, tracker_weight=tracker_weight)
     out = np.column_stack([est.wrench, est.chi, est.rank, est.cond, est.residual, est.valid,
                            est.base_wrench])
     why = {int(j): str(est.reason[j]) for j in np.flatnonzero(~est.valid)}

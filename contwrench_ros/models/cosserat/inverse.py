@@ -44,7 +44,7 @@ from contwrench_ros.models.cosserat.sensitivity import wrench_sensitivity
 from contwrench_ros.models.cosserat.shooting import (base_columns, jacobian_pass, nominal_pass, rows_of, scales,
                                                     sensitivity_pass, solve_base, straight_guess)
 
-__all__ = ["solve_inverse", "PRIORS", "MAX_ITERATIONS", "Q_MAX_ITERATIONS", "STEP_TOL"]
+__all__ = ["solve_inverse", "tilt_weight", "PRIORS", "MAX_ITERATIONS", "Q_MAX_ITERATIONS", "STEP_TOL"]
 
 PRIORS = ("min_norm", "force", "direction")
 MAX_ITERATIONS = 40
@@ -57,6 +57,17 @@ STEP_TOL = 1e-10  # scaled wrench step (N; moments divided by the length)
 RESIDUAL_LIMIT = 0.05  # rad: a fit worse than this is no estimate
 Q_RESIDUAL_LIMIT = 1e-3  # m: the same from joint values (1 mm of backbone length left unexplained)
 MAX_STEP = 0.25   # largest scaled wrench step of one iteration (psi hardly sees the axial force)
+
+
+def tilt_weight(encoder_std: float, tracker_std: float) -> float:
+    """rho (m/rad) of a fused fit (``solve_inverse(..., tilt_weight=rho)``): the encoders' noise over the
+    tracker's, so that q and ``rho`` times the tilts each count by their noise.
+
+    Example: encoders of 5 um and a tracker of 0.3 degrees give rho = 5e-6 / 5.236e-3 = 9.55e-4 m/rad.
+    """
+    if not (encoder_std > 0.0 and tracker_std > 0.0):
+        raise ValueError(f"tilt_weight: both noise levels must be > 0, got {encoder_std} m and {tracker_std} rad")
+    return float(encoder_std) / float(tracker_std)
 
 
 def _skew(a: np.ndarray) -> np.ndarray:
@@ -95,18 +106,30 @@ def _tilts(rotations: np.ndarray) -> np.ndarray:
     return tilt_from_rotations(relative_rotations(rotations))
 
 
-def _nominal(W, rotations, target, tool_offset, prior, direction, q=None) -> dict:
-    """The nominal part of the state: W, the measured values (tilts, or q when given), P, residual r, cost."""
-    tilt = _tilts(rotations[:, None])[:, 0] if q is None else q
+def _measured(q, rotations, rho):
+    """The measured values of the fit: the tilts of ``rotations`` (q None), q, or q and ``rho`` times the tilts
+    (``rho`` not None: joint values and tracker fused, the tilts in metres of q per radian)."""
+    if q is None:
+        return _tilts(rotations)
+    if rho is None:
+        return q
+    return np.concatenate([q, rho * _tilts(rotations)], axis=-1)
+
+
+def _nominal(W, rotations, target, tool_offset, prior, direction, q=None, rho=None) -> dict:
+    """The nominal part of the state: W, the measured values (tilts, q, or both, :func:`_measured`), P,
+    residual r, cost."""
+    tilt = _measured(None if q is None else q[:, None], rotations[:, None], rho)[:, 0]
     T = _reference_map(rotations[:, -1], tool_offset)
     r = target - tilt
     return {"W": W, "R": rotations, "tilt": tilt, "T": T, "P": _prior_map(T, prior, direction), "r": r,
             "cost": np.sum(r * r, axis=1)}
 
 
-def _linearize(ps, s, use_q: bool = False) -> dict:
-    """Sensitivities of a Jacobian pass: dW/db, dw/db, S = dw/dW and db/dW (w: tilts, or q with ``use_q``)."""
-    tilt = ps.q if use_q else _tilts(ps.rotations)
+def _linearize(ps, s, use_q: bool = False, rho=None) -> dict:
+    """Sensitivities of a Jacobian pass: dW/db, dw/db, S = dw/dW and db/dW (w: tilts, or q with ``use_q``,
+    and the tilts too with ``rho``)."""
+    tilt = _measured(ps.q if use_q else None, ps.rotations, rho)
     dW_db = base_columns(ps.wrench, ps.h)
     ok = np.abs(np.linalg.det(dW_db * s[None, :, None] / s[None, None, :])) > 1e-300
     db_dW = np.linalg.inv(np.where(ok[:, None, None], dW_db, np.eye(6)))
@@ -114,10 +137,10 @@ def _linearize(ps, s, use_q: bool = False) -> dict:
     return {"S": dw_db @ db_dW, "db_dW": db_dW, "dw_db": dw_db, "dW_db": dW_db}
 
 
-def _full(ps, target, tool_offset, prior, direction, s, use_q: bool = False) -> dict:
+def _full(ps, target, tool_offset, prior, direction, s, use_q: bool = False, rho=None) -> dict:
     state = _nominal(ps.wrench[:, 0], ps.rotations[:, 0], target, tool_offset, prior, direction,
-                     ps.q[:, 0] if use_q else None)
-    state.update(_linearize(ps, s, use_q))
+                     ps.q[:, 0] if use_q else None, rho)
+    state.update(_linearize(ps, s, use_q, rho))
     return state
 
 
@@ -144,7 +167,8 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
                   direction=None, tool_offset=None, rcond: float = 1e-6, base0: np.ndarray | None = None,
                   steps: int = DEFAULT_STEPS, max_iterations: int | None = None, *,
                   tilt_target: np.ndarray | None = None, final: bool = True, lin0: tuple | None = None,
-                  joint_values: np.ndarray | None = None, sliding: np.ndarray | None = None):
+                  joint_values: np.ndarray | None = None, sliding: np.ndarray | None = None,
+                  tilt_weight: float | None = None):
     """N samples at once; returns (W_ref, chi, rank, cond, residual, converged, reason, base) + LIN_KEYS + (G,).
 
     G (N, 6, 3n + 2n) is dW_ref/d[tau, psi] at the solution (:mod:`.sensitivity`; zero where not converged,
@@ -153,6 +177,9 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     ``joint_values`` (N, 3n): fit the rod's q to them instead of the tilts of
     ``psi`` (which is then not used and may be None); ``residual`` is then in m.
     ``max_iterations`` None: MAX_ITERATIONS from psi, Q_MAX_ITERATIONS from q.
+    ``tilt_weight`` rho (m/rad) with both ``joint_values`` and ``psi``: the tracker and the encoders
+    fused, the least squares of [q; rho w] (rho = encoder std / tracker std weighs each by its noise);
+    ``residual`` in m.
 
     ``lin0``: the LIN_KEYS sensitivities of a previous solution near ``base0``
     (a stream); the first pass then integrates no Jacobian columns.  The
@@ -163,10 +190,19 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     N = tau.shape[0]
     s = scales(sec)
     use_q = joint_values is not None
+    rho = None
+    if tilt_weight is not None:
+        if not use_q or psi is None or not float(tilt_weight) > 0.0:
+            raise ValueError("tilt_weight: fusing needs joint_values, psi and a weight > 0")
+        rho = float(tilt_weight)
     if max_iterations is None:
         max_iterations = Q_MAX_ITERATIONS if use_q else MAX_ITERATIONS
-    target = np.asarray(joint_values, float) if use_q else (tilt_from_psi(psi) if tilt_target is None
-                                                            else tilt_target)
+    if use_q:
+        target = np.asarray(joint_values, float)
+        if rho is not None:
+            target = np.concatenate([target, rho * tilt_from_psi(psi)], axis=1)
+    else:
+        target = tilt_from_psi(psi) if tilt_target is None else tilt_target
     warm = base0
     if base0 is None:  # cold: from the unloaded rod (optionally in stages of the configuration change)
         zero = solve_base(sec, tau, np.zeros((N, 6)), None, steps, sliding=sliding)
@@ -191,13 +227,14 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     if lin0 is not None and base0 is not None:  # a stream: S of the previous solution, chord steps from it
         sh = nominal_pass(sec, tau, b, steps, sliding)
         ok0 = sh.ok
-        cur = _nominal(sh.wrench, sh.disk_rotations, target, tool_offset, prior, direction, sh.q if use_q else None)
+        cur = _nominal(sh.wrench, sh.disk_rotations, target, tool_offset, prior, direction, sh.q if use_q else None,
+                       rho)
         cur.update({key: np.array(val, float) for key, val in zip(LIN_KEYS, lin0)})
         fresh = np.zeros(N, bool)
     else:
         ps = jacobian_pass(sec, tau, b, steps, sliding=sliding)
         ok0 = ps.ok
-        cur = _full(ps, target, tool_offset, prior, direction, s, use_q)
+        cur = _full(ps, target, tool_offset, prior, direction, s, use_q, rho)
         fresh = np.ones(N, bool)  # S computed at the current b (else: kept from a point before, chord steps)
     if not ok0.all():
         failed[~ok0] = True
@@ -232,7 +269,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
         trial = b[act] + np.einsum("kij,kj->ki", db_dW[~small], dW)
         tp = nominal_pass(sec, tau[act], trial, steps, rows_of(sliding, act))  # a trial needs no Jacobian columns
         new = _nominal(tp.wrench, tp.disk_rotations, target[act], tool_offset, prior, direction,
-                       tp.q if use_q else None)
+                       tp.q if use_q else None, rho)
         old_cost = cur["cost"][act]
         better = tp.ok & (new["cost"] <= old_cost * (1.0 + 1e-12) + 1e-30) if damped else tp.ok
         idx = act[better]
@@ -262,7 +299,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
         if renew.size:
             jp = jacobian_pass(sec, tau[renew], b[renew], steps, sliding=rows_of(sliding, renew))
             fine = jp.ok
-            _put_rows(cur, renew[fine], _linearize(jp, s, use_q), fine)
+            _put_rows(cur, renew[fine], _linearize(jp, s, use_q, rho), fine)
             fresh[renew[fine]] = True
             failed[renew[~fine]] = True
             reason[renew[~fine]] = "load beyond range: the rod leaves the model's range (strain or bending too large)"
@@ -291,14 +328,14 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
             jp = jacobian_pass(sec, tau[good], b[good], steps, extra_tau=True, sliding=rows_of(sliding, good))
             bp = jp._replace(wrench=jp.wrench[:, :7], positions=jp.positions[:, :7],
                              rotations=jp.rotations[:, :7], q=jp.q[:, :7])
-            Wt, tilt_t, tok, htau = jp.wrench[:, 7:], jp.q[:, 7:], jp.ok, jp.htau
+            Wt, tilt_t, tok, htau = jp.wrench[:, 7:], _measured(jp.q[:, 7:], jp.rotations[:, 7:], rho), jp.ok, jp.htau
             _put_rows(cur, good, _nominal(jp.wrench[:, 0], jp.rotations[:, 0], target[good], tool_offset, prior,
-                                          direction, jp.q[:, 0]))
+                                          direction, jp.q[:, 0], rho))
         else:
             bp, Wt, Rt, tok, htau = sensitivity_pass(sec, tau[good], b[good], steps, cur["W"][good],
                                                      cur["R"][good], rows_of(sliding, good))
             tilt_t = _tilts(Rt.reshape((-1,) + Rt.shape[2:])).reshape(Rt.shape[:2] + (-1,))
-        _put_rows(cur, good, _linearize(bp, s, use_q))
+        _put_rows(cur, good, _linearize(bp, s, use_q, rho))
         W, tilt = cur["W"][good], cur["tilt"][good]
         dw_db, dW_db, db_dW, S = (cur[key][good] for key in ("dw_db", "dW_db", "db_dW", "S"))
         with np.errstate(invalid="ignore", over="ignore"):
