@@ -7,8 +7,9 @@ exact measurements, true sections; poses up to 60 degrees, 0.05-0.45 N and
 up to 3 mN m on the end disk, the joints held while the load is applied).
 The estimator is fed what an ``estimate`` line carries, one line per sample:
 psi (two angles per end disk, from the end-disks' orientations; their twist
-is not in psi) and tau; and, second, q and tau (``--configuration-source
-joint_positions``).  Each line is estimated cold (independent lines, as
+is not in psi) and tau; second, q and tau (``--configuration-source
+joint_positions``); third, q, psi and tau fused (``--configuration-source
+fused``).  Each line is estimated cold (independent lines, as
 ``contwrench estimate`` without ``--stream``): by default from the cold
 starts of ``models/cosserat/starts.py`` (the least-moment exact solution;
 from q the least-squares minimum), for comparison from the unloaded rod
@@ -22,6 +23,7 @@ more wrenches that fit equally (both exact: psi cannot tell them apart).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 
@@ -30,6 +32,7 @@ import numpy as np
 from contwrench_ros.core.robot import load_preset
 from contwrench_ros.estimation.estimator import estimate_wrench
 from contwrench_ros.models.cosserat import MODEL, starts
+from contwrench_ros.models.cosserat.inverse import tilt_weight
 from contwrench_ros.sim.rod_lab import NO_EFFECTS, measure_poses, rod_lab_poses, rod_lab_truth
 
 ON_BRANCH = 1e-3  # N
@@ -62,6 +65,9 @@ def main(argv=None) -> int:
            MODEL.estimate(truth, s.psi, s.tau, **cold))
     report(f"q, cold starts {', '.join(starts.COLD_STARTS)} (the default)",
            MODEL.estimate(truth, None, s.tau, joint_values=s.q, **cold))
+    report("q and psi fused (--configuration-source fused, 5 um / 0.3 deg)",
+           MODEL.estimate(truth, s.psi, s.tau, joint_values=s.q, tracker_weight=tilt_weight(5e-6, math.radians(0.3)),
+                          **cold))
     chosen = starts.COLD_STARTS
     starts.COLD_STARTS = ("unloaded",)
     try:

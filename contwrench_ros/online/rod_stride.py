@@ -11,6 +11,20 @@ radius beyond it, flagged anchors not used).  Rows that are anchors keep the
 rod's own estimate; a continued row takes chi, rank, cond and residual of
 its anchor.  Rows before the first valid anchor, or whose anchor was
 rejected with no earlier one, get ``valid`` False and a reason.
+
+**Between two anchors (offline).**  A recording is known as a whole, so a
+row k between two accepted anchors a and b (at most 2K rows apart) is
+continued from both: each gives its second-order answer at x_k,
+``W_i + G_i dx_i + 0.5 alpha_i (G_o - G_i) dx_i`` (the curvature along the
+segment between them, H u ~ G_b - G_a with u = x_b - x_a, as
+:class:`~contwrench_ros.online.rod_continuation.StateContinuation` does
+along the last motion; ``alpha_i = (u . dx_i) / (u . u)`` in the norm of G's
+force columns, clipped to [-1, 1]), and the two are weighed by inverse
+distance, ``(d_b W_a + d_a W_b) / (d_a + d_b)`` (served ``between``).  Each
+answer's error is of third order in its distance, and the nearer anchor is
+at most half the way; on ``bags/sweep`` at K = 10 this took the median
+difference from the full rod estimates from 1.2 mN (one-sided, online) to
+0.09 mN (docs/performance.md, issue 25).
 """
 from __future__ import annotations
 
@@ -60,6 +74,8 @@ def strided_rod_estimate(robot: Robot, psi: np.ndarray, tau: np.ndarray, stride:
     cont = StateContinuation(**{"max_chi": max_chi, **(continuation or {})})
     zero = np.zeros(6)
     latest = -1  # the newest anchor the continuation serves from
+    accepted: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []  # (row, x, G_x, W) of the anchors served from
+    how_of = np.full(N, "", dtype=object)
     for a, row in enumerate(anchors):
         stop = min(row + int(stride), N)
         if est.valid[a]:
@@ -69,6 +85,7 @@ def strided_rod_estimate(robot: Robot, psi: np.ndarray, tau: np.ndarray, stride:
                 flagged[flag] += 1
             else:
                 latest = a
+                accepted.append((int(row), x, G_x, est.wrench[a]))
             for key in out:
                 out[key][row] = getattr(est, key)[a]
             served["anchor"] += 1
@@ -82,10 +99,41 @@ def strided_rod_estimate(robot: Robot, psi: np.ndarray, tau: np.ndarray, stride:
                 out["reason"][k] = "input: psi or tau is not finite"
                 continue
             dW, how = cont.correct(k, state_of(psi[k], tau[k]), zero)
-            served[how] += 1
+            how_of[k] = how
             out["wrench"][k] = dW
             out["valid"][k] = True
             for key in ("chi", "rank", "cond", "residual"):
                 out[key][k] = getattr(est, key)[latest]
+    for (ra, xa, Ga, Wa), (rb, xb, Gb, Wb) in zip(accepted, accepted[1:]):
+        if rb - ra > 2 * int(stride):
+            continue
+        for k in range(ra + 1, rb):
+            if how_of[k] in ("state", "extrapolated"):
+                out["wrench"][k] = _between(state_of(psi[k], tau[k]), (xa, Ga, Wa), (xb, Gb, Wb))
+                how_of[k] = "between"
+    served.update(str(h) for h in how_of if h)
     result = WrenchEstimate(**out, prior=prior, model="cosserat")
     return result, {"rod_solves": int(anchors.size), "served": dict(served), "flagged": dict(flagged)}
+
+
+def _second_order(x: np.ndarray, near: tuple, far: tuple) -> tuple[np.ndarray, float]:
+    """(the anchor ``near``'s second-order answer at x, its distance |x - x_near|): the curvature along
+    the segment to the anchor ``far`` (H u ~ G_far - G_near), both anchors (x, G_x, W)."""
+    x0, G0, W0 = near
+    x1, G1, _ = far
+    scale = np.linalg.norm(G0[:3], axis=0)
+    dx = x - x0
+    u = scale * (x1 - x0)
+    uu = float(u @ u)
+    alpha = float(np.clip(u @ (scale * dx) / uu, -1.0, 1.0)) if uu > 0.0 else 0.0
+    return W0 + G0 @ dx + 0.5 * alpha * ((G1 - G0) @ dx), float(np.linalg.norm(scale * dx))
+
+
+def _between(x: np.ndarray, a: tuple, b: tuple) -> np.ndarray:
+    """The answer at x from the anchors a and b on either side: their second-order answers weighed by
+    inverse distance (the nearer counts more; at an anchor, that anchor's own)."""
+    Wa, da = _second_order(x, a, b)
+    Wb, db = _second_order(x, b, a)
+    if da + db <= 0.0:
+        return Wa
+    return (db * Wa + da * Wb) / (da + db)
