@@ -7,8 +7,8 @@ model, 128 RK4 steps a segment, solved at ``--solve-rate`` Hz and
 interpolated in between by the simulator, no load-cell noise).  For each
 ``--rod-rate`` the online path is replayed sample by sample: the worker
 takes a sample every ``1 / rod_rate`` s when idle, estimates it with the
-rod at the worker's steps (32, warm-started from its previous answer, as
-:mod:`contwrench_ros.online.rod_worker`), and its answer reaches the
+rod at the worker's steps (32, warm-started along its previous answers,
+:class:`contwrench_ros.online.rod_worker.WarmChain`), and its answer reaches the
 stream ``ceil(solve time / 1 ms) + 1`` samples later (the solve time
 measured here, so a busy machine makes it later; ``--latency-ms`` fixes it
 instead, for figures that do not depend on the machine's load); every sample in between
@@ -41,7 +41,7 @@ from contwrench_ros.core.robot import load_preset
 from contwrench_ros.estimation.estimator import estimate_wrench
 from contwrench_ros.models.cosserat import MODEL, CosseratModel
 from contwrench_ros.online.rod_continuation import TRUST_FORCE, StateContinuation, anchor_state, state_of
-from contwrench_ros.online.rod_worker import ONLINE_STEPS
+from contwrench_ros.online.rod_worker import ONLINE_STEPS, WarmChain
 from contwrench_ros.sim.scenarios import build_scenario
 
 DATA_STEPS = 128
@@ -72,7 +72,7 @@ def _make_sweep(solve_rate: float, cache: Path | None) -> dict:
 
 
 def reference_chain(psi, tau, rows):
-    """Full rod estimates (default steps) of ``rows``, each warm-started from the one before.
+    """Full rod estimates (default steps) of ``rows``, each warm-started along the ones before.
 
     The rod's inverse has more than one solution in parts of the sweep (with
     twist, other wrenches give the same end-disk tilts): a cold estimate can
@@ -82,10 +82,10 @@ def reference_chain(psi, tau, rows):
     """
     robot = load_preset().replace(model="cosserat")
     W, chi, valid = np.zeros((rows.size, 6)), np.zeros(rows.size), np.zeros(rows.size, bool)
-    warm = None
+    chain = WarmChain()  # along the branch, as the worker
     for i, r in enumerate(rows):
-        est = MODEL.estimate(robot, psi[r], tau[r], warm_start=warm)
-        warm = est if est.valid else None
+        est = MODEL.estimate(robot, psi[r], tau[r], warm_start=chain.start(tau[r], psi[r]))
+        chain.record(tau[r], psi[r], est if est.valid else None)
         W[i], chi[i], valid[i] = est.wrench, est.chi, est.valid
     probe = rows[::200]
     cold = MODEL.estimate(robot, psi[probe], tau[probe], stream=False, parallel=False)
@@ -103,7 +103,7 @@ def replay(psi, tau, W_cc, rod_rate: float, latency_ms: float | None = None, tru
     out_state, out_time = np.full((N, 6), np.nan), np.full((N, 6), np.nan)
     served, flagged, solve = {}, {}, []
     pending = []  # (sample at which the answer arrives, the answer)
-    next_offer, busy_until, warm = 0, -1, None
+    next_offer, busy_until, chain = 0, -1, WarmChain()
     for k in range(N):
         while pending and pending[0][0] <= k:
             _, (j, W, G, chi) = pending.pop(0)
@@ -114,17 +114,15 @@ def replay(psi, tau, W_cc, rod_rate: float, latency_ms: float | None = None, tru
             timed.add(j, None, W, W_cc[j])
         if k >= next_offer and k > busy_until:
             started = time.perf_counter()
-            est = MODEL.estimate(robot, psi[k], tau[k], steps=ONLINE_STEPS, warm_start=warm)
+            est = MODEL.estimate(robot, psi[k], tau[k], steps=ONLINE_STEPS, warm_start=chain.start(tau[k], psi[k]))
             took = time.perf_counter() - started
             solve.append(took)
             lag = math.ceil((took * 1000.0 if latency_ms is None else latency_ms) - 1e-9) + 1
             busy_until = k + lag - 1
             next_offer = max(next_offer + period, k)
+            chain.record(tau[k], psi[k], est if est.valid else None)
             if est.valid:
-                warm = est
                 pending.append((k + lag, (k, est.wrench, est.wrench_sensitivity, float(est.chi))))
-            else:
-                warm = None
         x = state_of(psi[k], tau[k])
         for cont, out, count in ((state, out_state, True), (timed, out_time, False)):
             dW, how = cont.correct(k, x if count else None, W_cc[k])

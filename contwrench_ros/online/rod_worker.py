@@ -40,7 +40,7 @@ from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI, amplification_r
 from contwrench_ros.models import get_model
 from contwrench_ros.online.pairing import wrench_is_plausible
 
-__all__ = ["ONLINE_STEPS", "ROD_MODEL", "RodResult", "RodWorker", "RodWorkerError", "correction"]
+__all__ = ["ONLINE_STEPS", "ROD_MODEL", "RodResult", "RodWorker", "RodWorkerError", "WarmChain", "correction"]
 
 ROD_MODEL = "cosserat"
 # RK4 steps per segment online: against the rod at 128 steps the force error of an estimate is
@@ -231,7 +231,7 @@ _state: dict = {}  # the child's robot, options, model and warm start
 
 def _start(spec: dict) -> None:
     """The child's initializer: the robot and the options of every job."""
-    _state.update(started=time.perf_counter(), spec=spec, model=get_model(ROD_MODEL), warm=None,
+    _state.update(started=time.perf_counter(), spec=spec, model=get_model(ROD_MODEL), chain=WarmChain(),
                   robot=robot_from_dict(spec["robot"], source="robot sent to the rod worker"))
 
 
@@ -246,8 +246,54 @@ def _warm_up() -> float:
 
 
 def _solve(job: dict) -> dict:
-    """One sample in the child, warm-started from the previous one that succeeded."""
+    """One sample in the child, warm-started along the worker's chain of answers (:class:`WarmChain`)."""
     if "limits" in job:  # the parent's max_force / max_torque, live
         _state["spec"]["max_force"], _state["spec"]["max_torque"] = (float(v) for v in job["limits"])
-    answer, _state["warm"] = _answer(_state["model"], _state["robot"], _state["spec"], job, _state["warm"])
+    chain = _state.setdefault("chain", WarmChain())
+    answer, est = _answer(_state["model"], _state["robot"], _state["spec"], job, chain.start(job["tau"], job["psi"]))
+    chain.record(job["tau"], job["psi"], est)
     return answer
+
+
+class WarmChain:
+    """The warm start of a worker's next sample: its last answer's solution, predicted along the branch
+    from its last two (``models.cosserat.starts.secant_start``, as a stream of ``MODEL.estimate`` does),
+    with the last answer's sensitivities for the first chord steps; None (cold) after a failed sample."""
+
+    def __init__(self) -> None:
+        self._last = None  # the last estimate that succeeded
+        self._history: list[tuple[np.ndarray, np.ndarray]] = []  # (measured values, base wrench), at most 2
+
+    def start(self, tau, psi):
+        """The ``warm_start`` for a sample (tau, psi): None, the last estimate, or a predicted start."""
+        from contwrench_ros.models.cosserat.starts import secant_start  # the child's (the parent needs no rod)
+
+        x = _measured(tau, psi)
+        if self._last is None or len(self._history) < 2 or x.shape != self._history[1][0].shape:
+            return self._last
+        (x0, b0), (x1, b1) = self._history
+        return _PredictedStart(secant_start(b1[None], b0[None], x[None], x1[None], x0[None]),
+                               getattr(self._last, "rod_sensitivity", None))
+
+    def record(self, tau, psi, est) -> None:
+        """The sample's estimate (None: it failed, the next starts cold and the predictor afresh)."""
+        self._last = est
+        if est is None:
+            self._history.clear()
+            return
+        self._history.append((_measured(tau, psi), np.asarray(est.base_wrench, float).reshape(6)))
+        del self._history[:-2]
+
+
+def _measured(tau, psi) -> np.ndarray:
+    """[tau, w]: the tilts w, not psi, whose bending directions wrap by 2 pi (and swing near straight)."""
+    from contwrench_ros.online.rod_continuation import tilts
+
+    return np.concatenate([np.asarray(tau, float).reshape(-1), tilts(psi)])
+
+
+class _PredictedStart:
+    """A warm start at a predicted base wrench, with the previous solution's sensitivities (its chord)."""
+
+    def __init__(self, base_wrench: np.ndarray, rod_sensitivity) -> None:
+        self.base_wrench, self.rod_sensitivity = base_wrench, rod_sensitivity

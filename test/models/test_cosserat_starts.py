@@ -99,3 +99,29 @@ def test_an_unknown_start_is_named(monkeypatch):
     tau, W, sol = _line(TWO_BRANCHES)
     with pytest.raises(ValueError, match="sideways"):
         MODEL.estimate(ROBOT, sol.psi, tau, stream=False)
+
+
+def test_secant_start_extrapolates_along_the_last_step_and_holds_still():
+    b0, b1 = np.array([[0.0, 1, 2, 3, 4, 5]]), np.array([[1.0, 1, 2, 3, 4, 7]])
+    x0, x1 = np.array([[0.0, 0.0]]), np.array([[1.0, 0.0]])
+    assert np.allclose(starts.secant_start(b1, b0, np.array([[2.0, 0.0]]), x1, x0), 2 * b1 - b0)  # alpha 1
+    assert np.allclose(starts.secant_start(b1, b0, np.array([[1.5, 3.0]]), x1, x0), b1 + 0.5 * (b1 - b0))
+    assert np.allclose(starts.secant_start(b1, b0, x1, x1, x0), b1)  # a hold: the last solution
+    assert np.allclose(starts.secant_start(b1, b0, np.array([[2.0, 0.0]]), x1, x1), b1)  # no last step
+    far = starts.secant_start(b1, b0, np.array([[50.0, 0.0]]), x1, x0)
+    assert np.allclose(far, b1 + starts.SECANT_LIMIT * (b1 - b0))
+
+
+def test_consistency_a_stream_through_a_branch_crossing_stays_on_the_data_branch(monkeypatch):
+    """The rod-made sweep at 50 Hz (a sample every 20 ms, estimated at 32 steps) passes poses where two
+    branches of exact solutions for psi cross; started at the previous solution the stream follows the
+    other branch after them, predicted along the secant (starts.secant_start) it stays on the data's."""
+    from contwrench_ros.sim.scenarios import build_scenario
+
+    s = build_scenario("sweep", ROBOT, rate=50.0, solve_rate=50.0)
+    est = MODEL.estimate(ROBOT, s.psi, s.tau, steps=32, parallel=False)
+    err = np.linalg.norm((est.wrench - s.wrench)[:, :3], axis=1)
+    assert est.valid.all() and err.max() < 1e-4  # N: 32 against the data's 64 steps
+    monkeypatch.setattr(starts, "SECANT_LIMIT", 0.0)  # the zero-order start: the data do cross branches
+    plain = MODEL.estimate(ROBOT, s.psi, s.tau, steps=32, parallel=False)
+    assert (np.linalg.norm((plain.wrench - s.wrench)[:, :3], axis=1) > 0.1).sum() >= 5

@@ -30,7 +30,8 @@ from contwrench_ros.models.base import Model
 from contwrench_ros.models.cosserat.inverse import PRIORS, solve_inverse
 from contwrench_ros.models.cosserat import ode, starts
 from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS, shoot
-from contwrench_ros.models.cosserat.outputs import psi_from_rotations, relative_rotations, twist_from_rotations
+from contwrench_ros.models.cosserat.outputs import (psi_from_rotations, relative_rotations, tilt_from_psi,
+                                                   twist_from_rotations)
 from contwrench_ros.models.cosserat.results import ForwardSolution, RodShape, WrenchEstimate
 from contwrench_ros.models.cosserat.rows import BLOCK_SIZE, MIN_CHUNK, batch as _batch, sliding_rows  # noqa: F401
 from contwrench_ros.models.cosserat.rows import stream_steps as _stream_steps, warm_or_cold as _warm_or_cold
@@ -395,12 +396,23 @@ class CosseratModel(Model):
             return solve_inverse(sec, robot, psi_f[rows_], tau_f[rows_], prior_, u, tool_offset, rcond, b0, steps,
                                  iterations, lin0=lin0, sliding=sl, final=final)
 
+        before = np.full(N, -1)  # a stream's row before each row (the secant predictor's second point)
+        # a row's measured values for the secant: tau, q and/or the tilts (psi's directions wrap by 2 pi)
+        parts = [tau_f] + ([psi_f[:, :robot.n_joints]] if from_q else [])
+        x_f = np.hstack(parts + ([tilt_from_psi(psi_f[:, tilts_at:])] if fused or not from_q else []))
         for idx, prev in schedule:
             if base0 is not None:
                 warm, b0 = np.ones(idx.size, bool), base0[idx]
             elif prev is not None:
-                warm = (prev >= 0) & fields["valid"][np.maximum(prev, 0)]
-                b0 = fields["base"][np.maximum(prev, 0)]
+                p = np.maximum(prev, 0)
+                warm = (prev >= 0) & fields["valid"][p]
+                before[idx] = np.where(warm, prev, -1)
+                b0 = fields["base"][p]
+                pp = before[p]
+                sec2 = warm & (pp >= 0) & fields["valid"][np.maximum(pp, 0)]
+                if sec2.any():  # along the branch (starts.secant_start)
+                    i, j, k, b0 = idx[sec2], p[sec2], pp[sec2], b0.copy()
+                    b0[sec2] = starts.secant_start(fields["base"][j], fields["base"][k], x_f[i], x_f[j], x_f[k])
             else:
                 warm, b0 = np.zeros(idx.size, bool), None
             lin_from[0] = prev if prev is not None and base0 is None and warm.all() else None

@@ -29,6 +29,17 @@ moments divided by the robot's length); ``alternative`` is the runner-up.
 This is a rule, not a proof: on the branch check it picks the applied wrench
 in 300 of 300 lines (seed 27) and 293 of 300 (seed 28); an ``ambiguous``
 sample's answer is one of two (or more) wrenches the data cannot tell apart.
+
+**Along a stream** a sample starts from the solution before it, predicted
+along the branch by the secant of the two solutions before it
+(:func:`secant_start`).  Where two branches of exact solutions cross (psi
+cannot tell them apart: the ambiguity above), a start at the previous
+solution can land on the other branch and the stream then follows it
+continuously (on the rod-made 1 kHz sweep of ``bench/bench_rod_continuation.py``,
+sampled every 10 ms at 32 steps, 410 of 1000 samples ended 0.1-4.4 N from the
+applied wrench, all exact for psi; with the secant none was off by 10 mN).
+A predictor along the tangent is what continuation methods use to stay on
+a branch through a transversal crossing.
 """
 from __future__ import annotations
 
@@ -40,7 +51,7 @@ from contwrench_ros.models.cosserat.section import RodSections
 from contwrench_ros.models.cosserat.shooting import scales, solve_base
 
 __all__ = ["COLD_STARTS", "TORSION_START", "RESIDUAL_TIE", "Q_RESIDUAL_TIE", "FORCE_FIT_ITERATIONS", "DISTINCT",
-           "start_bases", "choose"]
+           "SECANT_LIMIT", "start_bases", "choose", "secant_start"]
 
 COLD_STARTS = ("unloaded", "force", "torsion+", "torsion-")  # () or ("unloaded",): the single start
 TORSION_START = 3e-3   # N m: tip moment of the torsion starts (the largest moment of sim.rod_lab's loads; not tuned)
@@ -49,6 +60,7 @@ Q_RESIDUAL_TIE = 1e-9  # m: the same from joint values
 FORCE_FIT_ITERATIONS = 10  # Levenberg-Marquardt iterations of the pure-force fit (a start: 40 found the same
 #                            solutions on both seeds of the branch check, 30 % slower from psi)
 DISTINCT = 1e-3        # scaled wrench distance (N) beyond which two solutions are different wrenches
+SECANT_LIMIT = 2.0     # largest |alpha| of the secant predictor (a step at most twice the last one)
 
 
 def start_bases(sec: RodSections, tau: np.ndarray, unloaded, force_fit: Callable[[], tuple] | None,
@@ -104,3 +116,19 @@ def choose(candidates: list[tuple], sec: RodSections, use_q: bool):
     second = np.argmin(np.where(other, moment, np.inf), axis=1)
     alternative = np.where(ambiguous[:, None], W[rows, second], 0.0)
     return pick, ambiguous, alternative
+
+
+def secant_start(b1: np.ndarray, b0: np.ndarray, x2: np.ndarray, x1: np.ndarray, x0: np.ndarray) -> np.ndarray:
+    """Base wrenches (N, 6) to start samples x2 (N, m) from, given the solutions b1 at x1 and b0 at x0 before.
+
+    ``b1 + alpha (b1 - b0)`` with ``alpha = (x2 - x1) . (x1 - x0) / |x1 - x0|^2`` (the new step's share of
+    the last one, clipped to +-SECANT_LIMIT; 0 where x1 = x0, a hold).  x are a sample's measured values
+    ([tau, w] with the end-disk tilts w, not psi, whose directions wrap by 2 pi; or [tau, q]).  Example: evenly spaced samples along a line (x0 = 0, x1 = 1, x2 = 2) give
+    alpha = 1, the linear extrapolation ``2 b1 - b0``; a hold (x2 = x1) gives b1.
+    """
+    u = np.asarray(x1, float) - np.asarray(x0, float)
+    v = np.asarray(x2, float) - np.asarray(x1, float)
+    uu = np.einsum("ij,ij->i", u, u)
+    alpha = np.where(uu > 0.0, np.einsum("ij,ij->i", u, v) / np.where(uu > 0.0, uu, 1.0), 0.0)
+    alpha = np.clip(alpha, -SECANT_LIMIT, SECANT_LIMIT)
+    return np.asarray(b1, float) + alpha[:, None] * (np.asarray(b1, float) - np.asarray(b0, float))
