@@ -341,8 +341,13 @@ def test_a_large_rod_batch_is_split_between_helper_processes_with_the_same_resul
         parallel.stop_helpers()  # the next tests time nodes: no idle rod helpers beside them
     np.testing.assert_array_equal(split.valid, serial.valid)
     assert list(split.reason) == list(serial.reason) and "finite" in split.reason[5]
-    # a share's first sample starts cold, the serial stream's is warm: equal to the solver's tolerance
-    np.testing.assert_allclose(split.wrench, serial.wrench, atol=1e-5)  # N, N m (0.01 mN)
+    # a share's first sample starts cold, the serial stream's is warm: equal to the solver's tolerance where
+    # the rod fits psi exactly; rows 17-30 it cannot fit (these are constant-curvature data: residual up to
+    # 0.05 rad, S of rank < 6), a flat least-squares valley where the stopping point moves with the start
+    exact = serial.valid & (serial.residual < 1e-9)
+    assert exact.sum() >= 12
+    np.testing.assert_allclose(split.wrench[exact], serial.wrench[exact], atol=1e-5)  # N, N m (0.01 mN)
+    np.testing.assert_allclose(split.wrench, serial.wrench, atol=1e-3)  # 1 mN in the valley
     np.testing.assert_allclose(split.chi, serial.chi, rtol=1e-3)
     np.testing.assert_array_equal(split.rank, serial.rank)
     np.testing.assert_allclose(split.base_wrench[serial.valid], serial.base_wrench[serial.valid], atol=1e-4)
