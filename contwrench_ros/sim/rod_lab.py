@@ -29,6 +29,13 @@ every effect can be switched off alone):
   whose sliding directions follow the q history, are
   :mod:`contwrench_ros.sim.rod_trajectory`.
 
+The physics that makes the data (``RodLabEffects.physics``): ``"rod"`` (the
+default) is the package's rod above, i.e. the estimator's own model at finer
+steps; ``"discrete"`` is the independent variational rod of
+:mod:`contwrench_ros.sim.discrete_rod` (``discrete_elements`` elements per
+segment, its own section derivation; no friction: refused), so that an
+accuracy figure is not judged on the estimator's own model.
+
 Unloaded sweeps are for calibration; loaded poses (a force of 0.05-0.45 N
 in a random direction and a moment up to 3 mN m on the end disk) are held
 out.  Each pose is held for ``samples_per_pose`` samples with fresh noise.
@@ -47,12 +54,14 @@ from contwrench_ros.core.robot import Robot, RodSection
 from contwrench_ros.models.cosserat import MODEL, section_table
 from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS
 from contwrench_ros.models.cosserat.outputs import psi_from_rotations, relative_rotations
+from contwrench_ros.sim import discrete_rod
 from contwrench_ros.sim.frames import absolute_disk_rotations, small_rotations
 from contwrench_ros.sim.realism import scale_moduli
 from contwrench_ros.sim.simulation import ScenarioSamples
 
 __all__ = ["RodLabEffects", "RodLoadCells", "RodPoses", "rod_lab_truth", "rod_lab_poses", "measure_poses",
-           "rod_lab_recording", "hold_means", "lab_forward", "EFFECT_NAMES", "NO_EFFECTS", "LAB_EFFECTS"]
+           "rod_lab_recording", "hold_means", "lab_forward", "EFFECT_NAMES", "NO_EFFECTS", "LAB_EFFECTS",
+           "PHYSICS", "check_physics"]
 
 EFFECT_NAMES = ("modulus", "torsion", "bias", "gain", "tracker", "encoder", "load_cell_noise", "friction",
                 "compliance")
@@ -62,6 +71,16 @@ _OFF = {"modulus": ("modulus_spread", 0.0), "torsion": ("poisson_ratio", None), 
         "compliance": ("compliance", 0.0)}
 HOLD_TOL = 1e-10   # m: the loaded rod's q equals the held q_0 to this
 HOLD_ITERATIONS = 8
+PHYSICS = ("rod", "discrete")  # the package rod (models/cosserat) or the independent discrete rod
+
+
+def check_physics(physics: str, friction_coefficient: float = 0.0) -> None:
+    """A clear error for an unknown ``physics`` or friction with the discrete rod (which has none)."""
+    if physics not in PHYSICS:
+        raise ValueError(f"physics: expected one of {', '.join(PHYSICS)}, got {physics!r}")
+    if physics == "discrete" and friction_coefficient > 0.0:
+        raise ValueError(f"physics: 'discrete' models no friction in the disks; friction_coefficient must be 0, "
+                         f"got {friction_coefficient}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,6 +98,11 @@ class RodLabEffects:
     friction_coefficient: float = 0.0       # the truth's mu (issue 28; LAB_EFFECTS: 0.08)
     compliance: float = 0.0                 # m/N per actuation line (LAB_EFFECTS: 4e-5)
     compliance_spread: float = 0.0          # per line uniform in 1 +- this, times ``compliance``
+    physics: str = "rod"                    # what makes the data: one of PHYSICS (module docstring)
+    discrete_elements: int = discrete_rod.DEFAULT_ELEMENTS  # per segment, physics "discrete"
+
+    def __post_init__(self) -> None:
+        check_physics(self.physics, self.friction_coefficient)
 
     def only(self, effect: str) -> "RodLabEffects":
         """These sizes with every effect but ``effect`` (one of :data:`EFFECT_NAMES`) off."""
@@ -122,15 +146,18 @@ def rod_lab_truth(nominal: Robot, effects: RodLabEffects = RodLabEffects(), seed
     """(truth robot with explicit ``rod:`` sections, its load cells, the modulus factors (n,)).
 
     The truth's sections are derived from the nominal backbones with each
-    segment's moduli times its factor and the truth's Poisson ratio.
+    segment's moduli times its factor and the truth's Poisson ratio (by the
+    physics of ``effects.physics``: the package rod's derivation or the
+    discrete rod's own).
     """
+    check_physics(effects.physics, effects.friction_coefficient)
     rng = np.random.default_rng(seed)
     n = nominal.n_segments
     factor = 1.0 + effects.modulus_spread * rng.uniform(-1.0, 1.0, n)
     derived = nominal.replace(segments=tuple(dataclasses.replace(seg, rod=None) for seg in nominal.segments))
     nu = nominal.poisson_ratio if effects.poisson_ratio is None else effects.poisson_ratio
     scaled_robot = scale_moduli(derived, factor).replace(poisson_ratio=nu)
-    table = section_table(scaled_robot)
+    table = (discrete_rod.section_stiffness if effects.physics == "discrete" else section_table)(scaled_robot)
     with_rod = tuple(dataclasses.replace(seg, rod=RodSection(*map(float, row)))
                      for seg, row in zip(nominal.segments, table))
     cells = RodLoadCells(bias=rng.normal(0.0, effects.bias_std, 3 * n) if effects.bias_std else np.zeros(3 * n),
@@ -211,25 +238,28 @@ class RodPoses:
 
 def rod_lab_poses(truth: Robot, *, poses: int = 200, loaded: bool = False, steps: int = 2 * DEFAULT_STEPS,
                   force_range: tuple[float, float] = (0.05, 0.45), moment_max: float = 3e-3,
-                  bending_max: float = math.radians(60.0), preload_max: float = 1.0, seed: int = 0) -> RodPoses:
+                  bending_max: float = math.radians(60.0), preload_max: float = 1.0, seed: int = 0,
+                  physics: str = "rod", elements: int = discrete_rod.DEFAULT_ELEMENTS) -> RodPoses:
     """``poses`` held poses of the rod ``truth`` (unloaded, or loaded with the joints held; the module
     docstring).  Poses whose rod does not converge are replaced by further draws (a ValueError if too few
     remain).  With friction (the truth's ``friction_coefficient`` > 0) each backbone of each pose slides in
-    a random direction (+-1; a trajectory's come from its moves: :mod:`contwrench_ros.sim.rod_trajectory`)."""
+    a random direction (+-1; a trajectory's come from its moves: :mod:`contwrench_ros.sim.rod_trajectory`).
+    ``physics``: ``"rod"`` (the package rod at ``steps``) or ``"discrete"`` (the discrete rod with
+    ``elements`` per segment; ``steps`` unused; no friction)."""
     if poses < 1:
         raise ValueError(f"poses: need >= 1, got {poses}")
+    check_physics(physics, truth.friction_coefficient)
     rng = np.random.default_rng(seed)
     n, steps = truth.n_segments, int(steps)
     draw = poses + max(8, poses // 5)
     tau0 = pose_forces(truth, rng, draw, bending_max, preload_max)
     W = np.zeros((draw, 6))
     S = rng.choice([-1.0, 1.0], (draw, 3 * n)) if truth.friction_coefficient > 0.0 else None
+    if physics == "discrete":
+        return _discrete_poses(truth, tau0, W, rng, poses, loaded, force_range, moment_max, elements)
     zero = lab_forward(truth, tau0, steps=steps, sliding=S)
     if loaded:
-        d = rng.normal(size=(draw, 3))
-        W[:, :3] = d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(*force_range, (draw, 1))
-        m = rng.normal(size=(draw, 3))
-        W[:, 3:] = m / np.linalg.norm(m, axis=1, keepdims=True) * rng.uniform(0.0, moment_max, (draw, 1))
+        _random_loads(rng, W, force_range, moment_max)
         tau, ok = held_forces(truth, tau0, zero.q + truth.actuation_compliance * tau0, W, steps, S)
         ok &= zero.converged
     else:
@@ -240,6 +270,36 @@ def rod_lab_poses(truth: Robot, *, poses: int = 200, loaded: bool = False, steps
     sol = lab_forward(truth, tau[keep], W[keep], steps=steps, sliding=None if S is None else S[keep])
     return RodPoses(tau[keep], W[keep], sol.q + truth.actuation_compliance * tau[keep],
                     absolute_disk_rotations(sol.disk_rotations), None if S is None else S[keep])
+
+
+def _random_loads(rng: np.random.Generator, W: np.ndarray, force_range, moment_max: float) -> None:
+    draw = W.shape[0]
+    d = rng.normal(size=(draw, 3))
+    W[:, :3] = d / np.linalg.norm(d, axis=1, keepdims=True) * rng.uniform(*force_range, (draw, 1))
+    m = rng.normal(size=(draw, 3))
+    W[:, 3:] = m / np.linalg.norm(m, axis=1, keepdims=True) * rng.uniform(0.0, moment_max, (draw, 1))
+
+
+def _discrete_poses(truth: Robot, tau0: np.ndarray, W: np.ndarray, rng: np.random.Generator, poses: int,
+                    loaded: bool, force_range, moment_max: float, elements: int) -> RodPoses:
+    """:func:`rod_lab_poses` made by the discrete rod (the same draws; the held problem solves for tau)."""
+    c = np.asarray(truth.actuation_compliance, float)
+    if loaded:
+        _random_loads(rng, W, force_range, moment_max)
+    keep, sols = [], []
+    for i in range(tau0.shape[0]):     # solve only as many draws as needed
+        sol = (discrete_rod.held(truth, tau0[i], W[i], elements=elements) if loaded
+               else discrete_rod.forward(truth, tau0[i], elements=elements))
+        if sol.converged[0]:
+            keep.append(i)
+            sols.append(sol)
+        if len(keep) == poses:
+            break
+    if len(keep) < poses:
+        raise ValueError(f"rod_lab_poses: only {len(keep)} of {poses} poses converged (discrete rod)")
+    tau = np.concatenate([s.tau for s in sols])
+    q = np.concatenate([s.q for s in sols]) + c * tau
+    return RodPoses(tau, W[keep], q, np.concatenate([s.frames for s in sols]))
 
 
 def measure_poses(held: RodPoses, cells: RodLoadCells, *, samples_per_pose: int = 1,
@@ -272,10 +332,13 @@ def rod_lab_recording(truth: Robot, cells: RodLoadCells, *, poses: int = 200, sa
 
     ``tau_true`` is what the backbones carry, ``tau`` what the load cells
     read; ``q`` the encoders, ``psi`` the tracker.  ``wrench`` (truth) is
-    about the end-disk centre.  ``pose_options``: those of :func:`rod_lab_poses`.
+    about the end-disk centre.  ``pose_options``: those of :func:`rod_lab_poses` (``physics`` and
+    ``elements`` default to ``effects.physics`` and ``effects.discrete_elements``).
     """
     if samples_per_pose < 1:
         raise ValueError(f"poses, samples_per_pose: need >= 1, got {poses}, {samples_per_pose}")
+    pose_options.setdefault("physics", effects.physics)
+    pose_options.setdefault("elements", effects.discrete_elements)
     held = rod_lab_poses(truth, poses=poses, loaded=loaded, steps=effects.truth_steps, seed=seed, **pose_options)
     return measure_poses(held, dataclasses.replace(cells, noise_std=effects.load_cell_noise),
                          samples_per_pose=samples_per_pose, effects=effects, rate=rate, seed=seed + 7919,
