@@ -1,0 +1,204 @@
+#!/usr/bin/env python3
+"""Issue 27's figure on data from an independent physics: the discrete rod (``sim/discrete_rod``).
+
+Data: the Table II robot (kappa = 1, theta_c = 0) with issue 27's lab
+effects without friction and compliance (``sim.rod_lab.RodLabEffects()``:
+secret per-segment modulus factors uniform in +-6 %, the truth's Poisson
+ratio 0.33 against the description's 0.3, load-cell bias 30 mN std, gain
+1 % std, 3 mN noise, tracker 0.3 deg per end disk, encoders 5 um, held
+joints; values drawn with ``--seed``), made by
+
+* ``discrete``: the variational discrete rod (``--elements`` per segment,
+  exact SE(3) exponentials, tau as the multipliers of the held q): a
+  formulation and code apart from the estimator's rod;
+* ``rod`` (the reference, ``--reference``): the package rod itself
+  (``models.cosserat`` at 128 RK4 steps; the estimator uses 64), the same
+  seed, the same draws.
+
+An unloaded calibration sweep (``--poses`` poses, ``--hold`` samples each)
+and ``--loaded`` held-out loaded poses (0.05-0.45 N in a random direction,
+<= 3 mN m, the joints held, one sample each) are written as bags and JSON
+lines, then through the CLI (each step a subprocess):
+
+1. ``contwrench calibrate UNLOADED --wrench zero --robot nominal.yaml --model cosserat --out cal.yaml``;
+2. ``contwrench estimate --model cosserat --robot cal.yaml --configuration-source joint_positions``
+   (one line ``{"q", "tau"}`` per held sample, each started cold);
+3. constant curvature beside: the nominal description with nested stiffness,
+   ``calibrate`` (kappa, theta_c, bias; if a parameter runs against its bound,
+   kappa, bias) from the tracker's psi, then ``estimate`` from psi and from q.
+
+Force and moment error median, p90, p99 over the loaded lines (a rejected
+line counts against "answered").  The data are cached (npz under
+``--cache``, default /tmp/accuracy_independent), so a rerun costs the CLI
+only.
+
+    python -P bench/accuracy_independent.py [--poses 100 --hold 5 --loaded 300 --seed 1 --elements 32]
+                                            [--reference] [--work DIR]
+"""
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # the discrete rod's dense solves: one thread is faster here
+
+import argparse  # noqa: E402
+import dataclasses  # noqa: E402
+import json  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from contwrench_ros.core.robot import load_preset, load_robot, save_robot  # noqa: E402
+from contwrench_ros.io.bags import JointStateSeries, WrenchSeries, write_bag  # noqa: E402
+from contwrench_ros.sim.rod_lab import RodLabEffects, effects_used, rod_lab_recording, rod_lab_truth  # noqa: E402
+from contwrench_ros.sim.simulation import ScenarioSamples  # noqa: E402
+
+FIELDS = ("time", "psi", "wrench", "tau_true", "tau", "q", "tool_offset")
+EXIT_STOPPED = 2
+
+
+def _run(argv: list[str], log: Path, stdin: Path | None = None, check: bool = True) -> tuple[int, float]:
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    t = time.perf_counter()
+    with open(log, "w", encoding="utf-8") as f, open(stdin or os.devnull, "rb") as inp:
+        done = subprocess.run([sys.executable, "-P", "-m", *argv], stdin=inp, stdout=f, stderr=subprocess.STDOUT,
+                              env=env)
+    if check and done.returncode != 0:
+        raise SystemExit(f"failed (exit {done.returncode}): {' '.join(argv)}; see {log}")
+    return done.returncode, time.perf_counter() - t
+
+
+def _data(physics: str, args, cache: Path):
+    """(nominal, truth, cells, factor, sweep, test) of one physics, cached."""
+    nominal = load_preset()
+    nominal = nominal.replace(segments=tuple(dataclasses.replace(s, kappa=1.0, theta_c=0.0) for s in nominal.segments),
+                              load_cell_offsets=np.zeros(nominal.n_joints), load_cell_gains=None, model="cosserat")
+    effects = RodLabEffects(physics=physics, discrete_elements=args.elements)
+    truth, cells, factor = rod_lab_truth(nominal, effects, args.seed)
+    tag = (f"{physics}_seed{args.seed}_p{args.poses}x{args.hold}_l{args.loaded}"
+           + (f"_M{args.elements}" if physics == "discrete" else ""))
+    path = cache / f"{tag}.npz"
+    if path.exists():
+        z = np.load(path)
+        sets = [ScenarioSamples(f"rod_lab_{k}", *(z[f"{k}_{f}"] for f in FIELDS)) for k in ("unloaded", "loaded")]
+        return nominal, truth, cells, factor, effects, *sets, 0.0
+    t = time.perf_counter()
+    sweep = rod_lab_recording(truth, cells, poses=args.poses, samples_per_pose=args.hold, effects=effects,
+                              seed=args.seed + 1)
+    test = rod_lab_recording(truth, cells, poses=args.loaded, samples_per_pose=1, loaded=True, effects=effects,
+                             seed=args.seed + 100)
+    cache.mkdir(parents=True, exist_ok=True)
+    np.savez(path, **{f"{k}_{f}": getattr(s, f) for k, s in (("unloaded", sweep), ("loaded", test)) for f in FIELDS})
+    return nominal, truth, cells, factor, effects, sweep, test, time.perf_counter() - t
+
+
+def _series(samples: ScenarioSamples, robot) -> dict:
+    stamp = 1_700_000_000_000_000_000 + np.round(samples.time * 1e9).astype(np.int64)
+    return {"/joint_forces": JointStateSeries(stamp_ns=stamp, names=tuple(robot.joint_names), position=samples.q,
+                                              effort=samples.tau),
+            "/configuration": JointStateSeries(stamp_ns=stamp, names=tuple(robot.configuration_names),
+                                               position=samples.psi),
+            "/wrench_truth": WrenchSeries(stamp_ns=stamp, force=samples.wrench[:, :3], torque=samples.wrench[:, 3:],
+                                          frame_id="b1")}
+
+
+def _lines(samples: ScenarioSamples, key: str, path: Path) -> Path:
+    with open(path, "w", encoding="utf-8") as f:
+        for x, tau in zip(getattr(samples, key), samples.tau):
+            f.write(json.dumps({key: x.tolist(), "tau": tau.tolist()}) + "\n")
+    return path
+
+
+def _errors(out: Path, truth: np.ndarray) -> dict:
+    rows = [json.loads(line) for line in out.read_text(encoding="utf-8").splitlines()]
+    ok = np.array([r.get("ok", False) for r in rows])
+    est = np.array([r["force"] + r["torque"] if r.get("ok") else [0.0] * 6 for r in rows])
+    f = np.linalg.norm(est[ok, :3] - truth[ok, :3], axis=1)
+    m = np.linalg.norm(est[ok, 3:] - truth[ok, 3:], axis=1)
+    row = {"answered": int(ok.sum()), "judged": len(rows)}
+    for name, v in (("force", f), ("moment", m)):
+        row.update({f"{name}_{k}": float(np.percentile(v, q)) if v.size else float("nan")
+                    for k, q in (("median", 50), ("p90", 90), ("p99", 99))})
+    return row
+
+
+def _table(rows) -> str:
+    lines = ["| data | estimator | force median [mN] | p90 | p99 | moment median [mN m] | p90 | p99 | answered |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for data, name, r in rows:
+        lines.append(f"| {data} | {name} | {1e3 * r['force_median']:.1f} | {1e3 * r['force_p90']:.1f} | "
+                     f"{1e3 * r['force_p99']:.1f} | {1e3 * r['moment_median']:.3f} | {1e3 * r['moment_p90']:.3f} | "
+                     f"{1e3 * r['moment_p99']:.3f} | {r['answered']}/{r['judged']} |")
+    return "\n".join(lines)
+
+
+def _one(physics: str, args, work: Path, cache: Path, rows: list) -> None:
+    nominal, truth, cells, factor, effects, sweep, test, sec = _data(physics, args, cache)
+    made = (f"discrete rod (sim.discrete_rod, {args.elements} elements per segment)" if physics == "discrete"
+            else "package rod (models.cosserat, 128 RK4 steps)")
+    print(f"data [{physics}]: {made}; modulus factors {np.round(factor, 4).tolist()}, effects "
+          f"{', '.join(effects_used(effects))}; {args.poses} unloaded poses x {args.hold}, {args.loaded} loaded "
+          f"poses (held joints)  [{sec:.0f} s{' (cached)' if sec == 0.0 else ''}]", flush=True)
+    d = work / physics
+    d.mkdir(parents=True, exist_ok=True)
+    save_robot(nominal, d / "nominal.yaml", header="bench/accuracy_independent.py: nominal (model cosserat)")
+    save_robot(truth.replace(load_cell_offsets=cells.bias, load_cell_gains=cells.gain), d / "truth.yaml",
+               header=f"bench/accuracy_independent.py: truth of the {physics} data, seed {args.seed}")
+    write_bag(str(d / "unloaded"), _series(sweep, nominal), overwrite=True)
+    q_lines, psi_lines = _lines(test, "q", d / "loaded_q.jsonl"), _lines(test, "psi", d / "loaded_psi.jsonl")
+    label = {"discrete": "discrete rod", "rod": "package rod (reference)"}[physics]
+    _, sec = _run(["contwrench_ros", "calibrate", str(d / "unloaded"), "--wrench", "zero", "--robot",
+                   str(d / "nominal.yaml"), "--model", "cosserat", "--out", str(d / "cal.yaml")], d / "calibrate.log")
+    print(f"  calibrate --model cosserat  [{sec:.0f} s]", flush=True)
+    _, sec = _run(["contwrench_ros", "estimate", "--model", "cosserat", "--robot", str(d / "cal.yaml"),
+                   "--configuration-source", "joint_positions", "--output", str(d / "rod_q.jsonl")],
+                  d / "estimate_rod.log", stdin=q_lines)
+    rows.append((label, "rod after `calibrate --model cosserat`, from q", _errors(d / "rod_q.jsonl", test.wrench)))
+    print(f"  rod from q: {1e3 * rows[-1][2]['force_median']:.1f} mN  [{sec:.0f} s]", flush=True)
+    cc = d / "cc_nested.yaml"
+    save_robot(nominal.replace(model="constant_curvature", nested_backbone_energy=True), cc,
+               header="bench/accuracy_independent.py: nominal for constant curvature, nested stiffness")
+    for fit in ("kappa,theta_c,bias", "kappa,bias"):
+        code, sec = _run(["contwrench_ros", "calibrate", str(d / "unloaded"), "--wrench", "zero", "--robot", str(cc),
+                          "--fit", fit, "--out", str(d / "cc_cal.yaml")], d / "calibrate_cc.log", check=False)
+        if code == 0:
+            break
+        print(f"  CC calibrate ({fit}) stopped (exit {code}): "
+              f"{(d / 'calibrate_cc.log').read_text().strip().splitlines()[-1]}", flush=True)
+    else:
+        return
+    for source, lines in (("psi", psi_lines), ("joint_positions", q_lines)):
+        out = d / f"cc_{source}.jsonl"
+        _run(["contwrench_ros", "estimate", "--model", "constant_curvature", "--robot", str(d / "cc_cal.yaml"),
+              "--configuration-source", source, "--output", str(out)], d / f"estimate_cc_{source}.log", stdin=lines)
+        rows.append((label, f"CC nested, `calibrate` ({fit}), from {'the tracker psi' if source == 'psi' else 'q'}",
+                     _errors(out, test.wrench)))
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--poses", type=int, default=100, help="unloaded calibration poses (default 100)")
+    p.add_argument("--hold", type=int, default=5, help="samples per unloaded pose (default 5)")
+    p.add_argument("--loaded", type=int, default=300, help="held-out loaded poses (default 300)")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--elements", type=int, default=32, help="discrete rod: elements per segment (default 32)")
+    p.add_argument("--reference", action="store_true", help="also the package rod's data of the same seed")
+    p.add_argument("--cache", default="/tmp/accuracy_independent", help="directory of the cached data (npz)")
+    p.add_argument("--work", default=None, help="directory for the bags and outputs (default: a temporary one)")
+    args = p.parse_args(argv)
+    work = Path(args.work or tempfile.mkdtemp(prefix="accuracy_independent_"))
+    t0 = time.perf_counter()
+    rows: list = []
+    for physics in ("discrete", "rod") if args.reference else ("discrete",):
+        _one(physics, args, work, Path(args.cache), rows)
+    print(f"work: {work}; total {time.perf_counter() - t0:.0f} s")
+    print(_table(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
