@@ -23,17 +23,24 @@ lines, then through the CLI (each step a subprocess):
 1. ``contwrench calibrate UNLOADED --wrench zero --robot nominal.yaml --model cosserat --out cal.yaml``;
 2. ``contwrench estimate --model cosserat --robot cal.yaml --configuration-source joint_positions``
    (one line ``{"q", "tau"}`` per held sample, each started cold);
+   and the same with the exact description (the true sections and load
+   cells: what the calibration could reach at best);
 3. constant curvature beside: the nominal description with nested stiffness,
    ``calibrate`` (kappa, theta_c, bias; if a parameter runs against its bound,
    kappa, bias) from the tracker's psi, then ``estimate`` from psi and from q.
 
 Force and moment error median, p90, p99 over the loaded lines (a rejected
-line counts against "answered").  The data are cached (npz under
+line counts against "answered").  ``--exact N``: first N loaded poses of
+exact data (no effects, the true sections) from the discrete rod, estimated
+in-process by the package rod with the true description from q and from
+psi (each cold): how far the two physics are apart where nothing else is.
+``--convergence P``: the discrete rod at 8-64 elements against the package
+rod at 128 RK4 steps on P loaded poses (tip position, q, held tau).  The data are cached (npz under
 ``--cache``, default /tmp/accuracy_independent), so a rerun costs the CLI
 only.
 
     python -P bench/accuracy_independent.py [--poses 100 --hold 5 --loaded 300 --seed 1 --elements 32]
-                                            [--reference] [--work DIR]
+                                            [--reference] [--convergence P] [--exact N] [--skip-cli] [--work DIR]
 """
 from __future__ import annotations
 
@@ -159,6 +166,12 @@ def _one(physics: str, args, work: Path, cache: Path, rows: list) -> None:
                   d / "estimate_rod.log", stdin=q_lines)
     rows.append((label, "rod after `calibrate --model cosserat`, from q", _errors(d / "rod_q.jsonl", test.wrench)))
     print(f"  rod from q: {1e3 * rows[-1][2]['force_median']:.1f} mN  [{sec:.0f} s]", flush=True)
+    exact = truth.replace(load_cell_offsets=cells.bias, load_cell_gains=cells.gain)
+    save_robot(exact, d / "exact.yaml", header="bench/accuracy_independent.py: the true sections and load cells")
+    _run(["contwrench_ros", "estimate", "--model", "cosserat", "--robot", str(d / "exact.yaml"),
+          "--configuration-source", "joint_positions", "--output", str(d / "exact_q.jsonl")],
+         d / "estimate_exact.log", stdin=q_lines)
+    rows.append((label, "exact model (true sections and load cells), from q", _errors(d / "exact_q.jsonl", test.wrench)))
     cc = d / "cc_nested.yaml"
     save_robot(nominal.replace(model="constant_curvature", nested_backbone_energy=True), cc,
                header="bench/accuracy_independent.py: nominal for constant curvature, nested stiffness")
@@ -179,6 +192,56 @@ def _one(physics: str, args, work: Path, cache: Path, rows: list) -> None:
                      _errors(out, test.wrench)))
 
 
+def _convergence(args) -> None:
+    """The discrete rod against the package rod (128 RK4 steps) on loaded poses of the Table II preset."""
+    from contwrench_ros.models.cosserat import MODEL
+    from contwrench_ros.sim import discrete_rod
+    from contwrench_ros.sim.rod_lab import held_forces, pose_forces
+
+    robot = load_preset()
+    rng = np.random.default_rng(args.seed)
+    tau0 = pose_forces(robot, rng, args.convergence, np.radians(60.0), 1.0)
+    d = rng.normal(size=(args.convergence, 3))
+    W = np.concatenate([0.45 * d / np.linalg.norm(d, axis=1, keepdims=True),
+                        rng.normal(0.0, 1e-3, (args.convergence, 3))], axis=1)
+    ref = MODEL.forward(robot, tau0, W, steps=128)
+    zero = MODEL.forward(robot, tau0, steps=128)
+    tau_held, ok = held_forces(robot, tau0, zero.q, W, 128)
+    ok &= ref.converged
+    print(f"convergence: Table II preset, {int(ok.sum())} loaded poses (0.45 N, ~1.7 mN m, up to 60 deg per "
+          f"segment), the discrete rod against the package rod at 128 RK4 steps (largest over poses and entries)")
+    print("| elements per segment | tip position [um] | q [um] | held tau [mN] | end-disk R | s per held pose |")
+    print("|---|---|---|---|---|---|")
+    for M in (8, 16, 32, 64):
+        t = time.perf_counter()
+        f = discrete_rod.forward(robot, tau0[ok], W[ok], elements=M)
+        h = discrete_rod.held(robot, tau0[ok], W[ok], elements=M)
+        sec = (time.perf_counter() - t) / max(int(ok.sum()), 1)
+        print(f"| {M} | {1e6 * np.abs(f.tip_position - ref.tip_position[ok]).max():.3f} | "
+              f"{1e6 * np.abs(f.q - ref.q[ok]).max():.4f} | {1e3 * np.abs(h.tau - tau_held[ok]).max():.4f} | "
+              f"{np.abs(f.disk_rotations - ref.disk_rotations[ok]).max():.2e} | {sec:.2f} |", flush=True)
+
+
+def _exact(args) -> None:
+    from contwrench_ros.research.rod_calibration import summaries, summary, wrench_errors
+    from contwrench_ros.sim.rod_lab import NO_EFFECTS, measure_poses, rod_lab_poses
+
+    nominal = load_preset()
+    nominal = nominal.replace(segments=tuple(dataclasses.replace(s, kappa=1.0, theta_c=0.0) for s in nominal.segments))
+    effects = dataclasses.replace(NO_EFFECTS, physics="discrete", discrete_elements=args.elements)
+    truth, cells, _ = rod_lab_truth(nominal, effects, args.seed)
+    t = time.perf_counter()
+    held = rod_lab_poses(truth, poses=args.exact, loaded=True, seed=args.seed + 100, physics="discrete",
+                         elements=args.elements)
+    test = measure_poses(held, cells, effects=effects, seed=args.seed + 101)
+    names = ["rod, true sections, from q (exact discrete-rod data)", "rod, true sections, from psi (the same)"]
+    rows = [summary(wrench_errors(truth, test.tau, test.wrench, q=test.q)),
+            summary(wrench_errors(truth, test.tau, test.wrench, psi=test.psi))]
+    print(f"exact data: discrete rod ({args.elements} elements per segment), no effects, {args.exact} loaded poses "
+          f"(held joints); the package rod (64 RK4 steps) with the true description  [{time.perf_counter() - t:.0f} s]")
+    print(summaries(names, rows), flush=True)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--poses", type=int, default=100, help="unloaded calibration poses (default 100)")
@@ -187,12 +250,23 @@ def main(argv=None) -> int:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--elements", type=int, default=32, help="discrete rod: elements per segment (default 32)")
     p.add_argument("--reference", action="store_true", help="also the package rod's data of the same seed")
+    p.add_argument("--exact", type=int, default=0, metavar="N",
+                   help="also N exact loaded poses of the discrete rod estimated by the rod with the true description")
+    p.add_argument("--convergence", type=int, default=0, metavar="P",
+                   help="also the discrete rod against the package rod on P loaded poses, 8-64 elements")
+    p.add_argument("--skip-cli", action="store_true", help="only the --convergence and --exact parts")
     p.add_argument("--cache", default="/tmp/accuracy_independent", help="directory of the cached data (npz)")
     p.add_argument("--work", default=None, help="directory for the bags and outputs (default: a temporary one)")
     args = p.parse_args(argv)
     work = Path(args.work or tempfile.mkdtemp(prefix="accuracy_independent_"))
     t0 = time.perf_counter()
     rows: list = []
+    if args.convergence > 0:
+        _convergence(args)
+    if args.exact > 0:
+        _exact(args)
+    if args.skip_cli:
+        return 0
     for physics in ("discrete", "rod") if args.reference else ("discrete",):
         _one(physics, args, work, Path(args.cache), rows)
     print(f"work: {work}; total {time.perf_counter() - t0:.0f} s")
