@@ -17,7 +17,8 @@ from contwrench_ros.core.robot import RodSection, load_preset
 from contwrench_ros.models.cosserat import MODEL, section_table
 from contwrench_ros.sim import discrete_rod as dr
 from contwrench_ros.sim.discrete_rod.description import discrete_rod_data
-from contwrench_ros.sim.discrete_rod.equilibrium import kinematics, path_changes
+from contwrench_ros.sim.discrete_rod.equilibrium import assemble, kinematics, path_changes
+from contwrench_ros.sim.discrete_rod.linear import newton_step
 from contwrench_ros.sim.rod_lab import (NO_EFFECTS, held_forces, pose_forces, rod_lab_poses, rod_lab_recording,
                                         rod_lab_truth, RodLabEffects)
 
@@ -73,6 +74,21 @@ def test_agrees_with_the_package_rod_to_its_discretization_error(ladder):
     assert np.all(np.abs(R16 - ref.disk_rotations).max(axis=(1, 2, 3)) < 1.05 * predicted)
 
 
+def test_gravity_lumped_on_the_nodes_agrees_with_the_package_rod():
+    """Gravity (0.5 kg/m, 10 m/s^2 sideways and down: it moves the tip by about 2 cm) as the package rod's
+    distributed load: the discrete rod's error is again its predicted discretization error."""
+    robot = ROBOT.replace(gravity=np.array([0.0, -9.81, -2.0]),
+                          segments=tuple(dataclasses.replace(s, mass_per_length=0.5) for s in ROBOT.segments))
+    tau0, W = _poses(1)
+    ref = MODEL.forward(robot, tau0, W, steps=STEPS)
+    plain = MODEL.forward(ROBOT, tau0, W, steps=STEPS)
+    assert ref.converged.all() and np.abs(ref.tip_position - plain.tip_position).max() > 5e-3
+    x8, x16 = (dr.forward(robot, tau0, W, elements=M).tip_position for M in (8, 16))
+    predicted = np.abs(x16 - x8).max() / 3.0
+    assert abs(np.abs(x16 - ref.tip_position).max() / predicted - 1.0) < 0.02
+    assert np.abs((4.0 * x16 - x8) / 3.0 - ref.tip_position).max() < 0.02 * predicted
+
+
 def test_the_held_problem_holds_q_and_its_multipliers_are_the_energy_slope():
     """tau of the held problem are the Lagrange multipliers: dE*/dq_held = tau (W = 0, E* the elastic
     energy at the held solution), by central differences; and the loaded held rod keeps q."""
@@ -126,6 +142,30 @@ def test_stationarity_is_virtual_work_of_the_tip_wrench():
         work = W[0, :3] @ dp + W[0, 3:] @ dtheta
         scale = abs(dpot) + abs(work) + 1e-3
         assert abs(dpot - work) < 1e-6 * scale, (dpot, work)
+
+
+def test_the_analytic_jacobian_matches_central_differences_and_the_sparse_step_the_dense_one():
+    robot = ROBOT.replace(gravity=np.array([0.0, -9.81, -3.0]),
+                          segments=tuple(dataclasses.replace(s, mass_per_length=0.05) for s in ROBOT.segments))
+    data = discrete_rod_data(robot, 3)
+    rng = np.random.default_rng(0)
+    xi = np.array([0, 0, 1.0, 0, 0, 0]) + rng.normal(0, [1e-3, 1e-3, 1e-3, 5, 5, 2], (data.K, 6))
+    tau, q_held = rng.normal(0, 2, 9), rng.normal(0, 1e-4, 9)
+    W = np.array([0.3, -0.2, 0.1, 2e-3, -1e-3, 1e-3])
+    r, parts, _ = assemble(data, xi, tau, W, q_held, compliance=np.full(9, 4e-5))
+    J = parts.dense()
+    x = np.concatenate([xi.ravel(), tau])
+    step = np.where((np.arange(x.size) < 6 * data.K) & (np.arange(x.size) % 6 < 3), 1e-9, 1e-6)
+    for i in range(x.size):
+        e = np.zeros_like(x)
+        e[i] = step[i]
+        fp, fm = (assemble(data, (x + s_ * e)[:-9].reshape(-1, 6), (x + s_ * e)[-9:], W, q_held, jacobian=False,
+                           compliance=np.full(9, 4e-5))[0] for s_ in (1.0, -1.0))
+        column = (fp - fm) / (2 * step[i])
+        # central differences: truncation ~ step^2, rounding ~ 1e-16 |F| / step; 1e-5 of the column's size
+        assert np.abs(J[:, i] - column).max() < 1e-5 * np.abs(column).max() + 1e-9, i
+    dense = np.linalg.solve(J, -r)
+    assert np.abs(newton_step(parts, r) - dense).max() < 1e-9 * np.abs(dense).max()
 
 
 def test_sections_are_derived_as_the_package_rod_derives_them_and_rod_overrides_win():

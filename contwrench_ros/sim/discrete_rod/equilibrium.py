@@ -49,7 +49,7 @@ import numpy as np
 from contwrench_ros.sim.discrete_rod.description import DiscreteRodData
 from contwrench_ros.sim.discrete_rod.lie import hat, right_jacobian, right_jacobian_transpose_derivative, se3_exp
 
-__all__ = ["Kinematics", "kinematics", "path_changes", "assemble", "XI0"]
+__all__ = ["Kinematics", "JacobianParts", "kinematics", "path_changes", "assemble", "XI0"]
 
 XI0 = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
 
@@ -62,6 +62,46 @@ class Kinematics:
     p: np.ndarray
     Jr: np.ndarray
     X: np.ndarray
+
+
+@dataclass(frozen=True)
+class JacobianParts:
+    """The Jacobian of :func:`assemble` by its pieces (K elements, m = 3n backbones).
+
+    ``D`` (K, 6, 6) the element blocks; the coupling ``-Y_k A_j`` (j <= k) and
+    ``-Z_k C_j`` (j > k) with ``Y``, ``Z`` (K, 6, 3), ``A``, ``C`` (K, 3, 6);
+    for the held problem ``tau_columns`` (m, K, 6) = dF_k/dtau_j,
+    ``q_rows`` (m, K, 6) = dq_j/dxi_k and ``compliance`` (m,) = dq_j/dtau_j.
+    """
+
+    D: np.ndarray
+    Y: np.ndarray
+    A: np.ndarray
+    Z: np.ndarray
+    C: np.ndarray
+    tau_columns: np.ndarray | None = None
+    q_rows: np.ndarray | None = None
+    compliance: np.ndarray | None = None
+
+    def dense(self) -> np.ndarray:
+        """The whole Jacobian as a dense matrix (6K (+ m) square)."""
+        K = self.D.shape[0]
+        lower = np.einsum("kac,jcd->kjad", self.Y, self.A)
+        upper = np.einsum("kac,jcd->kjad", self.Z, self.C)
+        tri = np.tril(np.ones((K, K), bool))
+        blocks = -np.where(tri[:, :, None, None], lower, upper)
+        idx = np.arange(K)
+        blocks[idx, idx] += self.D
+        n6 = 6 * K
+        if self.tau_columns is None:
+            return blocks.transpose(0, 2, 1, 3).reshape(n6, n6)
+        m = self.tau_columns.shape[0]
+        J = np.zeros((n6 + m, n6 + m))
+        J[:n6, :n6] = blocks.transpose(0, 2, 1, 3).reshape(n6, n6)
+        J[:n6, n6:] = self.tau_columns.transpose(1, 2, 0).reshape(n6, m)
+        J[n6:, :n6] = self.q_rows.reshape(m, n6)
+        J[n6:, n6:] = np.diag(self.compliance)
+        return J
 
 
 def kinematics(data: DiscreteRodData, xi: np.ndarray, jacobians: bool = True) -> Kinematics:
@@ -101,7 +141,7 @@ def _projector(data: DiscreteRodData) -> np.ndarray:
 
 def assemble(data: DiscreteRodData, xi: np.ndarray, tau: np.ndarray, wrench: np.ndarray,
              q_held: np.ndarray | None = None, jacobian: bool = True, compliance: np.ndarray | None = None):
-    """(residual, Jacobian or None, kinematics) of the stationarity (module docstring).
+    """(residual, :class:`JacobianParts` or None, kinematics) of the stationarity (module docstring).
 
     Without ``q_held`` (the pose problem) the unknowns are xi (6K) and tau is
     given; with it (the held problem) they are [xi, tau] (6K + 3n) and the
@@ -109,7 +149,7 @@ def assemble(data: DiscreteRodData, xi: np.ndarray, tau: np.ndarray, wrench: np.
     actuation lines' ``compliance``, m/N, default 0: the encoders read the
     path plus the lines' stretch).
     """
-    K, m = data.K, data.offsets.shape[0]
+    m = data.offsets.shape[0]
     kin = kinematics(data, xi)
     R, p, Jr = kin.R, kin.p, kin.Jr
     # loads on the nodes (spatial): gravity, the tip force; the tip moment apart
@@ -134,33 +174,23 @@ def assemble(data: DiscreteRodData, xi: np.ndarray, tau: np.ndarray, wrench: np.
     residual = np.concatenate(parts)
     if not jacobian:
         return residual, None, kin
-    n6 = 6 * K
-    size = n6 + (m if q_held is not None else 0)
-    J = np.zeros((size, size))
     # coupling through the loads
     hJ = data.h[:, None, None] * Jr
     A = R[1:] @ hJ[:, 3:, :]                                            # (K, 3, 6)
     B = R[1:] @ hJ[:, :3, :]
     Pa = np.cumsum(np.einsum("ni,nj->nij", p, F)[::-1], axis=0)[::-1]  # sum_{n>=a} p_n F_n^T
-    G = Pa - np.einsum("ai,aj->aij", p, S) - (np.trace(Pa, axis1=1, axis2=2) - np.einsum("ai,ai->a", p, S))[:, None, None] * np.eye(3)
+    trace = np.trace(Pa, axis1=1, axis2=2) - np.einsum("ai,ai->a", p, S)
+    G = Pa - np.einsum("ai,aj->aij", p, S) - trace[:, None, None] * np.eye(3)
     U = np.concatenate([Rt @ hat(S), Rt @ (hat(M) + G)], axis=1)        # (K+1, 6, 3)
     JrT = np.swapaxes(Jr, 1, 2)
-    Y = JrT @ U[1:]                                                     # (K, 6, 3)
-    C = -hat(S[1:]) @ B + G[1:] @ A                                     # (K, 3, 6), uses node j+1
-    Z = JrT[:, :, 3:] @ Rt[1:]                                          # (K, 6, 3)
-    lower = np.einsum("kac,jcd->kjad", Y, A)
-    upper = np.einsum("kac,jcd->kjad", Z, C)
-    tri = np.tril(np.ones((K, K), bool))
-    blocks = -np.where(tri[:, :, None, None], lower, upper)
     # element blocks
     Tperp = (np.eye(3) - t[..., :, None] * t[..., None, :]) / norm[..., None, None]   # (3n, K, 3, 3)
     H = np.einsum("jk,jai,jkab,jbd->kid", c, P, Tperp, P)
-    idx = np.arange(K)
-    blocks[idx, idx] += np.eye(6) * data.stiffness[:, None, :] - H - data.h[:, None, None] * dJrTw
-    J[:n6, :n6] = blocks.transpose(0, 2, 1, 3).reshape(n6, n6)
-    if q_held is not None:
-        J[:n6, n6:] = -(data.crosses[:, :, None] * grad).transpose(1, 2, 0).reshape(n6, m)
-        J[n6:, :n6] = (data.crosses[:, :, None] * data.h[None, :, None] * grad).reshape(m, n6)
-        if compliance is not None:
-            J[n6:, n6:] = np.diag(compliance)
-    return residual, J, kin
+    D = np.eye(6) * data.stiffness[:, None, :] - H - data.h[:, None, None] * dJrTw
+    held = q_held is not None
+    parts = JacobianParts(
+        D=D, Y=JrT @ U[1:], A=A, Z=JrT[:, :, 3:] @ Rt[1:], C=-hat(S[1:]) @ B + G[1:] @ A,
+        tau_columns=-(data.crosses[:, :, None] * grad) if held else None,
+        q_rows=(data.crosses[:, :, None] * data.h[None, :, None] * grad) if held else None,
+        compliance=(np.zeros(m) if compliance is None else np.asarray(compliance, float)) if held else None)
+    return residual, parts, kin

@@ -6,7 +6,7 @@
   wrench W, find the strains and tau (the Lagrange multipliers).
 
 Newton on the KKT system of :func:`.equilibrium.assemble` with its analytic
-Jacobian (rows and columns equilibrated before the dense solve), a
+Jacobian (solved sparse, :mod:`.linear`), a
 backtracking line search on the scaled residual, and a cap on each step's
 change of bending per element.  Converged when the scaled residual is below
 ``TOL``: forces over ``F0 = max(1 N, |tau|, |f|, |m| / L)``, moments over
@@ -24,6 +24,7 @@ import numpy as np
 from contwrench_ros.sim.discrete_rod.description import DiscreteRodData
 from contwrench_ros.sim.discrete_rod.equilibrium import XI0, assemble
 from contwrench_ros.sim.discrete_rod.lie import SERIES_LIMIT
+from contwrench_ros.sim.discrete_rod.linear import newton_step
 
 __all__ = ["Solve", "newton", "solve_with_continuation", "TOL", "MAX_ITERATIONS"]
 
@@ -81,12 +82,11 @@ def newton(data: DiscreteRodData, xi: np.ndarray, tau: np.ndarray, wrench: np.nd
             return Solve(xi_.copy(), tau_.copy(), norm, it, True)
         if it == max_iterations or not np.isfinite(norm):
             break
-        row = 1.0 / np.maximum(np.abs(J).max(axis=1), 1e-300)
-        Js = J * row[:, None]
-        col = 1.0 / np.maximum(np.abs(Js).max(axis=0), 1e-300)
         try:
-            dx = -np.linalg.solve(Js * col[None, :], r * row) * col
-        except np.linalg.LinAlgError:
+            dx = newton_step(J, r)
+        except RuntimeError as exc:  # SuperLU: singular
+            return Solve(xi_.copy(), tau_.copy(), norm, it, False, f"singular Jacobian ({exc})")
+        if not np.isfinite(dx).all():
             return Solve(xi_.copy(), tau_.copy(), norm, it, False, "singular Jacobian")
         turn = float(np.abs(dx[:6 * K].reshape(K, 6)[:, 3:] * data.h[:, None]).max())
         step = min(1.0, MAX_TURN / turn) if turn > 0 else 1.0
