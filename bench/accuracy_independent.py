@@ -44,28 +44,24 @@ only.
 """
 from __future__ import annotations
 
+import argparse
+import dataclasses
+import json
 import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")   # the discrete rod's dense solves: one thread is faster here
+import numpy as np
 
-import argparse  # noqa: E402
-import dataclasses  # noqa: E402
-import json  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-from contwrench_ros.core.robot import load_preset, load_robot, save_robot  # noqa: E402
-from contwrench_ros.io.bags import JointStateSeries, WrenchSeries, write_bag  # noqa: E402
-from contwrench_ros.sim.rod_lab import RodLabEffects, effects_used, rod_lab_recording, rod_lab_truth  # noqa: E402
-from contwrench_ros.sim.simulation import ScenarioSamples  # noqa: E402
+from contwrench_ros.core.robot import load_preset, save_robot
+from contwrench_ros.io.bags import JointStateSeries, WrenchSeries, write_bag
+from contwrench_ros.sim.rod_lab import RodLabEffects, effects_used, rod_lab_recording, rod_lab_truth
+from contwrench_ros.sim.simulation import ScenarioSamples
 
 FIELDS = ("time", "psi", "wrench", "tau_true", "tau", "q", "tool_offset")
-EXIT_STOPPED = 2
 
 
 def _run(argv: list[str], log: Path, stdin: Path | None = None, check: bool = True) -> tuple[int, float]:
@@ -171,7 +167,8 @@ def _one(physics: str, args, work: Path, cache: Path, rows: list) -> None:
     _run(["contwrench_ros", "estimate", "--model", "cosserat", "--robot", str(d / "exact.yaml"),
           "--configuration-source", "joint_positions", "--output", str(d / "exact_q.jsonl")],
          d / "estimate_exact.log", stdin=q_lines)
-    rows.append((label, "exact model (true sections and load cells), from q", _errors(d / "exact_q.jsonl", test.wrench)))
+    rows.append((label, "exact model (true sections and load cells), from q",
+                 _errors(d / "exact_q.jsonl", test.wrench)))
     cc = d / "cc_nested.yaml"
     save_robot(nominal.replace(model="constant_curvature", nested_backbone_energy=True), cc,
                header="bench/accuracy_independent.py: nominal for constant curvature, nested stiffness")
