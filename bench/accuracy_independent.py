@@ -26,8 +26,9 @@ lines, then through the CLI (each step a subprocess):
    and the same with the exact description (the true sections and load
    cells: what the calibration could reach at best);
 3. constant curvature beside: the nominal description with nested stiffness,
-   ``calibrate`` (kappa, theta_c, bias; if a parameter runs against its bound,
-   kappa, bias) from the tracker's psi, then ``estimate`` from psi and from q.
+   ``calibrate`` (kappa, theta_c, bias, and kappa, bias; a fit whose parameter
+   runs against its bound is reported as stopped) from the tracker's psi,
+   then ``estimate`` from psi and from q.
 
 Force and moment error median, p90, p99 over the loaded lines (a rejected
 line counts against "answered").  ``--exact N``: first N loaded poses of
@@ -173,20 +174,20 @@ def _one(physics: str, args, work: Path, cache: Path, rows: list) -> None:
     save_robot(nominal.replace(model="constant_curvature", nested_backbone_energy=True), cc,
                header="bench/accuracy_independent.py: nominal for constant curvature, nested stiffness")
     for fit in ("kappa,theta_c,bias", "kappa,bias"):
+        cal = d / f"cc_cal_{fit.replace(',', '_')}.yaml"
         code, sec = _run(["contwrench_ros", "calibrate", str(d / "unloaded"), "--wrench", "zero", "--robot", str(cc),
-                          "--fit", fit, "--out", str(d / "cc_cal.yaml")], d / "calibrate_cc.log", check=False)
-        if code == 0:
-            break
-        print(f"  CC calibrate ({fit}) stopped (exit {code}): "
-              f"{(d / 'calibrate_cc.log').read_text().strip().splitlines()[-1]}", flush=True)
-    else:
-        return
-    for source, lines in (("psi", psi_lines), ("joint_positions", q_lines)):
-        out = d / f"cc_{source}.jsonl"
-        _run(["contwrench_ros", "estimate", "--model", "constant_curvature", "--robot", str(d / "cc_cal.yaml"),
-              "--configuration-source", source, "--output", str(out)], d / f"estimate_cc_{source}.log", stdin=lines)
-        rows.append((label, f"CC nested, `calibrate` ({fit}), from {'the tracker psi' if source == 'psi' else 'q'}",
-                     _errors(out, test.wrench)))
+                          "--fit", fit, "--out", str(cal)], d / "calibrate_cc.log", check=False)
+        if code != 0:
+            print(f"  CC calibrate ({fit}) stopped (exit {code}): "
+                  f"{(d / 'calibrate_cc.log').read_text().strip().splitlines()[-1]}", flush=True)
+            continue
+        for source, lines in (("psi", psi_lines), ("joint_positions", q_lines)):
+            out = d / f"cc_{fit.replace(',', '_')}_{source}.jsonl"
+            _run(["contwrench_ros", "estimate", "--model", "constant_curvature", "--robot", str(cal),
+                  "--configuration-source", source, "--output", str(out)], d / f"estimate_cc_{source}.log",
+                 stdin=lines)
+            rows.append((label, f"CC nested, `calibrate` ({fit}), from {'the tracker psi' if source == 'psi' else 'q'}",
+                         _errors(out, test.wrench)))
 
 
 def _convergence(args) -> None:
@@ -207,7 +208,7 @@ def _convergence(args) -> None:
     ok &= ref.converged
     print(f"convergence: Table II preset, {int(ok.sum())} loaded poses (0.45 N, ~1.7 mN m, up to 60 deg per "
           f"segment), the discrete rod against the package rod at 128 RK4 steps (largest over poses and entries)")
-    print("| elements per segment | tip position [um] | q [um] | held tau [mN] | end-disk R | s per held pose |")
+    print("| elements per segment | tip position [um] | q [um] | held tau [mN] | end-disk R | s per pose (forward + held) |")
     print("|---|---|---|---|---|---|")
     for M in (8, 16, 32, 64):
         t = time.perf_counter()
