@@ -186,8 +186,8 @@ def _one(physics: str, args, work: Path, cache: Path, rows: list) -> None:
             _run(["contwrench_ros", "estimate", "--model", "constant_curvature", "--robot", str(cal),
                   "--configuration-source", source, "--output", str(out)], d / f"estimate_cc_{source}.log",
                  stdin=lines)
-            rows.append((label, f"CC nested, `calibrate` ({fit}), from {'the tracker psi' if source == 'psi' else 'q'}",
-                         _errors(out, test.wrench)))
+            where = "the tracker psi" if source == "psi" else "q"
+            rows.append((label, f"CC nested, `calibrate` ({fit}), from {where}", _errors(out, test.wrench)))
 
 
 def _convergence(args) -> None:
