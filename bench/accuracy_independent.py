@@ -208,7 +208,8 @@ def _convergence(args) -> None:
     ok &= ref.converged
     print(f"convergence: Table II preset, {int(ok.sum())} loaded poses (0.45 N, ~1.7 mN m, up to 60 deg per "
           f"segment), the discrete rod against the package rod at 128 RK4 steps (largest over poses and entries)")
-    print("| elements per segment | tip position [um] | q [um] | held tau [mN] | end-disk R | s per pose (forward + held) |")
+    print("| elements per segment | tip position [um] | q [um] | held tau [mN] | end-disk R "
+          "| s per pose (forward + held) |")
     print("|---|---|---|---|---|---|")
     for M in (8, 16, 32, 64):
         t = time.perf_counter()
