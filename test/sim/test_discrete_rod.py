@@ -19,6 +19,7 @@ from contwrench_ros.sim import discrete_rod as dr
 from contwrench_ros.sim.discrete_rod.description import discrete_rod_data
 from contwrench_ros.sim.discrete_rod.equilibrium import assemble, kinematics, path_changes
 from contwrench_ros.sim.discrete_rod.linear import newton_step
+from contwrench_ros.sim.discrete_rod.solver import TOL
 from contwrench_ros.sim.rod_lab import (NO_EFFECTS, held_forces, pose_forces, rod_lab_poses, rod_lab_recording,
                                         rod_lab_truth, RodLabEffects)
 
@@ -186,6 +187,14 @@ def test_bad_input_is_named_and_never_nan():
     assert sol.converged.tolist() == [False, True] and "not finite" in sol.reason[0]
     assert np.isfinite(sol.q).all() and np.isfinite(sol.disk_rotations).all()
     assert np.abs(sol.tip_position[1] - [0, 0, ROBOT.lengths.sum()]).max() < 1e-12
+    # a load far beyond the robot's range (5.9 N at the tip, more than 100 rad/m of bending) is reported
+    tau = np.array([0.64, -18.48, 20.75, -0.23, 0.48, -1.79, -2.23, 0.36, 1.8])
+    far = dr.forward(ROBOT, tau, [-5.263, -0.498, -2.838, -1.42e-2, 2.58e-3, -5.69e-3], elements=8)
+    assert np.isfinite(far.strains).all() and np.isfinite(far.residual).all() and np.isfinite(far.q).all()
+    if far.converged[0]:    # a solver that reaches it must meet its tolerance
+        assert far.residual[0] < TOL and far.reason[0] == ""
+    else:                   # measured: "continuation at 0.25 of the load: line search failed"
+        assert far.reason[0] and np.all(far.q == 0.0) and np.all(far.wrench == 0.0)
 
 
 def test_imports_nothing_of_the_package_mechanics():

@@ -122,8 +122,10 @@ def solve_with_continuation(data: DiscreteRodData, tau: np.ndarray, wrench: np.n
     sol = newton(data, xi0, tau0, wrench, q_held, compliance=compliance)
     if sol.converged:
         return sol
-    cur = Solve(xi0, tau0, np.inf, 0, True) if start is not None or q_held is not None else \
-        Solve(np.tile(XI0, (data.K, 1)), np.asarray(tau, float), np.inf, 0, True)
+    if q_held is None:   # the pose problem: from the straight rod, tau and the wrench scaled up
+        cur = Solve(np.tile(XI0, (data.K, 1)), np.asarray(tau, float), np.inf, 0, True)
+    else:                # the held problem: from the start, the wrench scaled up
+        cur = Solve(xi0, tau0, np.inf, 0, True)
     total = 0
     for frac in CONTINUATION:
         if q_held is None:
