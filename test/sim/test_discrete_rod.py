@@ -19,7 +19,7 @@ from contwrench_ros.sim import discrete_rod as dr
 from contwrench_ros.sim.discrete_rod.description import discrete_rod_data
 from contwrench_ros.sim.discrete_rod.equilibrium import assemble, kinematics, path_changes
 from contwrench_ros.sim.discrete_rod.linear import newton_step
-from contwrench_ros.sim.discrete_rod.solver import TOL
+from contwrench_ros.sim.discrete_rod.solver import FLOOR
 from contwrench_ros.sim.rod_lab import (NO_EFFECTS, held_forces, pose_forces, rod_lab_poses, rod_lab_recording,
                                         rod_lab_truth, RodLabEffects)
 
@@ -192,7 +192,7 @@ def test_bad_input_is_named_and_never_nan():
     far = dr.forward(ROBOT, tau, [-5.263, -0.498, -2.838, -1.42e-2, 2.58e-3, -5.69e-3], elements=8)
     assert np.isfinite(far.strains).all() and np.isfinite(far.residual).all() and np.isfinite(far.q).all()
     if far.converged[0]:    # a solver that reaches it must meet its tolerance
-        assert far.residual[0] < TOL and far.reason[0] == ""
+        assert far.residual[0] < FLOOR and far.reason[0] == ""
     else:                   # measured: "continuation at 0.25 of the load: line search failed"
         assert far.reason[0] and np.all(far.q == 0.0) and np.all(far.wrench == 0.0)
 

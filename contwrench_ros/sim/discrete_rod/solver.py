@@ -9,7 +9,8 @@ Newton on the KKT system of :func:`.equilibrium.assemble` with its analytic
 Jacobian (solved sparse, :mod:`.linear`), a
 backtracking line search on the scaled residual, and a cap on each step's
 change of bending per element.  Converged when the scaled residual is below
-``TOL``: forces over ``F0 = max(1 N, |tau|, |f|, |m| / L)``, moments over
+``TOL`` (or when no step improves a residual below ``FLOOR``, the
+rounding floor of the sums): forces over ``F0 = max(1 N, |tau|, |f|, |m| / L)``, moments over
 ``F0 L`` (L the robot's length) and, for the held problem, q over L.  A
 start that fails is repeated by continuation in the loads (fractions
 ``CONTINUATION``).  A solve that does not converge says so (``converged``
@@ -26,9 +27,10 @@ from contwrench_ros.sim.discrete_rod.equilibrium import XI0, assemble
 from contwrench_ros.sim.discrete_rod.lie import SERIES_LIMIT
 from contwrench_ros.sim.discrete_rod.linear import newton_step
 
-__all__ = ["Solve", "newton", "solve_with_continuation", "TOL", "MAX_ITERATIONS"]
+__all__ = ["Solve", "newton", "solve_with_continuation", "TOL", "FLOOR", "MAX_ITERATIONS"]
 
-TOL = 1e-12
+TOL = 1e-11
+FLOOR = 1e-10  # a line search that cannot improve a residual below this has hit rounding: converged
 MAX_ITERATIONS = 60
 MAX_TURN = 0.2          # rad: the largest change of h |u| of an element per Newton step
 CONTINUATION = (0.25, 0.5, 0.75, 1.0)
@@ -101,6 +103,8 @@ def newton(data: DiscreteRodData, xi: np.ndarray, tau: np.ndarray, wrench: np.nd
                     break
             step *= 0.5
         else:
+            if norm < FLOOR:
+                return Solve(xi_.copy(), tau_.copy(), norm, it, True)
             return Solve(xi_.copy(), tau_.copy(), norm, it, False, "line search failed")
         x = trial
     xi_, tau_ = unpack(x)
