@@ -65,6 +65,9 @@ def main() -> int:
     p.add_argument("--loaded", type=int, default=150, help="held-out loaded poses (default 150)")
     p.add_argument("--effect-poses", type=int, default=60, help="loaded poses of the each-effect rows (0: skip them)")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--physics", choices=("rod", "discrete"), default="rod",
+                   help="what makes the data: the package rod at 128 steps (default) or the independent discrete "
+                        "rod of sim/discrete_rod (docs/simulation.md; no friction)")
     p.add_argument("--loaded-hold", type=int, default=1, metavar="K",
                    help="samples per held-out loaded pose (default 1); above 1 the calibrated rod and the exact "
                         "model are also judged on the mean of each hold")
@@ -78,15 +81,20 @@ def main() -> int:
     nominal = load_preset()
     nominal = nominal.replace(segments=tuple(dataclasses.replace(s, kappa=1.0, theta_c=0.0)
                                              for s in nominal.segments))
-    effects = RodLabEffects()
+    effects = RodLabEffects(physics=args.physics)
     truth, cells, factor = rod_lab_truth(nominal, effects, args.seed)
-    sweep_poses = rod_lab_poses(truth, poses=args.poses, steps=effects.truth_steps, seed=args.seed + 1)
+    made = {"physics": args.physics, "elements": effects.discrete_elements}
+    sweep_poses = rod_lab_poses(truth, poses=args.poses, steps=effects.truth_steps, seed=args.seed + 1, **made)
     sweep = measure_poses(sweep_poses, cells, samples_per_pose=args.hold, effects=effects, seed=args.seed + 2)
-    held = rod_lab_poses(truth, poses=args.loaded, loaded=True, steps=effects.truth_steps, seed=args.seed + 3)
+    held = rod_lab_poses(truth, poses=args.loaded, loaded=True, steps=effects.truth_steps, seed=args.seed + 3,
+                         **made)
     test = measure_poses(held, cells, samples_per_pose=args.loaded_hold, effects=effects, seed=args.seed + 4)
     held_means = hold_means(test, args.loaded_hold) if args.loaded_hold > 1 else None
     means = hold_means(sweep, args.hold)
-    print(f"data: rod (models.cosserat, 128 RK4 steps), modulus factors {np.round(factor, 4).tolist()}, "
+    maker = ("the discrete rod (sim.discrete_rod, an independent physics, "
+             f"{effects.discrete_elements} elements a segment)" if args.physics == "discrete"
+             else "rod (models.cosserat, 128 RK4 steps)")
+    print(f"data: {maker}, modulus factors {np.round(factor, 4).tolist()}, "
           f"nu 0.33, effects {', '.join(effects_used(effects))}; {args.poses} unloaded poses x {args.hold}, "
           f"{args.loaded} held-out loaded poses ({args.loaded_hold} sample(s) each, held joints)  [{time.perf_counter() - t0:.0f} s]")
 

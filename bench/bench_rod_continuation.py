@@ -6,7 +6,8 @@ Data: the ``sweep`` scenario (its own 10 s, looped to ``--seconds`` as
 model, 128 RK4 steps a segment, solved at ``--solve-rate`` Hz and
 interpolated in between by the simulator, no load-cell noise).  For each
 ``--rod-rate`` the online path is replayed sample by sample: the worker
-takes a sample every ``1 / rod_rate`` s when idle, estimates it with the
+takes a sample every ``1 / rod_rate`` s when idle (and at once after a
+sample served beyond the trusted radius, as the node does), estimates it with the
 rod at the worker's steps (32, warm-started along its previous answers,
 :class:`contwrench_ros.online.rod_worker.WarmChain`), and its answer reaches the
 stream ``ceil(solve time / 1 ms) + 1`` samples later (the solve time
@@ -104,6 +105,7 @@ def replay(psi, tau, W_cc, rod_rate: float, latency_ms: float | None = None, tru
     served, flagged, solve = {}, {}, []
     pending = []  # (sample at which the answer arrives, the answer)
     next_offer, busy_until, chain = 0, -1, WarmChain()
+    last_how, early = "", 0  # offers off the grid where the last sample was extrapolated (nodes/rod_messages.py)
     for k in range(N):
         while pending and pending[0][0] <= k:
             _, (j, W, G, chi) = pending.pop(0)
@@ -112,14 +114,17 @@ def replay(psi, tau, W_cc, rod_rate: float, latency_ms: float | None = None, tru
             if flag:
                 flagged[flag] = flagged.get(flag, 0) + 1
             timed.add(j, None, W, W_cc[j])
-        if k >= next_offer and k > busy_until:
+        if (k >= next_offer or last_how == "extrapolated") and k > busy_until:
             started = time.perf_counter()
             est = MODEL.estimate(robot, psi[k], tau[k], steps=ONLINE_STEPS, warm_start=chain.start(tau[k], psi[k]))
             took = time.perf_counter() - started
             solve.append(took)
             lag = math.ceil((took * 1000.0 if latency_ms is None else latency_ms) - 1e-9) + 1
             busy_until = k + lag - 1
-            next_offer = max(next_offer + period, k)
+            if k >= next_offer:
+                next_offer = max(next_offer + period, k)
+            else:
+                early += 1
             chain.record(tau[k], psi[k], est if est.valid else None)
             if est.valid:
                 pending.append((k + lag, (k, est.wrench, est.wrench_sensitivity, float(est.chi))))
@@ -130,6 +135,8 @@ def replay(psi, tau, W_cc, rod_rate: float, latency_ms: float | None = None, tru
                 out[k] = W_cc[k] + dW
             if count:
                 served[how] = served.get(how, 0) + 1
+                last_how = how
+    served["offered early"] = early
     return out_state, out_time, served, flagged, np.array(solve)
 
 

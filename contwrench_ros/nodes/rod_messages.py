@@ -51,6 +51,7 @@ from contwrench_ros.nodes.polling import LoopThread
 from contwrench_ros.nodes.runner import declare_schema
 from contwrench_ros.online.estimator_parameters import MAX_ROD_RATE, SCHEMA as ESTIMATOR_SCHEMA
 from contwrench_ros.online.rod_continuation import MAX_CHI, StateContinuation, anchor_state, state_of
+from contwrench_ros.online.rod_offers import OfferSchedule
 from contwrench_ros.online.rod_worker import RodResult, RodWorker, RodWorkerError, correction
 from contwrench_ros.online.pairing import ReasonCounter, wrench_is_plausible
 
@@ -73,7 +74,7 @@ class RodPublisher:
         self.timeout_ns = int(timeout * 1e9)
         self.failed = ReasonCounter()
         self.published = 0
-        self.offered = 0
+        self.offers = OfferSchedule(self.period_ns) if self.enabled else None
         self.corrected = 0
         self.corrected_stale = 0
         self.corrected_implausible = 0
@@ -87,7 +88,6 @@ class RodPublisher:
         self.latency = DurationStats()  # offer to publication of wrench_rod [ns]
         self.meter = RateMeter(time.monotonic_ns())
         self._lock = threading.Lock()
-        self._next_offer_ns: int | None = None
         self._rod_msg = wrench_to_msg(np.zeros(6), 0, frame_id)
         self._correction_msg = wrench_to_msg(np.zeros(6), 0, frame_id)
         self._corrected_msg = wrench_to_msg(np.zeros(6), 0, frame_id)
@@ -142,19 +142,18 @@ class RodPublisher:
     # ------------------------------------------------------------ input loop side
     def offer(self, stamp: int, psi: np.ndarray, tau: np.ndarray, cc_wrench: np.ndarray, now: int,
               sliding: np.ndarray | None = None) -> None:
-        """Hand the worker this sample (and its sliding directions) if it is idle and 1 / rod_rate has
-        passed since the last (node ns)."""
-        if not self.enabled or (self._next_offer_ns is not None and now < self._next_offer_ns):
+        """Hand the worker this sample (and its sliding directions) if it is idle and an offer is due
+        (node ns; :class:`~contwrench_ros.online.rod_offers.OfferSchedule`: the 1 / rod_rate grid, or at
+        once after a sample served beyond the trusted radius)."""
+        if not self.enabled or not self.offers.due(now):
             return
         try:
             taken = self.worker.offer(stamp, psi, tau, cc_wrench, sliding)
         except RodWorkerError as exc:
             self._on_error(exc)
             return
-        if taken:  # on a grid of 1 / rod_rate: a late answer does not push the later ones back
-            due = now if self._next_offer_ns is None else self._next_offer_ns
-            self._next_offer_ns = max(due + self.period_ns, now)
-            self.offered += 1
+        if taken:
+            self.offers.taken(now)
 
     def publish_corrected(self, wrench: np.ndarray, stamp: int, psi: np.ndarray | None = None,
                           tau: np.ndarray | None = None, raw: np.ndarray | None = None) -> None:
@@ -168,6 +167,7 @@ class RodPublisher:
         x = None if psi is None or tau is None or raw is None else state_of(psi, tau)
         with self._lock:
             dW, how = self.continuation.correct(stamp, x, None if raw is None else np.asarray(raw, float))
+        self.offers.served(how)
         if dW is None:
             if how == "stale":
                 self.corrected_stale += 1
@@ -224,7 +224,8 @@ class RodPublisher:
             "rod_rate_setting_hz": 1e9 / self.period_ns,
             "rod_ready": self.worker.ready,
             "rod_start_s": self.worker.start_s,
-            "rod_offered": self.offered,
+            "rod_offered": self.offers.offered,
+            "rod_offered_early": self.offers.offered_early,
             "rod_published": self.published,
             "rod_rate_hz": self.meter.rate(time.monotonic_ns()),
             "rod_solve_mean_us": solve_mean,

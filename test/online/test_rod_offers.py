@@ -1,0 +1,36 @@
+"""When the rod worker is offered a sample (online/rod_offers.py)."""
+import pytest
+
+from contwrench_ros.online.rod_offers import OfferSchedule
+
+MS = 1_000_000
+
+
+def test_offers_fall_on_the_grid_and_a_late_one_does_not_push_the_grid():
+    s = OfferSchedule(10 * MS)
+    assert s.due(0)
+    s.taken(0)
+    assert not s.due(5 * MS) and s.due(10 * MS)
+    s.taken(13 * MS)  # late (the worker was busy): the next grid point stays at 20 ms
+    assert not s.due(19 * MS) and s.due(20 * MS)
+    s.taken(45 * MS)  # far behind: the grid restarts from now, the next offer at once
+    assert s.due(45 * MS)
+    s.taken(46 * MS)
+    assert not s.due(54 * MS) and s.due(55 * MS)
+    assert (s.offered, s.offered_early) == (4, 0)
+
+
+def test_a_sample_beyond_the_trusted_radius_is_offered_at_once_off_the_grid():
+    s = OfferSchedule(10 * MS)
+    s.taken(0)
+    s.served("extrapolated")
+    assert s.due(3 * MS)
+    s.taken(3 * MS)  # off the grid: the next grid point is still 10 ms
+    assert s.offered_early == 1 and s.next_ns == 10 * MS
+    s.served("state")
+    assert not s.due(6 * MS) and s.due(10 * MS)
+
+
+def test_a_period_must_be_positive():
+    with pytest.raises(ValueError, match="period_ns"):
+        OfferSchedule(0)
