@@ -43,6 +43,7 @@ from contwrench_ros.nodes.polling import InputReader, LoopThread, sensor_data_qo
 from contwrench_ros.nodes.lazy_publisher import lazy_publisher
 from contwrench_ros.nodes.rod_messages import RodPublisher
 from contwrench_ros.nodes.runner import declare_schema, exit_with, run_node
+from contwrench_ros.online.cdr import WrenchStampedWriter
 from contwrench_ros.online.estimator_core import BATCH_MIN_SAMPLES, INPUT_QUEUE_DEPTH, EstimatorCore
 from contwrench_ros.online.estimator_parameters import SCHEMA
 from contwrench_ros.online.estimator_report import estimator_report
@@ -96,8 +97,7 @@ class WrenchEstimatorNode(Node):
         self._warnings = WarnThrottle(WARN_THROTTLE)
         self._skip_logger = self.get_logger().get_child('skipped')
         self._reason_loggers: dict = {}
-        # Reused output messages (publish serializes at once): no allocation per sample.
-        self._wrench_msg = wrench_to_msg(np.zeros(6), 0, s.frame_id)
+        self._wrench_cdr = WrenchStampedWriter(s.frame_id)  # wrench as CDR bytes (online/cdr.py)
         self._filtered_msg = wrench_to_msg(np.zeros(6), 0, s.frame_id)
         self._chi_msg = Float64()
         self.wrench_pub = self.create_publisher(WrenchStamped, 'wrench', output_qos)
@@ -161,7 +161,7 @@ class WrenchEstimatorNode(Node):
         return self.covariance.estimate(psi, tau, **options)
 
     def publish_wrench(self, stamp: int, wrench: np.ndarray, covariance, received: int, psi, tau, raw) -> None:
-        self.wrench_pub.publish(fill_wrench(self._wrench_msg, wrench.tolist(), stamp))
+        self.wrench_pub.publish(self._wrench_cdr.pack(stamp, wrench.tolist()))
         self.core.meters.output_age.add(time.time_ns() - received)
         _yield_cpu()  # a subscriber on this machine (the haptic master) takes it before our other outputs
         if covariance is not None:  # right after its wrench, same stamp (issue 15)

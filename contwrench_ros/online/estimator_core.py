@@ -25,7 +25,7 @@ from contwrench_ros.estimation.estimator import estimate_from_joint_values, fric
 from contwrench_ros.models.base import Model
 from contwrench_ros.models.constant_curvature.kinematics import (
     configuration_from_joint_values as cc_configuration_from_joint_values, joint_values as cc_joint_values)
-from contwrench_ros.core.units import NS_PER_S
+from contwrench_ros.online.cdr import JointSample, JointStateReader
 from contwrench_ros.online.estimator_settings import EstimatorSettings
 from contwrench_ros.online.meters import DurationStats, RateMeter
 from contwrench_ros.online.input_rate import StampRate, raw_header_stamp_ns as header_stamp_ns
@@ -110,18 +110,14 @@ class EstimatorMeters:
         self.output_age = DurationStats()  # reception to publication of each wrench (the node adds)
 
 
-def _stamp_ns(msg) -> int:
-    stamp = msg.header.stamp
-    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
-
-
 class EstimatorCore:
     """The input loop's state and decisions; see the module docstring."""
 
     def __init__(self, robot: Robot, model: Model, settings: EstimatorSettings, outputs: EstimatorOutputs,
                  deserialize: Callable[[bytes], Any], now: int) -> None:
         self.robot, self.model, self.settings, self.out = robot, model, settings, outputs
-        self.deserialize = deserialize
+        self.deserialize = deserialize  # for what the CDR readers do not recognise (online/cdr.py)
+        self._joint_force_reader, self._configuration_reader = JointStateReader(), JointStateReader()
         s = settings
         self.options = s.estimate_options
         self.tau_order = NameOrder(s.joint_names, 'joint_forces', MAX_JOINT_FORCE)
@@ -197,7 +193,8 @@ class EstimatorCore:
             self.configurations_skipped += len(items) - 1 - len(kept)
             kept.append(items[-1])
             items = kept
-        return [self.deserialize(raw) for raw, _ in items]
+        read = self._configuration_reader.read
+        return [read(raw) or JointSample.of(self.deserialize(raw)) for raw, _ in items]
 
     def current_joint_forces(self, items: list, now: int, wall: int) -> list:
         """(message, age origin ns) of the joint forces of ``items`` not yet too old to answer."""
@@ -220,7 +217,8 @@ class EstimatorCore:
                 self.skip('behind', chosen.behind, 'newer samples were answered instead: they would have '
                           "been published older than max_output_age, or after this pass's time budget")
             items = [items[i] for i in chosen.kept]
-        return [(self.deserialize(raw), origin) for raw, origin in items]
+        read = self._joint_force_reader.read
+        return [(read(raw) or JointSample.of(self.deserialize(raw)), origin) for raw, origin in items]
 
     def ready_joint_forces(self, joint_forces: list, now: int) -> list:
         """The (joint-force sample, received ns) whose configuration has been taken, oldest first.
@@ -237,7 +235,7 @@ class EstimatorCore:
         hold = self.settings.hold_ns
         ready = 0
         for msg, _, arrived in self.pending:  # stamps increase, so the ready ones are a prefix
-            if not ((newest is not None and _stamp_ns(msg) <= newest)
+            if not ((newest is not None and msg.stamp_ns <= newest)
                     or now - arrived > hold or len(self.pending) - ready > INPUT_QUEUE_DEPTH):
                 break
             ready += 1
@@ -274,7 +272,7 @@ class EstimatorCore:
         except MessageError as exc:
             self.reject(exc.reason, exc.detail)
             return
-        stamp = _stamp_ns(msg)
+        stamp = msg.stamp_ns
         verdict = self.pairing.add_configuration(stamp, psi, now)
         if verdict == TIME_JUMP:
             self._time_jump('configuration')
@@ -326,7 +324,7 @@ class EstimatorCore:
         except MessageError as exc:
             self.reject(exc.reason, exc.detail)
             return
-        stamp = _stamp_ns(msg)
+        stamp = msg.stamp_ns
         verdict = self.pairing.check_joint_forces(stamp)
         if verdict == TIME_JUMP:
             self._time_jump('joint_forces')
