@@ -262,7 +262,7 @@ COUNT_KEYS = ('joint_forces_received', 'published', 'skipped_total', 'skipped/ba
 
 
 # how the node works, from the last diagnostics of each block (not summed)
-STATE_KEYS = ('sample_cost_us', 'batched_sample_cost_us', 'overloads', 'batched_estimates',
+STATE_KEYS = ('sample_cost_us', 'batched_sample_cost_us', 'output_age_mean_us', 'overloads', 'batched_estimates',
               'largest_batch')
 
 

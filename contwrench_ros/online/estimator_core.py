@@ -361,7 +361,11 @@ class EstimatorCore:
             self._estimate_rod_from_q(jobs, now)
             return
         sliding = self._sliding(jobs)
-        if self.settings.from_joint_positions:  # jobs carry q: psi of all at once (closed form)
+        if self.settings.from_joint_positions and len(jobs) == 1:  # psi from q (closed form), one sample
+            stamp, q, tau, received = jobs[0]
+            jobs = [(stamp, self.model.configuration_from_joint_values(self.robot, path_joint_values(
+                self.robot, q, tau)), tau, received)]
+        elif self.settings.from_joint_positions:  # jobs carry q: psi of all at once
             Q = path_joint_values(self.robot, np.array([job[1] for job in jobs]), np.array([job[2] for job in jobs]))
             psis = self.model.configuration_from_joint_values(self.robot, Q)
             jobs = [(stamp, psi, tau, received) for (stamp, _, tau, received), psi in zip(jobs, psis)]

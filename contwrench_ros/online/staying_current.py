@@ -53,6 +53,8 @@ def select_current(origins: Sequence[int], now: int, max_age: int, cost: "Sample
     the time to answer n samples in one pass, ``budget`` is the time one pass
     may spend answering [ns] (see :class:`SampleCost`, :class:`OverloadMonitor`).
     """
+    if len(origins) == 1 and max_age > 0:  # the usual pass at rates the loop keeps up with
+        return _ONE_KEPT if now - origins[0] <= max_age else _ONE_BACKLOG
     everything = tuple(range(len(origins)))
     if max_age <= 0 or not origins:
         return Selection(everything, 0, 0)
@@ -77,6 +79,9 @@ def select_current(origins: Sequence[int], now: int, max_age: int, cost: "Sample
     while first < len(fresh) - 1 and latest[first] + (1 - first) * per_sample > max_age:
         first += 1
     return Selection(tuple(fresh[first:]), backlog, first)
+
+
+_ONE_KEPT, _ONE_BACKLOG = Selection((0,), 0, 0), Selection((), 1, 0)  # one sample queued: nothing to weigh
 
 
 class SampleCost:

@@ -19,6 +19,17 @@ def test_no_bound_keeps_everything() -> None:
     assert chosen.kept == tuple(range(50)) and chosen.backlog == chosen.behind == 0
 
 
+def test_one_queued_sample_is_answered_unless_already_too_old() -> None:
+    """A lone sample is answered however dear a sample is (nothing newer would be instead); one already
+    older than the bound is backlog. Same as the rule for several: the oldest kept is never 'behind'."""
+    now, dear = 10_000 * MS, SampleCost(12, 50 * MS, 50 * MS)
+    for age, kept, backlog in ((0, (0,), 0), (MAX_AGE, (0,), 0), (MAX_AGE + 1, (), 1)):
+        chosen = select_current([now - age], now, MAX_AGE, dear, 1.0)
+        assert (chosen.kept, chosen.backlog, chosen.behind) == (kept, backlog, 0)
+        two = select_current([now - age - MAX_AGE - 1, now - age], now, MAX_AGE, dear, 1.0)  # general path
+        assert (two.kept, two.backlog, two.behind) == (tuple(k + 1 for k in kept), backlog + 1, 0)
+
+
 def test_backlog_after_a_stall_is_answered_whole() -> None:
     """15 ms stalled at 1 kHz, 300 us a sample: everything is still publishable in time."""
     origins = _queue(15, 1 * MS, 0.2 * MS)
