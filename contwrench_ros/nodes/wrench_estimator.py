@@ -83,7 +83,7 @@ class WrenchEstimatorNode(Node):
             'joint_names': list(self.robot.joint_names),
             'configuration_names': list(self.robot.configuration_names)}))
         s = self.settings = estimator_settings(p, self.robot)
-        self.frame_id, self._clock = s.frame_id, self.get_clock().handle
+        self.frame_id, self._clock_handle = s.frame_id, self.get_clock().handle
         self.markers = RobotMarkerPublisher.declare(self, self.robot, s.frame_id, topic='robot_markers',
                                                     tool_offset=s.tool_offset)
         output_qos = sensor_data_qos(OUTPUT_QUEUE_DEPTH)
@@ -154,7 +154,7 @@ class WrenchEstimatorNode(Node):
             self.get_logger().debug(f'warm-up: {exc}')
 
     def _now_ns(self) -> int:  # Clock.now() without building its Time (every pass of the input loop)
-        return self._clock.get_now().nanoseconds
+        return self._clock_handle.get_now().nanoseconds
 
     # ------------------------------------------------- EstimatorOutputs (called by the core)
     def estimate(self, psi, tau, **options):
