@@ -267,13 +267,16 @@ STATE_KEYS = ('sample_cost_us', 'batched_sample_cost_us', 'output_age_mean_us', 
 
 
 def diagnostics_values(messages: list, keys: tuple[str, ...]) -> dict[str, str]:
-    """``keys`` of the estimator's last diagnostics message (as sent)."""
+    """``keys`` of the estimator's diagnostics (as sent), each from the last message that has a value for it
+    (the per-period means are 'none' in the last message, sent after the publisher stopped)."""
+    found: dict[str, str] = {}
     for msg in reversed(messages):
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
             if 'joint_forces_received' in values:
-                return {k: values[k] for k in keys if k in values}
-    return {}
+                found.update({k: values[k] for k in keys
+                              if k not in found and values.get(k, 'none') != 'none'})
+    return {k: found[k] for k in keys if k in found}
 
 
 def diagnostics_counts(messages: list) -> dict[str, int]:
