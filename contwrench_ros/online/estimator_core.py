@@ -149,6 +149,7 @@ class EstimatorCore:
         self.sliding = (SlidingTracker(robot.n_joints, s.sliding_threshold, s.sliding_path_threshold)
                         if robot.friction_coefficient > 0.0 else None)
         self.sliding_unknown = 0  # estimated samples with a backbone whose direction is still unknown
+        self._compliant = robot.has_actuation_compliance  # (a numpy reduction per call) path q = q - c tau
         self.friction_note = friction_ignored(robot, model)  # '' or: this model ignores mu (diagnostics)
 
     # ------------------------------------------------------------------ live parameters
@@ -363,8 +364,8 @@ class EstimatorCore:
         sliding = self._sliding(jobs)
         if self.settings.from_joint_positions and len(jobs) == 1:  # psi from q (closed form), one sample
             stamp, q, tau, received = jobs[0]
-            jobs = [(stamp, self.model.configuration_from_joint_values(self.robot, path_joint_values(
-                self.robot, q, tau)), tau, received)]
+            path = path_joint_values(self.robot, q, tau) if self._compliant else q  # q: a float array
+            jobs = [(stamp, self.model.configuration_from_joint_values(self.robot, path), tau, received)]
         elif self.settings.from_joint_positions:  # jobs carry q: psi of all at once
             Q = path_joint_values(self.robot, np.array([job[1] for job in jobs]), np.array([job[2] for job in jobs]))
             psis = self.model.configuration_from_joint_values(self.robot, Q)

@@ -156,6 +156,28 @@ def test_joint_forces_wait_for_their_configuration_then_pair():
     assert np.abs(out.wrenches[0][1] - want).max() <= np.abs(tau).max() * 1e3 * np.finfo(float).eps
 
 
+def test_psi_from_q_one_per_pass_matches_the_batch():
+    """psi(q) and the estimate of one sample per pass (float paths) against one batched pass (vectors)."""
+    k = BATCH_MIN_SAMPLES + 2
+    psi = table3_pose(0) + 0.04 * np.sin(np.linspace(0.0, 3.0, k))[:, None]
+    tau = np.array([CC.joint_forces_for_wrench(ROBOT, p, [0.3, -0.1, 0.2, 0.001, 0, 0], preload=10.0)
+                    for p in psi])
+    q = CC.joint_values(ROBOT, psi)
+    wall = time.time_ns()
+    msgs = [(_msg(T0 + i * PERIOD, ROBOT.joint_names, effort=tau[i], position=q[i]), wall) for i in range(k)]
+    single, out_single = _core(configuration_source="joint_positions", max_output_age=0.0)
+    for i, item in enumerate(msgs):
+        single.answer([], [item], T0 + (i + 1) * PERIOD, wall)
+    batch, out_batch = _core(configuration_source="joint_positions", max_output_age=0.0)
+    batch.answer([], msgs, T0 + k * PERIOD, wall)
+    assert single.batched_estimates == 0 and batch.batched_estimates == 1
+    assert [s for s, _ in out_single.wrenches] == [s for s, _ in out_batch.wrenches] == [T0 + i * PERIOD
+                                                                                         for i in range(k)]
+    one, many = np.array([w for _, w in out_single.wrenches]), np.array([w for _, w in out_batch.wrenches])
+    # the two paths round differently: up to a hundred ulps of the joint forces, amplified by chi < 10
+    assert np.abs(one - many).max() <= 10 * 100 * np.abs(tau).max() * np.finfo(float).eps
+
+
 def test_bad_names_are_rejected_and_reported():
     core, out = _core(configuration_source="joint_positions")  # psi from q: no waiting for a configuration
     wall = time.time_ns()

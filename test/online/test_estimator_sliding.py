@@ -128,6 +128,20 @@ def test_joint_positions_are_compensated_and_give_the_directions():
     assert np.abs(uncompensated - psi).max() > 1e-3  # the stretch matters: the check could fail
 
 
+def test_joint_positions_one_per_pass_are_compensated_too():
+    """One sample per pass (the one-sample branch of psi(q)): the same compensated psi as a batch."""
+    core, out = _core(configuration_source="joint_positions")
+    k = 5
+    psi, tau = _trajectory(k)
+    q_measured = joint_values(ROBOT, psi) + ROBOT.actuation_compliance * tau
+    wall = time.time_ns()
+    for i in range(k):
+        core.answer([], [(_msg(T0 + i * PERIOD, ROBOT.joint_names, effort=tau[i], position=q_measured[i]), wall)],
+                    T0 + (i + 1) * PERIOD, wall)
+    assert core.published == k and core.batched_estimates == 0
+    np.testing.assert_allclose(np.array([p for _, p in out.wrenches]), psi, rtol=0, atol=1e-9)
+
+
 def test_without_friction_nothing_is_tracked_or_reported():
     core, out = _core(ROBOT.replace(friction_coefficient=0.0))
     psi, tau = _trajectory(3)
