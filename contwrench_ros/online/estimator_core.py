@@ -448,7 +448,7 @@ class EstimatorCore:
                         'max_wrench_force / max_wrench_torque')
             return False
         wrench = self.tare.apply(raw)
-        if not wrench_is_plausible(wrench, s.max_force, s.max_torque):
+        if not self.tare.zero and not wrench_is_plausible(wrench, s.max_force, s.max_torque):
             self.reject('implausible', 'tared estimate beyond max_wrench_force / max_wrench_torque')
             return False
         self.out.publish_wrench(stamp, wrench, cov, received, psi, tau, raw)  # the wrench first: the latency-critical output

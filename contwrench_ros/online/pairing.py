@@ -261,6 +261,7 @@ class TareAverager:
 
     def __init__(self) -> None:
         self.offset = np.zeros(6)
+        self.zero = True  # the offset is zeros (no tare yet, or cleared): apply changes nothing
         self._sum = np.zeros(6)
         self._needed = 0
         self._count = 0
@@ -289,6 +290,7 @@ class TareAverager:
         self._count += 1
         if self._count >= self._needed:
             self.offset = self._sum / self._count
+            self.zero = not self.offset.any()
             self._needed = 0
             return True
         return False
@@ -296,11 +298,13 @@ class TareAverager:
     def clear(self) -> None:
         """Forget the offset (and any tare in progress)."""
         self.offset = np.zeros(6)
+        self.zero = True
         self._needed = 0
         self._count = 0
 
     def apply(self, wrench: np.ndarray) -> np.ndarray:
-        return wrench - self.offset
+        """``wrench`` minus the offset (``wrench`` itself while the offset is zeros: x - 0.0 is x)."""
+        return wrench if self.zero else wrench - self.offset
 
 
 class LowPassFilter:
@@ -372,7 +376,8 @@ class ReasonCounter:
 
 def wrench_is_plausible(wrench, max_force: float, max_torque: float) -> bool:
     """True if ``wrench`` (6,) is finite with |force| <= max_force and |torque| <= max_torque."""
-    fx, fy, fz, mx, my, mz = (float(v) for v in wrench)
+    # an array's own floats (tolist) cost a fraction of a float() per element (once per published sample)
+    fx, fy, fz, mx, my, mz = wrench.tolist() if isinstance(wrench, np.ndarray) else (float(v) for v in wrench)
     # hypot does not overflow for finite input; NaN compares False, inf exceeds any limit
     return math.hypot(fx, fy, fz) <= max_force and math.hypot(mx, my, mz) <= max_torque
 

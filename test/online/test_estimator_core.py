@@ -127,6 +127,23 @@ def test_a_pass_publishes_what_estimate_wrench_gives_in_stamp_order(k):
     assert out.rod == [T0 + (k - 1) * PERIOD] and core.published == k
 
 
+def test_a_tared_estimate_beyond_the_limits_is_rejected():
+    """The raw estimate is plausible, the tare offset makes it implausible: checked after the tare only."""
+    core, out = _core(max_wrench_force=2.0, configuration_source="joint_positions", max_output_age=0.0)
+    psi, tau = _samples(3)
+    q = CC.joint_values(ROBOT, psi)
+    wall = time.time_ns()
+    core.answer([], [(_msg(T0, ROBOT.joint_names, effort=tau[0], position=q[0]), wall)], T0, wall)
+    assert len(out.wrenches) == 1 and core.tare.zero
+    core.tare.start(1)
+    core.tare.add(np.array([-1.9, 0.0, 0.0, 0.0, 0.0, 0.0]))  # an offset of -1.9 N in x
+    assert not core.tare.zero
+    core.answer([], [(_msg(T0 + PERIOD, ROBOT.joint_names, effort=tau[1], position=q[1]), wall)], T0 + PERIOD, wall)
+    raw = estimate_wrench(ROBOT, psi[1], tau[1]).wrench
+    assert np.linalg.norm(raw[:3]) <= 2.0 < np.linalg.norm(raw[:3] - core.tare.offset[:3])  # the premise
+    assert len(out.wrenches) == 1 and core.rejections["implausible"] == 1
+
+
 def test_implausible_and_old_samples_are_counted_not_published():
     core, out = _core(max_wrench_force=0.01)
     psi, tau = _samples(1)

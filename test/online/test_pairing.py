@@ -128,8 +128,15 @@ def test_tare_averages_the_next_samples_then_subtracts():
     np.testing.assert_allclose(tare.offset, np.full(6, 3.0))
     np.testing.assert_allclose(tare.apply(np.full(6, 3.5)), np.full(6, 0.5))
     assert not tare.add(np.full(6, 100.0))   # no tare running: offset unchanged
+    assert not tare.zero
     tare.clear()
     np.testing.assert_array_equal(tare.offset, np.zeros(6))
+    assert tare.zero
+    w = np.array([-0.0, 1e-300, -2.5, np.inf, 7.0, 0.0])
+    np.testing.assert_array_equal(tare.apply(w), w - np.zeros(6))  # skipping the subtraction of zeros: same
+    tare.start(2)  # a tare that averages to zeros leaves the offset zero
+    tare.add(np.full(6, 1.0))
+    assert tare.add(np.full(6, -1.0)) and tare.zero
     with pytest.raises(ValueError, match="tare_samples"):
         tare.start(0)
 
