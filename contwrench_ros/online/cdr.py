@@ -8,8 +8,8 @@ estimator node's own cost*). Both messages are simple enough to handle as
 bytes:
 
 * :class:`JointStateReader` reads ``header.stamp``, ``name``, ``position``
-  and ``effort`` of a serialized JointState (little-endian CDR, as Fast DDS
-  sends it on every machine this package runs on) into a
+  and ``effort`` of a serialized JointState (little-endian CDR, what Fast
+  DDS sends from a little-endian host) into a
   :class:`JointSample`; the ``name`` block is compared as bytes with the
   previous message's, so a steady stream decodes its names once. Anything
   it does not recognise (another encapsulation, a truncated buffer) gives
