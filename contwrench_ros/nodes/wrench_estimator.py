@@ -43,6 +43,7 @@ from contwrench_ros.nodes.polling import InputReader, LoopThread, sensor_data_qo
 from contwrench_ros.nodes.lazy_publisher import lazy_publisher
 from contwrench_ros.nodes.rod_messages import RodPublisher
 from contwrench_ros.nodes.runner import declare_schema, exit_with, run_node
+from contwrench_ros.online.cdr import WrenchStampedWriter
 from contwrench_ros.online.estimator_core import BATCH_MIN_SAMPLES, INPUT_QUEUE_DEPTH, EstimatorCore
 from contwrench_ros.online.estimator_parameters import SCHEMA
 from contwrench_ros.online.estimator_report import estimator_report
@@ -82,7 +83,7 @@ class WrenchEstimatorNode(Node):
             'joint_names': list(self.robot.joint_names),
             'configuration_names': list(self.robot.configuration_names)}))
         s = self.settings = estimator_settings(p, self.robot)
-        self.frame_id = s.frame_id
+        self.frame_id, self._clock_handle = s.frame_id, self.get_clock().handle
         self.markers = RobotMarkerPublisher.declare(self, self.robot, s.frame_id, topic='robot_markers',
                                                     tool_offset=s.tool_offset)
         output_qos = sensor_data_qos(OUTPUT_QUEUE_DEPTH)
@@ -96,8 +97,7 @@ class WrenchEstimatorNode(Node):
         self._warnings = WarnThrottle(WARN_THROTTLE)
         self._skip_logger = self.get_logger().get_child('skipped')
         self._reason_loggers: dict = {}
-        # Reused output messages (publish serializes at once): no allocation per sample.
-        self._wrench_msg = wrench_to_msg(np.zeros(6), 0, s.frame_id)
+        self._wrench_cdr = WrenchStampedWriter(s.frame_id)  # wrench as CDR bytes (online/cdr.py)
         self._filtered_msg = wrench_to_msg(np.zeros(6), 0, s.frame_id)
         self._chi_msg = Float64()
         self.wrench_pub = self.create_publisher(WrenchStamped, 'wrench', output_qos)
@@ -153,15 +153,15 @@ class WrenchEstimatorNode(Node):
         except (ValueError, ArithmeticError) as exc:  # never fatal: the real samples say what is wrong
             self.get_logger().debug(f'warm-up: {exc}')
 
-    def _now_ns(self) -> int:
-        return self.get_clock().now().nanoseconds
+    def _now_ns(self) -> int:  # Clock.now() without building its Time (every pass of the input loop)
+        return self._clock_handle.get_now().nanoseconds
 
     # ------------------------------------------------- EstimatorOutputs (called by the core)
     def estimate(self, psi, tau, **options):
         return self.covariance.estimate(psi, tau, **options)
 
     def publish_wrench(self, stamp: int, wrench: np.ndarray, covariance, received: int, psi, tau, raw) -> None:
-        self.wrench_pub.publish(fill_wrench(self._wrench_msg, wrench.tolist(), stamp))
+        self.wrench_pub.publish(self._wrench_cdr.pack(stamp, wrench.tolist()))
         self.core.meters.output_age.add(time.time_ns() - received)
         _yield_cpu()  # a subscriber on this machine (the haptic master) takes it before our other outputs
         if covariance is not None:  # right after its wrench, same stamp (issue 15)

@@ -127,6 +127,23 @@ def test_a_pass_publishes_what_estimate_wrench_gives_in_stamp_order(k):
     assert out.rod == [T0 + (k - 1) * PERIOD] and core.published == k
 
 
+def test_a_tared_estimate_beyond_the_limits_is_rejected():
+    """The raw estimate is plausible, the tare offset makes it implausible: checked after the tare only."""
+    core, out = _core(max_wrench_force=2.0, configuration_source="joint_positions", max_output_age=0.0)
+    psi, tau = _samples(3)
+    q = CC.joint_values(ROBOT, psi)
+    wall = time.time_ns()
+    core.answer([], [(_msg(T0, ROBOT.joint_names, effort=tau[0], position=q[0]), wall)], T0, wall)
+    assert len(out.wrenches) == 1 and core.tare.zero
+    core.tare.start(1)
+    core.tare.add(np.array([-1.9, 0.0, 0.0, 0.0, 0.0, 0.0]))  # an offset of -1.9 N in x
+    assert not core.tare.zero
+    core.answer([], [(_msg(T0 + PERIOD, ROBOT.joint_names, effort=tau[1], position=q[1]), wall)], T0 + PERIOD, wall)
+    raw = estimate_wrench(ROBOT, psi[1], tau[1]).wrench
+    assert np.linalg.norm(raw[:3]) <= 2.0 < np.linalg.norm(raw[:3] - core.tare.offset[:3])  # the premise
+    assert len(out.wrenches) == 1 and core.rejections["implausible"] == 1
+
+
 def test_implausible_and_old_samples_are_counted_not_published():
     core, out = _core(max_wrench_force=0.01)
     psi, tau = _samples(1)
@@ -154,6 +171,28 @@ def test_joint_forces_wait_for_their_configuration_then_pair():
     assert [s for s, _ in out.wrenches] == [T0 + PERIOD]
     want = estimate_wrench(ROBOT, psi[1], tau[1]).wrench
     assert np.abs(out.wrenches[0][1] - want).max() <= np.abs(tau).max() * 1e3 * np.finfo(float).eps
+
+
+def test_psi_from_q_one_per_pass_matches_the_batch():
+    """psi(q) and the estimate of one sample per pass (float paths) against one batched pass (vectors)."""
+    k = BATCH_MIN_SAMPLES + 2
+    psi = table3_pose(0) + 0.04 * np.sin(np.linspace(0.0, 3.0, k))[:, None]
+    tau = np.array([CC.joint_forces_for_wrench(ROBOT, p, [0.3, -0.1, 0.2, 0.001, 0, 0], preload=10.0)
+                    for p in psi])
+    q = CC.joint_values(ROBOT, psi)
+    wall = time.time_ns()
+    msgs = [(_msg(T0 + i * PERIOD, ROBOT.joint_names, effort=tau[i], position=q[i]), wall) for i in range(k)]
+    single, out_single = _core(configuration_source="joint_positions", max_output_age=0.0)
+    for i, item in enumerate(msgs):
+        single.answer([], [item], T0 + (i + 1) * PERIOD, wall)
+    batch, out_batch = _core(configuration_source="joint_positions", max_output_age=0.0)
+    batch.answer([], msgs, T0 + k * PERIOD, wall)
+    assert single.batched_estimates == 0 and batch.batched_estimates == 1
+    assert [s for s, _ in out_single.wrenches] == [s for s, _ in out_batch.wrenches] == [T0 + i * PERIOD
+                                                                                         for i in range(k)]
+    one, many = np.array([w for _, w in out_single.wrenches]), np.array([w for _, w in out_batch.wrenches])
+    # the two paths round differently: up to a hundred ulps of the joint forces, amplified by chi < 10
+    assert np.abs(one - many).max() <= 10 * 100 * np.abs(tau).max() * np.finfo(float).eps
 
 
 def test_bad_names_are_rejected_and_reported():
