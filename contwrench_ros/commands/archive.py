@@ -240,7 +240,7 @@ def _remove_leftovers(out: Path) -> None:
 
 def _chunked(pool, bar, size: int | None, stop: threading.Event):
     """An ``estimate`` for ``process.run`` that runs the rows in chunks on ``pool`` (progress on ``bar``)."""
-    from contwrench_ros.estimation.chunks import chunk_plan, concatenate, estimate_chunk
+    from contwrench_ros.estimation.chunks import chunk_plan, concatenate, estimate_chunk, longest_first, probe_cost
 
     def estimate(robot, psi, tau, noise, **options):
         plan = chunk_plan(robot, psi.shape[0], size, pool.workers)
@@ -254,8 +254,13 @@ def _chunked(pool, bar, size: int | None, stop: threading.Event):
 
         def rows(a, b):
             return options if sliding is None else {**options, "sliding": sliding[a:b]}
+        order = range(len(plan))
+        if robot.model == "cosserat" and len(plan) > pool.workers:  # the costliest chunks first (chunks.py)
+            mid = [(a + b - 1) // 2 for a, b, _ in plan]
+            probes = [pool.submit(probe_cost, robot, psi[m:m + 1], tau[m:m + 1], rows(m, m + 1)) for m in mid]
+            order = longest_first([f.result() for f in probes])
         futures = {pool.submit(estimate_chunk, robot, psi[a - h:b], tau[a - h:b], h, noise, rows(a - h, b)): i
-                   for i, (a, b, h) in enumerate(plan)}
+                   for i, (a, b, h) in ((i, plan[i]) for i in order)}
         pieces: list[Any] = [None] * len(plan)
         try:
             for future in cf.as_completed(futures):

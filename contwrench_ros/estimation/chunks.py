@@ -26,7 +26,7 @@ import numpy as np
 from contwrench_ros.core.robot import Robot
 
 __all__ = ["ROD_CHUNK", "ROD_CHUNK_MIN", "TASKS_PER_WORKER", "CC_CHUNK", "ROD_OVERLAP", "time_chunks",
-           "rod_chunk_size", "chunk_plan", "estimate_chunk", "concatenate"]
+           "rod_chunk_size", "chunk_plan", "estimate_chunk", "probe_cost", "longest_first", "concatenate"]
 
 ROD_CHUNK = 1024  # most samples of the rod per task: seconds of one core (docs/performance.md)
 ROD_CHUNK_MIN = 48  # fewest: a chunk solves ROD_OVERLAP rows more than it keeps
@@ -72,6 +72,33 @@ def chunk_plan(robot: Robot, count: int, size: int | None = None, workers: int =
     if robot.model == "cosserat":
         return time_chunks(count, size or rod_chunk_size(count, workers), ROD_OVERLAP)
     return time_chunks(count, size or CC_CHUNK, 0)
+
+
+def probe_cost(robot: Robot, psi: np.ndarray, tau: np.ndarray, options: dict) -> float:
+    """Seconds of one cold estimate of the row psi (1, 2n), tau (1, 3n): a chunk's cost, sampled.
+
+    The rod's cost per sample varies 20-30 fold, mostly with whether it
+    converges (a sample it cannot solve tries every cold start), and such
+    samples come in runs; one cold solve in the middle of each chunk tells
+    the expensive chunks from the others (:func:`longest_first`).
+    """
+    import time
+
+    from contwrench_ros.estimation.estimator import estimate_wrench
+
+    os.environ["CONTWRENCH_WORKERS"] = "1"
+    started = time.perf_counter()
+    estimate_wrench(robot, psi, tau, **{**options, "stream": False})
+    return time.perf_counter() - started
+
+
+def longest_first(costs: Sequence[float]) -> list[int]:
+    """Chunk indices in the order to start them: the costliest first (the longest-processing-time rule:
+    with the expensive chunks started first, the last ones to finish are short), ties in time order.
+
+    Example: costs [0.1, 0.9, 0.1, 0.5] give [1, 3, 0, 2].
+    """
+    return sorted(range(len(costs)), key=lambda i: (-float(costs[i]), i))
 
 
 def estimate_chunk(robot: Robot, psi: np.ndarray, tau: np.ndarray, head: int, noise: dict | None,

@@ -42,3 +42,24 @@ def test_bad_counts_are_refused_with_their_names():
         rod_chunk_size(10, 0)
     with pytest.raises(ValueError, match="size"):
         time_chunks(10, 0)
+
+
+def test_longest_first_starts_the_costliest_chunks_first_ties_in_time_order():
+    from contwrench_ros.estimation.chunks import longest_first
+
+    assert longest_first([0.1, 0.9, 0.1, 0.5]) == [1, 3, 0, 2]
+    assert longest_first([]) == []
+    assert sorted(longest_first([3.0, 1.0, 2.0, 2.0])) == [0, 1, 2, 3]
+
+
+def test_probe_cost_is_the_time_of_one_cold_estimate():
+    import numpy as np
+
+    from contwrench_ros.estimation.chunks import probe_cost
+    from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
+
+    robot = load_preset()
+    psi = np.array([[1.2, 0.3, 1.3, -0.2, 1.1, 0.5]])
+    tau = joint_forces_for_wrench(robot, psi, np.zeros(6))
+    cost = probe_cost(robot, psi, tau, {"prior": "min_norm"})
+    assert 0.0 < cost < float("inf")
