@@ -52,8 +52,11 @@ def test_longest_first_starts_the_costliest_chunks_first_ties_in_time_order():
     assert sorted(longest_first([3.0, 1.0, 2.0, 2.0])) == [0, 1, 2, 3]
 
 
-def test_probe_cost_is_the_time_of_one_cold_estimate():
+def test_probe_cost_is_the_time_of_one_cold_estimate(monkeypatch):
     import numpy as np
+
+    # probe_cost runs in a child and sets CONTWRENCH_WORKERS=1 there; here the test's environment is restored
+    monkeypatch.setenv("CONTWRENCH_WORKERS", "1")
 
     from contwrench_ros.estimation.chunks import probe_cost
     from contwrench_ros.models.constant_curvature.statics import joint_forces_for_wrench
