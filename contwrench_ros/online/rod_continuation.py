@@ -72,7 +72,8 @@ from dataclasses import dataclass
 import numpy as np
 
 
-__all__ = ["Anchor", "StateContinuation", "state_of", "anchor_state", "tilts", "MAX_CHI", "TRUST_FORCE",
+__all__ = ["Anchor", "StateContinuation", "state_of", "anchor_state", "tilts", "curvature_term", "MAX_CHI",
+           "TRUST_FORCE",
            "JUMP_FORCE", "NOISE_FORCE", "CURVATURE_MEMORY", "SERVED"]
 
 MAX_CHI = 100.0  # until the estimator's max_chi (issue 23) is passed in: rod answers above are flagged
@@ -127,6 +128,22 @@ def anchor_state(psi: np.ndarray, tau: np.ndarray, G: np.ndarray | None) -> tupl
     G_x[:, n3::2] = -c * g_theta - (s / phi) * g_delta
     G_x[:, n3 + 1::2] = s * g_theta - (c / phi) * g_delta
     return x, G_x
+
+
+def curvature_term(x0: np.ndarray, G0: np.ndarray, x1: np.ndarray, G1: np.ndarray, scale: np.ndarray,
+                   dx: np.ndarray) -> np.ndarray:
+    """The second-order term at x0 + dx from the anchors (x0, G0) and (x1, G1): ``0.5 alpha (G1 - G0) dx``.
+
+    Along u = x1 - x0, ``H u ~ G1 - G0`` (H the rod's second derivative), so
+    ``H[dx, dx] ~ alpha (G1 - G0) dx`` with ``alpha = (u . dx) / (u . u)`` in the
+    norm ``|scale * .|``, clipped to [-1, 1]; exact for dx along u.  Zero when x1 = x0.
+    """
+    u = scale * (x1 - x0)
+    uu = float(u @ u)
+    if uu <= 0.0:
+        return np.zeros(G0.shape[0])
+    alpha = float(np.clip(u @ (scale * dx) / uu, -1.0, 1.0))
+    return 0.5 * alpha * ((G1 - G0) @ dx)
 
 
 @dataclass(frozen=True)
@@ -223,12 +240,7 @@ class StateContinuation:
         """W_rod(x0) + G dx, plus (``second_order``) the curvature along the last motion from two anchors' G."""
         W = a.wrench + a.G @ dx
         if self.second_order and p is not None and p.G is not None and p.x is not None:
-            # u = x0 - x_prev: H u ~ G0 - G_prev, so H[dx, dx] ~ (G0 - G_prev) dx (u.dx) / (u.u) along u
-            u = a.scale * p.step(a.x)
-            uu = float(u @ u)
-            if uu > 0.0:
-                alpha = float(np.clip(u @ (a.scale * dx) / uu, -1.0, 1.0))
-                W = W + 0.5 * alpha * ((a.G - p.G) @ dx)
+            W = W + curvature_term(a.x, a.G, p.x, p.G, a.scale, dx)
         return W
 
     def correct(self, stamp: int, x: np.ndarray | None, W_cc: np.ndarray | None = None

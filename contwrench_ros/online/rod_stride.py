@@ -35,7 +35,7 @@ import numpy as np
 from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI, amplification_rule, as_sliding
 from contwrench_ros.core.robot import Robot
 from contwrench_ros.models.base import WrenchEstimate
-from contwrench_ros.online.rod_continuation import StateContinuation, anchor_state, state_of
+from contwrench_ros.online.rod_continuation import StateContinuation, anchor_state, curvature_term, state_of
 
 __all__ = ["strided_rod_estimate"]
 
@@ -123,10 +123,7 @@ def _second_order(x: np.ndarray, near: tuple, far: tuple) -> tuple[np.ndarray, f
     x1, G1, _ = far
     scale = np.linalg.norm(G0[:3], axis=0)
     dx = x - x0
-    u = scale * (x1 - x0)
-    uu = float(u @ u)
-    alpha = float(np.clip(u @ (scale * dx) / uu, -1.0, 1.0)) if uu > 0.0 else 0.0
-    return W0 + G0 @ dx + 0.5 * alpha * ((G1 - G0) @ dx), float(np.linalg.norm(scale * dx))
+    return W0 + G0 @ dx + curvature_term(x0, G0, x1, G1, scale, dx), float(np.linalg.norm(scale * dx))
 
 
 def _between(x: np.ndarray, a: tuple, b: tuple) -> np.ndarray:
