@@ -58,9 +58,9 @@ from pathlib import Path
 import numpy as np
 
 from contwrench_ros.core.robot import load_preset, save_robot
-from contwrench_ros.io.bags import JointStateSeries, WrenchSeries, write_bag
+from contwrench_ros.io.bags import write_bag
 from contwrench_ros.sim.rod_lab import RodLabEffects, effects_used, rod_lab_recording, rod_lab_truth
-from contwrench_ros.sim.simulation import ScenarioSamples
+from contwrench_ros.sim.simulation import ScenarioSamples, scenario_series
 
 FIELDS = ("time", "psi", "wrench", "tau_true", "tau", "q", "tool_offset")
 
@@ -98,16 +98,6 @@ def _data(physics: str, args, cache: Path):
     cache.mkdir(parents=True, exist_ok=True)
     np.savez(path, **{f"{k}_{f}": getattr(s, f) for k, s in (("unloaded", sweep), ("loaded", test)) for f in FIELDS})
     return nominal, truth, cells, factor, effects, sweep, test, time.perf_counter() - t
-
-
-def _series(samples: ScenarioSamples, robot) -> dict:
-    stamp = 1_700_000_000_000_000_000 + np.round(samples.time * 1e9).astype(np.int64)
-    return {"/joint_forces": JointStateSeries(stamp_ns=stamp, names=tuple(robot.joint_names), position=samples.q,
-                                              effort=samples.tau),
-            "/configuration": JointStateSeries(stamp_ns=stamp, names=tuple(robot.configuration_names),
-                                               position=samples.psi),
-            "/wrench_truth": WrenchSeries(stamp_ns=stamp, force=samples.wrench[:, :3], torque=samples.wrench[:, 3:],
-                                          frame_id="b1")}
 
 
 def _lines(samples: ScenarioSamples, key: str, path: Path) -> Path:
@@ -152,7 +142,7 @@ def _one(physics: str, args, work: Path, cache: Path, rows: list) -> None:
     save_robot(nominal, d / "nominal.yaml", header="bench/accuracy_independent.py: nominal (model cosserat)")
     save_robot(truth.replace(load_cell_offsets=cells.bias, load_cell_gains=cells.gain), d / "truth.yaml",
                header=f"bench/accuracy_independent.py: truth of the {physics} data, seed {args.seed}")
-    write_bag(str(d / "unloaded"), _series(sweep, nominal), overwrite=True)
+    write_bag(str(d / "unloaded"), scenario_series(sweep, nominal, 1_700_000_000_000_000_000), overwrite=True)
     q_lines, psi_lines = _lines(test, "q", d / "loaded_q.jsonl"), _lines(test, "psi", d / "loaded_psi.jsonl")
     label = {"discrete": "discrete rod", "rod": "package rod (reference)"}[physics]
     _, sec = _run(["contwrench_ros", "calibrate", str(d / "unloaded"), "--wrench", "zero", "--robot",

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from contwrench_ros.cli import CommandError, add_robot_argument, load_robot_argument, parse_vector
+from contwrench_ros.sim.simulation import scenario_series
 
 NAME = "synth"
 DEFAULT_START_TIME = 1_700_000_000.0  # s; header stamp of the first sample
@@ -97,21 +98,6 @@ def add_parser(subparsers) -> None:
     p.add_argument("--storage", choices=("mcap", "sqlite3"), default="mcap", help="bag storage")
     p.add_argument("--overwrite", action="store_true", help="replace an existing bag")
     p.set_defaults(run=run)
-
-
-def scenario_series(samples, robot, start_time_ns: int, frame_id: str = DEFAULT_FRAME_ID) -> dict:
-    """Bag series ``{topic: series}`` of a :class:`ScenarioSamples` (also used by tests)."""
-    from contwrench_ros.io.bags import JointStateSeries, WrenchSeries
-
-    stamp = start_time_ns + np.round(samples.time * 1e9).astype(np.int64)
-    return {
-        "/joint_forces": JointStateSeries(stamp_ns=stamp, names=tuple(robot.joint_names),
-                                          position=samples.q, effort=samples.tau),
-        "/configuration": JointStateSeries(stamp_ns=stamp, names=tuple(robot.configuration_names),
-                                           position=samples.psi),
-        "/wrench_truth": WrenchSeries(stamp_ns=stamp, force=samples.wrench[:, :3],
-                                      torque=samples.wrench[:, 3:], frame_id=frame_id),
-    }
 
 
 def _check_finite(value: float, what: str, minimum: float = 0.0, strict: bool = False) -> None:

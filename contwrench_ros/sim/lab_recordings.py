@@ -29,7 +29,7 @@ Palpation (:func:`lab_palpation_recording`)
     module imports nothing from the research modules.
 
 Every function returns a :class:`~contwrench_ros.sim.scenarios.ScenarioSamples`
-(``contwrench_ros.commands.synth.scenario_series`` turns it into bag series).
+(:func:`~contwrench_ros.sim.simulation.scenario_series` turns it into bag series).
 """
 from __future__ import annotations
 
@@ -40,12 +40,14 @@ import numpy as np
 
 from contwrench_ros.models.constant_curvature.kinematics import evaluate
 from contwrench_ros.core.robot import Robot
+from contwrench_ros.sim.simulation import scenario_series
 from contwrench_ros.sim.scenarios import PROBE_OFFSET, LoadCellModel, ScenarioError, ScenarioSamples, probe_tip_wrench, \
     samples_from_truth
 
 __all__ = ["lab_truth", "lab_calibration_recording", "lab_palpation_recording", "PALPATION_FORMS"]
 
 PALPATION_FORMS = ("approach", "pressed", "sliding")
+START_NS = 1_700_000_000_000_000_000  # the written sets' first stamp
 
 
 def lab_truth(nominal: Robot, seed: int = 0, *, kappa_range: tuple[float, float] = (1.03, 1.15),
@@ -215,18 +217,6 @@ def lab_palpation_recording(robot: Robot, phantom, form: str = "pressed", *, gri
     return samples_from_truth("lab_palpation_" + form, robot, time, psi, wrench, load_cell=cell, seed=seed)
 
 
-def _series(samples: ScenarioSamples, robot: Robot, start_ns: int = 1_700_000_000_000_000_000) -> dict:
-    from contwrench_ros.io.bags import JointStateSeries, WrenchSeries
-
-    stamp = start_ns + np.round(samples.time * 1e9).astype(np.int64)
-    return {"/joint_forces": JointStateSeries(stamp_ns=stamp, names=tuple(robot.joint_names), position=samples.q,
-                                              effort=samples.tau),
-            "/configuration": JointStateSeries(stamp_ns=stamp, names=tuple(robot.configuration_names),
-                                               position=samples.psi),
-            "/wrench_truth": WrenchSeries(stamp_ns=stamp, force=samples.wrench[:, :3], torque=samples.wrench[:, 3:],
-                                          frame_id="b1")}
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m contwrench_ros.sim.lab_recordings calibration --out DIR``: write a lab-like calibration set.
 
@@ -301,8 +291,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                                         noise_std=noise, seed=args.seed)
         val = lab_calibration_recording(truth, bias, poses=args.loaded_poses, samples_per_pose=1, loaded=True,
                                         noise_std=noise, seed=args.seed + 100)
-        write_bag(str(out / "unloaded"), _series(cal, truth), overwrite=args.overwrite)
-        write_bag(str(out / "loaded"), _series(val, truth), overwrite=args.overwrite)
+        write_bag(str(out / "unloaded"), scenario_series(cal, truth, START_NS), overwrite=args.overwrite)
+        write_bag(str(out / "loaded"), scenario_series(val, truth, START_NS), overwrite=args.overwrite)
         print(f"wrote {out}/nominal.yaml, truth.yaml, unloaded ({len(cal)} samples, {args.poses} poses), "
               f"loaded ({len(val)} samples)")
     return 0
@@ -335,8 +325,8 @@ def _write_rod_set(base: Robot, out, args) -> int:
                                 effects=effects, seed=args.seed + 1)
         val = rod_lab_recording(truth, cells, poses=args.loaded_poses, samples_per_pose=1, loaded=True,
                                 effects=effects, seed=args.seed + 100)
-    write_bag(str(out / "unloaded"), _series(cal, truth), overwrite=args.overwrite)
-    write_bag(str(out / "loaded"), _series(val, truth), overwrite=args.overwrite)
+    write_bag(str(out / "unloaded"), scenario_series(cal, truth, START_NS), overwrite=args.overwrite)
+    write_bag(str(out / "loaded"), scenario_series(val, truth, START_NS), overwrite=args.overwrite)
     print(f"wrote {out}/nominal.yaml, truth.yaml, unloaded ({len(cal)} samples, {args.poses} poses), "
           f"loaded ({len(val)} samples, held joints)")
     return 0

@@ -24,7 +24,7 @@ import numpy as np
 from contwrench_ros.models import get_model
 from contwrench_ros.core.robot import Robot
 
-__all__ = ["ScenarioSamples", "LoadCellModel", "ScenarioError", "samples_from_truth", "probe_tip_wrench",
+__all__ = ["ScenarioSamples", "scenario_series", "LoadCellModel", "ScenarioError", "samples_from_truth", "probe_tip_wrench",
            "plant_samples", "solve_knots", "TARGET_MODEL", "DEFAULT_SOLVE_RATE",
            "PROBE_OFFSET", "STANDARD_GRAVITY", "PAPER_RESOLUTION"]
 
@@ -52,6 +52,22 @@ class ScenarioSamples:
 
     def __len__(self) -> int:
         return int(self.time.shape[0])
+
+
+def scenario_series(samples: ScenarioSamples, robot: Robot, start_time_ns: int, frame_id: str = "b1") -> dict:
+    """Bag series ``{topic: series}`` of ``samples``: /joint_forces (q in position, tau in effort),
+    /configuration (psi), /wrench_truth (in ``frame_id``), stamped ``start_time_ns`` plus the samples' time."""
+    from contwrench_ros.io.bags import JointStateSeries, WrenchSeries
+
+    stamp = start_time_ns + np.round(samples.time * 1e9).astype(np.int64)
+    return {
+        "/joint_forces": JointStateSeries(stamp_ns=stamp, names=tuple(robot.joint_names),
+                                          position=samples.q, effort=samples.tau),
+        "/configuration": JointStateSeries(stamp_ns=stamp, names=tuple(robot.configuration_names),
+                                           position=samples.psi),
+        "/wrench_truth": WrenchSeries(stamp_ns=stamp, force=samples.wrench[:, :3],
+                                      torque=samples.wrench[:, 3:], frame_id=frame_id),
+    }
 
 
 @dataclass(frozen=True)
