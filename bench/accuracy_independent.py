@@ -59,6 +59,7 @@ import numpy as np
 
 from contwrench_ros.core.robot import load_preset, save_robot
 from contwrench_ros.io.bags import write_bag
+from contwrench_ros.research.rod_calibration import error_percentiles
 from contwrench_ros.sim.rod_lab import RodLabEffects, effects_used, rod_lab_recording, rod_lab_truth
 from contwrench_ros.sim.simulation import ScenarioSamples, scenario_series
 
@@ -113,10 +114,7 @@ def _errors(out: Path, truth: np.ndarray) -> dict:
     est = np.array([r["force"] + r["torque"] if r.get("ok") else [0.0] * 6 for r in rows])
     f = np.linalg.norm(est[ok, :3] - truth[ok, :3], axis=1)
     m = np.linalg.norm(est[ok, 3:] - truth[ok, 3:], axis=1)
-    row = {"answered": int(ok.sum()), "judged": len(rows)}
-    for name, v in (("force", f), ("moment", m)):
-        row.update({f"{name}_{k}": float(np.percentile(v, q)) if v.size else float("nan")
-                    for k, q in (("median", 50), ("p90", 90), ("p99", 99))})
+    row = {"answered": int(ok.sum()), "judged": len(rows), **error_percentiles(f, m)}
     return row
 
 

@@ -45,6 +45,7 @@ import numpy as np
 
 from contwrench_ros.core.robot import load_robot, save_robot
 from contwrench_ros.io.bags import read_bag
+from contwrench_ros.research.rod_calibration import error_percentiles
 
 
 def _run(argv: list[str], log: Path) -> float:
@@ -74,10 +75,7 @@ def errors_at_truth(out_bag: Path, truth_bag: Path) -> dict:
     hit = (e_stamp[index] == t_stamp[judged]) if hit else np.zeros(index.size, bool)
     err = est[index[hit]] - truth[judged][hit]
     f, m = np.linalg.norm(err[:, :3], axis=1), np.linalg.norm(err[:, 3:], axis=1)
-    row = {"judged": int(judged.sum()), "answered": int(hit.sum())}
-    for name, v in (("force", f), ("moment", m)):
-        row.update({f"{name}_{k}": float(np.percentile(v, q)) if v.size else float("nan")
-                    for k, q in (("median", 50), ("p90", 90), ("p99", 99))})
+    row = {"judged": int(judged.sum()), "answered": int(hit.sum()), **error_percentiles(f, m)}
     return row
 
 

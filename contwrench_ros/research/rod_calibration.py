@@ -52,7 +52,7 @@ from contwrench_ros.sim.rod_lab import lab_forward
 
 __all__ = ["RodCalibrationResult", "RodCalibrationError", "calibrate_rod", "apply_rod_parameters",
            "rod_parameter_names", "wrench_errors", "SCALE_BOUNDS", "GAIN_BOUNDS", "OFFSET_BOUND", "MU_MAX",
-           "COMPLIANCE_MAX"]
+           "COMPLIANCE_MAX", "error_percentiles"]
 
 SCALE_BOUNDS = (0.5, 2.0)
 GAIN_BOUNDS = (0.8, 1.25)
@@ -303,6 +303,15 @@ def summary(errors: dict) -> dict:
     return {"force_median": float(np.median(f)), "force_p90": float(np.percentile(f, 90)),
             "force_p99": float(np.percentile(f, 99)), "moment_median": float(np.median(mo)),
             "valid": float(np.mean(errors["valid"]))}
+
+
+def error_percentiles(force: np.ndarray, moment: np.ndarray) -> dict:
+    """``force_median``, ``force_p90``, ``force_p99`` and the same of ``moment`` (NaN for no samples)."""
+    row = {}
+    for name, v in (("force", np.asarray(force, float)), ("moment", np.asarray(moment, float))):
+        row.update({f"{name}_{k}": float(np.percentile(v, q)) if v.size else float("nan")
+                    for k, q in (("median", 50), ("p90", 90), ("p99", 99))})
+    return row
 
 
 def summaries(names: Sequence[str], values: Sequence[dict]) -> str:

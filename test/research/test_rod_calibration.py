@@ -59,3 +59,13 @@ def test_a_fit_on_a_bound_stops_with_a_reason():
     sweep = rod_lab_recording(truth, cells, poses=12, samples_per_pose=1, seed=3)
     with pytest.raises(RodCalibrationError, match="leaves the accepted range"):
         calibrate_rod(NOMINAL, sweep.q, sweep.tau * 3.0, max_nfev=8)   # joint forces 3x what the rod holds
+
+
+def test_error_percentiles_names_the_median_p90_p99_of_force_and_moment():
+    from contwrench_ros.research.rod_calibration import error_percentiles
+
+    row = error_percentiles(np.arange(101.0), np.arange(101.0) * 1e-3)
+    assert (row["force_median"], row["force_p90"], row["force_p99"]) == (50.0, 90.0, 99.0)
+    assert abs(row["moment_p90"] - 0.09) < 1e-15
+    empty = error_percentiles(np.zeros(0), np.zeros(0))
+    assert all(np.isnan(v) for v in empty.values()) and len(empty) == 6
