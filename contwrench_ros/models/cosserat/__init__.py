@@ -276,9 +276,8 @@ class CosseratModel(Model):
         (:meth:`~contwrench_ros.core.robot.Robot.corrected_joint_forces`).
         ``sliding`` (.., 3n): each backbone's sliding direction, as in
         :meth:`forward` (capstan friction with ``robot.friction_coefficient``).
-        ``tracker_weight`` rho (m/rad) with both ``joint_values`` and ``psi``: the encoders and the
-        tracker fused, W fitting [q; rho w] in least squares (w the end-disk tilts of psi; rho = the
-        encoders' noise over the tracker's, :func:`tracker_weight`); ``residual`` in m.
+        ``tracker_weight`` rho (m/rad) with ``joint_values`` and ``psi``: both fused, W fitting [q; rho w] (w the
+        tilts of psi; rho = encoder noise / tracker noise, :func:`.inverse.tilt_weight`); ``residual`` in m.
 
         With ``stream`` (default) the batch is a time series: it is cut into
         up to BLOCK_SIZE chunks solved side by side, each sample warm-started
@@ -397,9 +396,10 @@ class CosseratModel(Model):
                                  iterations, lin0=lin0, sliding=sl, final=final)
 
         before = np.full(N, -1)  # a stream's row before each row (the secant predictor's second point)
-        # a row's measured values for the secant: tau, q and/or the tilts (psi's directions wrap by 2 pi)
-        parts = [tau_f] + ([psi_f[:, :robot.n_joints]] if from_q else [])
-        x_f = np.hstack(parts + ([tilt_from_psi(psi_f[:, tilts_at:])] if fused or not from_q else []))
+        x_f = None  # a stream's measured values for the secant: tau, q and/or the tilts (psi's wrap by 2 pi)
+        if stream and base0 is None:
+            x_f = np.hstack([tau_f] + ([psi_f[:, :robot.n_joints]] if from_q else [])
+                            + ([tilt_from_psi(psi_f[:, tilts_at:])] if fused or not from_q else []))
         for idx, prev in schedule:
             if base0 is not None:
                 warm, b0 = np.ones(idx.size, bool), base0[idx]
