@@ -39,6 +39,7 @@ from contwrench_ros.core.robot import Robot, robot_from_dict, robot_to_dict
 from contwrench_ros.estimation.estimator import DEFAULT_MAX_CHI, amplification_rule
 from contwrench_ros.models import get_model
 from contwrench_ros.online.pairing import wrench_is_plausible
+from contwrench_ros.online.rod_continuation import tilts
 
 __all__ = ["ONLINE_STEPS", "ROD_MODEL", "RodResult", "RodWorker", "RodWorkerError", "WarmChain", "correction"]
 
@@ -287,8 +288,6 @@ class WarmChain:
 
 def _measured(tau, psi) -> np.ndarray:
     """[tau, w]: the tilts w, not psi, whose bending directions wrap by 2 pi (and swing near straight)."""
-    from contwrench_ros.online.rod_continuation import tilts
-
     return np.concatenate([np.asarray(tau, float).reshape(-1), tilts(psi)])
 
 
