@@ -7,8 +7,10 @@ model, 128 RK4 steps a segment, solved at ``--solve-rate`` Hz and
 interpolated in between by the simulator, no load-cell noise).  For each
 ``--rod-rate`` the online path is replayed sample by sample: the worker
 takes a sample every ``1 / rod_rate`` s when idle (and at once after a
-sample served beyond the trusted radius, as the node does), estimates it with the
-rod at the worker's steps (32, warm-started along its previous answers,
+sample served past half the trusted radius: the node's
+:class:`~contwrench_ros.online.rod_offers.OfferSchedule`), estimates it with the
+rod at the worker's steps and tolerance (``ONLINE_STEPS``, ``ONLINE_STEP_TOL``,
+warm-started along its previous answers,
 :class:`contwrench_ros.online.rod_worker.WarmChain`), and its answer reaches the
 stream ``ceil(solve time / 1 ms) + 1`` samples later (the solve time
 measured here, so a busy machine makes it later; ``--latency-ms`` fixes it
@@ -42,7 +44,8 @@ from contwrench_ros.core.robot import load_preset
 from contwrench_ros.estimation.estimator import estimate_wrench
 from contwrench_ros.models.cosserat import MODEL, CosseratModel
 from contwrench_ros.online.rod_continuation import TRUST_FORCE, StateContinuation, anchor_state, state_of
-from contwrench_ros.online.rod_worker import ONLINE_STEPS, WarmChain
+from contwrench_ros.online.rod_offers import OfferSchedule
+from contwrench_ros.online.rod_worker import ONLINE_STEP_TOL, ONLINE_STEPS, WarmChain
 from contwrench_ros.sim.scenarios import build_scenario
 
 DATA_STEPS = 128
@@ -104,8 +107,8 @@ def replay(psi, tau, W_cc, rod_rate: float, latency_ms: float | None = None, tru
     out_state, out_time = np.full((N, 6), np.nan), np.full((N, 6), np.nan)
     served, flagged, solve = {}, {}, []
     pending = []  # (sample at which the answer arrives, the answer)
-    next_offer, busy_until, chain = 0, -1, WarmChain()
-    last_how, early = "", 0  # offers off the grid where the last sample was extrapolated (nodes/rod_messages.py)
+    busy_until, chain = -1, WarmChain()
+    offers = OfferSchedule(period)  # the node's offer rule, on the sample clock (ms)
     for k in range(N):
         while pending and pending[0][0] <= k:
             _, (j, W, G, chi) = pending.pop(0)
@@ -114,17 +117,15 @@ def replay(psi, tau, W_cc, rod_rate: float, latency_ms: float | None = None, tru
             if flag:
                 flagged[flag] = flagged.get(flag, 0) + 1
             timed.add(j, None, W, W_cc[j])
-        if (k >= next_offer or last_how == "extrapolated") and k > busy_until:
+        if offers.due(k) and k > busy_until:
             started = time.perf_counter()
-            est = MODEL.estimate(robot, psi[k], tau[k], steps=ONLINE_STEPS, warm_start=chain.start(tau[k], psi[k]))
+            est = MODEL.estimate(robot, psi[k], tau[k], steps=ONLINE_STEPS, step_tol=ONLINE_STEP_TOL,
+                                 warm_start=chain.start(tau[k], psi[k]))
             took = time.perf_counter() - started
             solve.append(took)
             lag = math.ceil((took * 1000.0 if latency_ms is None else latency_ms) - 1e-9) + 1
             busy_until = k + lag - 1
-            if k >= next_offer:
-                next_offer = max(next_offer + period, k)
-            else:
-                early += 1
+            offers.taken(k)
             chain.record(tau[k], psi[k], est if est.valid else None)
             if est.valid:
                 pending.append((k + lag, (k, est.wrench, est.wrench_sensitivity, float(est.chi))))
@@ -135,8 +136,8 @@ def replay(psi, tau, W_cc, rod_rate: float, latency_ms: float | None = None, tru
                 out[k] = W_cc[k] + dW
             if count:
                 served[how] = served.get(how, 0) + 1
-                last_how = how
-    served["offered early"] = early
+                offers.served(how, cont.reach)
+    served["offered early"] = offers.offered_early
     return out_state, out_time, served, flagged, np.array(solve)
 
 

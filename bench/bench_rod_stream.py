@@ -213,7 +213,8 @@ def main(argv=None) -> int:
     against_full_rod(got, load_preset())
     diag = estimator_diagnostics(got['diagnostics'])
     keys = [k for k in diag if k.startswith(('corrected_', 'rod_flagged/', 'rod_failed/'))
-            or k in ('rod_behind', 'rod_rate_hz', 'rod_trusted_radius_n', 'rod_continuation_error_max_mn')]
+            or k in ('rod_behind', 'rod_rate_hz', 'rod_solve_mean_us', 'rod_latency_mean_us', 'rod_offered',
+                     'rod_offered_early', 'rod_trusted_radius_n', 'rod_continuation_error_max_mn')]
     print('estimator diagnostics: ' + ', '.join(f'{k} {diag[k]}' for k in keys))
     return 0
 

@@ -116,7 +116,7 @@
     #   [s] (range 0 .. 60, read-only)
     rod_timeout: 0.25
     # RK4 steps per segment of the rod worker's shooting (range 4 .. 1024, read-only)
-    rod_steps: 32
+    rod_steps: 16
     # wrench_corrected continues the rod's answer to first order where its second-order error is
     #   estimated below this [N] (range 0 .. 1000, read-only)
     rod_trust_force: 0.005

@@ -35,7 +35,7 @@ answer (not converged, implausible beyond ``max_wrench_force`` /
 reason (``rod_failed/<reason>``); the next one starts cold. The worker
 starts with the node and needs about 1 s (numba's cache) to a minute (first
 compile) before its first answer; until then ``wrench_corrected`` is not
-published. ``rod_steps`` (default 32) sets the worker's RK4 steps per segment.
+published. ``rod_steps`` (default 16) sets the worker's RK4 steps per segment.
 """
 from __future__ import annotations
 
@@ -144,7 +144,7 @@ class RodPublisher:
               sliding: np.ndarray | None = None) -> None:
         """Hand the worker this sample (and its sliding directions) if it is idle and an offer is due
         (node ns; :class:`~contwrench_ros.online.rod_offers.OfferSchedule`: the 1 / rod_rate grid, or at
-        once after a sample served beyond the trusted radius)."""
+        once after a sample served past half the trusted radius)."""
         if not self.enabled or not self.offers.due(now):
             return
         try:
@@ -167,7 +167,8 @@ class RodPublisher:
         x = None if psi is None or tau is None or raw is None else state_of(psi, tau)
         with self._lock:
             dW, how = self.continuation.correct(stamp, x, None if raw is None else np.asarray(raw, float))
-        self.offers.served(how)
+            reach = self.continuation.reach
+        self.offers.served(how, reach)
         if dW is None:
             if how == "stale":
                 self.corrected_stale += 1

@@ -186,6 +186,7 @@ class StateContinuation:
         self._kappa: deque[float] = deque(maxlen=CURVATURE_MEMORY)
         self.last_error = math.nan  # the continued answer's error at the newest anchor [N]
         self.largest_error = 0.0
+        self.reach = 0.0  # |x - x0| / trusted radius of the last corrected sample (0 in time, inf before a radius)
 
     @property
     def radius(self) -> float:
@@ -248,6 +249,7 @@ class StateContinuation:
         """(dW, how) for a sample x whose raw CC wrench is W_cc: how is one of SERVED, or 'stale' / 'none'
         with dW None.  ``W_cc + dW`` is the continued rod answer."""
         a = self.anchor
+        self.reach = 0.0
         if a is None:
             return None, "none"
         ahead = int(stamp) - a.stamp
@@ -257,6 +259,7 @@ class StateContinuation:
             dx = a.step(np.asarray(x, float))
             d = float(np.linalg.norm(a.scale * dx))
             r = self.radius
+            self.reach = d / r if r > 0.0 else (math.inf if d > 0.0 else 0.0)
             if d > r:
                 return a.wrench + a.G @ dx * (r / d) - W_cc, "extrapolated"
             return self._continued(a, self.previous, dx) - W_cc, "state"

@@ -3,16 +3,22 @@ where the continuation is not trusted.
 
 The worker answers one sample at a time.  Offers fall on a grid of
 ``1 / rod_rate`` s (a late answer does not push the later offers back);
-when the last sample was served beyond the trusted radius
-(:class:`~contwrench_ros.online.rod_continuation.StateContinuation`,
-``extrapolated``) the newest sample is offered at once, off the grid and
-without moving it, so the rod is asked where the continuation's error is not
-known to be small (docs/wrench_estimator.md, *Offers off the grid*).
+when the last sample was past :data:`OFFER_REACH` of the trusted radius
+(:class:`~contwrench_ros.online.rod_continuation.StateContinuation`'s
+``reach``; beyond the whole radius it is served ``extrapolated``) the newest
+sample is offered at once, off the grid and without moving it, so the rod
+is asked before the continuation leaves the region where its error is known
+to be small: the answer comes a solve later, and the state moves on
+meanwhile (docs/wrench_estimator.md, *Offers off the grid*).
 No rclpy, no clock of its own: times are the caller's (ns).
 """
 from __future__ import annotations
 
-__all__ = ["OfferSchedule"]
+__all__ = ["OfferSchedule", "OFFER_REACH"]
+
+#: A sample served this far into the trusted radius (|x - x0| / r) or further brings the next offer forward
+#: (on the rod-made sweep it cut the 100 Hz p99 against the whole radius: docs/performance.md, issue 25).
+OFFER_REACH = 0.5
 
 
 class OfferSchedule:
@@ -26,6 +32,7 @@ class OfferSchedule:
         self.offered = 0
         self.offered_early = 0
         self.last_served = ""
+        self.last_reach = 0.0
 
     def on_grid(self, now: int) -> bool:
         """Whether ``now`` is at or past the next grid point (the first offer always is)."""
@@ -33,7 +40,7 @@ class OfferSchedule:
 
     def due(self, now: int) -> bool:
         """Whether a sample at ``now`` is to be offered (the worker may still be busy and refuse it)."""
-        return self.on_grid(now) or self.last_served == "extrapolated"
+        return self.on_grid(now) or self.last_served == "extrapolated" or self.last_reach >= OFFER_REACH
 
     def taken(self, now: int) -> None:
         """The worker took the sample offered at ``now``: the grid moves on only for a grid offer."""
@@ -44,6 +51,8 @@ class OfferSchedule:
             self.offered_early += 1
         self.offered += 1
 
-    def served(self, how: str) -> None:
-        """How the last sample's correction was served (``state``, ``extrapolated``, ``time``, ...)."""
+    def served(self, how: str, reach: float = 0.0) -> None:
+        """How the last sample's correction was served (``state``, ``extrapolated``, ``time``, ...) and how
+        far into the trusted radius it was (``StateContinuation.reach``)."""
         self.last_served = how
+        self.last_reach = float(reach)

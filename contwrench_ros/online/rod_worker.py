@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import math
+import threading
 import time
 from dataclasses import dataclass
 from typing import Sequence
@@ -41,13 +42,14 @@ from contwrench_ros.models import get_model
 from contwrench_ros.online.pairing import wrench_is_plausible
 from contwrench_ros.online.rod_continuation import tilts
 
-__all__ = ["ONLINE_STEPS", "ROD_MODEL", "RodResult", "RodWorker", "RodWorkerError", "WarmChain", "correction"]
+__all__ = ["ONLINE_STEPS", "ONLINE_STEP_TOL", "ROD_MODEL", "RodResult", "RodWorker", "RodWorkerError", "WarmChain", "correction"]
 
 ROD_MODEL = "cosserat"
-# RK4 steps per segment online: against the rod at 128 steps the force error of an estimate is
-# 1.7e-5 mN median at 32 (1.0e-6 at 64, the offline default) and a warm estimate takes 2.8 ms
-# instead of 4.4 ms (12 random loaded poses, Table II robot, this machine)
-ONLINE_STEPS = 32
+# RK4 steps per segment online, and the solver's convergence rule (inverse.solve_inverse's step_tol,
+# STEP_TOL = 1e-10 offline): an answer that comes sooner is a nearer anchor for the 1 kHz continuation, and
+# these cost the answer far less than the continuation's own error (issue 25; docs/performance.md)
+ONLINE_STEPS = 16
+ONLINE_STEP_TOL = 1e-6
 
 
 class RodWorkerError(RuntimeError):
@@ -101,6 +103,7 @@ class RodWorker:
         # (stamp, W_cc, offered wall ns, job future, psi, tau)
         self._in_flight: tuple[int, np.ndarray, int, cf.Future, np.ndarray, np.ndarray] | None = None
         self._dead: str | None = None
+        self._offered = threading.Event()  # set by offer(): a poll waiting for nothing goes on to the answer
 
     # ------------------------------------------------------------------ parent side
     def start(self) -> None:
@@ -136,6 +139,7 @@ class RodWorker:
             raise RodWorkerError(f"the rod worker stopped taking samples: {exc}") from exc
         self._in_flight = (int(stamp), np.array(cc_wrench, float), time.time_ns(), future,
                            np.array(psi, float), np.array(tau, float))
+        self._offered.set()
         return True
 
     def poll(self, timeout: float) -> RodResult | None:
@@ -147,11 +151,16 @@ class RodWorker:
         if self.proc is None:
             raise RodWorkerError("the rod worker is not running")
         waiting = self._ready if not self.ready else (self._in_flight[3] if self._in_flight else None)
-        if waiting is None:
+        if waiting is None:  # idle: until a sample is offered (then its answer), at most ``timeout``
             if not self.alive:
                 raise RodWorkerError(f"the rod worker exited ({self._dead or 'its process died'})")
-            time.sleep(min(timeout, 0.05))
-            return None
+            started = time.monotonic()
+            self._offered.wait(timeout)
+            self._offered.clear()
+            in_flight = self._in_flight
+            if in_flight is None:
+                return None
+            waiting, timeout = in_flight[3], max(0.0, timeout - (time.monotonic() - started))
         done, _ = cf.wait([waiting], timeout=timeout)
         if not done:
             return None
@@ -165,6 +174,7 @@ class RodWorker:
             self.ready, self.start_s = True, float(answer)
             return None
         stamp, cc, offered, _, psi, tau = self._in_flight
+        self._offered.clear()  # this sample's offer is answered (before the next offer can come)
         self._in_flight = None
         wrench = np.array(answer["wrench"], float)
         ok, reason = bool(answer["ok"]), str(answer["reason"])
@@ -205,7 +215,7 @@ def _answer(model, robot: Robot, spec: dict, job: dict, warm):
     try:
         est = model.estimate(robot, psi, tau, prior=spec["prior"], direction=spec["direction"],
                              tool_offset=spec["tool_offset"], rcond=spec["rcond"], warm_start=warm,
-                             steps=spec["steps"], **more)
+                             steps=spec["steps"], step_tol=ONLINE_STEP_TOL, **more)
         est = amplification_rule(est, robot, psi, spec.get("max_chi", DEFAULT_MAX_CHI), spec["rcond"])  # issue 23
         wrench = np.asarray(est.wrench, float).reshape(-1, 6)[0]
         ok, reason = bool(np.asarray(est.valid).reshape(-1)[0]), str(np.asarray(est.reason).reshape(-1)[0])

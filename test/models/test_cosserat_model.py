@@ -15,6 +15,7 @@ from contwrench_ros.models import get_model
 from contwrench_ros.models.cosserat import MODEL, section_table
 from contwrench_ros.models.cosserat.ode import shoot
 from contwrench_ros.models.cosserat.section import rod_sections
+from contwrench_ros.models.cosserat.shooting import scales
 from contwrench_ros.core.robot import RobotDescriptionError, RodSection, load_preset, robot_from_dict, robot_to_dict
 
 BETA = 2 * math.pi / 3
@@ -220,6 +221,22 @@ def test_round_trip_three_segments_recovers_the_wrench_batch_and_single():
     assert (est.cond > 1).all() and (est.cond < 1e16).all()
     one = MODEL.estimate(PRESET, sol.psi[1], tau[1], steps=16, warm_start=est.base_wrench[0])
     assert one.wrench.shape == (6,) and np.abs(one.wrench - W[1]).max() < 1e-8
+
+
+def test_a_looser_step_tolerance_stops_within_its_bound_and_a_bad_one_is_refused():
+    # the rod worker's rule (online/rod_worker.py: ONLINE_STEP_TOL): the last accepted step was below
+    # step_tol (1 + |W_base|) in scaled units, and a chord step contracts the residual at least tenfold,
+    # so the answer is within about that of the converged one (slack 10 for the base-to-tip map)
+    sol = MODEL.forward(PRESET, TAU3, W3, steps=16)
+    strict = MODEL.estimate(PRESET, sol.psi, TAU3, steps=16)
+    tol = 1e-6
+    loose = MODEL.estimate(PRESET, sol.psi, TAU3, steps=16, step_tol=tol)
+    assert strict.valid and loose.valid
+    bound = 10.0 * tol * (1.0 + np.linalg.norm(strict.base_wrench * scales(rod_sections(PRESET))))
+    assert np.linalg.norm((loose.wrench - strict.wrench)[:3]) <= bound
+    assert np.abs(strict.wrench - W3).max() < 1e-8
+    with pytest.raises(ValueError, match="step_tol"):
+        MODEL.estimate(PRESET, sol.psi, TAU3, steps=16, step_tol=0.0)
 
 
 def test_two_segments_force_prior_and_direction_prior():

@@ -17,7 +17,7 @@ from rclpy.qos import qos_profile_sensor_data
 
 from contwrench_ros.estimation.estimator import estimate_wrench
 from contwrench_ros.models import get_model
-from contwrench_ros.online.rod_worker import RodWorker, correction
+from contwrench_ros.online.rod_worker import ONLINE_STEP_TOL, ONLINE_STEPS, RodWorker, correction
 from test_wrench_estimator_node import (PSI, ROBOT, TAU, Driver, diagnostics_collector, start_estimator, stamp_ns,
                                         status_of, wrench_of)
 
@@ -61,7 +61,9 @@ def test_worker_recovers_the_wrench_of_rod_data_and_survives_bad_input():
         assert worker.offer(10, psi, TAU + 0.2, cc)  # cold again, still right
         again = _answer(worker)
         assert again.ok
-        np.testing.assert_allclose(again.wrench, result.wrench, atol=1e-6)
+        # two stops of the same solve, each within the worker's tolerance of the root
+        bound = 20 * ONLINE_STEP_TOL * (1 + np.abs(result.wrench).sum())
+        np.testing.assert_allclose(again.wrench, result.wrench, atol=bound)
     finally:
         worker.stop()
     assert worker.proc is None
@@ -82,16 +84,21 @@ def test_estimator_publishes_the_rod_wrench_its_correction_and_the_corrected_str
     assert len(rods) >= 5 and len(corrected) >= 20, \
         f"{len(wrenches)} wrench, {len(rods)} wrench_rod, {len(corrected)} wrench_corrected"
     ros_node.spin_for(0.2)
-    expected = ROD.estimate(ROBOT.replace(model="cosserat"), PSI, TAU).wrench
-    np.testing.assert_allclose(wrench_of(rods[-1]), expected, atol=1e-6)
+    rod = ROBOT.replace(model="cosserat")
+    # the worker's own solve (its steps and tolerance), to the tolerance: a step below 1e-6 (1 + |W|) N
+    online = ROD.estimate(rod, PSI, TAU, steps=ONLINE_STEPS, step_tol=ONLINE_STEP_TOL).wrench
+    np.testing.assert_allclose(wrench_of(rods[-1]), online, atol=10 * ONLINE_STEP_TOL * (1 + np.abs(online).sum()))
+    # and the offline default (64 steps): within RK4's error at 16 steps here (0.01 mN; 1e-5 mN at 64)
+    np.testing.assert_allclose(wrench_of(rods[-1]), ROD.estimate(rod, PSI, TAU).wrench, atol=1e-4)
     by_stamp = {stamp_ns(m): wrench_of(m) for m in wrenches}
     assert {stamp_ns(m) for m in rods} <= set(by_stamp)
     assert [stamp_ns(m) for m in corrections] == [stamp_ns(m) for m in rods]
     last = corrections[-1]
     np.testing.assert_allclose(wrench_of(last), wrench_of(rods[-1]) - by_stamp[stamp_ns(last)], atol=1e-9)
-    # the same inputs throughout: every correction is the same dW, corrected = wrench + dW
+    # the same inputs throughout: every correction is the same dW (to the worker's tolerance), corrected = wrench + dW
     for msg in corrected[-10:]:
-        np.testing.assert_allclose(wrench_of(msg), by_stamp[stamp_ns(msg)] + wrench_of(last), atol=1e-6)
+        np.testing.assert_allclose(wrench_of(msg), by_stamp[stamp_ns(msg)] + wrench_of(last),
+                                   atol=20 * ONLINE_STEP_TOL * (1 + np.abs(online).sum()))
     assert corrected[-1].header.frame_id == rods[-1].header.frame_id == "b1"
 
 

@@ -69,11 +69,12 @@ def test_the_trusted_radius_follows_the_measured_curvature_and_bounds_the_error(
     W_rod, W_cc, _ = _quadratic(inside, kappa)
     dW, how = c.correct(2, inside, W_cc)
     assert how == "state"
+    assert abs(c.reach - 0.9) <= 1e-9  # how far into the radius (the offer rule reads it)
     # the error is kappa |s dx|^2 with s of G(x0) against |dx| in G(x1)'s scale: 0.81 trust, some slack
     assert np.linalg.norm((W_cc + dW - W_rod)[:3]) <= trust
     W_rod, W_cc, _ = _quadratic(outside, kappa)
     dW, how = c.correct(2, outside, W_cc)
-    assert how == "extrapolated"
+    assert how == "extrapolated" and abs(c.reach - 3.0) <= 1e-9
     # beyond r the first-order step stops at r
     at_r = c.anchor.wrench + c.anchor.G @ (r * direction)
     assert np.abs(W_cc + dW - at_r).max() <= 1e-9 * (1 + np.abs(at_r).max())

@@ -1,7 +1,7 @@
 """When the rod worker is offered a sample (online/rod_offers.py)."""
 import pytest
 
-from contwrench_ros.online.rod_offers import OfferSchedule
+from contwrench_ros.online.rod_offers import OFFER_REACH, OfferSchedule
 
 MS = 1_000_000
 
@@ -29,6 +29,19 @@ def test_a_sample_beyond_the_trusted_radius_is_offered_at_once_off_the_grid():
     assert s.offered_early == 1 and s.next_ns == 10 * MS
     s.served("state")
     assert not s.due(6 * MS) and s.due(10 * MS)
+
+
+def test_a_sample_past_the_offer_reach_of_the_radius_is_offered_early_and_one_inside_is_not():
+    s = OfferSchedule(10 * MS)
+    s.taken(0)
+    s.served("state", 0.99 * OFFER_REACH)
+    assert not s.due(3 * MS)
+    s.served("state", OFFER_REACH)  # still trusted, but the answer comes a solve later: ask now
+    assert s.due(3 * MS)
+    s.taken(3 * MS)
+    assert s.offered_early == 1 and s.next_ns == 10 * MS
+    s.served("time")  # no radius in time: the grid only
+    assert not s.due(6 * MS)
 
 
 def test_a_period_must_be_positive():

@@ -1,6 +1,9 @@
 """The rod worker's answers carry chi and the sensitivity G (issue 25); its limits change live (issue 23)."""
 from __future__ import annotations
 
+import threading
+import time
+
 import numpy as np
 
 from contwrench_ros.core.robot import load_preset
@@ -52,6 +55,17 @@ def test_worker_answers_with_the_sensitivity_and_takes_new_limits_while_running(
         worker.set_limits(50.0, 5.0)
         assert worker.offer(3, psi, TAU, cc)
         assert _answer(worker).ok
+        # an idle poll wakes for a sample offered while it waits and returns its answer (it used to nap
+        # 50 ms first and return nothing, so that the node's answers came at most 20 a second)
+        got = []
+        poller = threading.Thread(target=lambda: got.append(worker.poll(120.0)))
+        poller.start()
+        waited = time.monotonic()
+        while not worker._offered._cond._waiters and time.monotonic() - waited < 60.0:  # the poll waits idle
+            time.sleep(0.001)
+        assert worker.offer(4, psi, TAU, cc)
+        poller.join(180.0)
+        assert len(got) == 1 and got[0] is not None and got[0].ok and got[0].stamp == 4
     finally:
         worker.stop()
 

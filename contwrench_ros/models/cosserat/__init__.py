@@ -27,15 +27,14 @@ from contwrench_ros.core import parallel
 from contwrench_ros.core.linalg import unit_direction
 from contwrench_ros.core.robot import Robot
 from contwrench_ros.models.base import Model
-from contwrench_ros.models.cosserat.inverse import PRIORS, solve_inverse
+from contwrench_ros.models.cosserat.inverse import PRIORS, STEP_TOL, solve_inverse
 from contwrench_ros.models.cosserat import ode, starts
 from contwrench_ros.models.cosserat.ode import DEFAULT_STEPS, shoot
 from contwrench_ros.models.cosserat.outputs import (psi_from_rotations, relative_rotations, tilt_from_psi,
                                                    twist_from_rotations)
 from contwrench_ros.models.cosserat.results import ForwardSolution, RodShape, WrenchEstimate
 from contwrench_ros.models.cosserat.rows import BLOCK_SIZE, MIN_CHUNK, batch as _batch, sliding_rows  # noqa: F401
-from contwrench_ros.models.cosserat.rows import stream_steps as _stream_steps, warm_or_cold as _warm_or_cold
-from contwrench_ros.models.cosserat.rows import _merge_rows
+from contwrench_ros.models.cosserat.rows import _merge_rows, stream_steps as _stream_steps, warm_or_cold
 from contwrench_ros.models.cosserat.section import rod_sections, section_table
 from contwrench_ros.models.cosserat.shooting import solve_base
 
@@ -203,7 +202,7 @@ class CosseratModel(Model):
             else:
                 warm, b0 = np.zeros(idx.size, bool), None
             prev_rows[0] = prev if prev is not None and base0 is None and warm.all() else None
-            sol = _warm_or_cold(solve, idx, warm, b0, 4)
+            sol = warm_or_cold(solve, idx, warm, b0, 4)
             jac[idx] = sol.jacobian
             ok = sol.converged
             rel = relative_rotations(sol.shot.disk_rotations)
@@ -266,7 +265,7 @@ class CosseratModel(Model):
                  tool_offset: Sequence[float] | None = None, rcond: float = 1e-6, warm_start=None, *,
                  subtract_offsets: bool = True, steps: int = DEFAULT_STEPS, stream: bool = True,
                  prior_options=None, parallel: bool = True, joint_values=None, sliding=None,
-                 tracker_weight: float | None = None) -> WrenchEstimate:
+                 tracker_weight: float | None = None, step_tol: float = STEP_TOL) -> WrenchEstimate:
         """Tip wrench W (.., 6) with which the rod under tau (.., 3n) has psi (.., 2n).
 
         ``joint_values`` q (.., 3n): estimate from (q, tau) instead (no
@@ -276,8 +275,9 @@ class CosseratModel(Model):
         (:meth:`~contwrench_ros.core.robot.Robot.corrected_joint_forces`).
         ``sliding`` (.., 3n): each backbone's sliding direction, as in
         :meth:`forward` (capstan friction with ``robot.friction_coefficient``).
-        ``tracker_weight`` rho (m/rad) with ``joint_values`` and ``psi``: both fused, W fitting [q; rho w] (w the
-        tilts of psi; rho = encoder noise / tracker noise, :func:`.inverse.tilt_weight`); ``residual`` in m.
+        ``tracker_weight`` rho (m/rad) with ``joint_values`` and ``psi``: both fused, W fitting [q; rho w] (w
+        the tilts of psi; rho = encoder noise / tracker noise, :func:`.inverse.tilt_weight`); ``residual`` in m.
+        ``step_tol``: the convergence rule of :func:`.inverse.solve_inverse` (looser online: the rod worker).
 
         With ``stream`` (default) the batch is a time series: it is cut into
         up to BLOCK_SIZE chunks solved side by side, each sample warm-started
@@ -391,9 +391,9 @@ class CosseratModel(Model):
                 return solve_inverse(sec, robot, psi_f[rows_, nq:] if fused else None, tau_f[rows_], prior_, u,
                                      tool_offset, rcond, b0, steps, iterations, lin0=lin0,
                                      joint_values=psi_f[rows_, :nq], sliding=sl, final=final,
-                                     tilt_weight=tracker_weight)
+                                     tilt_weight=tracker_weight, step_tol=step_tol)
             return solve_inverse(sec, robot, psi_f[rows_], tau_f[rows_], prior_, u, tool_offset, rcond, b0, steps,
-                                 iterations, lin0=lin0, sliding=sl, final=final)
+                                 iterations, lin0=lin0, sliding=sl, final=final, step_tol=step_tol)
 
         before = np.full(N, -1)  # a stream's row before each row (the secant predictor's second point)
         x_f = None  # a stream's measured values for the secant: tau, q and/or the tilts (psi's wrap by 2 pi)
@@ -416,7 +416,7 @@ class CosseratModel(Model):
             else:
                 warm, b0 = np.zeros(idx.size, bool), None
             lin_from[0] = prev if prev is not None and base0 is None and warm.all() else None
-            res = _warm_or_cold(solve, idx, warm, b0, 5)
+            res = warm_or_cold(solve, idx, warm, b0, 5)
             for a, val in zip(lin, res[8:12]):
                 a[idx] = val
             sens[idx] = res[12]

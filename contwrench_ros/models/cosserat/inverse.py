@@ -168,7 +168,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
                   steps: int = DEFAULT_STEPS, max_iterations: int | None = None, *,
                   tilt_target: np.ndarray | None = None, final: bool = True, lin0: tuple | None = None,
                   joint_values: np.ndarray | None = None, sliding: np.ndarray | None = None,
-                  tilt_weight: float | None = None):
+                  tilt_weight: float | None = None, step_tol: float = STEP_TOL):
     """N samples at once; returns (W_ref, chi, rank, cond, residual, converged, reason, base) + LIN_KEYS + (G,).
 
     G (N, 6, 3n + 2n) is dW_ref/d[tau, psi] at the solution (:mod:`.sensitivity`; zero where not converged,
@@ -179,7 +179,8 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     ``max_iterations`` None: MAX_ITERATIONS from psi, Q_MAX_ITERATIONS from q.
     ``tilt_weight`` rho (m/rad) with both ``joint_values`` and ``psi``: the tracker and the encoders
     fused, the least squares of [q; rho w] (rho = encoder std / tracker std weighs each by its noise);
-    ``residual`` in m.
+    ``residual`` in m.  ``step_tol``: a sample has converged when its scaled wrench step is below
+    ``step_tol (1 + |W|)`` (N; STEP_TOL offline, the rod worker's looser ONLINE_STEP_TOL online).
 
     ``lin0``: the LIN_KEYS sensitivities of a previous solution near ``base0``
     (a stream); the first pass then integrates no Jacobian columns.  The
@@ -187,6 +188,8 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
     ``sliding`` (N, 3n) or None: the backbones' sliding directions (capstan friction); every pass,
     finite-difference columns included, carries each sample's row.
     """
+    if not step_tol > 0.0:
+        raise ValueError(f"step_tol: must be > 0, got {step_tol}")
     N = tau.shape[0]
     s = scales(sec)
     use_q = joint_values is not None
@@ -213,7 +216,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
         for frac in () if use_q else HOMOTOPY:
             part = solve_inverse(sec, robot, psi, tau, prior, direction, tool_offset, rcond, b, steps,
                                  max_iterations, tilt_target=w0 + frac * (target - w0), final=False,
-                                 sliding=sliding)
+                                 sliding=sliding, step_tol=step_tol)
             b = np.where(part[5][:, None], part[7], b)
     else:
         b = np.array(base0, float)
@@ -261,7 +264,7 @@ def solve_inverse(sec: RodSections, robot, psi: np.ndarray, tau: np.ndarray, pri
         dW *= np.minimum(1.0, MAX_STEP / np.maximum(step, 1e-300))[:, None]  # trust region in W
         if not damped:
             dW *= shrink[act, None]
-        small = step < STEP_TOL * (1.0 + np.linalg.norm(W * s, axis=1))
+        small = step < step_tol * (1.0 + np.linalg.norm(W * s, axis=1))
         converged[act[small]] = True
         act, dW = act[~small], dW[~small]
         if act.size == 0:
