@@ -14,7 +14,8 @@ and ``joint_forces``, every message with its arrival time. Prints:
   the same stamp, for the CC wrench, the corrected stream and the rod's own;
 * issue 25: ``wrench_corrected`` and ``wrench_rod`` against a full rod
   estimate of the same sample (the recorded psi and tau, estimated here
-  afterwards at the rod's default steps): median, p90, p99, max, and the
+  afterwards at the rod's default steps, one warm chain along every 5th
+  sample and every rod answer): median, p90, p99, max, and the
   rod's chi at the five worst samples; which continuation served
   (the estimator's last diagnostics: ``corrected_state`` / ``_extrapolated``
   / ``_time``, ``rod_flagged/*``, ``rod_behind``).
@@ -123,9 +124,16 @@ def spread(values: np.ndarray) -> str:
             f'p99 {np.percentile(values, 99):9.4f} max {values.max():9.3f}')
 
 
-def against_full_rod(got: dict, robot) -> None:
-    """wrench_corrected and wrench_rod against a full rod estimate of the same recorded sample."""
-    from contwrench_ros.models.cosserat import MODEL
+def against_full_rod(got: dict, every: int = 5) -> None:
+    """wrench_corrected and wrench_rod against a full rod estimate of the same recorded sample.
+
+    The full estimates (the rod's default steps) are one chain along every ``every``-th recorded sample
+    in time order, each warm-started along the ones before (``bench_rod_continuation.reference_chain``,
+    as the worker follows its branch): a batch estimate would start its helpers' shares cold, and a
+    cold start can take the other branch where two exact solutions fit psi (issue 27).  The rod's own
+    answers are compared at every recorded one.
+    """
+    from bench_rod_continuation import reference_chain
 
     tau_of, psi_of = joint_states(got['joint_forces']), joint_states(got['configuration'])
     outputs = {topic: wrenches(got[topic]) for topic in ('wrench_corrected', 'wrench_rod')}
@@ -133,24 +141,26 @@ def against_full_rod(got: dict, robot) -> None:
     if not stamps:
         print('against the full rod: no corrected sample with its joint forces and configuration recorded')
         return
+    pick = set(stamps[::every]) | (set(outputs['wrench_rod']) & set(stamps))
+    stamps = sorted(pick)
     started = time.perf_counter()
-    full = MODEL.estimate(robot.replace(model='cosserat'), np.array([psi_of[s] for s in stamps]),
-                          np.array([tau_of[s] for s in stamps]))
-    print(f'full rod estimates of {len(stamps)} samples (default steps) in {time.perf_counter() - started:.1f} s, '
-          f'{int((~full.valid).sum())} not valid')
+    psi, tau = np.array([psi_of[s] for s in stamps]), np.array([tau_of[s] for s in stamps])
+    W, chi, valid, _, _ = reference_chain(psi, tau, np.arange(len(stamps)))
+    print(f'full rod estimates of {len(stamps)} samples (default steps, one warm chain: every {every}th corrected '
+          f'sample and every rod answer) in {time.perf_counter() - started:.1f} s, {int((~valid).sum())} not valid')
     row = {s: k for k, s in enumerate(stamps)}
     for topic, out in outputs.items():
-        common = [s for s in out if s in row and full.valid[row[s]]]
+        common = [s for s in out if s in row and valid[row[s]]]
         if not common:
             continue
         k = np.array([row[s] for s in common])
-        d = np.array([out[s] for s in common]) - full.wrench[k]
+        d = np.array([out[s] for s in common]) - W[k]
         f = np.linalg.norm(d[:, :3], axis=1) * 1e3
         m = np.linalg.norm(d[:, 3:], axis=1) * 1e3
         worst = np.argsort(f)[-5:][::-1]
         print(f'vs full rod {topic:17s} force [mN] {spread(f)}  moment [mN m] median {np.median(m):.4f} '
               f'p99 {np.percentile(m, 99):.4f}, {len(common)} samples')
-        print(f'   worst 5: force ' + ', '.join(f'{f[j]:.1f} mN at chi {full.chi[k[j]]:.1f}' for j in worst))
+        print('   worst 5: force ' + ', '.join(f'{f[j]:.1f} mN at chi {chi[k[j]]:.1f}' for j in worst))
 
 
 def main(argv=None) -> int:
@@ -162,6 +172,7 @@ def main(argv=None) -> int:
     ap.add_argument('--data-model', default='cosserat', help="the simulator's model (what makes the data)")
     ap.add_argument('--scenario', default='sweep')
     ap.add_argument('--busy', action='store_true', help='keep one core busy with another process')
+    ap.add_argument('--trust-force', type=float, default=None, help="the estimator's rod_trust_force [N]")
     args = ap.parse_args(argv)
     prefix = install_prefix()
     busy = subprocess.Popen([sys.executable, '-c', 'while True: pass']) if args.busy else None
@@ -173,7 +184,8 @@ def main(argv=None) -> int:
         logs = Path(tmp)
         sim = start_node(prefix, 'load_cell_sim', {'model': args.data_model, 'rate': args.rate,
                                                     'scenario': args.scenario}, logs)
-        est = start_node(prefix, 'wrench_estimator', {'rod_rate': args.rod_rate}, logs)
+        est = start_node(prefix, 'wrench_estimator', {'rod_rate': args.rod_rate, **(
+            {} if args.trust_force is None else {'rod_trust_force': args.trust_force})}, logs)
         try:
             got = record(args.seconds, args.warmup)
         finally:
@@ -209,8 +221,7 @@ def main(argv=None) -> int:
         m = np.linalg.norm(d[:, 3:], axis=1) * 1e3
         print(f'error {topic:18s} force [mN] {spread(f)}, moment median {np.median(m):7.4f} mN m, '
               f'{len(common)} samples')
-    from contwrench_ros.core.robot import load_preset
-    against_full_rod(got, load_preset())
+    against_full_rod(got)
     diag = estimator_diagnostics(got['diagnostics'])
     keys = [k for k in diag if k.startswith(('corrected_', 'rod_flagged/', 'rod_failed/'))
             or k in ('rod_behind', 'rod_rate_hz', 'rod_solve_mean_us', 'rod_latency_mean_us', 'rod_offered',

@@ -64,7 +64,8 @@ BEHIND = 0.8  # the worker answers fewer than this share of rod_rate: rod_behind
 class RodPublisher:
     """The rod worker, its three topics and its counts; ``enabled`` False: nothing at all."""
 
-    PARAMETERS = ("rod_rate", "rod_timeout", "rod_steps", "rod_trust_force", "rod_jump_force")  # in the estimator's schema
+    # in the estimator's schema
+    PARAMETERS = ("rod_rate", "rod_timeout", "rod_steps", "rod_trust_force", "rod_jump_force")
 
     def __init__(self, node, robot, frame_id: str, qos, rate: float, timeout: float, options: dict,
                  max_force: float, max_torque: float, continuation: dict | None = None) -> None:
@@ -221,6 +222,7 @@ class RodPublisher:
             return {}
         solve_mean, solve_max = self.solve.read()
         latency_mean, latency_max = self.latency.read()
+        rate = self.meter.rate(time.monotonic_ns())  # once: reading the meter restarts its window
         values = {
             "rod_rate_setting_hz": 1e9 / self.period_ns,
             "rod_ready": self.worker.ready,
@@ -228,7 +230,7 @@ class RodPublisher:
             "rod_offered": self.offers.offered,
             "rod_offered_early": self.offers.offered_early,
             "rod_published": self.published,
-            "rod_rate_hz": self.meter.rate(time.monotonic_ns()),
+            "rod_rate_hz": rate,
             "rod_solve_mean_us": solve_mean,
             "rod_solve_max_us": solve_max,
             "rod_latency_mean_us": latency_mean,
@@ -237,8 +239,7 @@ class RodPublisher:
             "corrected_published": self.corrected,
             "corrected_stale": self.corrected_stale,
             "corrected_implausible": self.corrected_implausible,
-            "rod_behind": bool(self.worker.ready and self.published > 0
-                               and self.meter.rate(time.monotonic_ns()) < BEHIND * 1e9 / self.period_ns),
+            "rod_behind": bool(self.worker.ready and self.published > 0 and rate < BEHIND * 1e9 / self.period_ns),
         }
         with self._lock:
             radius, last, largest = (self.continuation.radius, self.continuation.last_error,

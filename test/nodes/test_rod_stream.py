@@ -136,6 +136,9 @@ def test_the_corrected_stream_says_which_continuation_served_and_the_worker_take
         assert key in got, key
     # the same inputs throughout: x = x0, the first-order step is zero, the state continuation serves
     assert int(got["corrected_time"]) == 0
+    # rod_behind says what rod_rate_hz of the same report says (below 80 % of rod_rate); it once read the
+    # meter a second time, an empty window, and was always true
+    assert (got["rod_behind"] == "true") == (float(got["rod_rate_hz"]) < 0.8 * 50.0), got
     client = ros_node.node.create_client(SetParameters, "wrench_estimator/set_parameters")
     assert client.wait_for_service(timeout_sec=10.0)
     # a torque limit between CC's |m| (which stays published) and the rod's (now implausible)
