@@ -8,13 +8,16 @@ equal to the component path by a test).  This module puts them behind the
 """
 from __future__ import annotations
 
+import logging
 import math
+import os
 from itertools import chain
 from typing import Sequence
 
 import numpy as np
 from scipy.linalg.lapack import dgesv
 
+from contwrench_ros.core.jit import NO_JIT_ENV
 from contwrench_ros.core.linalg import frobenius_inner
 from contwrench_ros.core.robot import Robot
 from contwrench_ros.models.base import LinearSystem, Model
@@ -110,6 +113,31 @@ def _coupling_entries(robot: Robot, rows: list) -> list:
 
 _IDENTITY6 = [float(i == j) for i in range(6) for j in range(6)]
 _vdot, _sqrt = np.vdot, math.sqrt
+_FAST: list = []  # [the compiled kernels (._jit_one) or None], decided at the first single-sample call
+
+
+def compiled_kernels():
+    """The compiled one-sample kernels (:mod:`._jit_one`), or None for the float path.
+
+    Decided once per process, at the first call (a per-sample environment
+    lookup would cost more than the kernel): None when ``CONTWRENCH_NO_JIT``
+    is set (not '' or '0') or numba does not import (said once, a logging
+    warning).  The first call compiles the kernels (about 2.6 s) or loads
+    them from numba's cache (``make build`` fills it for the installed
+    package).
+    """
+    if not _FAST:
+        mod = None
+        if os.environ.get(NO_JIT_ENV, "").strip() in ("", "0"):
+            try:
+                from contwrench_ros.models.constant_curvature import _jit_one as mod
+            except Exception as exc:  # ImportError, or numba's errors at compile time
+                mod = None
+                logging.getLogger(__name__).warning(
+                    "constant_curvature: the compiled single-sample path is unavailable (%s: %s); "
+                    "the float path runs", type(exc).__name__, exc)
+        _FAST.append(mod)
+    return _FAST[0]
 
 
 def _estimate_single(psi: list, tau: list, robot: Robot, tool_offset, rcond: float):
@@ -125,10 +153,20 @@ def _estimate_single(psi: list, tau: list, robot: Robot, tool_offset, rcond: flo
     below ``1 / rcond``); None when the sample needs the general path (not
     square, a straight segment, ill-conditioned).  Returns
     ``(W, chi, cond, residual, Y, X)`` with ``Y = X J_nq^T``, which chi needs
-    anyway and the covariance uses (dW/dtau = -Y).
+    anyway and the covariance uses (dW/dtau = -Y).  Without gravity the
+    same steps run compiled (:func:`._jit_one.estimate_one`, own 6x6 LU)
+    unless :func:`compiled_kernels` says the float path.
     """
     if robot.n_config != 6 or THETA_0 in psi[0::2]:
         return None
+    fast = _FAST[0] if _FAST else compiled_kernels()
+    if fast is not None and not robot.has_gravity:
+        return fast.estimate_one(robot, psi, tau, tool_offset, rcond)
+    return _estimate_float(psi, tau, robot, tool_offset, rcond)
+
+
+def _estimate_float(psi: list, tau: list, robot: Robot, tool_offset, rcond: float):
+    """:func:`_estimate_single` on Python floats and LAPACK (the reference; robots with gravity)."""
     system = system_one(robot, psi, tau, tool_offset)
     entries, rhs, rows = (system if system is not None
                           else _system_components(robot, psi, tau, tool_offset, vector=False))
@@ -203,6 +241,12 @@ class ConstantCurvature(Model):
         return kinematics.joint_values(robot, psi)
 
     def configuration_from_joint_values(self, robot, q) -> np.ndarray:
+        """psi from q, closed form (:func:`.kinematics.configuration_from_joint_values`); one sample
+        as a float array (3n,) goes to the compiled kernel (same formulas) when there is one."""
+        fast = _FAST[0] if _FAST else compiled_kernels()
+        if (fast is not None and type(q) is np.ndarray and q.shape == (robot.n_joints,)
+                and q.dtype == np.float64 and q.flags.c_contiguous):
+            return fast.configuration_one(robot, q)
         return kinematics.configuration_from_joint_values(robot, q)
 
     def tip_pose(self, robot, psi, tool_offset=None):

@@ -13,40 +13,21 @@ point loads of the backbones that end at a disk); the tip wrench W, the end
 disks and the backbone path-length changes q.  Every trajectory (sample or
 finite-difference column) is integrated in one compiled loop.
 
-Compiled with ``cache=True`` (the machine code is stored in ``__pycache__``
-next to this file, or in numba's user cache directory, ``NUMBA_CACHE_DIR``
-or ``~/.cache/numba``, when that is not writable; where neither is writable
-numba refuses to cache and the kernels are compiled without a cache, once
-per process, which is logged) and
+Compiled by :func:`contwrench_ros.core.jit.njit` (``cache=True`` where a
+cache directory is writable, else once per process) with
 ``error_model='numpy'`` (a division by zero gives inf/NaN as in numpy, which
 ends as ``ok = False``, never as an exception).  Importing this module
 imports numba; :mod:`.ode` does so only on the first pass.
 """
 from __future__ import annotations
 
-import logging
 import math
 
-import numba
 import numpy as np
 
-__all__ = ["pack_sections", "shoot_kernel", "CACHED"]
+from contwrench_ros.core.jit import njit
 
-CACHED = True  # False where no cache directory was writable (compiled once per process)
-
-
-def njit(**options):
-    """numba.njit with ``cache=True``, or without a cache where numba finds no writable cache directory."""
-    def wrap(fn):
-        global CACHED
-        try:
-            return numba.njit(cache=True, **options)(fn)
-        except RuntimeError as exc:  # "cannot cache function ...: no locator available"
-            if CACHED:
-                logging.getLogger(__name__).info("numba cache unavailable (%s); compiling once per process", exc)
-            CACHED = False
-            return numba.njit(cache=False, **options)(fn)
-    return wrap
+__all__ = ["pack_sections", "shoot_kernel"]
 
 MAX_STRAIN = 0.5
 MAX_BEND_PER_SEGMENT = 2.0 * math.pi
