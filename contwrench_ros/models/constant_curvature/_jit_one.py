@@ -316,6 +316,7 @@ def pack_robot(robot: Robot) -> tuple:
 
 
 _NO_TOOL = [0.0, 0.0, 0.0]
+_vdot, _sqrt = np.vdot, math.sqrt
 
 
 def estimate_one(robot: Robot, psi: list, tau: list, tool_offset, rcond: float):
@@ -328,8 +329,10 @@ def estimate_one(robot: Robot, psi: list, tau: list, tool_offset, rcond: float):
     out = np.empty(99)  # W (6), chi, cond, residual, Y (6 x 9), X (6 x 6)
     if _estimate3(*psi, *tau, *(_NO_TOOL if tool_offset is None else tool_offset), rcond, K, work, out):
         return None
-    chi, cond, residual = out[6:9].tolist()
-    return out[:6], chi, cond, residual, out[9:63].reshape(6, 9), out[63:].reshape(6, 6)
+    _, cond, residual = out[6:9].tolist()
+    Y = out[9:63]
+    # chi = ||Y||_F summed as the float path sums it (numpy's vdot): chi is exactly that of the returned Y
+    return out[:6], _sqrt(_vdot(Y, Y)), cond, residual, Y.reshape(6, 9), out[63:].reshape(6, 6)
 
 
 def configuration_one(robot: Robot, q: np.ndarray) -> np.ndarray:
