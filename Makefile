@@ -78,8 +78,16 @@ $(VENV)/.installed: requirements.txt
 # the tests and the demo run the installed executables.
 build: $(BUILD_STAMP)
 
+# After the build, the constant-curvature one-sample kernels are compiled ahead of time (numba's pycc,
+# models/constant_curvature/_aot.py) into the installed package and copied into the source tree
+# (contwrench_ros/models/constant_curvature/_cc_aot*.so, git-ignored), so that the estimator loads them
+# without importing numba (about 100 MB less resident memory, no compile at start); the same step fills
+# numba's JIT cache, the fallback. Without numba or a C compiler this only says so.
 $(BUILD_STAMP): $(VENV)/.installed $(PACKAGE_SOURCES)
 	. $(VENV)/bin/activate && colcon build --base-paths . --install-base $(INSTALL_BASE)
+	@$(RUN_ENV) so=$$(python -P -m contwrench_ros.models.constant_curvature._aot) && \
+	    cp "$$so" contwrench_ros/models/constant_curvature/ && echo "built and copied $$so" || \
+	    echo "NOTE: the compiled one-sample kernels were not built ahead of time (numba or a C compiler missing?)" >&2
 	touch $@
 
 list: $(VENV)/.installed

@@ -1,9 +1,10 @@
-"""The compiled (numba) one-sample path of the constant-curvature model against the float path and the batch.
+"""The compiled one-sample path of the constant-curvature model against the float path and the batch.
 
 ``models/constant_curvature/_jit_one.py`` evaluates the system (15) of one
 sample with the formulas of ``_one_sample.system_one`` and solves it by its
-own 6x6 LU with partial pivoting; ``model._estimate_float`` (floats + LAPACK
-dgesv) is the reference.  The two LUs round differently, so results are
+own 6x6 LU with partial pivoting, compiled by numba's JIT or ahead of time
+(``_aot.py``, the ``_cc_aot`` extension); ``model._estimate_float`` (floats +
+LAPACK dgesv) is the reference.  The two LUs round differently, so results are
 compared within bounds from the arithmetic: a backward-stable 6x6 solve
 perturbs the solution by about ``eps * cond`` relative (cond the Frobenius
 condition number), and a few ulps of the inputs (sin, atan2 of the two
@@ -13,9 +14,11 @@ implementation, not the model.
 """
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
+import types
 
 import numpy as np
 import pytest
@@ -24,13 +27,27 @@ pytest.importorskip("numba")
 
 from contwrench_ros.core.robot import load_preset, simple_robot  # noqa: E402
 from contwrench_ros.estimation.estimator import estimate_wrench  # noqa: E402
-from contwrench_ros.models.constant_curvature import kinematics, model  # noqa: E402
+from contwrench_ros.models.constant_curvature import _aot, _jit_one, kinematics, model  # noqa: E402
+from contwrench_ros.models.constant_curvature._fast_one import Kernels  # noqa: E402
 from contwrench_ros.models.constant_curvature.kinematics import THETA_0  # noqa: E402
 from contwrench_ros.models.constant_curvature.model import MODEL, _estimate_float, _estimate_single  # noqa: E402
 
 EPS = np.finfo(float).eps
 SLACK = 64.0
 PRESET = load_preset()
+
+
+@pytest.fixture(params=["jit", "aot"])
+def kernels(request, monkeypatch):
+    """The model's compiled path set to numba's JIT or to the ahead-of-time module (make build's)."""
+    if request.param == "jit":
+        chosen = Kernels(_jit_one.estimate_jit, _jit_one.configuration_jit, "jit")
+    else:
+        chosen = model._aot_kernels()
+        if chosen is None:
+            pytest.skip("no current _cc_aot module (make build compiles it)")
+    monkeypatch.setattr(model, "_FAST", [chosen])
+    return chosen
 
 
 def _robots():
@@ -66,8 +83,8 @@ def _assert_close(fast, ref):
 
 
 @pytest.mark.parametrize("name,robot", _robots())
-def test_compiled_equals_float_path(name, robot):
-    assert model.compiled_kernels() is not None
+def test_compiled_equals_float_path(name, robot, kernels):
+    assert model.compiled_kernels() is kernels
     rng = np.random.default_rng(len(name))
     solved = 0
     for k, (psi, tau) in enumerate(zip(_poses(rng, 150), rng.normal(0.0, 4.0, (150, 9)))):
@@ -82,7 +99,7 @@ def test_compiled_equals_float_path(name, robot):
     assert solved > 100
 
 
-def test_load_cell_offsets_and_gains(monkeypatch):
+def test_load_cell_offsets_and_gains(monkeypatch, kernels):
     robot = PRESET.replace(load_cell_offsets=np.linspace(-0.5, 0.7, 9), load_cell_gains=np.linspace(0.9, 1.1, 9))
     assert robot.has_load_cell_offsets
     rng = np.random.default_rng(7)
@@ -95,7 +112,7 @@ def test_load_cell_offsets_and_gains(monkeypatch):
         _assert_close(one, ref)
 
 
-def test_compiled_equals_batch_path():
+def test_compiled_equals_batch_path(kernels):
     rng = np.random.default_rng(11)
     psi, tau = _poses(rng, 40), rng.normal(0.0, 4.0, (40, 9))
     tool = [0.003, -0.01, 0.02]
@@ -107,7 +124,7 @@ def test_compiled_equals_batch_path():
         assert abs(float(one.chi) - float(batch.chi[k])) <= tol * float(batch.chi[k])
 
 
-def test_none_cases_agree():
+def test_none_cases_agree(kernels):
     rng = np.random.default_rng(5)
     p, t = _poses(rng, 1)[0].tolist(), rng.normal(0.0, 4.0, 9).tolist()
     straight = list(p)
@@ -122,7 +139,7 @@ def test_none_cases_agree():
     assert _estimate_single(p[:4], t[:6], two, None, 1e-12) is None
 
 
-def test_gravity_takes_the_float_path(monkeypatch):
+def test_gravity_takes_the_float_path(monkeypatch, kernels):
     heavy = simple_robot([0.05, 0.04, 0.03], mass_per_length=0.01, gravity=(0.0, 0.0, -9.81))
     assert heavy.has_gravity
     rng = np.random.default_rng(9)
@@ -132,7 +149,7 @@ def test_gravity_takes_the_float_path(monkeypatch):
     def refuse(*args):
         raise AssertionError("the compiled kernel ran for a robot with gravity")
 
-    monkeypatch.setattr(model.compiled_kernels(), "estimate_one", refuse)
+    monkeypatch.setattr(kernels, "estimate_one", refuse)
     one = _estimate_single(p, t, heavy, None, 1e-12)
     for a, b in zip(one, ref):
         np.testing.assert_array_equal(a, b)  # the same float path: the same operations
@@ -153,7 +170,7 @@ def test_no_jit_env_selects_the_float_path():
     assert "kernels None numba False True" in out.stdout
 
 
-def test_configuration_from_joint_values_equals_closed_form():
+def test_configuration_from_joint_values_equals_closed_form(kernels):
     rng = np.random.default_rng(13)
     for name, robot in _robots():
         psi = _poses(rng, 200)
@@ -170,3 +187,41 @@ def test_configuration_from_joint_values_equals_closed_form():
         np.testing.assert_allclose(MODEL.configuration_from_joint_values(robot, strided),
                                    kinematics.configuration_from_joint_values(robot, Q[0]), rtol=0, atol=1e-15)
         assert MODEL.configuration_from_joint_values(robot, Q[:3]).shape == (3, 6)
+
+
+def test_stale_ahead_of_time_module_is_not_used(monkeypatch):
+    name = "contwrench_ros.models.constant_curvature._cc_aot"
+    fake = types.ModuleType(name)
+    fake.estimate3, fake.configuration = _jit_one.estimate_jit, _jit_one.configuration_jit
+    monkeypatch.setitem(sys.modules, name, fake)
+    fake.stamp = lambda: _aot.source_stamp() ^ 1  # built from another _jit_one.py
+    assert model._aot_kernels() is None
+    fake.stamp = _aot.source_stamp
+    assert model._aot_kernels().source == "aot"
+
+
+def test_ahead_of_time_build_equals_jit(tmp_path):
+    """``_aot.build`` (numba's pycc; needs a C compiler) compiles the same source: same results, same stamp."""
+    try:
+        path = _aot.build(tmp_path)
+    except Exception as exc:  # no C compiler on this machine: the JIT path remains (make build says so)
+        pytest.skip(f"ahead-of-time build unavailable: {type(exc).__name__}: {exc}")
+    spec = importlib.util.spec_from_file_location(_aot.MODULE, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert module.stamp() == _aot.source_stamp()
+    aot = Kernels(module.estimate3, module.configuration, "aot")
+    jit = Kernels(_jit_one.estimate_jit, _jit_one.configuration_jit, "jit")
+    rng = np.random.default_rng(17)
+    for k, (psi, tau) in enumerate(zip(_poses(rng, 60), rng.normal(0.0, 4.0, (60, 9)))):
+        tool = None if k % 2 else rng.normal(0.0, 0.02, 3).tolist()
+        a = aot.estimate_one(PRESET, psi.tolist(), tau.tolist(), tool, 1e-12)
+        ref = _estimate_float(psi.tolist(), tau.tolist(), PRESET, tool, 1e-12)
+        b = jit.estimate_one(PRESET, psi.tolist(), tau.tolist(), tool, 1e-12)
+        assert (a is None) == (b is None) == (ref is None)
+        if ref is not None:
+            _assert_close(a, ref)
+            _assert_close(a, b)
+        q = kinematics.joint_values(PRESET, psi)
+        ref_psi = kinematics.configuration_from_joint_values(PRESET, q[None])[0]
+        assert np.abs(aot.configuration_one(PRESET, q) - ref_psi).max() <= SLACK * EPS * (1.0 + np.abs(ref_psi).max())

@@ -1,45 +1,43 @@
 """Compiled (numba) one-sample kernels: the estimator node's fast path at 1 kHz.
 
-Two kernels, each one call per sample:
+Two entry points, each one call per sample:
 
-* :func:`estimate_one`: the system (15) of one sample, the same formulas as
-  :func:`._one_sample.system_one` ((1)-(8) for J_nx, (14)/(25) for grad E,
-  (10)/(26) for ``J_nq^T tau``) in the same order of operations, then
-  ``A [W | X] = [b | I]`` by LU with partial pivoting written out for 6x6
-  (the algorithm of LAPACK ``dgesv``), the Frobenius condition
-  ``||A||_F ||X||_F`` under the batch path's rule, chi (23) as ``||X J_nq^T||_F``
-  and the residual ``||A W - b||``.  It returns what
-  :func:`.model._estimate_single` returns, ``(W, chi, cond, residual, Y, X)``
-  or None (a straight segment, an exactly singular or ill-conditioned system);
-* :func:`configuration_one`: psi from q for one sample, the closed form of
+* :func:`estimate3`: the system (15) of one sample (n = 3), the same
+  formulas as :func:`._one_sample.system_one` ((1)-(8) for J_nx, (14)/(25)
+  for grad E, (10)/(26) for ``J_nq^T tau``) in the same order of operations,
+  then ``A [W | X] = [b | I]`` by LU with partial pivoting written out for
+  6x6 (the algorithm of LAPACK ``dgesv``), the Frobenius condition
+  ``||A||_F ||X||_F`` under the batch path's rule (``cond * rcond < 1``),
+  chi (23) from ``Y = X J_nq^T`` and the residual ``||A W - b||``; 1 (the
+  general path) for a straight segment or an exactly singular or
+  ill-conditioned system;
+* :func:`configuration`: psi from q, the closed form of
   :func:`.kinematics._configuration_components`.
 
-The robot's constants go in as one array prepared once per :class:`Robot`
-(cached by identity: ``Robot`` compares and hashes by identity, ``eq=False``).
-Importing this module imports numba; :mod:`.model` imports it on first use
-and runs the float path when that fails or ``CONTWRENCH_NO_JIT=1``.  The
-float path stays the reference: a test holds the two equal within rounding.
+They are plain Python here, compiled twice from the same source: by numba's
+JIT (:data:`estimate_jit`, :data:`configuration_jit`, cached on disk) and
+ahead of time into ``_cc_aot`` (:mod:`._aot`, run by ``make build``).
+:class:`._fast_one.Kernels` gives either pair the model's one-sample API.
+Importing this module imports numba (and compiles the JIT pair or loads it
+from numba's cache).  The float path stays the reference: a test holds the
+two equal within rounding.
 """
 from __future__ import annotations
 
 import math
-import weakref
 
 import numpy as np
 
 from contwrench_ros.core.jit import njit
-from contwrench_ros.core.robot import Robot
+from contwrench_ros.models.constant_curvature._fast_one import _CONST, _INPUT
 from contwrench_ros.models.constant_curvature.kinematics import _H3, SERIES_LIMIT, THETA_0
 
-__all__ = ["estimate_one", "configuration_one", "pack_robot", "warm_up"]
+__all__ = ["ESTIMATE_SIGNATURE", "CONFIGURATION_SIGNATURE", "estimate3", "configuration"]
 
 # Taylor coefficients of the arc functions in phi^2 (as kinematics._f3_poly ... _f4_poly), highest first
 _F3 = np.array([(-1) ** k / math.factorial(2 * k + 1) for k in range(0, 6)][::-1])
 _F1 = np.array([(-1) ** (k + 1) / math.factorial(2 * k) for k in range(1, 7)][::-1])
 _F4 = np.array([(-1) ** (k + 1) * 2 * k / math.factorial(2 * k + 1) for k in range(1, 7)][::-1])
-_CONST = 6   # per-segment columns before the backbones: L, kappa, theta_c, ei_primary, r, backbone count
-_WORK = 256  # scratch floats per robot (n = 3 needs 204, then the 19 inputs at _INPUT)
-_INPUT = 224
 
 
 @njit(error_model="numpy", inline="always")
@@ -259,11 +257,11 @@ def _estimate_kernel(v, K, work, out):
     return 0
 
 
-_F = "float64, " * 19
+ESTIMATE_SIGNATURE = "int64(" + "float64, " * 19 + "float64[:, ::1], float64[::1], float64[::1])"
+CONFIGURATION_SIGNATURE = "void(float64[::1], float64[:, ::1], float64[::1])"
 
 
-@njit(f"int64({_F}float64[:, ::1], float64[::1], float64[::1])", error_model="numpy")
-def _estimate3(p0, p1, p2, p3, p4, p5, t0, t1, t2, t3, t4, t5, t6, t7, t8, ox, oy, oz, rcond, K, work, out):
+def estimate3(p0, p1, p2, p3, p4, p5, t0, t1, t2, t3, t4, t5, t6, t7, t8, ox, oy, oz, rcond, K, work, out):
     """:func:`_estimate_kernel` for n = 3 with the inputs as scalars (cheaper to pass than a new array)."""
     v = work[_INPUT:_INPUT + 19]
     v[0], v[1], v[2], v[3], v[4], v[5] = p0, p1, p2, p3, p4, p5
@@ -272,8 +270,7 @@ def _estimate3(p0, p1, p2, p3, p4, p5, t0, t1, t2, t3, t4, t5, t6, t7, t8, ox, o
     return _estimate_kernel(v, K, work[:_INPUT], out)
 
 
-@njit("void(float64[::1], float64[:, ::1], float64[::1])", error_model="numpy")
-def _configuration_kernel(q, K, out):
+def configuration(q, K, out):
     """psi (2n) from q (3n), the closed form of kinematics._configuration_components."""
     sh0 = sh1 = sh2 = 0.0  # sum over proximal k of -cos(delta_ki) a_k (per unit radius)
     for t in range(K.shape[0]):
@@ -291,59 +288,7 @@ def _configuration_kernel(q, K, out):
         sh2 = sh2 - (-0.5 * a_cos + _H3 * a_sin)
 
 
-_PACKS: "weakref.WeakKeyDictionary[Robot, tuple]" = weakref.WeakKeyDictionary()
-_LAST: list = [None, None]  # the last robot and its pack (one robot per node: skips the weak lookup)
-
-
-def pack_robot(robot: Robot) -> tuple:
-    """``(K, work)``: the robot's constants as one (n, 6 + 2 b) array and a scratch buffer (cached)."""
-    if robot is _LAST[0]:
-        return _LAST[1]
-    pack = _PACKS.get(robot)
-    if pack is None:
-        n = robot.n_segments
-        nb = max((len(b) for b in robot.bending_backbones), default=0)
-        K = np.zeros((n, _CONST + 2 * nb))
-        for t, const in enumerate(robot.segment_constants):
-            K[t, :_CONST] = (const.lengths, const.kappas, const.theta_cs, const.ei_primary, const.radii,
-                             len(robot.bending_backbones[t]))
-            for k, (r, ei) in enumerate(robot.bending_backbones[t]):
-                K[t, _CONST + 2 * k:_CONST + 2 * k + 2] = (r, ei)
-        pack = (K, np.empty(max(_WORK, 32 * n + 78)))
-        _PACKS[robot] = pack
-    _LAST[:] = [robot, pack]
-    return pack
-
-
-_NO_TOOL = [0.0, 0.0, 0.0]
-_vdot, _sqrt = np.vdot, math.sqrt
-
-
-def estimate_one(robot: Robot, psi: list, tau: list, tool_offset, rcond: float):
-    """``(W, chi, cond, residual, Y, X)`` of one sample of a square system without gravity, or None.
-
-    The caller (:func:`.model._estimate_single`) has checked the sample and
-    the robot (n = 3, no gravity).
-    """
-    K, work = pack_robot(robot)
-    out = np.empty(99)  # W (6), chi, cond, residual, Y (6 x 9), X (6 x 6)
-    if _estimate3(*psi, *tau, *(_NO_TOOL if tool_offset is None else tool_offset), rcond, K, work, out):
-        return None
-    _, cond, residual = out[6:9].tolist()
-    Y = out[9:63]
-    # chi = ||Y||_F summed as the float path sums it (numpy's vdot): chi is exactly that of the returned Y
-    return out[:6], _sqrt(_vdot(Y, Y)), cond, residual, Y.reshape(6, 9), out[63:].reshape(6, 6)
-
-
-def configuration_one(robot: Robot, q: np.ndarray) -> np.ndarray:
-    """psi (2n) from one sample's q (3n, a float array), the closed form."""
-    out = np.empty(robot.n_config)
-    _configuration_kernel(q, pack_robot(robot)[0], out)
-    return out
-
-
-def warm_up(robot: Robot) -> None:
-    """Compile or load both kernels (numba's cache) for this robot's array types; results unused."""
-    psi = [THETA_0 - 0.5, 0.0] * robot.n_segments
-    estimate_one(robot, psi, [0.0] * robot.n_joints, None, 1e-12)
-    configuration_one(robot, np.zeros(robot.n_joints))
+# the entry points compiled here (numba's JIT, cached); models/constant_curvature/_aot.py compiles the same
+# Python functions ahead of time
+estimate_jit = njit(ESTIMATE_SIGNATURE, error_model="numpy")(estimate3)
+configuration_jit = njit(CONFIGURATION_SIGNATURE, error_model="numpy")(configuration)

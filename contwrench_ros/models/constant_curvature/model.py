@@ -8,6 +8,7 @@ equal to the component path by a test).  This module puts them behind the
 """
 from __future__ import annotations
 
+import importlib
 import logging
 import math
 import os
@@ -15,7 +16,6 @@ from itertools import chain
 from typing import Sequence
 
 import numpy as np
-from scipy.linalg.lapack import dgesv
 
 from contwrench_ros.core.jit import NO_JIT_ENV
 from contwrench_ros.core.linalg import frobenius_inner
@@ -114,30 +114,58 @@ def _coupling_entries(robot: Robot, rows: list) -> list:
 _IDENTITY6 = [float(i == j) for i in range(6) for j in range(6)]
 _vdot, _sqrt = np.vdot, math.sqrt
 _FAST: list = []  # [the compiled kernels (._jit_one) or None], decided at the first single-sample call
+_LAPACK: list = []  # [scipy's dgesv], imported by the float path's first call (the compiled one needs no scipy)
+
+
+def _dgesv():
+    from scipy.linalg.lapack import dgesv
+    _LAPACK.append(dgesv)
+    return dgesv
 
 
 def compiled_kernels():
-    """The compiled one-sample kernels (:mod:`._jit_one`), or None for the float path.
+    """The compiled one-sample kernels (a :class:`._fast_one.Kernels`), or None for the float path.
 
     Decided once per process, at the first call (a per-sample environment
     lookup would cost more than the kernel): None when ``CONTWRENCH_NO_JIT``
-    is set (not '' or '0') or numba does not import (said once, a logging
-    warning).  The first call compiles the kernels (about 2.6 s) or loads
-    them from numba's cache (``make build`` fills it for the installed
-    package).
+    is set (not '' or '0'); else the ahead-of-time module ``_cc_aot`` that
+    ``make build`` compiles (no numba import; used only when its stamp
+    matches ``_jit_one.py``), else numba's JIT of the same source (imports
+    numba, about 100 MB; compiles in about 2.6 s or loads from numba's cache
+    in about 0.3 s), else None (numba missing: said once, a logging warning).
     """
     if not _FAST:
-        mod = None
+        kernels = None
         if os.environ.get(NO_JIT_ENV, "").strip() in ("", "0"):
-            try:
-                from contwrench_ros.models.constant_curvature import _jit_one as mod
-            except Exception as exc:  # ImportError, or numba's errors at compile time
-                mod = None
-                logging.getLogger(__name__).warning(
-                    "constant_curvature: the compiled single-sample path is unavailable (%s: %s); "
-                    "the float path runs", type(exc).__name__, exc)
-        _FAST.append(mod)
+            kernels = _aot_kernels() or _jit_kernels()
+        _FAST.append(kernels)
     return _FAST[0]
+
+
+def _aot_kernels():
+    from contwrench_ros.models.constant_curvature._fast_one import Kernels
+    try:  # an extension module (no .py source): imported by name
+        _cc_aot = importlib.import_module("contwrench_ros.models.constant_curvature._cc_aot")
+    except ImportError:
+        return None
+    from contwrench_ros.models.constant_curvature._aot import source_stamp
+    if _cc_aot.stamp() != source_stamp():
+        logging.getLogger(__name__).info("constant_curvature: _cc_aot was built from another _jit_one.py "
+                                         "(make build rebuilds it); numba's JIT runs instead")
+        return None
+    return Kernels(_cc_aot.estimate3, _cc_aot.configuration, "aot")
+
+
+def _jit_kernels():
+    from contwrench_ros.models.constant_curvature._fast_one import Kernels
+    try:
+        from contwrench_ros.models.constant_curvature import _jit_one
+    except Exception as exc:  # ImportError, or numba's errors at compile time
+        logging.getLogger(__name__).warning(
+            "constant_curvature: the compiled single-sample path is unavailable (%s: %s); "
+            "the float path runs", type(exc).__name__, exc)
+        return None
+    return Kernels(_jit_one.estimate_jit, _jit_one.configuration_jit, "jit")
 
 
 def _estimate_single(psi: list, tau: list, robot: Robot, tool_offset, rcond: float):
@@ -154,8 +182,8 @@ def _estimate_single(psi: list, tau: list, robot: Robot, tool_offset, rcond: flo
     square, a straight segment, ill-conditioned).  Returns
     ``(W, chi, cond, residual, Y, X)`` with ``Y = X J_nq^T``, which chi needs
     anyway and the covariance uses (dW/dtau = -Y).  Without gravity the
-    same steps run compiled (:func:`._jit_one.estimate_one`, own 6x6 LU)
-    unless :func:`compiled_kernels` says the float path.
+    same steps run compiled (:mod:`._jit_one`, its own 6x6 LU) unless
+    :func:`compiled_kernels` says the float path (:func:`_estimate_float`).
     """
     if robot.n_config != 6 or THETA_0 in psi[0::2]:
         return None
@@ -174,7 +202,7 @@ def _estimate_float(psi: list, tau: list, robot: Robot, tool_offset, rcond: floa
     a = buf[:36]
     A = a.reshape(6, 6)
     B = buf[36:78].reshape(7, 6).T  # [b | I], column-major as LAPACK wants it
-    _, _, x, info = dgesv(A, B)
+    _, _, x, info = (_LAPACK[0] if _LAPACK else _dgesv())(A, B)
     if info != 0:
         return None
     X = x[:, 1:]
