@@ -86,7 +86,9 @@ build: $(BUILD_STAMP)
 $(BUILD_STAMP): $(VENV)/.installed $(PACKAGE_SOURCES)
 	. $(VENV)/bin/activate && colcon build --base-paths . --install-base $(INSTALL_BASE)
 	@$(RUN_ENV) so=$$(python -P -m contwrench_ros.models.constant_curvature._aot) && \
-	    cp "$$so" contwrench_ros/models/constant_curvature/ && echo "built and copied $$so" || \
+	    cp "$$so" contwrench_ros/models/constant_curvature/.cc_aot.tmp && \
+	    mv -f contwrench_ros/models/constant_curvature/.cc_aot.tmp contwrench_ros/models/constant_curvature/$$(basename "$$so") && \
+	    echo "built $$so and copied it into the source tree" || \
 	    echo "NOTE: the compiled one-sample kernels were not built ahead of time (numba or a C compiler missing?)" >&2
 	touch $@
 
