@@ -187,6 +187,16 @@ def test_configuration_from_joint_values_equals_closed_form(kernels):
         np.testing.assert_allclose(MODEL.configuration_from_joint_values(robot, strided),
                                    kinematics.configuration_from_joint_values(robot, Q[0]), rtol=0, atol=1e-15)
         assert MODEL.configuration_from_joint_values(robot, Q[:3]).shape == (3, 6)
+    for n in (1, 2, 4):  # the psi(q) kernel is written for any n
+        robot = simple_robot([0.05, 0.04, 0.03, 0.02][:n], kappas=[1.07] * n, theta_cs=[0.12] * n)
+        psi = np.empty((50, 2 * n))
+        psi[:, 0::2] = THETA_0 - rng.uniform(0.2, 2.0, (50, n))
+        psi[:, 1::2] = rng.uniform(-np.pi, np.pi, (50, n))
+        for q in kinematics.joint_values(robot, psi):
+            fast, ref = MODEL.configuration_from_joint_values(robot, q), \
+                kinematics.configuration_from_joint_values(robot, q[None])[0]
+            assert fast.shape == (2 * n,)
+            assert np.abs(fast - ref).max() <= SLACK * EPS * (1.0 + np.abs(ref).max())
 
 
 def test_stale_ahead_of_time_module_is_not_used(monkeypatch):

@@ -11,13 +11,12 @@ from __future__ import annotations
 import importlib
 import logging
 import math
-import os
 from itertools import chain
 from typing import Sequence
 
 import numpy as np
 
-from contwrench_ros.core.jit import NO_JIT_ENV
+from contwrench_ros.core.jit import jit_requested
 from contwrench_ros.core.linalg import frobenius_inner
 from contwrench_ros.core.robot import Robot
 from contwrench_ros.models.base import LinearSystem, Model
@@ -136,7 +135,7 @@ def compiled_kernels():
     """
     if not _FAST:
         kernels = None
-        if os.environ.get(NO_JIT_ENV, "").strip() in ("", "0"):
+        if jit_requested():
             kernels = _aot_kernels() or _jit_kernels()
         _FAST.append(kernels)
     return _FAST[0]
