@@ -137,6 +137,9 @@ def test_none_cases_agree(kernels):
         assert (_estimate_float(p, t, PRESET, None, rcond) is not None) is accepted
     two = simple_robot([0.05, 0.04])  # not square (4 x 6): the general path
     assert _estimate_single(p[:4], t[:6], two, None, 1e-12) is None
+    for tool in ([0.0, 0.01], [0.0, 0.0, 0.01, 0.0]):  # a tool offset of the wrong length: the float path's error
+        with pytest.raises(ValueError, match="values to unpack"):
+            _estimate_single(p, t, PRESET, tool, 1e-12)
 
 
 def test_gravity_takes_the_float_path(monkeypatch, kernels):
