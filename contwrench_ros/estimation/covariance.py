@@ -152,6 +152,8 @@ def _variances(data: bytes, shape: tuple, size: int, what: str):
 
 def _propagate(G: np.ndarray, S) -> np.ndarray:
     """``G S G^T`` over a stack G (N, 6, k) for S a float (times I), variances (k,) or a (k, k) matrix."""
+    if G.ndim == 2 and isinstance(S, float):  # one sample (the node's case): the cheapest product
+        return S * _dot(G, G.T)
     Gt = np.swapaxes(G, -1, -2)
     if isinstance(S, float):
         return S * (G @ Gt)
@@ -161,11 +163,11 @@ def _propagate(G: np.ndarray, S) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ one sample, with the estimate
-_RANK6, _NO_REASON = np.int64(6), np.str_("")
+_RANK6, _NO_REASON, _dot = np.int64(6), np.str_(""), np.dot
 
 
 def _one_sample(mech: Model, robot: Robot, psi, tau, tool_offset, rcond: float, subtract_offsets: bool):
-    """(estimate, G (6, 9), X (6, 6)) of one plain min-norm constant-curvature sample, or None."""
+    """(estimate, G (6, 9), X (6, 6), G G^T) of one plain min-norm constant-curvature sample, or None."""
     if not isinstance(mech, ConstantCurvature) or not rcond > 0.0:
         return None
     try:
@@ -181,10 +183,10 @@ def _one_sample(mech: Model, robot: Robot, psi, tau, tool_offset, rcond: float, 
     one = mech.solve_one(robot, p, t, tool_offset, rcond, subtract_offsets)
     if one is None or one[1] is None:
         return None
-    W, chi, cond, residual, Y, X = one[1]
+    W, chi, cond, residual, Y, X, YYt = one[1]
     est = WrenchEstimate(W, np.float64(chi), _RANK6, np.float64(min(cond, 1e16)), np.float64(residual),
                          np.True_, _NO_REASON, "min_norm", mech.name)
-    return est, -Y, X
+    return est, -Y, X, YYt
 
 
 # ------------------------------------------------------------------ batches
@@ -317,8 +319,9 @@ def estimate_with_covariance(
     if prior == "min_norm":
         one = _one_sample(mech, robot, psi, tau, tool_offset, rcond, subtract_offsets)
         if one is not None and one[0].chi <= max_chi:
-            est, G, X = one
-            P = np.zeros((6, 6)) if S_tau is None else _propagate(G, S_tau)
+            est, G, X, GGt = one
+            P = np.zeros((6, 6)) if S_tau is None else S_tau * GGt if isinstance(S_tau, float) else \
+                _propagate(G, S_tau)
             if S_psi is None:
                 return est, WrenchCovariance(P, np.True_, _NO_REASON, G)
             t = _corrected(robot, np.asarray(tau, float)[None], subtract_offsets)

@@ -199,7 +199,7 @@ def _fast_single(model: Model, robot: Robot, psi, tau, tool_offset, rcond: float
     one = model.solve_one(robot, p, t, tool_offset, rcond, subtract_offsets)
     if one is None or one[1] is None:
         return None
-    W, chi, cond, residual, _, _ = one[1]
+    W, chi, cond, residual = one[1][:4]
     if not chi <= max_chi:  # amplified: the general path rejects it with its reason
         return None
     # numpy scalars: 0-d like the batch fields of a single sample, cheaper than 0-d arrays;
@@ -333,7 +333,7 @@ def _estimate_flat(flat, tau_flat, mech: Model, robot, prior, options, tool_offs
         one = mech.solve_one(robot, psi1, tau1, tool_offset, rcond, subtract_offsets) if prior == "min_norm" \
             else None
         if one is not None and one[1] is not None and one[1][1] <= max_chi:
-            W, chi, cond, residual, _, _ = one[1]
+            W, chi, cond, residual = one[1][:4]
             return (W[None], np.array([chi]), np.array([6]), np.array([min(cond, 1e16)]),
                     np.array([residual]), np.array([True]), np.array([""], dtype=object))
         reason = one[0] if one is not None and one[1] is None else mech.check(robot, flat, tau_flat)[0]

@@ -16,7 +16,7 @@ What a model answers (method names the estimator and the simulation call):
   ``J_nq^T J_nq`` (N, 2n, 2n) from which the index chi (23) follows.
 * ``solve_one(robot, psi, tau, tool_offset, rcond, subtract_offsets)``:
   optional private fast path for one plain minimum-norm sample (Python
-  lists in); returns ``(reason, (W, chi, cond, residual, Y, X) or None)``
+  lists in); returns ``(reason, (W, chi, cond, residual, Y, X, Y Y^T) or None)``
   or None when the model has none, with ``X = (J_nx^T)^-1`` and
   ``Y = X J_nq^T`` (the covariance's dW/dtau is ``-Y``).  It must equal the general path (a test holds it).
 * ``estimate``: None for a model that is linear in W (then

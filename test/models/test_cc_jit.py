@@ -67,13 +67,13 @@ def _poses(rng, count):
 
 
 def _assert_close(fast, ref):
-    """(W, chi, cond, residual, Y, X) of the compiled path within SLACK * eps * cond of the float path."""
-    W, chi, cond, residual, Y, X = fast
-    W0, chi0, cond0, residual0, Y0, X0 = ref
+    """(W, chi, cond, residual, Y, X, Y Y^T) of the compiled path within SLACK * eps * cond of the float path."""
+    W, chi, cond, residual, Y, X, YYt = fast
+    W0, chi0, cond0, residual0, Y0, X0, YYt0 = ref
     tol = SLACK * EPS * cond0
     assert abs(cond - cond0) <= tol * cond0
     assert abs(chi - chi0) <= tol * chi0
-    for a, b in ((W, W0), (Y, Y0), (X, X0)):
+    for a, b in ((W, W0), (Y, Y0), (X, X0), (YYt, YYt0)):
         assert a.shape == b.shape
         assert np.abs(a - b).max() <= tol * np.abs(b).max()
     # the residual ||A W - b|| is rounding itself: both below what a backward-stable solve leaves,

@@ -260,8 +260,9 @@ def test_fast_path_equals_general_path(robot):
         assert reason == ""
         if fast is None:
             continue
-        W, chi, cond, residual, Y, X = fast
+        W, chi, cond, residual, Y, X, YYt = fast
         assert np.sqrt(np.vdot(Y, Y)) == chi  # chi (23) is ||X J_nq^T||_F of the returned Y
+        assert np.abs(YYt - Y @ Y.T).max() <= 1e-14 * chi * chi  # the covariance's Y Y^T, rounding only
         # the general path: the model's linear system through the estimator's solver (N = 2 avoids the fast path)
         general = _estimate_flat(np.stack([psi, psi]), np.stack([tau, tau]), model, robot, "min_norm",
                                  NoOptions(), tool, 1e-6, True)

@@ -69,19 +69,20 @@ class Kernels:
         return f"Kernels({self.source})"
 
     def estimate_one(self, robot: Robot, psi: list, tau: list, tool_offset, rcond: float):
-        """``(W, chi, cond, residual, Y, X)`` of one sample of a square system without gravity, or None.
+        """``(W, chi, cond, residual, Y, X, Y Y^T)`` of one sample of a square system without gravity, or None.
 
         The caller (:func:`.model._estimate_single`) has checked the sample and
         the robot (n = 3, no gravity).
         """
         K, work = pack_robot(robot)
-        out = np.empty(99)  # W (6), chi, cond, residual, Y (6 x 9), X (6 x 6)
+        out = np.empty(135)  # W (6), chi, cond, residual, Y (6 x 9), X (6 x 6), Y Y^T (6 x 6)
         if self._estimate3(*psi, *tau, *(_NO_TOOL if tool_offset is None else tool_offset), rcond, K, work, out):
             return None
         _, cond, residual = out[6:9].tolist()
         Y = out[9:63]
         # chi = ||Y||_F summed as the float path sums it (numpy's vdot): exactly that of the returned Y
-        return out[:6], _sqrt(_vdot(Y, Y)), cond, residual, Y.reshape(6, 9), out[63:].reshape(6, 6)
+        return (out[:6], _sqrt(_vdot(Y, Y)), cond, residual, Y.reshape(6, 9), out[63:99].reshape(6, 6),
+                out[99:].reshape(6, 6))
 
     def configuration_one(self, robot: Robot, q: np.ndarray) -> np.ndarray:
         """psi (2n) from one sample's q (3n, a C-contiguous float array), the closed form."""

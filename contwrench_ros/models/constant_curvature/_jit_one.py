@@ -251,6 +251,13 @@ def _estimate_kernel(v, K, work, out):
                     s += B[7 * i + 1 + j] * (rows[3 * j + k] * K[t, 4])
                 out[9 + nj * i + 3 * t + k] = s
                 yy += s * s
+    for i in range(6):  # Y Y^T (6 x 6) at 99: the joint-force covariance per unit variance (issue 15)
+        for j in range(i, 6):
+            s = 0.0
+            for c in range(nj):
+                s += out[9 + nj * i + c] * out[9 + nj * j + c]
+            out[99 + 6 * i + j] = s
+            out[99 + 6 * j + i] = s
     out[6] = math.sqrt(yy)
     out[7] = cond
     out[8] = math.sqrt(rr)

@@ -179,8 +179,9 @@ def _estimate_single(psi: list, tau: list, robot: Robot, tool_offset, rcond: flo
     result is accepted under the rule of the batch path (Frobenius condition
     below ``1 / rcond``); None when the sample needs the general path (not
     square, a straight segment, ill-conditioned).  Returns
-    ``(W, chi, cond, residual, Y, X)`` with ``Y = X J_nq^T``, which chi needs
-    anyway and the covariance uses (dW/dtau = -Y).  Without gravity the
+    ``(W, chi, cond, residual, Y, X, Y Y^T)`` with ``Y = X J_nq^T``, which chi
+    needs anyway and the covariance uses (dW/dtau = -Y; its joint-force part
+    is the variance times ``Y Y^T``).  Without gravity the
     same steps run compiled (:mod:`._jit_one`, its own 6x6 LU) unless
     :func:`compiled_kernels` says the float path (:func:`_estimate_float`).
     """
@@ -212,7 +213,7 @@ def _estimate_float(psi: list, tau: list, robot: Robot, tool_offset, rcond: floa
     Y = X @ (buf[78:].reshape(6, 1, 3) * robot.coupling_radii).reshape(6, 9)  # X J_nq^T
     r = A @ W
     r -= B[:, 0]
-    return W, _sqrt(_vdot(Y, Y)), cond, _sqrt(_vdot(r, r)), Y, X
+    return W, _sqrt(_vdot(Y, Y)), cond, _sqrt(_vdot(r, r)), Y, X, Y @ Y.T
 
 
 class ConstantCurvature(Model):
