@@ -33,10 +33,13 @@ def test_estimate_adds_the_covariance_to_each_ok_line(tmp_path):
     lines = [json.dumps({"psi": PSI, "tau": TAU}), "not json", json.dumps({"psi": straight, "tau": TAU})]
     code, out = run_estimate(tmp_path, lines, "--joint-force-std", "0.05")
     assert code == 0 and len(out) == 3
-    _, ref = estimate_with_covariance(ROBOT, PSI, TAU, joint_force_std=0.05)
+    est, ref = estimate_with_covariance(ROBOT, PSI, TAU, joint_force_std=0.05)
     P = np.array(out[0]["covariance"])
     assert P.shape == (6, 6)
-    np.testing.assert_allclose(P, ref.covariance, rtol=1e-15, atol=0)
+    # the command's batch path (LAPACK) and the one-sample path (the compiled LU, Y Y^T) round their own
+    # ways: G agrees within 64 eps cond (test/models/test_cc_jit.py), so G S G^T within twice that
+    bound = 128 * np.finfo(float).eps * float(est.cond) * np.abs(ref.covariance).max()
+    assert np.abs(P - ref.covariance).max() <= bound
     assert out[1]["ok"] is False and "covariance" not in out[1]
     assert out[2]["ok"] and len(out[2]["covariance"]) == 6  # joint-force noise: defined at a straight pose too
     code, out = run_estimate(tmp_path, lines, "--joint-force-std", ",".join(["0.05"] * 9),
