@@ -18,7 +18,7 @@ from __future__ import annotations
 import logging
 import os
 
-__all__ = ["njit", "NO_JIT_ENV", "jit_requested", "cached"]
+__all__ = ["njit", "NO_JIT_ENV", "jit_requested"]
 
 NO_JIT_ENV = "CONTWRENCH_NO_JIT"
 _STATE = {"cached": True}  # False once no cache directory was writable (compiled once per process)
@@ -27,11 +27,6 @@ _STATE = {"cached": True}  # False once no cache directory was writable (compile
 def jit_requested() -> bool:
     """False when ``CONTWRENCH_NO_JIT`` is set to anything but '' or '0'."""
     return os.environ.get(NO_JIT_ENV, "").strip() in ("", "0")
-
-
-def cached() -> bool:
-    """True while every kernel compiled so far found a writable cache directory."""
-    return _STATE["cached"]
 
 
 def njit(*signature, **options):

@@ -28,16 +28,15 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import os
 from typing import NamedTuple
 
 import numpy as np
 
+from contwrench_ros.core.jit import NO_JIT_ENV, jit_requested
 from contwrench_ros.models.cosserat.section import RodSections
 
 __all__ = ["Shot", "shoot", "DEFAULT_STEPS", "jit_enabled", "NO_JIT_ENV", "friction_active", "kink_junction"]
 
-NO_JIT_ENV = "CONTWRENCH_NO_JIT"
 _LOG = logging.getLogger(__name__)
 _JIT: list = []  # [module or None, reason] once the import was tried
 
@@ -57,7 +56,7 @@ def _jit_module():
 
 def jit_enabled() -> bool:
     """True when :func:`shoot` uses the compiled kernel (numba imports and CONTWRENCH_NO_JIT is not set)."""
-    if os.environ.get(NO_JIT_ENV, "").strip() not in ("", "0"):
+    if not jit_requested():
         return False
     return _jit_module() is not None
 
