@@ -42,7 +42,8 @@ from contwrench_ros.models import get_model
 from contwrench_ros.online.pairing import wrench_is_plausible
 from contwrench_ros.online.rod_continuation import tilts
 
-__all__ = ["ONLINE_STEPS", "ONLINE_STEP_TOL", "ROD_MODEL", "RodResult", "RodWorker", "RodWorkerError", "WarmChain", "correction"]
+__all__ = ["ONLINE_STEPS", "ONLINE_STEP_TOL", "ROD_MODEL", "RodResult", "RodWorker", "RodWorkerError", "WarmChain",
+           "correction"]
 
 ROD_MODEL = "cosserat"
 # RK4 steps per segment online, and the solver's convergence rule (inverse.solve_inverse's step_tol,
@@ -155,8 +156,7 @@ class RodWorker:
             if not self.alive:
                 raise RodWorkerError(f"the rod worker exited ({self._dead or 'its process died'})")
             started = time.monotonic()
-            self._offered.wait(timeout)
-            self._offered.clear()
+            self._offered.wait(timeout)  # cleared when that sample's answer is taken, below
             in_flight = self._in_flight
             if in_flight is None:
                 return None
