@@ -187,7 +187,7 @@ def _estimate_single(psi: list, tau: list, robot: Robot, tool_offset, rcond: flo
     """
     if robot.n_config != 6 or THETA_0 in psi[0::2]:
         return None
-    fast = _FAST[0] if _FAST else compiled_kernels()
+    fast = compiled_kernels()
     if fast is not None and not robot.has_gravity and (tool_offset is None or len(tool_offset) == 3):
         return fast.estimate_one(robot, psi, tau, tool_offset, rcond)
     return _estimate_float(psi, tau, robot, tool_offset, rcond)
@@ -273,7 +273,7 @@ class ConstantCurvature(Model):
         as a float array (3n,) goes to the compiled kernel (same formulas) when there is one."""
         if type(q) is np.ndarray and q.shape == (robot.n_joints,) and q.dtype == np.float64 \
                 and q.flags.c_contiguous:
-            fast = _FAST[0] if _FAST else compiled_kernels()
+            fast = compiled_kernels()
             if fast is not None:
                 return fast.configuration_one(robot, q)
         return kinematics.configuration_from_joint_values(robot, q)
