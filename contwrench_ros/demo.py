@@ -8,8 +8,11 @@ simulator plays the Table III scenario (the paper's 15..45 g loads at the
 (2010), the bridge turns the estimate into a limited force-feedback command.
 Twice a second one line shows the estimated force [mN] and torque [mN m] beside
 the truth, the error, chi (23) and the haptic output.  After S seconds (or
-once N wrenches were received, with ``--until-wrenches``, or Ctrl-C) it prints a summary, stops the children (SIGINT to the group, SIGKILL
-after a timeout) and exits 0 only if wrenches were received.
+once N estimates were received and paired with their truth, with ``--until-wrenches``, or Ctrl-C) it
+prints a summary, stops the children (SIGINT to the group, SIGKILL after a timeout) and exits 0 only if
+wrenches were received.  The pairing counts, not the estimates alone: DDS matches each pair of
+endpoints on its own, and on a slow machine the simulator's truth can reach the listener seconds
+after the estimator's wrench does.
 
 Which model made the data: by default the simulator uses the constant-curvature
 model, the same model the estimator inverts, so the error it shows is only the
@@ -167,6 +170,14 @@ class _Monitor:
 
         self.haptic = self._vec(deserialize_message(raw, self._wrench_type))[1]
 
+    def reached(self, estimates: int) -> bool:
+        """Whether ``estimates`` estimates were received and paired with their truth (``--until-wrenches``).
+
+        Estimates alone are not enough: DDS matches the estimator's wrench and the simulator's truth
+        with the listener separately, and on a slow machine the truth can come seconds later.
+        """
+        return self.paired >= estimates
+
     def lag(self) -> float | None:
         """How far the latest estimate's stamp is behind the latest truth's [s] (None before both)."""
         if self.wrench_span is None or not self.truth:
@@ -269,8 +280,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     "haptic_bridge, printed live beside the truth.")
     parser.add_argument("--seconds", type=float, default=8.0, help="length of the demo [s] (default 8)")
     parser.add_argument("--until-wrenches", type=int, default=None, metavar="N",
-                        help="end once N estimates were received (--seconds is then the limit); the "
-                             "nodes' start-up time, which a busy machine lengthens, then does not count")
+                        help="end once N estimates were received and paired with their truth (--seconds "
+                             "is then the limit); the nodes' start-up and DDS's matching of each topic, "
+                             "which a busy machine lengthens, then do not count")
     parser.add_argument("--rate", type=float, default=None,
                         help="simulator rate [Hz] (default: the shipped load_cell_sim.yaml, 1000)")
     parser.add_argument("--noise-std", type=float, default=0.005,
@@ -328,7 +340,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         while True:
             elapsed = time.monotonic() - start
             if elapsed >= args.seconds or (args.until_wrenches is not None
-                                           and monitor.counts["wrench"] >= args.until_wrenches):
+                                           and monitor.reached(args.until_wrenches)):
                 break
             monitor.spin_for(min(0.5, args.seconds - elapsed))
             print(_line(time.monotonic() - start, monitor), flush=True)

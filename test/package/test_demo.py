@@ -96,3 +96,30 @@ def test_monitor_counts_the_truths_between_the_first_and_last_estimate_in_bounde
         assert m.truths_in_span() == last_ms - first_ms + 1   # one truth per millisecond stamp
     finally:
         m.close()
+
+
+@pytest.mark.dds
+def test_monitor_ends_on_estimates_paired_with_their_truth_not_on_estimates_alone():
+    """``--until-wrenches``: a run whose truth topic DDS matched late is not ended before any truth came
+    (a CI machine's demo once ended after 530 estimates and no truth, and its summary had no error)."""
+    from geometry_msgs.msg import WrenchStamped
+
+    from contwrench_ros import demo
+
+    m = demo._Monitor()
+    try:
+        def msg(stamp_ms: int) -> WrenchStamped:
+            w = WrenchStamped()
+            w.header.stamp.sec, w.header.stamp.nanosec = divmod(stamp_ms * 1_000_000, 1_000_000_000)
+            return w
+
+        for k in range(500):       # the estimator's wrenches arrive, the truth is not matched yet
+            m._on_wrench(msg(k))
+        assert not m.reached(300)
+        for k in range(600):       # the truth arrives, from before the first estimate to after the last
+            m._on_truth(msg(k))
+            if k >= 500:
+                m._on_wrench(msg(k))
+        assert m.paired == 600 and m.reached(300) and not m.reached(601)
+    finally:
+        m.close()
