@@ -58,7 +58,8 @@ class Graph:
             QoSProfile(depth=1000, reliability=qos_profile_sensor_data.reliability))
         node.create_subscription(DiagnosticArray, "diagnostics", self._on_diagnostics,
                                  QoSProfile(depth=50))
-        # load_cell_sim's wait_for_subscribers counts wrench_truth too.
+        # a truth monitor, as a user runs one (load_cell_sim's wait_for_subscribers counts only the
+        # estimator's inputs, joint_forces and configuration, so this reader is not waited for)
         node.create_subscription(WrenchStamped, "wrench_truth", lambda raw: None,
                                  qos_profile_sensor_data, raw=True)
 

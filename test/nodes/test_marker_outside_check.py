@@ -102,7 +102,14 @@ def test_simulator_truth_markers_against_the_same_forward_kinematics(launch_node
     sim = launch_node("load_cell_sim", parameters={"mode": "synthetic", "rate": 200.0, "scenario": "fixed",
                                                    "publish_markers": True, "marker_rate": 10.0,
                                                    "wait_for_subscribers": 1})
-    assert ros_node.spin_until(lambda: len(markers) >= 8, timeout=40.0), (len(markers), launch_node.read_log(sim))
+    # DDS matches each topic with this node on its own (the simulator waits only for its estimator
+    # topics): wait until enough arrays have their configuration and truth, not for arrays alone
+    def checkable() -> int:
+        have = {_stamp(m) for m in configurations} & {_stamp(m) for m in truths}
+        return sum(_stamp(a.markers[0]) in have for a in markers)
+
+    assert ros_node.spin_until(lambda: len(markers) >= 8 and checkable() >= 4, timeout=40.0), (
+        len(markers), checkable(), launch_node.read_log(sim))
     psi_by_stamp = {_stamp(m): np.array(m.position) for m in configurations}
     truth_by_stamp = {_stamp(m): np.array([m.wrench.force.x, m.wrench.force.y, m.wrench.force.z])
                       for m in truths}
