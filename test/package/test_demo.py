@@ -59,36 +59,38 @@ def test_demo_listener_keeps_up_at_a_rate_the_estimator_sustains(install_prefix,
     assert share and int(share.group(1)) >= 0.95 * int(share.group(2)), out
 
 
+def _wrench_at(stamp_ms: int):
+    """A WrenchStamped stamped ``stamp_ms`` milliseconds after the epoch, as the monitor receives one."""
+    from geometry_msgs.msg import WrenchStamped
+
+    w = WrenchStamped()
+    w.header.stamp.sec, w.header.stamp.nanosec = divmod(stamp_ms * 1_000_000, 1_000_000_000)
+    return w
+
+
 @pytest.mark.dds
 def test_monitor_counts_the_truths_between_the_first_and_last_estimate_in_bounded_memory(monkeypatch):
     """The summary's share: truths stamped from the first to the last estimate, counted without keeping
     every stamp (the monitor's memory holds at most ``_TRUTH_MEMORY`` truths however long the demo runs)."""
-    from geometry_msgs.msg import WrenchStamped
-
     from contwrench_ros import demo
 
     monkeypatch.setattr(demo, "_TRUTH_MEMORY", 50)
     m = demo._Monitor()
     try:
-        def msg(stamp_ms: int) -> WrenchStamped:
-            w = WrenchStamped()
-            w.header.stamp.sec, w.header.stamp.nanosec = divmod(stamp_ms * 1_000_000, 1_000_000_000)
-            return w
-
         for k in range(10):        # truths before the estimator starts
-            m._on_truth(msg(k))
-        m._on_wrench(msg(7))       # the first estimate: truths 7, 8, 9 are already in
+            m._on_truth(_wrench_at(k))
+        m._on_wrench(_wrench_at(7))       # the first estimate: truths 7, 8, 9 are already in
         for k in range(10, 300):   # far more truths than the memory keeps
-            m._on_truth(msg(k))
+            m._on_truth(_wrench_at(k))
             if k % 3 == 0 and k < 290:
-                m._on_wrench(msg(k - 2))
+                m._on_wrench(_wrench_at(k - 2))
         assert len(m.truth) == 50
         paired = m.paired
-        m._on_wrench(msg(300))     # an estimate before its truth (two topics, no order between them)
+        m._on_wrench(_wrench_at(300))     # an estimate before its truth (two topics, no order between them)
         assert m.paired == paired and len(m.unpaired) == 1
-        m._on_truth(msg(300))
+        m._on_truth(_wrench_at(300))
         assert m.paired == paired + 1 and not m.unpaired
-        m._on_wrench(msg(286))     # restore the last estimate's stamp for the share below
+        m._on_wrench(_wrench_at(286))     # restore the last estimate's stamp for the share below
         grown = {k: len(v) for k, v in vars(m).items() if isinstance(v, (list, dict)) and len(v) > 50}
         assert not grown, f"monitor memory grows with the run: {grown}"
         first_ms, last_ms = (t // 1_000_000 for t in m.wrench_span)
@@ -102,24 +104,17 @@ def test_monitor_counts_the_truths_between_the_first_and_last_estimate_in_bounde
 def test_monitor_ends_on_estimates_paired_with_their_truth_not_on_estimates_alone():
     """``--until-wrenches``: a run whose truth topic DDS matched late is not ended before any truth came
     (a CI machine's demo once ended after 530 estimates and no truth, and its summary had no error)."""
-    from geometry_msgs.msg import WrenchStamped
-
     from contwrench_ros import demo
 
     m = demo._Monitor()
     try:
-        def msg(stamp_ms: int) -> WrenchStamped:
-            w = WrenchStamped()
-            w.header.stamp.sec, w.header.stamp.nanosec = divmod(stamp_ms * 1_000_000, 1_000_000_000)
-            return w
-
         for k in range(500):       # the estimator's wrenches arrive, the truth is not matched yet
-            m._on_wrench(msg(k))
+            m._on_wrench(_wrench_at(k))
         assert not m.reached(300)
         for k in range(600):       # the truth arrives, from before the first estimate to after the last
-            m._on_truth(msg(k))
+            m._on_truth(_wrench_at(k))
             if k >= 500:
-                m._on_wrench(msg(k))
+                m._on_wrench(_wrench_at(k))
         assert m.paired == 600 and m.reached(300) and not m.reached(601)
     finally:
         m.close()
