@@ -17,17 +17,29 @@ import pytest
 DISCOVERY_TIMEOUT = 30.0  # s; a bound on waiting, not a speed requirement
 
 TALKER_SCRIPT = textwrap.dedent('''
-    """Publish this node's parameters and environment as JSON on `chatter`."""
+    """Publish this node's parameters and environment as JSON on `chatter`.
+
+    It stops as the package's nodes do (nodes/runner.py): rclpy's signal handlers are not installed,
+    SIGINT and SIGTERM set an event the spin loop checks. With rclpy's handlers, a SIGINT that shuts
+    the context down between the loop's check and its wait set ends ``rclpy.spin`` in an RCLError
+    ("the given context is not valid"), exit 1: a race of rclpy's, not of the fixture tested here.
+    """
     import json
     import os
+    import signal
+    import threading
 
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
     from std_msgs.msg import String
 
 
     def main():
-        rclpy.init()
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        stop = threading.Event()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
         node = rclpy.create_node("fixture_talker_default")
         values = {
             "greeting": node.declare_parameter("greeting", "none").value,
@@ -43,11 +55,15 @@ TALKER_SCRIPT = textwrap.dedent('''
         publisher = node.create_publisher(String, "chatter", 10)
         node.create_timer(0.1, lambda: publisher.publish(String(data=json.dumps(values))))
         print("talker ready", flush=True)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
         try:
-            rclpy.spin(node)
-        except (KeyboardInterrupt, ExternalShutdownException):
+            while not stop.is_set() and rclpy.ok():
+                executor.spin_once(timeout_sec=0.05)
+        except ExternalShutdownException:
             pass
         finally:
+            executor.shutdown(timeout_sec=1.0)
             node.destroy_node()
             rclpy.try_shutdown()
         print("talker stopped cleanly", flush=True)
