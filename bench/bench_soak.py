@@ -191,8 +191,8 @@ class Recorder:
         self.wrench_sub = self.node.create_subscription(
             WrenchStamped, 'wrench', lambda raw: wr.append(cdr_stamp_ns(raw)), best_effort,
             raw=True)
-        # load_cell_sim's wait_for_subscribers counts every one of its topics;
-        # the estimator does not read wrench_truth, so this process does.
+        # a truth monitor beside the graph, as a user runs one (load_cell_sim's wait_for_subscribers
+        # waits only for the estimator's inputs, joint_forces and configuration, not for this reader)
         truth = self.data.truth_stamps
         self.truth_sub = self.node.create_subscription(
             WrenchStamped, 'wrench_truth', lambda raw: truth.append(cdr_stamp_ns(raw)),
@@ -348,8 +348,8 @@ def main(argv=None) -> int:
                      and 'wrench_estimator' in recorder.data.diagnostics), timeout=120.0)
         if not ready:
             raise RuntimeError(f'estimator or bridge did not come up (logs in {log_dir})')
-        # The sim starts when each of its topics has a subscriber: configuration
-        # (the estimator), wrench_truth (this process), joint_forces (both).
+        # The sim starts once joint_forces and configuration each have a subscriber (the estimator;
+        # this process reads joint_forces too).
         procs['load_cell_sim'] = start_node(prefix, 'load_cell_sim', {
             'mode': 'synthetic', 'scenario': args.scenario, 'rate': args.rate, 'loop': True,
             'wait_for_subscribers': 1}, log_dir)
