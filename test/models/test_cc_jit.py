@@ -46,7 +46,7 @@ def kernels(request, monkeypatch):
         chosen = model._aot_kernels()
         if chosen is None:
             pytest.skip("no current _cc_aot module (make build compiles it)")
-    monkeypatch.setattr(model, "_FAST", [chosen])
+    monkeypatch.setattr(model, "compiled_kernels", lambda: chosen)
     return chosen
 
 
@@ -105,7 +105,7 @@ def test_load_cell_offsets_and_gains(monkeypatch, kernels):
     rng = np.random.default_rng(7)
     psi, taus = _poses(rng, 30), rng.normal(0.0, 4.0, (30, 9))
     fast = [MODEL.solve_one(robot, p.tolist(), t.tolist(), None, 1e-12, True) for p, t in zip(psi, taus)]
-    monkeypatch.setattr(model, "_FAST", [None])  # the float path
+    monkeypatch.setattr(model, "compiled_kernels", lambda: None)  # the float path
     for (reason, one), p, t in zip(fast, psi, taus):
         reason0, ref = MODEL.solve_one(robot, p.tolist(), t.tolist(), None, 1e-12, True)
         assert reason == reason0 == ""

@@ -8,6 +8,7 @@ equal to the component path by a test).  This module puts them behind the
 """
 from __future__ import annotations
 
+import functools
 import importlib
 import logging
 import math
@@ -112,16 +113,9 @@ def _coupling_entries(robot: Robot, rows: list) -> list:
 
 _IDENTITY6 = [float(i == j) for i in range(6) for j in range(6)]
 _vdot, _sqrt = np.vdot, math.sqrt
-_FAST: list = []  # [the compiled kernels (._jit_one) or None], decided at the first single-sample call
-_LAPACK: list = []  # [scipy's dgesv], imported by the float path's first call (the compiled one needs no scipy)
 
 
-def _dgesv():
-    from scipy.linalg.lapack import dgesv
-    _LAPACK.append(dgesv)
-    return dgesv
-
-
+@functools.cache
 def compiled_kernels():
     """The compiled one-sample kernels (a :class:`._fast_one.Kernels`), or None for the float path.
 
@@ -130,15 +124,11 @@ def compiled_kernels():
     is set (not '' or '0'); else the ahead-of-time module ``_cc_aot`` that
     ``make build`` compiles (no numba import; used only when its stamp
     matches ``_jit_one.py``), else numba's JIT of the same source (imports
-    numba, about 100 MB; compiles in about 2.6 s or loads from numba's cache
-    in about 0.3 s), else None (numba missing: said once, a logging warning).
+    numba and compiles, or loads numba's cache; its memory and time:
+    docs/performance.md, issue 24), else None (numba missing: said once, a
+    logging warning).
     """
-    if not _FAST:
-        kernels = None
-        if jit_requested():
-            kernels = _aot_kernels() or _jit_kernels()
-        _FAST.append(kernels)
-    return _FAST[0]
+    return (_aot_kernels() or _jit_kernels()) if jit_requested() else None
 
 
 def _aot_kernels():
@@ -195,6 +185,8 @@ def _estimate_single(psi: list, tau: list, robot: Robot, tool_offset, rcond: flo
 
 def _estimate_float(psi: list, tau: list, robot: Robot, tool_offset, rcond: float):
     """:func:`_estimate_single` on Python floats and LAPACK (the reference; robots with gravity)."""
+    from scipy.linalg.lapack import dgesv  # here: the compiled path runs without scipy
+
     system = system_one(robot, psi, tau, tool_offset)
     entries, rhs, rows = (system if system is not None
                           else _system_components(robot, psi, tau, tool_offset, vector=False))
@@ -202,7 +194,7 @@ def _estimate_float(psi: list, tau: list, robot: Robot, tool_offset, rcond: floa
     a = buf[:36]
     A = a.reshape(6, 6)
     B = buf[36:78].reshape(7, 6).T  # [b | I], column-major as LAPACK wants it
-    _, _, x, info = (_LAPACK[0] if _LAPACK else _dgesv())(A, B)
+    _, _, x, info = dgesv(A, B)
     if info != 0:
         return None
     X = x[:, 1:]
