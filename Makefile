@@ -81,7 +81,7 @@ build: $(BUILD_STAMP)
 # After the build, the constant-curvature one-sample kernels are compiled ahead of time (numba's pycc,
 # models/constant_curvature/_aot.py) into the installed package and copied into the source tree
 # (contwrench_ros/models/constant_curvature/_cc_aot*.so, git-ignored), so that the estimator loads them
-# without importing numba (about 100 MB less resident memory, no compile at start); the same step fills
+# without importing numba (far less resident memory, no compile at start: docs/performance.md); the same step fills
 # numba's JIT cache, the fallback. Without numba or a C compiler this only says so.
 $(BUILD_STAMP): $(VENV)/.installed $(PACKAGE_SOURCES)
 	. $(VENV)/bin/activate && colcon build --base-paths . --install-base $(INSTALL_BASE)

@@ -137,8 +137,8 @@ class WrenchEstimatorNode(Node):
             f"configuration from {s.configuration_source}) in frame '{s.frame_id}'")
 
     def _warm_up(self) -> None:
-        """Run the single, batched and marker paths once at start (results unused): their first calls
-        import and cache (ms; the compiled one-sample kernels up to 3 s), not the first samples."""
+        """Run the single, batched and marker paths once at start (results unused): their first calls import
+        and compile or load kernels, which then falls at start, not on the first samples (docs/performance.md)."""
         psi = np.tile([math.pi / 4, 0.0], self.robot.n_segments)
         tau = np.zeros(self.robot.n_joints)
         options = self.settings.estimate_options

@@ -4,8 +4,8 @@
 with the installed package: numba's ``pycc`` compiles :func:`._jit_one.estimate3`
 and :func:`._jit_one.configuration` (the same Python source as the JIT pair)
 into ``_cc_aot.<platform>.so`` next to this file.  Importing that module needs
-no numba: a process that uses it keeps numba's import and LLVM (about
-100 MB of resident memory) out.  The module also exports ``stamp()``, a hash
+no numba: a process that uses it keeps numba's import and LLVM out of its
+resident memory (the figures: docs/performance.md, issue 24).  The module also exports ``stamp()``, a hash
 of ``_jit_one.py``'s bytes at build time: :func:`.model.compiled_kernels`
 uses the module only when the stamp matches the source beside it (an edited
 kernel falls back to the JIT until the next build).  Needs a C compiler

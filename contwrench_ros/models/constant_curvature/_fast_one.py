@@ -3,9 +3,9 @@
 :mod:`._jit_one` holds the kernels' source: the estimate of one sample (the
 system (15), its 6x6 LU solve, cond, chi, residual) and psi from q.  They are
 compiled either ahead of time into the extension module ``_cc_aot`` (by
-``make build``, :mod:`._aot`: importing it needs no numba, about 0.3 MB) or by
-numba's JIT on first use (cached on disk; numba's import and its LLVM add
-about 100 MB to a process).  :class:`Kernels` puts either pair behind
+``make build``, :mod:`._aot`: importing it needs no numba) or by numba's JIT
+on first use (cached on disk; numba's import and its LLVM make the process
+far larger: the figures are in docs/performance.md, issue 24).  :class:`Kernels` puts either pair behind
 :meth:`~Kernels.estimate_one` and :meth:`~Kernels.configuration_one`, with the
 robot's constants as one array prepared once per :class:`Robot` (cached by
 identity: ``Robot`` compares and hashes by identity, ``eq=False``).
