@@ -136,7 +136,7 @@ def replay(psi, tau, W_cc, rod_rate: float, latency_ms: float | None = None, tru
                 out[k] = W_cc[k] + dW
             if count:
                 served[how] = served.get(how, 0) + 1
-                offers.served(how, cont.reach)
+                offers.served(cont.reach)
     served["offered early"] = offers.offered_early
     return out_state, out_time, served, flagged, np.array(solve)
 

@@ -169,7 +169,7 @@ class RodPublisher:
         with self._lock:
             dW, how = self.continuation.correct(stamp, x, None if raw is None else np.asarray(raw, float))
             reach = self.continuation.reach
-        self.offers.served(how, reach)
+        self.offers.served(reach)
         if dW is None:
             if how == "stale":
                 self.corrected_stale += 1

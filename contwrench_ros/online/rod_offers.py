@@ -31,7 +31,6 @@ class OfferSchedule:
         self.next_ns: int | None = None
         self.offered = 0
         self.offered_early = 0
-        self.last_served = ""
         self.last_reach = 0.0
 
     def on_grid(self, now: int) -> bool:
@@ -40,7 +39,7 @@ class OfferSchedule:
 
     def due(self, now: int) -> bool:
         """Whether a sample at ``now`` is to be offered (the worker may still be busy and refuse it)."""
-        return self.on_grid(now) or self.last_served == "extrapolated" or self.last_reach >= OFFER_REACH
+        return self.on_grid(now) or self.last_reach >= OFFER_REACH
 
     def taken(self, now: int) -> None:
         """The worker took the sample offered at ``now``: the grid moves on only for a grid offer."""
@@ -51,8 +50,7 @@ class OfferSchedule:
             self.offered_early += 1
         self.offered += 1
 
-    def served(self, how: str, reach: float = 0.0) -> None:
-        """How the last sample's correction was served (``state``, ``extrapolated``, ``time``, ...) and how
-        far into the trusted radius it was (``StateContinuation.reach``)."""
-        self.last_served = how
+    def served(self, reach: float) -> None:
+        """How far into the trusted radius the last sample's correction was (``StateContinuation.reach``,
+        |x - x0| / r: beyond 1 it was served ``extrapolated``; 0 when served in time or not at all)."""
         self.last_reach = float(reach)

@@ -23,24 +23,24 @@ def test_offers_fall_on_the_grid_and_a_late_one_does_not_push_the_grid():
 def test_a_sample_beyond_the_trusted_radius_is_offered_at_once_off_the_grid():
     s = OfferSchedule(10 * MS)
     s.taken(0)
-    s.served("extrapolated")
+    s.served(3.0)  # |x - x0| three times the trusted radius: served extrapolated
     assert s.due(3 * MS)
     s.taken(3 * MS)  # off the grid: the next grid point is still 10 ms
     assert s.offered_early == 1 and s.next_ns == 10 * MS
-    s.served("state")
+    s.served(0.0)
     assert not s.due(6 * MS) and s.due(10 * MS)
 
 
 def test_a_sample_past_the_offer_reach_of_the_radius_is_offered_early_and_one_inside_is_not():
     s = OfferSchedule(10 * MS)
     s.taken(0)
-    s.served("state", 0.99 * OFFER_REACH)
+    s.served(0.99 * OFFER_REACH)
     assert not s.due(3 * MS)
-    s.served("state", OFFER_REACH)  # still trusted, but the answer comes a solve later: ask now
+    s.served(OFFER_REACH)  # still trusted, but the answer comes a solve later: ask now
     assert s.due(3 * MS)
     s.taken(3 * MS)
     assert s.offered_early == 1 and s.next_ns == 10 * MS
-    s.served("time")  # no radius in time: the grid only
+    s.served(0.0)  # served in time (no radius): the grid only
     assert not s.due(6 * MS)
 
 
