@@ -320,8 +320,12 @@ def estimate_with_covariance(
         one = _one_sample(mech, robot, psi, tau, tool_offset, rcond, subtract_offsets)
         if one is not None and one[0].chi <= max_chi:
             est, G, X, GGt = one
-            P = np.zeros((6, 6)) if S_tau is None else S_tau * GGt if isinstance(S_tau, float) else \
-                _propagate(G, S_tau)
+            if S_tau is None:
+                P = np.zeros((6, 6))
+            elif isinstance(S_tau, float):
+                P = S_tau * GGt  # G G^T came with the estimate (the model's Y Y^T)
+            else:
+                P = _propagate(G, S_tau)
             if S_psi is None:
                 return est, WrenchCovariance(P, np.True_, _NO_REASON, G)
             t = _corrected(robot, np.asarray(tau, float)[None], subtract_offsets)

@@ -73,8 +73,7 @@ import numpy as np
 
 
 __all__ = ["Anchor", "StateContinuation", "state_of", "anchor_state", "tilts", "curvature_term", "MAX_CHI",
-           "TRUST_FORCE",
-           "JUMP_FORCE", "NOISE_FORCE", "CURVATURE_MEMORY", "SERVED"]
+           "TRUST_FORCE", "JUMP_FORCE", "NOISE_FORCE", "CURVATURE_MEMORY", "SERVED"]
 
 MAX_CHI = 100.0  # until the estimator's max_chi (issue 23) is passed in: rod answers above are flagged
 # N: the error the trusted radius allows (how its choice moves the tail: docs/performance.md, issue 25)

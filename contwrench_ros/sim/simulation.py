@@ -24,8 +24,8 @@ import numpy as np
 from contwrench_ros.models import get_model
 from contwrench_ros.core.robot import Robot
 
-__all__ = ["ScenarioSamples", "scenario_series", "LoadCellModel", "ScenarioError", "samples_from_truth", "probe_tip_wrench",
-           "plant_samples", "solve_knots", "TARGET_MODEL", "DEFAULT_SOLVE_RATE",
+__all__ = ["ScenarioSamples", "scenario_series", "LoadCellModel", "ScenarioError", "samples_from_truth",
+           "probe_tip_wrench", "plant_samples", "solve_knots", "TARGET_MODEL", "DEFAULT_SOLVE_RATE",
            "PROBE_OFFSET", "STANDARD_GRAVITY", "PAPER_RESOLUTION"]
 
 STANDARD_GRAVITY = 9.80665  # m/s^2, converts the paper's grams to newtons
